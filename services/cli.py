@@ -1,0 +1,63 @@
+"""The `mirrorfield` command line (ARCHITECTURE.md section 6): parses arguments and dispatches.
+
+Each command lives in its own module and exposes `add_arguments(parser, command)` and `run(args) -> int`
+(exit status); this file only wires them, so adding a command never touches another's code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# command -> (module, one-line help).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("services.demo", "launch the stack, run train and the three experiments, print a table"),
+    "up": ("deploy.launcher_cli", "start deploy/compose.yaml as local processes"),
+    "down": ("deploy.launcher_cli", "stop the running local stack"),
+    "status": ("deploy.launcher_cli", "show which services of the stack are alive"),
+    "experiment": ("services.experiment", "run one experiment (train, copy-means, infer-goal, goal-override)"),
+    "bench": ("services.bench", "run a benchmark (bus, cognition, planner, vision, twin, e2e)"),
+    "topic": ("services.topic", "inspect the bus: list | echo KEY | hz KEY"),
+    "scenario": ("services.scenario_cli", "show or check a scenario file"),
+    "viewer": ("services.viewer", "serve the Rerun web viewer on the live recording"),
+    "figures": ("services.figures", "render the field evolution of each experiment as PNG figures"),
+    "serve": ("services.serve", "run one service process (used by deploy/compose.yaml)"),
+}
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mirrorfield", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (_, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Import only the chosen command's module (some import SAPIEN or zenoh, which take time)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] not in COMMANDS:
+        _top_parser().parse_args(argv)  # prints usage or the unknown-command error, exits 2
+        return 2
+    name = argv[0]
+    module_name, help_text = COMMANDS[name]
+    parser = argparse.ArgumentParser(prog=f"mirrorfield {name}", description=help_text)
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name is None or not module_name.startswith(exc.name):
+            raise
+        print(f"mirrorfield {name}: not built yet", file=sys.stderr)
+        return 2
+    module.add_arguments(parser, name)
+    args = parser.parse_args(argv[1:])
+    args.command = name
+    try:
+        return int(module.run(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
