@@ -28,12 +28,15 @@ TRANSPORTS = ("AT", "BT")
 GOALS = ("high", "low")
 OCCLUSIONS = ("none", "after-grasp")
 COLORS = {
-    # name -> linear RGB in [0, 1]; chosen far apart in YUV chroma for segmentation
+    # object colours: name -> linear RGB in [0, 1], far apart in YUV chroma for segmentation
     "red": (0.85, 0.08, 0.06),
     "green": (0.10, 0.70, 0.15),
     "blue": (0.08, 0.20, 0.85),
-    "yellow": (0.90, 0.80, 0.05),
 }
+# The rest of the palette (vision segments these, so no object colour may share their hue):
+GLOVE_PALM = (0.85, 0.10, 0.75)  # magenta: the demonstrator's palm side
+GLOVE_BACK = (0.05, 0.75, 0.85)  # cyan: the back of the demonstrator's hand
+MARKER = (0.90, 0.80, 0.05)  # yellow: markers on bridge pillars and targets
 
 # KUKA KR 6 R900 sixx (PLATFORM.md): shoulder (A2 axis) position and reach, used for the reach check.
 SHOULDER = (0.025, 0.0, 0.400)
