@@ -1,0 +1,139 @@
+"""Bus configuration: a frozen BusConfig read once from the environment, turned into a zenoh.Config.
+
+Variables (ARCHITECTURE.md section 3):
+    MF_CELL           cell name, the second chunk of every key (default "cell0")
+    MF_ZENOH_MODE     peer | client | router (default: the file's mode, else peer)
+    MF_ZENOH_CONNECT  comma-separated endpoints to connect to, e.g. "tcp/127.0.0.1:7447"
+    MF_ZENOH_LISTEN   comma-separated endpoints to listen on
+    MF_ZENOH_CONFIG   path of a zenoh json5 config file; everything in it (TLS under
+                      transport/link/tls, user/password under transport/auth/usrpwd, ...) passes to zenoh
+                      unchanged; the variables above override its mode and endpoints.
+
+Multicast scouting is off unless the json5 file turns it on explicitly: it is unreliable in containers
+and CI (PLATFORM.md), so every process is pointed at explicit endpoints (usually the router).
+Errors are BusConfigError naming the variable or key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import json5
+import zenoh
+
+from bus.errors import BusConfigError
+
+MODES = ("peer", "client", "router")
+DEFAULT_CELL = "cell0"
+DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+_CELL_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
+# <protocol>/<address>[#config]; e.g. tcp/127.0.0.1:7447, tls/host:7447, unixsock-stream//tmp/z.sock
+_ENDPOINT_RE = re.compile(r"^[a-z][a-z0-9\-]*/\S+$")
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """Everything needed to open a bus session. `mode=None` means "the file's mode, else peer"."""
+
+    cell: str = DEFAULT_CELL
+    mode: str | None = None
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: Path | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "connect", tuple(self.connect))
+        object.__setattr__(self, "listen", tuple(self.listen))
+        if self.config_file is not None:
+            object.__setattr__(self, "config_file", Path(self.config_file))
+        if not isinstance(self.cell, str) or not _CELL_RE.match(self.cell):
+            raise BusConfigError(f"MF_CELL: {self.cell!r} is not a cell name (letters, digits, '_' or '-')")
+        if self.mode is not None and self.mode not in MODES:
+            raise BusConfigError(f"MF_ZENOH_MODE: {self.mode!r} is not one of {', '.join(MODES)}")
+        for var, endpoints in (("MF_ZENOH_CONNECT", self.connect), ("MF_ZENOH_LISTEN", self.listen)):
+            for endpoint in endpoints:
+                if not _ENDPOINT_RE.match(endpoint):
+                    raise BusConfigError(
+                        f"{var}: {endpoint!r} is not an endpoint like 'tcp/127.0.0.1:7447'")
+        if self.config_file is not None and not Path(self.config_file).is_file():
+            raise BusConfigError(f"MF_ZENOH_CONFIG: no such file {str(self.config_file)!r}")
+        if self.mode == "client" and not self.connect and self.config_file is None:
+            raise BusConfigError("MF_ZENOH_CONNECT: client mode needs at least one endpoint to connect to")
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None) -> BusConfig:
+        """Read MF_CELL, MF_ZENOH_MODE, MF_ZENOH_CONNECT, MF_ZENOH_LISTEN, MF_ZENOH_CONFIG once."""
+        env = os.environ if env is None else env
+        config_file = env.get("MF_ZENOH_CONFIG", "").strip()
+        return cls(
+            cell=env.get("MF_CELL", "").strip() or DEFAULT_CELL,
+            mode=env.get("MF_ZENOH_MODE", "").strip().lower() or None,
+            connect=_endpoints(env.get("MF_ZENOH_CONNECT", "")),
+            listen=_endpoints(env.get("MF_ZENOH_LISTEN", "")),
+            config_file=Path(config_file) if config_file else None,
+        )
+
+    def replace(self, **changes: Any) -> BusConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def env(self) -> dict[str, str]:
+        """The MF_* variables that reproduce this config in a child process."""
+        out = {"MF_CELL": self.cell, "MF_ZENOH_CONNECT": ",".join(self.connect),
+               "MF_ZENOH_LISTEN": ",".join(self.listen), "MF_ZENOH_MODE": self.mode or "",
+               "MF_ZENOH_CONFIG": str(self.config_file) if self.config_file else ""}
+        return out
+
+    def file_settings(self) -> dict[str, Any]:
+        """The json5 file parsed (empty without a file); BusConfigError if it is not a json5 object."""
+        if self.config_file is None:
+            return {}
+        try:
+            data = json5.loads(Path(self.config_file).read_text())
+        except (OSError, ValueError) as exc:
+            raise BusConfigError(f"MF_ZENOH_CONFIG: cannot read {str(self.config_file)!r}: {exc}") from exc
+        if not isinstance(data, dict):
+            raise BusConfigError(f"MF_ZENOH_CONFIG: {str(self.config_file)!r} must hold a json5 object")
+        return data
+
+    def effective_mode(self) -> str:
+        if self.mode is not None:
+            return self.mode
+        mode = self.file_settings().get("mode", "peer")
+        if mode not in MODES:
+            raise BusConfigError(f"MF_ZENOH_CONFIG: key 'mode': {mode!r} is not one of {', '.join(MODES)}")
+        return mode
+
+    def to_zenoh(self) -> zenoh.Config:
+        """The zenoh.Config: the file's settings unchanged, then mode, endpoints and scouting on top."""
+        settings = self.file_settings()
+        mode = self.effective_mode()
+        try:
+            conf = zenoh.Config.from_file(str(self.config_file)) if settings else zenoh.Config()
+        except Exception as exc:  # zenoh rejects an unknown or mistyped key; its text names the key
+            raise BusConfigError(f"MF_ZENOH_CONFIG: zenoh rejects {str(self.config_file)!r}: {exc}") from exc
+        multicast = settings.get("scouting", {}).get("multicast", {}).get("enabled", False)
+        _insert(conf, "mode", mode, "MF_ZENOH_MODE")
+        _insert(conf, "scouting/multicast/enabled", bool(multicast), "MF_ZENOH_CONFIG")
+        if self.connect:
+            _insert(conf, "connect/endpoints", list(self.connect), "MF_ZENOH_CONNECT")
+        if self.listen:
+            _insert(conf, "listen/endpoints", list(self.listen), "MF_ZENOH_LISTEN")
+        return conf
+
+
+def _endpoints(text: str) -> tuple[str, ...]:
+    return tuple(part.strip() for part in text.split(",") if part.strip())
+
+
+def _insert(conf: zenoh.Config, key: str, value: Any, source: str) -> None:
+    try:
+        conf.insert_json5(key, json5.dumps(value))
+    except Exception as exc:
+        raise BusConfigError(f"{source}: zenoh rejects {key} = {value!r}: {exc}") from exc

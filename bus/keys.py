@@ -1,0 +1,156 @@
+"""The one module that names every bus key: `mf/<cell>/<service>/<topic>`, health `mf/<cell>/health/<service>`.
+
+A key is named after the service that publishes it (or serves it, for queryables); its consumers use the
+same name. To add a key, add one property (or a method for keys with a parameter) to `Keys` next to its
+service's others. Services get their `Keys` from the bus (`bus.keys`), built from MF_CELL.
+
+Request/reply keys (served by a queryable) are marked "queryable" below.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from bus.config import DEFAULT_CELL
+from bus.errors import BusConfigError
+
+ROOT = "mf"
+HEALTH = "health"
+_CHUNK_RE = re.compile(r"^[A-Za-z0-9_\-.]+$")
+
+
+def _chunk(name: str, what: str) -> str:
+    if not isinstance(name, str) or not _CHUNK_RE.match(name):
+        raise BusConfigError(f"{what}: {name!r} is not a key chunk (letters, digits, '_', '-', '.')")
+    return name
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Every key of one cell. `Keys("cell0").twin_clock == "mf/cell0/twin/clock"`."""
+
+    cell: str = DEFAULT_CELL
+
+    def __post_init__(self) -> None:
+        _chunk(self.cell, "cell")
+
+    def key(self, service: str, *topic: str) -> str:
+        """`mf/<cell>/<service>/<topic...>`; each chunk validated (no wildcards, no '/')."""
+        chunks = [_chunk(service, "service")] + [_chunk(t, "topic") for t in topic]
+        return "/".join((ROOT, self.cell, *chunks))
+
+    # -- everything of the cell, for `mirrorfield topic list` and recorders
+    @property
+    def everything(self) -> str:
+        return f"{ROOT}/{self.cell}/**"
+
+    # -- health (liveliness tokens)
+    def health(self, service: str) -> str:
+        return self.key(HEALTH, service)
+
+    @property
+    def health_all(self) -> str:
+        return f"{ROOT}/{self.cell}/{HEALTH}/*"
+
+    # -- twin: owns sim time, stages scenarios, plays demonstrations, executes trajectories
+    @property
+    def twin_clock(self) -> str:
+        return self.key("twin", "clock")
+
+    @property
+    def twin_state(self) -> str:
+        return self.key("twin", "state")
+
+    @property
+    def twin_outcome(self) -> str:
+        return self.key("twin", "outcome")
+
+    @property
+    def twin_stage(self) -> str:  # queryable: stage a scenario
+        return self.key("twin", "stage")
+
+    @property
+    def twin_reset(self) -> str:  # queryable: reset the object to its start pose
+        return self.key("twin", "reset")
+
+    @property
+    def twin_demo(self) -> str:  # queryable: play the demonstration
+        return self.key("twin", "demo")
+
+    @property
+    def twin_execute(self) -> str:  # queryable: execute a trajectory
+        return self.key("twin", "execute")
+
+    # -- camera: encoded frames per camera name, and each camera's intrinsics/pose
+    def camera_frame(self, camera: str) -> str:
+        return self.key("camera", "frame", camera)
+
+    @property
+    def camera_frames(self) -> str:  # every camera's frames (subscribe)
+        return f"{ROOT}/{self.cell}/camera/frame/*"
+
+    def camera_info(self, camera: str) -> str:
+        return self.key("camera", "info", camera)
+
+    @property
+    def camera_infos(self) -> str:
+        return f"{ROOT}/{self.cell}/camera/info/*"
+
+    # -- tracking: per-frame evidence, the estimated scene, calibration
+    @property
+    def tracking_evidence(self) -> str:
+        return self.key("tracking", "evidence")
+
+    @property
+    def tracking_scene(self) -> str:
+        return self.key("tracking", "scene")
+
+    @property
+    def tracking_scene_query(self) -> str:  # queryable: the current scene estimate
+        return self.key("tracking", "scene_query")
+
+    @property
+    def tracking_calibration(self) -> str:  # queryable: calibrate the stereo pair
+        return self.key("tracking", "calibration")
+
+    # -- cognition: the decision, field snapshots for telemetry
+    @property
+    def cognition_decision(self) -> str:
+        return self.key("cognition", "decision")
+
+    @property
+    def cognition_fields(self) -> str:
+        return self.key("cognition", "fields")
+
+    # cognition's reinforcement input is planner_reinforcement (keys are named by their publisher)
+
+    # -- planner: covert planning on request, reinforcement R(t), telemetry
+    @property
+    def planner_plan(self) -> str:  # queryable: plan a trajectory
+        return self.key("planner", "plan")
+
+    @property
+    def planner_reinforcement(self) -> str:
+        return self.key("planner", "reinforcement")
+
+    @property
+    def planner_telemetry(self) -> str:
+        return self.key("planner", "telemetry")
+
+    # -- trial: protocol events
+    @property
+    def trial_events(self) -> str:
+        return self.key("trial", "events")
+
+    # -- bench (services/bench_bus.py)
+    def bench(self, topic: str) -> str:
+        return self.key("bench", topic)
+
+
+def parse(key: str) -> tuple[str, str, str]:
+    """`mf/<cell>/<service>/<topic...>` -> (cell, service, topic); BusConfigError for anything else."""
+    parts = key.split("/")
+    if len(parts) < 4 or parts[0] != ROOT:
+        raise BusConfigError(f"key {key!r} is not of the form {ROOT}/<cell>/<service>/<topic>")
+    return parts[1], parts[2], "/".join(parts[3:])

@@ -1,0 +1,225 @@
+"""Typed bus messages: frozen dataclasses, each with a schema version, validated on every decode.
+
+Wire form (ARCHITECTURE.md section 3): a msgpack map {"v": VERSION, "t": sim time in s, <fields>};
+numpy arrays as the codec's extension type. `encode(msg) -> bytes`; `decode(MsgType, payload) -> msg`
+raises BadMessage naming the field and what was wrong. Messages are validated when constructed too, so
+a bad value is caught where it is made, not only where it arrives.
+
+How to add a message type (one dataclass, in this module, next to its service's others):
+
+    @dataclass(frozen=True, kw_only=True)
+    class Outcome(Message):
+        VERSION: ClassVar[int] = 1           # bump when a field changes meaning; old versions are rejected
+        placed_at: Literal["high", "low"] | None
+        collisions: Annotated[int, Range(0, None)]
+        position: Annotated[np.ndarray, Array("float64", (3,))]
+        error_m: Annotated[float, AllowNaN()] = math.nan   # fields with defaults may be left out on the wire
+
+Field types: float (finite unless AllowNaN), int, bool, str, bytes, Literal[...], X | None, list[X],
+tuple[X, ...], dict[str, X], np.ndarray (with Array(dtype, shape)), other Message types (nested), Any.
+`t` (sim time, s) is inherited. MAX_BYTES caps the encoded size (default 8 MiB).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass
+from typing import Annotated, Any, ClassVar, Literal
+
+import numpy as np
+
+from bus import codec
+from bus.errors import BadMessage
+from bus.validate import AllowNaN, Array, Check, Range, compile_check
+
+__all__ = ["Message", "encode", "decode", "AllowNaN", "Array", "Range", "REGISTRY",
+           "Clock", "Frame", "CameraInfo", "Ack", "ErrorReply", "Ping"]
+
+DEFAULT_MAX_BYTES = 8 * 1024 * 1024
+REGISTRY: dict[str, type[Message]] = {}  # class name -> type, every message type defined anywhere
+
+
+@dataclass(frozen=True)
+class _Schema:
+    fields: tuple[tuple[str, str, Check], ...]  # (name, path for errors, checker)
+    names: frozenset[str]
+    required: frozenset[str]
+    defaults: tuple[tuple[str, Any, Any], ...]  # (name, default, default_factory)
+
+
+_SCHEMAS: dict[type, _Schema] = {}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Message:
+    """Base of every message: a schema version and the sim time `t` in seconds."""
+
+    VERSION: ClassVar[int] = 1
+    MAX_BYTES: ClassVar[int] = DEFAULT_MAX_BYTES
+    t: float
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        REGISTRY[cls.__name__] = cls
+
+    def __post_init__(self) -> None:
+        values = self.__dict__
+        cls = type(self)
+        for field, path, check in (_SCHEMAS.get(cls) or _schema(cls)).fields:
+            value = values[field]
+            checked = check(value, path)
+            if checked is not value:
+                values[field] = checked  # frozen: set through __dict__ (conversion, not mutation)
+
+
+def _is_message(annotation: Any) -> bool:
+    return isinstance(annotation, type) and issubclass(annotation, Message)
+
+
+def _schema(cls: type) -> _Schema:
+    schema = _SCHEMAS.get(cls)
+    if schema is None:
+        hints = typing.get_type_hints(cls, include_extras=True)
+        fields = dataclasses.fields(cls)
+        checks = tuple((f.name, f"{cls.__name__}.{f.name}", compile_check(hints[f.name], _from_map, _is_message))
+                       for f in fields)
+        missing = dataclasses.MISSING
+        required = frozenset(f.name for f in fields if f.default is missing and f.default_factory is missing)
+        defaults = tuple((f.name, f.default, f.default_factory) for f in fields if f.name not in required)
+        schema = _SCHEMAS[cls] = _Schema(checks, frozenset(f.name for f in fields), required, defaults)
+    return schema
+
+
+def _from_map(cls: type, data: Any, path: str) -> Any:
+    """Build a `cls` from its decoded map (which it consumes), checking version, unknown and missing fields.
+
+    Bypasses __init__ so each field is checked exactly once (this is the receive hot path).
+    """
+    if not isinstance(data, dict):
+        raise BadMessage(f"{path}: expected a map, got {type(data).__name__}")
+    schema = _SCHEMAS.get(cls) or _schema(cls)
+    version = data.pop("v", None)
+    if version != cls.VERSION:
+        raise BadMessage(f"{path}: schema version {version!r} is not {cls.VERSION} ({cls.__name__})")
+    if not schema.names.issuperset(data):
+        unknown = sorted(map(str, data.keys() - schema.names))
+        raise BadMessage(f"{path}: unknown field(s) {', '.join(unknown)} for {cls.__name__}")
+    if len(data) != len(schema.names):  # encoders send every field: this is the rare path
+        if not schema.required.issubset(data):
+            missing = sorted(schema.required - data.keys())
+            raise BadMessage(f"{path}: missing field(s) {', '.join(missing)} of {cls.__name__}")
+        for name, default, factory in schema.defaults:
+            if name not in data:
+                data[name] = default if factory is dataclasses.MISSING else factory()
+    prefix = "" if path == cls.__name__ else f"{path}: "
+    try:
+        for field, field_path, check in schema.fields:
+            value = data[field]
+            checked = check(value, field_path)
+            if checked is not value:
+                data[field] = checked
+    except BadMessage as exc:
+        if prefix:
+            raise BadMessage(f"{prefix}{exc}") from exc
+        raise
+    msg = object.__new__(cls)
+    msg.__dict__.update(data)
+    return msg
+
+
+def _to_map(msg: Message) -> dict[str, Any]:
+    out: dict[str, Any] = {"v": msg.VERSION}
+    out.update(msg.__dict__)
+    return out
+
+
+def _default(obj: Any) -> Any:
+    if isinstance(obj, Message):
+        return _to_map(obj)
+    return codec._default(obj)
+
+
+def encode(msg: Message) -> bytes:
+    """The wire bytes of `msg`; BadMessage if it is not a Message or exceeds its MAX_BYTES."""
+    if not isinstance(msg, Message):
+        raise BadMessage(f"can only encode Message instances, got {type(msg).__name__}")
+    payload = codec.pack(_to_map(msg), default=_default)
+    if len(payload) > msg.MAX_BYTES:
+        raise BadMessage(f"{type(msg).__name__}: encoded size {len(payload)} B exceeds the cap "
+                         f"of {msg.MAX_BYTES} B")
+    return payload
+
+
+def decode(cls: type[Message], payload: bytes | bytearray | memoryview) -> Message:
+    """Decode and validate one `cls` from wire bytes; BadMessage naming the field on any problem."""
+    if len(payload) > cls.MAX_BYTES:
+        raise BadMessage(f"{cls.__name__}: payload of {len(payload)} B exceeds the cap of {cls.MAX_BYTES} B")
+    return _from_map(cls, codec.unpack(payload), cls.__name__)
+
+
+# ---------------------------------------------------------------------------------------------------
+# bus-level messages
+
+@dataclass(frozen=True, kw_only=True)
+class Ack(Message):
+    """A successful reply with nothing else to say."""
+
+    t: float = 0.0
+    note: str = ""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ErrorReply(Message):
+    """What a request gets when its handler failed: the exception class name and its text."""
+
+    t: float = 0.0
+    kind: str
+    message: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class Ping(Message):
+    """Bench and liveness probe: a sequence number, the sender's clock (ns) and padding."""
+
+    seq: Annotated[int, Range(0, None)]
+    sent_ns: int
+    pad: bytes = b""
+
+
+# ---------------------------------------------------------------------------------------------------
+# twin
+
+@dataclass(frozen=True, kw_only=True)
+class Clock(Message):
+    """Sim time published by the twin: `t` (s) after `step` physics steps of `dt` seconds."""
+
+    step: Annotated[int, Range(0, None)]
+    dt: Annotated[float, Range(0.0, None)]
+
+
+# ---------------------------------------------------------------------------------------------------
+# camera
+
+@dataclass(frozen=True, kw_only=True)
+class Frame(Message):
+    """One encoded camera image (PNG or JPEG bytes) with its camera name and frame index."""
+
+    camera: str
+    index: Annotated[int, Range(0, None)]
+    encoding: Literal["png", "jpeg"]
+    data: bytes
+    width: Annotated[int, Range(1, 16384)]
+    height: Annotated[int, Range(1, 16384)]
+
+
+@dataclass(frozen=True, kw_only=True)
+class CameraInfo(Message):
+    """A camera's intrinsics K (pixels), distortion coefficients (OpenCV order) and world-from-camera pose."""
+
+    camera: str
+    width: Annotated[int, Range(1, 16384)]
+    height: Annotated[int, Range(1, 16384)]
+    K: Annotated[np.ndarray, Array("float64", (3, 3))]
+    distortion: Annotated[np.ndarray, Array("float64", (None,))]
+    pose: Annotated[np.ndarray, Array("float64", (4, 4))]
