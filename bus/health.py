@@ -1,0 +1,166 @@
+"""Service health through zenoh liveliness tokens `mf/<cell>/health/<service>`.
+
+    token = health.declare("planner")      alive until token.close() or the process ends
+    names = await health.alive()           services alive now (a liveliness query)
+    async for service, alive in health.watch(): ...   changes, starting with those alive now
+
+A token vanishes at once when its process is killed (the router sees the connection close) and after the
+session lease (10 s by default) when a process freezes. Used by every service (through the bus) and by
+the launcher (deploy/) to decide "healthy".
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+
+import zenoh
+
+from bus.errors import BusClosed
+from bus.keys import Keys
+from bus.zcompat import callback
+
+
+class Token:
+    """One declared liveliness token; close() (idempotent) withdraws it."""
+
+    def __init__(self, token: zenoh.LivelinessToken, service: str, on_close) -> None:
+        self.service = service
+        self._token = token
+        self._on_close = on_close
+        self._closed = False
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._on_close(self)
+        with contextlib.suppress(Exception):
+            self._token.undeclare()
+
+
+class Watch:
+    """Async iterator of (service, alive) health changes; close() (idempotent) stops it."""
+
+    def __init__(self, health: Health) -> None:
+        self._events: collections.deque[tuple[str, bool]] = collections.deque()
+        self._waiter: asyncio.Future | None = None
+        self._closed = False
+        self._health = health
+        loop, prefix = health._loop, health._prefix
+
+        def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread
+            alive = sample.kind == zenoh.SampleKind.PUT
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(self._push, (str(sample.key_expr)[len(prefix):], alive))
+
+        self._sub = health._session.liveliness().declare_subscriber(
+            health._keys.health_all, callback(on_sample), history=True)
+
+    def _push(self, event: tuple[str, bool]) -> None:
+        if self._closed:
+            return
+        self._events.append(event)
+        if self._waiter is not None and not self._waiter.done():
+            self._waiter.set_result(None)
+
+    def __aiter__(self) -> Watch:
+        return self
+
+    async def __anext__(self) -> tuple[str, bool]:
+        while not self._events:
+            if self._closed:
+                raise StopAsyncIteration
+            self._waiter = asyncio.get_running_loop().create_future()
+            try:
+                await self._waiter
+            finally:
+                self._waiter = None
+        return self._events.popleft()
+
+    async def next(self, timeout: float | None = None) -> tuple[str, bool]:
+        return await asyncio.wait_for(self.__anext__(), timeout)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._health._watches.discard(self)
+        with contextlib.suppress(Exception):
+            self._sub.undeclare()
+        if self._waiter is not None and not self._waiter.done():
+            self._waiter.set_result(None)
+
+
+class Health:
+    """Health operations on one zenoh session (a bus owns one: `bus.health`)."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, loop: asyncio.AbstractEventLoop) -> None:
+        self._session = session
+        self._keys = keys
+        self._loop = loop
+        self._prefix = keys.health("x")[:-1]  # "mf/<cell>/health/"
+        self._tokens: set[Token] = set()
+        self._watches: set[Watch] = set()
+        self._closed = False
+
+    def declare(self, service: str) -> Token:
+        if self._closed:
+            raise BusClosed("health of a closed bus")
+        token = Token(self._session.liveliness().declare_token(self._keys.health(service)), service,
+                      self._tokens.discard)
+        self._tokens.add(token)
+        return token
+
+    async def alive(self, timeout: float = 1.0) -> set[str]:
+        """Services with a token in this cell now; waits at most `timeout` s for the answers."""
+        if self._closed:
+            raise BusClosed("health of a closed bus")
+        loop = self._loop
+        names: set[str] = set()
+        done = loop.create_future()
+
+        def add(reply: zenoh.Reply) -> None:
+            if reply.ok is not None:
+                names.add(str(reply.ok.key_expr)[len(self._prefix):])
+
+        def on_reply(reply: zenoh.Reply) -> None:  # zenoh thread
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(add, reply)
+
+        def on_done() -> None:  # zenoh thread
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(lambda: done.done() or done.set_result(None))
+
+        self._session.liveliness().get(self._keys.health_all, callback(on_reply, on_done), timeout=timeout)
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(done, timeout + 1.0)
+        await asyncio.sleep(0)  # replies queued before `done` have run
+        return set(names)
+
+    def watch(self) -> Watch:
+        if self._closed:
+            raise BusClosed("health of a closed bus")
+        watch = Watch(self)
+        self._watches.add(watch)
+        return watch
+
+    async def aclose(self) -> None:
+        self._closed = True
+        for watch in list(self._watches):
+            watch.close()
+        for token in list(self._tokens):
+            token.close()
+
+
+async def wait_alive(health_alive, services: set[str], timeout: float) -> set[str]:
+    """Poll `health_alive()` until every name in `services` is alive; returns those still missing."""
+    deadline = asyncio.get_running_loop().time() + timeout
+    while True:
+        missing = set(services) - await health_alive()
+        if not missing or asyncio.get_running_loop().time() >= deadline:
+            return missing
+        await asyncio.sleep(0.05)
+
+

@@ -1,0 +1,239 @@
+"""The asyncio bus over zenoh: `async with open_bus(config, service="planner") as bus: ...`.
+
+    await bus.publish(key, msg)                         encode + put (non-blocking; block=True for lossless)
+    sub = bus.subscribe(key, MsgType, policy=Latest() | Queue(maxsize));  async for msg in sub: ...
+    bus.serve(key, ReqType, handler)                    coroutine handler behind a queryable
+    reply = await bus.request(key, req, ReplyType, timeout=2.0)   BusTimeout / RemoteError / BadMessage
+    await bus.alive(); bus.watch_alive(); bus.declare_alive(name)  health (bus.health)
+
+Zenoh rules (PLATFORM.md): zenoh callbacks only hand their item to the event loop with
+`loop.call_soon_threadsafe`; decoding, handlers and replies run in the loop; blocking zenoh calls (open,
+close) run in `asyncio.to_thread`; each query is dropped after its reply. Never fork after opening a bus
+(start processes with subprocess or multiprocessing "spawn").
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import AsyncIterator, Awaitable, Callable
+from typing import Any, TypeVar
+
+import zenoh
+
+from bus.config import BusConfig
+from bus.errors import BadMessage, BusClosed, BusError, BusTimeout, RemoteError
+from bus.health import Health
+from bus.inbox import BadInputLog, Inbox, Latest, Policy, Queue
+from bus.keys import Keys
+from bus.messages import ErrorReply, Message, decode, encode
+from bus.server import Server
+from bus.zcompat import callback
+
+log = logging.getLogger("bus")
+M = TypeVar("M", bound=Message)
+R = TypeVar("R", bound=Message)
+
+
+def _extract(sample: zenoh.Sample) -> tuple[str, bytes, str]:
+    attachment = sample.attachment
+    source = attachment.to_bytes().decode("utf-8", "replace") if attachment is not None else "unknown source"
+    return str(sample.key_expr), sample.payload.to_bytes(), source
+
+
+class Bus:
+    """One zenoh session of one service. Build it with `open_bus`; every method runs in its event loop."""
+
+    def __init__(self, session: zenoh.Session, config: BusConfig, service: str,
+                 loop: asyncio.AbstractEventLoop) -> None:
+        self.config = config
+        self.service = service
+        self.keys = Keys(config.cell)
+        self.bad_input = BadInputLog()
+        self._session = session
+        self._loop = loop
+        self._source = service.encode()
+        self._publishers: dict[tuple[str, bool], zenoh.Publisher] = {}
+        self._subs: set[Inbox] = set()
+        self._servers: set[Server] = set()
+        self.health = Health(session, self.keys, loop)
+        self._closed = False
+
+    @property
+    def bad_counts(self) -> dict[str, int]:
+        """Bad payloads dropped so far, per key."""
+        return dict(self.bad_input.counts)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BusClosed(f"bus of {self.service} is closed")
+
+    # -- publish/subscribe
+    async def publish(self, key: str, msg: Message, *, block: bool = False) -> None:
+        """Encode and send `msg` on `key`. block=True waits for room instead of dropping under congestion."""
+        self.publish_nowait(key, msg, block=block)
+
+    def publish_nowait(self, key: str, msg: Message, *, block: bool = False) -> None:
+        self._check_open()
+        self.put_raw(key, encode(msg), block=block)
+
+    def put_raw(self, key: str, payload: bytes, *, block: bool = False) -> None:
+        """Send raw bytes (tools and tests; services publish typed messages)."""
+        publisher = self._publishers.get((key, block))
+        if publisher is None:
+            publisher = self._session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP)
+            self._publishers[(key, block)] = publisher
+        publisher.put(payload, attachment=self._source)
+
+    def subscribe(self, key: str, msg_type: type[M] | None, policy: Policy = Queue()) -> Inbox[M]:
+        """An async iterator of validated `msg_type` messages on `key` (wildcards allowed).
+
+        `msg_type=None` yields (payload bytes, source) pairs undecoded (tools only).
+        """
+        self._check_open()
+        loop = self._loop
+        inbox: Inbox[M]
+        zsub: list[Any] = []
+        latest = isinstance(policy, Latest)
+
+        def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: hand over, nothing else
+            try:
+                loop.call_soon_threadsafe(push, sample)
+            except RuntimeError:  # loop closed during shutdown
+                pass
+
+        def push(sample: zenoh.Sample) -> None:
+            inbox.push(sample, str(sample.key_expr) if latest else None)
+
+        def on_close() -> None:
+            self._subs.discard(inbox)
+            with contextlib.suppress(Exception):
+                zsub[0].undeclare()
+
+        inbox = Inbox(key, msg_type, policy, _extract, self.bad_input, on_close)
+        zsub.append(self._session.declare_subscriber(key, callback(on_sample)))
+        self._subs.add(inbox)
+        return inbox
+
+    # -- request/reply
+    def serve(self, key: str, req_type: type[M], handler: Callable[[M], Awaitable[Message]], *,
+              concurrency: int = 1) -> Server:
+        """Answer requests on `key` with `await handler(request)`; handler errors become ErrorReply."""
+        self._check_open()
+        server = Server(self._session, self._loop, key, req_type, handler, concurrency,
+                        self.bad_input, lambda: self._servers.discard(server))
+        self._servers.add(server)
+        return server
+
+    async def request(self, key: str, req: Message, reply_type: type[R], *, timeout: float = 2.0) -> R:
+        """Send `req` to the queryable on `key` and return its validated reply.
+
+        Raises BusTimeout (nobody answered within `timeout` s), RemoteError (the handler failed),
+        BadMessage (the reply does not validate as `reply_type`).
+        """
+        self._check_open()
+        loop = self._loop
+        future: asyncio.Future[Any] = loop.create_future()
+
+        def settle(value: Any) -> None:
+            if not future.done():
+                future.set_result(value)
+
+        def on_reply(reply: zenoh.Reply) -> None:  # zenoh thread
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(settle, reply)
+
+        def on_done() -> None:  # zenoh thread: the query finished (all replies in, or timed out)
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(settle, None)
+
+        self._session.get(key, callback(on_reply, on_done), payload=encode(req), timeout=timeout,
+                          attachment=self._source)
+        try:
+            reply = await asyncio.wait_for(future, timeout + 1.0)
+        except asyncio.TimeoutError:
+            reply = None
+        if reply is None:
+            raise BusTimeout(f"no reply on {key} within {timeout} s (no queryable answered)")
+        return _reply_value(key, reply, reply_type)
+
+    # -- health
+    def declare_alive(self, name: str | None = None):
+        """Declare `name` (default: this service) alive until the token or the bus is closed."""
+        self._check_open()
+        return self.health.declare(name or self.service)
+
+    async def alive(self, timeout: float = 1.0) -> set[str]:
+        """Names of the services alive now in this cell."""
+        self._check_open()
+        return await self.health.alive(timeout)
+
+    def watch_alive(self):
+        """Async iterator of (service, alive) changes, starting with those alive now."""
+        self._check_open()
+        return self.health.watch()
+
+    # -- lifetime
+    async def close(self) -> None:
+        """Close every subscription, server, token and the session. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        for inbox in list(self._subs):
+            inbox.close()
+        for server in list(self._servers):
+            server.close()
+        await self.health.aclose()
+        for publisher in self._publishers.values():
+            with contextlib.suppress(Exception):
+                publisher.undeclare()
+        self._publishers.clear()
+        await asyncio.to_thread(self._session.close)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+
+def _reply_value(key: str, reply: zenoh.Reply, reply_type: type[R]) -> R:
+    ok = reply.ok
+    if ok is not None:
+        try:
+            return decode(reply_type, ok.payload.to_bytes())
+        except BadMessage as exc:
+            raise BadMessage(f"reply on {key}: {exc}") from exc
+    err = reply.err
+    raw = err.payload.to_bytes() if err is not None else b""
+    try:
+        error = decode(ErrorReply, raw)
+    except BadMessage:
+        raise RemoteError(key, "zenoh", raw.decode("utf-8", "replace") or "error reply") from None
+    raise RemoteError(key, error.kind, error.message)
+
+
+@contextlib.asynccontextmanager
+async def open_bus(config: BusConfig | None = None, *, service: str, alive: bool = True) -> AsyncIterator[Bus]:
+    """Open a bus session for `service` (config from the environment by default).
+
+    With alive=True the service's health token `mf/<cell>/health/<service>` is declared at once; pass
+    alive=False and call `bus.declare_alive()` when the service is ready, if readiness takes a while.
+    """
+    config = BusConfig.from_env() if config is None else config
+    zconfig = config.to_zenoh()
+    try:
+        session = await asyncio.to_thread(zenoh.open, zconfig)
+    except Exception as exc:
+        raise BusError(f"cannot open a zenoh session ({config.effective_mode()} mode, connect "
+                       f"{list(config.connect)}, listen {list(config.listen)}): {exc}") from exc
+    bus = Bus(session, config, service, asyncio.get_running_loop())
+    try:
+        if alive:
+            bus.declare_alive()
+        yield bus
+    finally:
+        await bus.close()
+
+
+__all__ = ["Bus", "open_bus", "Latest", "Queue"]
