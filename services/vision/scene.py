@@ -1,0 +1,115 @@
+"""Scene estimation: the Cartesian positions of bridge, object and targets from triangulated markers.
+
+The paper's "general configuration structure": positions are measured by vision, never read from the
+twin. What vision is allowed to know is the apparatus itself (`Apparatus`: where each marker sits on
+the part it marks, the parts' sizes), as a robot knows the bridge it was built to work with.
+
+Marker layout (twin.world.marker_boxes): a patch on the front (-x) face of each pillar, `below_top`
+under the pillar top (= the top of the bar), and a patch on each target's top surface, `inset` in from
+its front (-x) and left (+y) edges. Identification: the two markers farthest apart in y are the pillars;
+of the other two the higher is the high target.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.vision.errors import NotVisible
+
+
+@dataclass(frozen=True)
+class Apparatus:
+    """Known sizes of the parts and marker offsets on them (m)."""
+
+    bridge_depth: float = 0.12  # extent of the bar along x
+    bar_thickness: float = 0.02
+    below_top: float = 0.03  # pillar marker centre under the pillar top
+    pillar_width: float = 0.04
+    target_size: tuple[float, float] = (0.10, 0.10)
+    inset: float = 0.014  # target marker centre from the front and left edges
+    marker_thickness: float = 0.001
+    object_size: tuple[float, float, float] = (0.05, 0.05, 0.08)
+
+    @staticmethod
+    def of(scenario) -> "Apparatus":
+        """The sizes of a twin scenario's parts (sizes only: positions stay unknown to vision)."""
+        b, o = scenario.bridge, scenario.object
+        return Apparatus(bridge_depth=b.depth, bar_thickness=b.thickness, pillar_width=b.pillar_width,
+                         target_size=tuple(scenario.targets["high"].size), object_size=tuple(o.size))
+
+
+@dataclass(frozen=True)
+class TargetEstimate:
+    position: tuple[float, float]  # centre of the target's footprint, x, y (m)
+    height: float  # its top surface above the table (m)
+
+
+@dataclass(frozen=True)
+class SceneEstimate:
+    """bridge: centre of the bar (x, y), bar underside and top heights; object centre; targets."""
+
+    bridge_position: tuple[float, float]
+    bar_top: float
+    bar_height: float
+    bridge_x: tuple[float, float]  # front and back of the deck along x
+    targets: dict[str, TargetEstimate]
+    object_position: tuple[float, float, float] | None
+    object_color: str | None
+    markers_seen: int
+    object_color_confidence: float = 0.0
+
+    def place_position(self, target: str, object_height: float) -> np.ndarray:
+        """Where an object of `object_height` (m) has its centre once placed on `target`."""
+        t = self.targets[target]
+        return np.array([*t.position, t.height + object_height / 2])
+
+
+def identify_markers(points: np.ndarray) -> dict[str, np.ndarray]:
+    """Name four marker points: pillar_left (+y), pillar_right, high, low. NotVisible if fewer than 4."""
+    pts = np.asarray(points, float).reshape(-1, 3)
+    if len(pts) < 4:
+        raise NotVisible(f"scene needs the 4 markers, {len(pts)} seen")
+    # the pillar pair: the two markers farthest apart in y at the same height (both under the bar top)
+    dy = np.abs(pts[:, None, 1] - pts[None, :, 1])
+    dy[np.abs(pts[:, None, 2] - pts[None, :, 2]) > 0.02] = -1.0
+    a, b = np.unravel_index(np.argmax(dy), dy.shape)
+    if dy[a, b] <= 0:
+        raise NotVisible("no pair of markers at one height: the pillar markers are not both seen")
+    left, right = (pts[a], pts[b]) if pts[a, 1] > pts[b, 1] else (pts[b], pts[a])
+    rest = sorted((pts[k] for k in range(len(pts)) if k not in (a, b)), key=lambda p: -p[2])
+    high, low = rest[0], rest[-1]
+    return {"pillar_left": left, "pillar_right": right, "high": high, "low": low}
+
+
+def object_color(blobs: list[dict[str, list]], colors: tuple[str, ...]) -> tuple[str | None, float]:
+    """The object colour whose largest blob is largest over the views, and its share of the area."""
+    area = {c: sum(b[c][0].area for b in blobs if b.get(c)) for c in colors}
+    total = sum(area.values())
+    if total == 0:
+        return None, 0.0
+    best = max(area, key=area.get)
+    return best, area[best] / total
+
+
+def estimate_scene(markers: np.ndarray, apparatus: Apparatus, object_position: np.ndarray | None = None,
+                   object_color: str | None = None, color_confidence: float = 0.0) -> SceneEstimate:
+    """A scene from the 4 triangulated markers (m) and, if seen, the object's centre and colour."""
+    m = identify_markers(markers)
+    ap = apparatus
+    pillars = np.vstack([m["pillar_left"], m["pillar_right"]])
+    front = float(pillars[:, 0].mean())
+    top = float(pillars[:, 2].mean() + ap.below_top)
+    targets = {}
+    for name in ("high", "low"):
+        p = m[name]
+        targets[name] = TargetEstimate(
+            (float(p[0] - ap.inset + ap.target_size[0] / 2), float(p[1] + ap.inset - ap.target_size[1] / 2)),
+            float(p[2] - ap.marker_thickness / 2))
+    obj = None if object_position is None else tuple(float(v) for v in object_position)
+    return SceneEstimate(
+        bridge_position=(front + ap.bridge_depth / 2, float(pillars[:, 1].mean())),
+        bar_top=top, bar_height=top - ap.bar_thickness, bridge_x=(front, front + ap.bridge_depth),
+        targets=targets, object_position=obj, object_color=object_color, markers_seen=len(markers),
+        object_color_confidence=color_confidence)
