@@ -68,25 +68,33 @@ FINGER_BASE_X = PALM_X0 + PALM_SIZE[0]
 FINGER_Y = {"index": 0.0435, "middle": 0.0, "ring": -0.0435}
 LINK_LENGTHS = (0.0164, 0.054, 0.0384, 0.0267)  # knuckle, proximal, middle, distal (to the tip centre)
 LINK_MASSES = (0.012, 0.065, 0.036, 0.010)
+# The thumb is shorter than the fingers (as Allegro's is): a full-length thumb standing out of the palm
+# face would reach below the table in a top pinch on the 0.08 m object.
+THUMB_LENGTHS = (0.0177, 0.0400, 0.0320, 0.0220)
+THUMB_FLEXION = (-0.6, 1.6)  # rad: it can lean back towards the wrist to clear an object
 TIP_RADIUS = 0.012
 TIP_MASS = 0.017
 FINGER_WIDTH = 0.0196  # square cross-section of the finger links
 ABDUCTION = 0.47  # rad, first joint of each finger
 FLEXION = (-0.2, 1.6)  # rad, the other three
-THUMB_BASE = (PALM_X0 + 0.014, 0.0, -PALM_SIZE[2] / 2)  # on the palm face, near the wrist
+THUMB_BASE = (PALM_X0 + 0.019, 0.0, -PALM_SIZE[2] / 2)  # on the palm face, near the wrist
 PALM_MASS = 0.40
 FINGER_EFFORT = 0.7  # N m (Allegro's joint torque is about 0.7 N m)
 FINGER_SPEED = 6.0  # rad/s
 
 # ------------------------------------------------------------------ grasp frames (default object)
 OBJECT_SIZE = (0.05, 0.05, 0.08)
-GRASP_X = FINGER_BASE_X - 0.036  # object centre along the fingers: between thumb and curled fingers
-GRASP_PG_GAP = 0.012  # palm face to object top in the top pinch, m
-GRASP_PG = (GRASP_X, 0.0, -(PALM_SIZE[2] / 2 + GRASP_PG_GAP + OBJECT_SIZE[2] / 2))
+# PG: the object hangs below the palm, its near face 5 mm in front of the upright thumb, so the thumb
+# and the curled fingertips meet its upper part; the gap keeps the upright thumb off the table.
+GRASP_PG_GAP = 0.055  # palm face to object top in the top pinch, m
+GRASP_X_PG = THUMB_BASE[0] + FINGER_WIDTH / 2 + 0.005 + OBJECT_SIZE[0] / 2
+GRASP_PG = (GRASP_X_PG, 0.0, -(PALM_SIZE[2] / 2 + GRASP_PG_GAP + OBJECT_SIZE[2] / 2))
+# FG: the far face 3 mm short of the proximal finger links flexed at 90 deg, so they wrap it.
 # FG: palm face against the object; the object centre sits below the palm centre along the (vertical)
 # spread axis so that the ring finger stays above the table while the object stands on it.
 GRASP_FG_DROP = 0.022
-GRASP_FG = (GRASP_X, -GRASP_FG_DROP, -(PALM_SIZE[2] / 2 + OBJECT_SIZE[1] / 2))
+GRASP_X_FG = FINGER_BASE_X + LINK_LENGTHS[0] - FINGER_WIDTH / 2 - 0.003 - OBJECT_SIZE[0] / 2
+GRASP_FG = (GRASP_X_FG, -GRASP_FG_DROP, -(PALM_SIZE[2] / 2 + OBJECT_SIZE[1] / 2))
 
 
 @dataclass(frozen=True)
@@ -195,13 +203,15 @@ def joint_xml(name, kind, parent, child, xyz, axis=None, limits=None, effort=0.0
     return "\n".join(parts)
 
 
-def finger_chain(finger: str, base_xyz, extend, abduct_axis, flex_axis, parent="palm") -> list[str]:
+def finger_chain(finger: str, base_xyz, extend, abduct_axis, flex_axis, lengths=LINK_LENGTHS, flexion=FLEXION,
+                 parent="palm") -> list[str]:
     """Four links and joints of one finger: abduction, then three flexions; links extend along `extend`."""
     out = []
     names = [f"{finger}_{k}" for k in ("knuckle", "proximal", "middle", "distal")]
     xyz = base_xyz
-    for j, (link, length, mass) in enumerate(zip(names, LINK_LENGTHS, LINK_MASSES)):
-        axis, lim = (abduct_axis, (-ABDUCTION, ABDUCTION)) if j == 0 else (flex_axis, FLEXION)
+    for j, (link, length, mass) in enumerate(zip(names, lengths, LINK_MASSES)):
+        # `flexion` bounds the first flexion joint (the thumb's folds back further), FLEXION the others
+        axis, lim = (abduct_axis, (-ABDUCTION, ABDUCTION)) if j == 0 else (flex_axis, flexion if j == 1 else FLEXION)
         out.append(joint_xml(f"{finger}_j{j}", "revolute", parent, link, xyz, axis, lim, FINGER_EFFORT, FINGER_SPEED))
         centre = tuple(e * length / 2 for e in extend)
         size = tuple(length if abs(e) > 0 else FINGER_WIDTH for e in extend)
@@ -237,7 +247,7 @@ def urdf() -> str:
     for finger, y in FINGER_Y.items():
         parts += finger_chain(finger, (FINGER_BASE_X, y, 0.0), (1, 0, 0), (0, 0, 1), (0, 1, 0))
     # thumb: out of the palm face (-z), swinging about x, flexing towards +x
-    parts += finger_chain("thumb", THUMB_BASE, (0, 0, -1), (1, 0, 0), (0, -1, 0))
+    parts += finger_chain("thumb", THUMB_BASE, (0, 0, -1), (1, 0, 0), (0, -1, 0), THUMB_LENGTHS, THUMB_FLEXION)
     parts.append(joint_xml("palm_grasp_pg", "fixed", "palm", "grasp_pg", GRASP_PG))
     parts.append(frame_xml("grasp_pg"))
     parts.append(joint_xml("palm_grasp_fg", "fixed", "palm", "grasp_fg", GRASP_FG, rpy=(-math.pi / 2, 0, 0)))

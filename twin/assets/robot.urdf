@@ -346,85 +346,85 @@
   <joint name="thumb_j0" type="revolute">
     <parent link="palm"/>
     <child link="thumb_knuckle"/>
-    <origin xyz="0.026 0 -0.0204" rpy="0 0 0"/>
+    <origin xyz="0.031 0 -0.0204" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-0.47" upper="0.47" effort="0.7" velocity="6"/>
   </joint>
   <link name="thumb_knuckle">
     <inertial>
-      <origin xyz="0 0 -0.0082" rpy="0 0 0"/>
+      <origin xyz="0 0 -0.00885" rpy="0 0 0"/>
       <mass value="0.012"/>
-      <inertia ixx="6.5312e-07" ixy="0" ixz="0" iyy="6.5312e-07" iyz="0" izz="7.6832e-07"/>
+      <inertia ixx="6.9745e-07" ixy="0" ixz="0" iyy="6.9745e-07" iyz="0" izz="7.6832e-07"/>
     </inertial>
-    <visual><origin xyz="0 0 -0.0082" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.0164"/></geometry><material name="finger"/></visual>
-    <collision><origin xyz="0 0 -0.0082" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.0164"/></geometry></collision>
+    <visual><origin xyz="0 0 -0.00885" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.0177"/></geometry><material name="finger"/></visual>
+    <collision><origin xyz="0 0 -0.00885" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.0177"/></geometry></collision>
   </link>
   <joint name="thumb_j1" type="revolute">
     <parent link="thumb_knuckle"/>
     <child link="thumb_proximal"/>
-    <origin xyz="0 0 -0.0164" rpy="0 0 0"/>
+    <origin xyz="0 0 -0.0177" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-0.2" upper="1.6" effort="0.7" velocity="6"/>
+    <limit lower="-0.6" upper="1.6" effort="0.7" velocity="6"/>
   </joint>
   <link name="thumb_proximal">
     <inertial>
-      <origin xyz="0 0 -0.027" rpy="0 0 0"/>
+      <origin xyz="0 0 -0.02" rpy="0 0 0"/>
       <mass value="0.065"/>
-      <inertia ixx="1.78759e-05" ixy="0" ixz="0" iyy="1.78759e-05" iyz="0" izz="4.16173e-06"/>
+      <inertia ixx="1.07475e-05" ixy="0" ixz="0" iyy="1.07475e-05" iyz="0" izz="4.16173e-06"/>
     </inertial>
-    <visual><origin xyz="0 0 -0.027" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.054"/></geometry><material name="finger"/></visual>
-    <collision><origin xyz="0 0 -0.027" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.054"/></geometry></collision>
+    <visual><origin xyz="0 0 -0.02" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.04"/></geometry><material name="finger"/></visual>
+    <collision><origin xyz="0 0 -0.02" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.04"/></geometry></collision>
   </link>
   <joint name="thumb_j2" type="revolute">
     <parent link="thumb_proximal"/>
     <child link="thumb_middle"/>
-    <origin xyz="0 0 -0.054" rpy="0 0 0"/>
+    <origin xyz="0 0 -0.04" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-0.2" upper="1.6" effort="0.7" velocity="6"/>
   </joint>
   <link name="thumb_middle">
     <inertial>
-      <origin xyz="0 0 -0.0192" rpy="0 0 0"/>
+      <origin xyz="0 0 -0.016" rpy="0 0 0"/>
       <mass value="0.036"/>
-      <inertia ixx="5.57616e-06" ixy="0" ixz="0" iyy="5.57616e-06" iyz="0" izz="2.30496e-06"/>
+      <inertia ixx="4.22448e-06" ixy="0" ixz="0" iyy="4.22448e-06" iyz="0" izz="2.30496e-06"/>
     </inertial>
-    <visual><origin xyz="0 0 -0.0192" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.0384"/></geometry><material name="finger"/></visual>
-    <collision><origin xyz="0 0 -0.0192" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.0384"/></geometry></collision>
+    <visual><origin xyz="0 0 -0.016" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.032"/></geometry><material name="finger"/></visual>
+    <collision><origin xyz="0 0 -0.016" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.032"/></geometry></collision>
   </link>
   <joint name="thumb_j3" type="revolute">
     <parent link="thumb_middle"/>
     <child link="thumb_distal"/>
-    <origin xyz="0 0 -0.0384" rpy="0 0 0"/>
+    <origin xyz="0 0 -0.032" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
     <limit lower="-0.2" upper="1.6" effort="0.7" velocity="6"/>
   </joint>
   <link name="thumb_distal">
     <inertial>
-      <origin xyz="0 0 -0.0217556" rpy="0 0 0"/>
+      <origin xyz="0 0 -0.0179259" rpy="0 0 0"/>
       <mass value="0.027"/>
-      <inertia ixx="3.01555e-06" ixy="0" ixz="0" iyy="3.01555e-06" iyz="0" izz="1.61947e-06"/>
+      <inertia ixx="2.46452e-06" ixy="0" ixz="0" iyy="2.46452e-06" iyz="0" izz="1.61947e-06"/>
     </inertial>
-    <visual><origin xyz="0 0 -0.01335" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.0267"/></geometry><material name="finger"/></visual>
-    <collision><origin xyz="0 0 -0.01335" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.0267"/></geometry></collision>
-    <visual><origin xyz="0 0 -0.0267" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry><material name="finger"/></visual>
-    <collision><origin xyz="0 0 -0.0267" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry></collision>
+    <visual><origin xyz="0 0 -0.011" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.022"/></geometry><material name="finger"/></visual>
+    <collision><origin xyz="0 0 -0.011" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.022"/></geometry></collision>
+    <visual><origin xyz="0 0 -0.022" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry><material name="finger"/></visual>
+    <collision><origin xyz="0 0 -0.022" rpy="0 0 0"/><geometry><sphere radius="0.012"/></geometry></collision>
   </link>
   <joint name="thumb_tip_joint" type="fixed">
     <parent link="thumb_distal"/>
     <child link="thumb_tip"/>
-    <origin xyz="0 0 -0.0267" rpy="0 0 0"/>
+    <origin xyz="0 0 -0.022" rpy="0 0 0"/>
   </joint>
   <link name="thumb_tip"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.001"/><inertia ixx="1e-08" ixy="0" ixz="0" iyy="1e-08" iyz="0" izz="1e-08"/></inertial></link>
   <joint name="palm_grasp_pg" type="fixed">
     <parent link="palm"/>
     <child link="grasp_pg"/>
-    <origin xyz="0.071 0 -0.0724" rpy="0 0 0"/>
+    <origin xyz="0.0708 0 -0.1154" rpy="0 0 0"/>
   </joint>
   <link name="grasp_pg"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.001"/><inertia ixx="1e-08" ixy="0" ixz="0" iyy="1e-08" iyz="0" izz="1e-08"/></inertial></link>
   <joint name="palm_grasp_fg" type="fixed">
     <parent link="palm"/>
     <child link="grasp_fg"/>
-    <origin xyz="0.071 -0.022 -0.0454" rpy="-1.5708 0 0"/>
+    <origin xyz="0.0856 -0.022 -0.0454" rpy="-1.5708 0 0"/>
   </joint>
   <link name="grasp_fg"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.001"/><inertia ixx="1e-08" ixy="0" ixz="0" iyy="1e-08" iyz="0" izz="1e-08"/></inertial></link>
 </robot>

@@ -1,0 +1,96 @@
+"""Physics configuration of the twin: time step, solver iterations, contact offsets and friction materials.
+
+PhysX reads its scene, body and shape configs when a scene or body is *created*, so `configure` must run
+before `sapien.Scene()`; `create_scene` does both and is how twin/world.py and the tests make a scene.
+
+Why these numbers (PLATFORM.md, grasp stability): a grasp held by friction alone needs short steps and
+a converged contact solve. dt = 1/500 s with 20 position iterations keeps finger contacts from jittering
+(at 1/250 s a 0.1 kg box slips out of a 0.5 N m pinch); restitution 0 so a closing finger does not
+knock the object away; a 2 mm contact offset (PhysX's 1 cm default makes thin fingertips touch early
+and push the object while still apart); friction 1.0 on the fingertips' rubber, 0.8 on the object, 0.6
+on the furniture (PhysX averages the two materials of a contact). Enhanced determinism is on so that the
+same inputs give the same trajectory bit for bit (ARCHITECTURE.md section 4).
+
+Errors: `PhysicsError` (a ValueError) for a configuration that cannot work.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sapien
+
+
+class PhysicsError(ValueError):
+    """A physics configuration that cannot be used; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Friction:
+    static: float
+    dynamic: float
+    restitution: float = 0.0
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    dt: float = 1.0 / 500.0  # s
+    solver_position_iterations: int = 20
+    solver_velocity_iterations: int = 1
+    contact_offset: float = 0.002  # m
+    rest_offset: float = 0.0  # m
+    sleep_threshold: float = 0.0  # never put a held object to sleep
+    enhanced_determinism: bool = True
+    finger: Friction = Friction(1.0, 1.0)
+    object: Friction = Friction(0.8, 0.8)
+    furniture: Friction = Friction(0.6, 0.6)
+    fingertip_patch_radius: float = 0.004  # m: torsional friction patch on the fingertip spheres
+
+
+def validate(cfg: PhysicsConfig) -> PhysicsConfig:
+    if not 1e-4 <= cfg.dt <= 0.02:
+        raise PhysicsError(f"dt: {cfg.dt} s is outside [1e-4, 0.02] s")
+    if not 1 <= cfg.solver_position_iterations <= 255:
+        raise PhysicsError(f"solver_position_iterations: {cfg.solver_position_iterations} not in [1, 255]")
+    if not 0 <= cfg.solver_velocity_iterations <= 255:
+        raise PhysicsError(f"solver_velocity_iterations: {cfg.solver_velocity_iterations} not in [0, 255]")
+    if not 0 <= cfg.rest_offset < cfg.contact_offset:
+        raise PhysicsError("contact_offset: must exceed rest_offset, both >= 0")
+    for name in ("finger", "object", "furniture"):
+        f = getattr(cfg, name)
+        if f.static < 0 or f.dynamic < 0 or not 0 <= f.restitution <= 1:
+            raise PhysicsError(f"{name}: friction must be >= 0 and restitution in [0, 1], got {f}")
+    return cfg
+
+
+def configure(cfg: PhysicsConfig = PhysicsConfig()) -> None:
+    """Set PhysX's global scene/body/shape configs and default material (before creating a scene)."""
+    validate(cfg)
+    sapien.physx.set_scene_config(
+        bounce_threshold=2.0,
+        enable_pcm=True,
+        enable_tgs=True,
+        enable_ccd=False,
+        enable_enhanced_determinism=cfg.enhanced_determinism,
+        enable_friction_every_iteration=True,
+        cpu_workers=0,
+    )
+    sapien.physx.set_body_config(
+        solver_position_iterations=cfg.solver_position_iterations,
+        solver_velocity_iterations=cfg.solver_velocity_iterations,
+        sleep_threshold=cfg.sleep_threshold,
+    )
+    sapien.physx.set_shape_config(contact_offset=cfg.contact_offset, rest_offset=cfg.rest_offset)
+    sapien.physx.set_default_material(cfg.furniture.static, cfg.furniture.dynamic, cfg.furniture.restitution)
+
+
+def create_scene(cfg: PhysicsConfig = PhysicsConfig()) -> sapien.Scene:
+    """A SAPIEN scene (physics + render system) configured for grasping, with its time step set."""
+    configure(cfg)
+    scene = sapien.Scene()
+    scene.set_timestep(cfg.dt)
+    return scene
+
+
+def material(friction: Friction) -> sapien.physx.PhysxMaterial:
+    return sapien.physx.PhysxMaterial(friction.static, friction.dynamic, friction.restitution)
