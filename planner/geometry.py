@@ -1,0 +1,92 @@
+"""Exact overlap tests of capsules and oriented boxes against axis-aligned boxes, vectorised.
+
+The scene (twin/layout.py) is axis-aligned boxes; the robot is capsules (arm links) and oriented boxes
+(hand, carried object). Every function takes M robot shapes and K scene boxes and returns an (M, K) bool
+array, True where they overlap. A `margin` (m) inflates the scene boxes (negative shrinks them, which
+lets a carried object rest on its support without counting as a collision).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
+_GOLDEN_STEPS = 40  # interval shrinks to 0.618**40 = 4e-9 of the segment length
+
+
+def point_box_distance2(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Squared distance from points p (..., 3) to boxes [lo, hi] (..., 3), broadcasting."""
+    d = np.maximum(lo - p, 0.0) + np.maximum(p - hi, 0.0)
+    return np.einsum("...i,...i->...", d, d)
+
+
+def _segment_hits_box(p0: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Slab test: does the segment p0 + t d, t in [0, 1], meet the box? (broadcasting over leading axes)"""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d
+        t1, t2 = (lo - p0) * inv, (hi - p0) * inv
+    parallel = d == 0.0
+    inside = (p0 >= lo) & (p0 <= hi)
+    tmin = np.where(parallel, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+    tmax = np.where(parallel, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+    enter = np.maximum(tmin.max(axis=-1), 0.0)
+    leave = np.minimum(tmax.min(axis=-1), 1.0)
+    return enter <= leave
+
+
+def capsules_hit_boxes(p0: np.ndarray, p1: np.ndarray, radius: np.ndarray | float,
+                       lo: np.ndarray, hi: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """Capsules (segments p0-p1 (M, 3), radius (M,) or scalar) against boxes [lo, hi] (K, 3): (M, K)."""
+    radius = np.broadcast_to(np.asarray(radius, float), p0.shape[:1])
+    lo, hi = lo - margin, hi + margin
+    a = p0[:, None, :]
+    d = (p1 - p0)[:, None, :]
+    r = radius[:, None]
+    # cheap exact rejection: the rounded box lies inside the box grown by r, so no slab hit -> no overlap
+    grown = _segment_hits_box(a, d, lo[None] - r[..., None], hi[None] + r[..., None])
+    out = np.zeros(grown.shape, dtype=bool)
+    mi, ki = np.nonzero(grown)
+    if mi.size == 0:
+        return out
+    a, d, r = p0[mi], (p1 - p0)[mi], radius[mi]
+    blo, bhi = lo[ki], hi[ki]
+    # squared distance to a convex set along a line is convex in t: golden-section search finds its min
+    left, right = np.zeros(mi.size), np.ones(mi.size)
+    x1 = right - _GOLDEN * (right - left)
+    x2 = left + _GOLDEN * (right - left)
+    f1 = point_box_distance2(a + x1[:, None] * d, blo, bhi)
+    f2 = point_box_distance2(a + x2[:, None] * d, blo, bhi)
+    for _ in range(_GOLDEN_STEPS):
+        move = f1 > f2  # the minimum lies right of x1
+        left = np.where(move, x1, left)
+        right = np.where(move, right, x2)
+        nx1 = np.where(move, x2, right - _GOLDEN * (right - left))
+        nx2 = np.where(move, left + _GOLDEN * (right - left), x1)
+        nf = point_box_distance2(a + np.where(move, nx2, nx1)[:, None] * d, blo, bhi)
+        f1, f2 = np.where(move, f2, nf), np.where(move, nf, f1)
+        x1, x2 = nx1, nx2
+    t = (left + right) / 2
+    best = np.minimum(np.minimum(f1, f2), point_box_distance2(a + t[:, None] * d, blo, bhi))
+    best = np.minimum(best, np.minimum(point_box_distance2(a, blo, bhi), point_box_distance2(a + d, blo, bhi)))
+    out[mi, ki] = best <= r * r
+    return out
+
+
+def obbs_hit_boxes(center: np.ndarray, rot: np.ndarray, half: np.ndarray,
+                   lo: np.ndarray, hi: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """Oriented boxes (centres (M, 3), rotations (M, 3, 3) with the box axes as columns, half sizes
+    (M, 3) or (3,)) against boxes [lo, hi] (K, 3): (M, K), by the separating-axis theorem (15 axes)."""
+    lo, hi = lo - margin, hi + margin
+    bc, be = (lo + hi) / 2, np.maximum((hi - lo) / 2, 0.0)
+    m = center.shape[0]
+    half = np.broadcast_to(np.asarray(half, float), (m, 3))
+    world = np.broadcast_to(np.eye(3), (m, 3, 3))
+    own = np.swapaxes(rot, 1, 2)  # rows = the box's axes
+    cross = np.cross(world[:, :, None, :], own[:, None, :, :]).reshape(m, 9, 3)
+    axes = np.concatenate([world, own, cross], axis=1)  # (M, 15, 3)
+    offset = center[:, None, :] - bc[None, :, :]  # (M, K, 3)
+    dist = np.abs(np.einsum("mal,mkl->mka", axes, offset))
+    r_scene = np.einsum("mal,kl->mka", np.abs(axes), be)
+    r_own = np.einsum("mab,mb->ma", np.abs(axes @ rot), half)[:, None, :]
+    separated = dist > r_scene + r_own + 1e-12
+    return ~separated.any(axis=-1)

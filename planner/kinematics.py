@@ -1,0 +1,67 @@
+"""Forward kinematics and the geometric Jacobian of the arm, vectorised over many postures.
+
+A posture is a (6,) array of joint angles in rad (A1..A6); a batch is (M, 6). Frames are 4x4 homogeneous
+transforms in the world frame (robot base at the origin, table top z = 0). Frame 0 is the base, frame i
+the link after joint i, frame 6 the flange F (x_F = tool axis, see planner/robot.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.errors import PlannerInputError
+from planner.robot import RobotModel
+
+
+def check_postures(model: RobotModel, q: np.ndarray, name: str = "q") -> np.ndarray:
+    """Validate a posture or a batch at a public entry point; returns a float (M, 6) array."""
+    arr = np.asarray(q, dtype=float)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != model.dof:
+        raise PlannerInputError(f"{name}: expected shape ({model.dof},) or (M, {model.dof}), got {np.shape(q)}")
+    if not np.all(np.isfinite(arr)):
+        raise PlannerInputError(f"{name}: postures must be finite")
+    return arr
+
+
+def _axis_rotations(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Rotation matrices (M, 3, 3) about a fixed unit axis by angles (M,) (Rodrigues)."""
+    x, y, z = axis
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    s, c = np.sin(angles)[:, None, None], np.cos(angles)[:, None, None]
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+
+
+def fk(model: RobotModel, q: np.ndarray) -> np.ndarray:
+    """All link frames for postures q (M, 6): returns (M, 7, 4, 4); [:, 6] is the flange F."""
+    q = np.asarray(q, dtype=float)
+    m = q.shape[0]
+    frames = np.empty((m, model.dof + 1, 4, 4))
+    current = np.broadcast_to(np.eye(4), (m, 4, 4)).copy()
+    frames[:, 0] = current
+    for i, joint in enumerate(model.joints):
+        local = np.broadcast_to(np.eye(4), (m, 4, 4)).copy()
+        local[:, :3, :3] = _axis_rotations(np.asarray(joint.axis, float), q[:, i])
+        local[:, :3, 3] = joint.origin
+        current = current @ local
+        frames[:, i + 1] = current
+    return frames
+
+
+def flange(model: RobotModel, q: np.ndarray) -> np.ndarray:
+    """The flange frame F (M, 4, 4)."""
+    return fk(model, q)[:, -1]
+
+
+def jacobian(model: RobotModel, frames: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Geometric Jacobian (M, 6, 6) of a point (M, 3) fixed to the flange: rows vx vy vz wx wy wz."""
+    m = frames.shape[0]
+    jac = np.empty((m, 6, model.dof))
+    for i, joint in enumerate(model.joints):
+        frame = frames[:, i + 1]  # the joint rotates its own frame; its axis is fixed in it
+        axis = frame[:, :3, :3] @ np.asarray(joint.axis, float)
+        origin = frame[:, :3, 3]
+        jac[:, :3, i] = np.cross(axis, point - origin)
+        jac[:, 3:, i] = axis
+    return jac

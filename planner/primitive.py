@@ -1,0 +1,66 @@
+"""The F5 transport primitives as posture constraints: the compatible set P_F5 (MODEL.md section 5).
+
+- AT (above): while any part of the arm, hand or held object is over the bridge (its footprint, pillars
+  included), that part is above the bar's top. The paper: "all links of the arm in a high position".
+- BT (below): while any part of the hand or held object is over the bridge footprint, it is below the
+  bar's underside (the hand passes under the bar and never over it).
+- "direct": no constraint (every posture is compatible).
+The bar's height defines the primitive even when the bar itself is absent. Shapes are probed at sample
+points: 5 along each capsule (with its radius) and a 3x3x3 lattice on each box.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.collision import ROBOT_MARGIN, Bodies, Scene
+from planner.errors import PlannerInputError
+
+PRIMITIVES = ("AT", "BT", "direct")
+_T = np.linspace(0.0, 1.0, 5)
+_LATTICE = np.stack(np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0], indexing="ij"), -1).reshape(-1, 3)
+
+
+def check_primitive(primitive: str) -> str:
+    if primitive not in PRIMITIVES:
+        raise PlannerInputError(f"primitive: expected one of {', '.join(PRIMITIVES)}, got {primitive!r}")
+    return primitive
+
+
+def _probe_points(b: Bodies, arm: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Sample points (M, P, 3) and their radii (P,)."""
+    pts, radii = [], []
+    if arm:
+        for i in range(len(b.cap_names)):
+            seg = b.cap_p0[i][:, None, :] + _T[None, :, None] * (b.cap_p1[i] - b.cap_p0[i])[:, None, :]
+            pts.append(seg)
+            radii.append(np.full(_T.size, b.cap_r[i]))
+    else:
+        wrist = b.cap_names.index("wrist")
+        seg = b.cap_p0[wrist][:, None, :] + _T[None, :, None] * (b.cap_p1[wrist] - b.cap_p0[wrist])[:, None, :]
+        pts.append(seg)
+        radii.append(np.full(_T.size, b.cap_r[wrist]))
+    for i in range(len(b.box_names)):
+        local = _LATTICE * b.box_half[i]  # (27, 3)
+        pts.append(np.einsum("mij,pj->mpi", b.box_rot[i], local) + b.box_c[i][:, None, :])
+        radii.append(np.zeros(len(local)))
+    return np.concatenate(pts, axis=1), np.concatenate(radii)
+
+
+def compatible(scene: Scene, b: Bodies, primitive: str) -> np.ndarray:
+    """(M,) True where the postures belong to P_F5 of `primitive`."""
+    check_primitive(primitive)
+    m = b.cap_p0.shape[1]
+    if primitive == "direct":
+        return np.ones(m, dtype=bool)
+    pts, r = _probe_points(b, arm=primitive == "AT")
+    x0, x1, y0, y1 = scene.footprint
+    dx = np.maximum(np.maximum(x0 - pts[..., 0], pts[..., 0] - x1), 0.0)
+    dy = np.maximum(np.maximum(y0 - pts[..., 1], pts[..., 1] - y1), 0.0)
+    over = dx * dx + dy * dy < (r + ROBOT_MARGIN) ** 2  # the point's disc reaches over the footprint
+    z = pts[..., 2]
+    if primitive == "AT":
+        bad = over & (z - r < scene.bar_top + ROBOT_MARGIN)
+    else:
+        bad = over & (z + r > scene.bar_height - ROBOT_MARGIN)
+    return ~bad.any(axis=1)
