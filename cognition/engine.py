@@ -1,0 +1,142 @@
+"""The fast step of paper Eq. 1 for every field at once: one stacked state, preallocated buffers.
+
+tau du/dt = -u + h + S + f1(u) [w * f2(u) - w_inhib sum f2(u)], forward Euler at fixed dt:
+    u <- (1 - k) u + k (h + S) + k f1(u) (K f2(u)),   k = dt / tau,   K = A_s Gaussian - w_inhib (dense).
+Written with f_i = (1 + g_i) / 2, g_i = tanh(beta (u - theta_i) / 2) (the same sigmoid, no overflow), so
+every constant folds into precomputed arrays and one step is 13 numpy calls on the whole architecture:
+- the lateral term: one stacked matmul (fields, n, n + 1) @ (fields, n + 1), the extra column carrying
+  K 1 against a constant entry 1 of g2;
+- all connections between fields: pooled = B g2 (one row per outer-product term, plus the constant) and
+  S = A pooled (one column per term, plus h, the external inputs and the terms' constant parts).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from cognition.couplings import Term
+from cognition.layout import FIELDS, Layout
+from cognition.params import FieldParams
+
+
+def lateral_kernel(n: int, fp: FieldParams) -> np.ndarray:
+    """K[i, j] = A_s exp(-(i - j)^2 / 2 sigma^2) - w_inhib (sites, dx = 1)."""
+    d = np.arange(n)[:, None] - np.arange(n)[None, :]
+    return fp.a_exc * np.exp(-(d**2) / (2.0 * fp.sigma_exc**2)) - fp.w_inhib
+
+
+class Engine:
+    """Stacked state u of shape (len(FIELDS), n); `step(count)` advances count Euler steps of dt."""
+
+    def __init__(self, layout: Layout, fp: FieldParams, dt: float, noise: float = 0.0, seed: int = 0,
+                 dtype=np.float32):
+        self.layout, self.fp, self.dt, self.dtype = layout, fp, float(dt), np.dtype(dtype)
+        L, n = len(FIELDS), layout.n
+        self.L, self.n = L, n
+        k = self.dt / fp.tau
+        self.k = k
+        f = self.dtype
+        self.u = np.full((L, n), fp.h, dtype=f)
+        self._z = np.empty((L, n), f)
+        self._g2a = np.ones((L, n + 1), f)          # g2 in [:, :n]; the constant 1 in [:, n]
+        self._g2 = self._g2a[:, :n]
+        self._g2flat = self._g2a.reshape(-1)
+        self._g1 = np.empty((L, n), f)
+        self._j3 = np.empty((L, n, 1), f)
+        self._j = self._j3[:, :, 0]
+        self._c2, self._c1 = f.type(0.5 * fp.beta * fp.theta2), f.type(0.5 * fp.beta * fp.theta1)
+        self._half_beta = f.type(0.5 * fp.beta)
+        self._omk = f.type(1.0 - k)
+        kern = lateral_kernel(n, fp)
+        kg = np.empty((n, n + 1))
+        kg[:, :n], kg[:, n] = kern, kern.sum(axis=1)
+        self._kg = np.ascontiguousarray(np.broadcast_to(0.25 * k * kg, (L, n, n + 1)), dtype=f)
+        self._g2a3 = self._g2a[:, :, None]
+        self._rng = np.random.default_rng(seed)
+        self._noise_scale = f.type(noise * np.sqrt(self.dt) / fp.tau)
+        self._xi = np.empty((L, n), f)
+        self._ext = np.zeros((L, n))
+        self.set_terms([])
+
+    # --- wiring -------------------------------------------------------------------------------------
+    def set_terms(self, terms: Sequence[Term]) -> None:
+        """Rebuild the connection matrices for these outer-product terms (order kept for coefficients)."""
+        L, n, K = self.L, self.n, len(terms)
+        self._b = np.zeros((K + 1, L * (n + 1)), self.dtype)
+        self._b[K, n] = 1.0                           # picks the constant entry of g2 row 0
+        self._p = np.zeros((L * n, K))                # 0.5 k p_k at the target rows, coefficient 1
+        self._qsum = np.zeros(K)
+        for i, t in enumerate(terms):
+            rs, rt = self.layout.row(t.source), self.layout.row(t.target)
+            self._b[i, rs * (n + 1): rs * (n + 1) + n] = t.q
+            self._p[rt * n: (rt + 1) * n, i] = 0.5 * self.k * t.p
+            self._qsum[i] = float(np.sum(t.q))
+        self._a = np.zeros((L * n, K + 1), self.dtype)
+        self._pooled = np.empty(K + 1, self.dtype)
+        self._s = np.empty(L * n, self.dtype)
+        self._s2 = self._s.reshape(L, n)
+        self._coef = np.array([t.c for t in terms], float)
+        self._refresh()
+
+    def set_coefficients(self, coef: np.ndarray) -> None:
+        """New term weights c_k (same terms as the last set_terms)."""
+        coef = np.asarray(coef, float)
+        if coef.shape != self._coef.shape:
+            raise ValueError(f"expected {self._coef.shape[0]} coefficients, got {coef.shape}")
+        self._coef = coef.copy()
+        self._refresh()
+
+    def set_external(self, ext: np.ndarray) -> None:
+        """External input S_ext (fields, n) from vision, the task and the cue, held until changed."""
+        self._ext = np.array(ext, float).reshape(self.L, self.n)
+        self._refresh()
+
+    def _refresh(self) -> None:
+        K = len(self._coef)
+        self._a[:, :K] = self._p * self._coef
+        # f2 = (1 + g2) / 2: the terms' constant parts join k (h + ext) in the base column.
+        base = self.k * (self.fp.h + self._ext).reshape(-1) + self._p @ (self._coef * self._qsum)
+        self._a[:, K] = base
+
+    # --- dynamics ------------------------------------------------------------------------------------
+    def step(self, count: int = 1) -> None:
+        """Advance `count` forward-Euler steps of Eq. 1 (no allocation inside the loop)."""
+        u, z, g1, g2, j = self.u, self._z, self._g1, self._g2, self._j
+        mul, sub, add, tanh, matmul = np.multiply, np.subtract, np.add, np.tanh, np.matmul
+        kg, g2a3, j3, b, g2flat, pooled, a, s, s2 = (self._kg, self._g2a3, self._j3, self._b, self._g2flat,
+                                                      self._pooled, self._a, self._s, self._s2)
+        hb, c1, c2, omk = self._half_beta, self._c1, self._c2, self._omk
+        gated = self.fp.gated
+        noisy = self._noise_scale != 0
+        for _ in range(count):
+            mul(u, hb, out=z)
+            sub(z, c2, out=g2)
+            tanh(g2, out=g2)                          # g2 = 2 f2(u) - 1
+            if gated:
+                sub(z, c1, out=g1)
+                tanh(g1, out=g1)
+                add(g1, 1.0, out=g1)                  # 2 f1(u)
+            matmul(kg, g2a3, out=j3)                  # k/4 K (1 + g2) = k/2 K f2
+            if gated:
+                mul(g1, j, out=j)                     # k f1 K f2
+            else:
+                add(j, j, out=j)                      # k K f2 (plain Amari form)
+            matmul(b, g2flat, out=pooled)
+            matmul(a, pooled, out=s)                  # k (h + S_ext + C f2)
+            mul(u, omk, out=u)
+            add(u, s2, out=u)
+            add(u, j, out=u)
+            if noisy:
+                self._rng.standard_normal(out=self._xi, dtype=self.dtype)
+                self._xi *= self._noise_scale
+                add(u, self._xi, out=u)
+
+    def f2(self) -> np.ndarray:
+        """f2(u) of every field (float64 copy)."""
+        return 0.5 * (1.0 + np.tanh(0.5 * self.fp.beta * (self.u.astype(float) - self.fp.theta2)))
+
+    def reset(self) -> None:
+        """All fields back to the resting level h."""
+        self.u[...] = self.fp.h

@@ -1,0 +1,246 @@
+"""The cognitive module of paper Fig. 2 as one object: inputs in, `step(duration)` in model time, decision out.
+
+Inputs (all held until changed): STS evidence for grip (PG/FG) and transport (AT/BT) with a confidence;
+the placed object seen at a goal (into PFC); the object colour (CUE); the task input (goals with heights and
+probabilities, preshaping PFC below u_TH); the reinforcement R(t) from covert planning, which opens a
+learning window of Eq. 3 while R > 0 (u_bar is frozen when R rises: the relaxed state).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from cognition.amari import check_bistable
+from cognition.couplings import LearnedWeights, Term, fixed_terms, learned_gains, learned_weights
+from cognition.engine import Engine
+from cognition.errors import InputError
+from cognition.layout import FIELDS, GRIPS, TRANSPORTS, Layout, gaussian
+from cognition.params import ModelParams
+from cognition.readout import Decision, Readout
+from cognition.weights_file import load_weights, save_weights
+
+
+@dataclass(frozen=True)
+class Goal:
+    """A possible goal of the task: its label, target height (m) and prior probability."""
+
+    label: str
+    height: float
+    probability: float = 0.5
+
+
+def _confidence(value: float, what: str) -> float:
+    value = float(value)
+    if not 0.0 <= value <= 1.0 or math.isnan(value):
+        raise InputError(f"{what} confidence must be in [0, 1], got {value}")
+    return value
+
+
+class Model:
+    """STS, PF, F5 (grip and transport sub-fields), PFC and CUE, coupled as in Fig. 2."""
+
+    def __init__(self, params: ModelParams | None = None, dtype=np.float32):
+        self.params = p = params or ModelParams()
+        self.amari = check_bistable(p.fields)
+        self.layout = Layout.from_params(p)
+        self.engine = Engine(self.layout, p.fields, p.dt, p.noise, p.seed, dtype=dtype)
+        self.weights: dict[str, LearnedWeights] = learned_weights(self.layout.n)
+        self._fixed = fixed_terms(self.layout, p.couplings)
+        self.readout = Readout(self.layout, self._goal_at_site)
+        self.goals: tuple[Goal, ...] = ()
+        self._grip: tuple[str | None, float] = (None, 0.0)
+        self._transport: tuple[str | None, float] = (None, 0.0)
+        self._placed: tuple[str | None, float] = (None, 0.0)
+        self._cue: str | None = None
+        self.r = 0.0
+        self._learning = False
+        self._since_refresh = 0.0
+        self.steps = 0
+        self._residual = 0.0
+        self._rewire()
+
+    # --- time -----------------------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Model time in seconds."""
+        return self.steps * self.params.dt
+
+    def step(self, duration: float) -> Decision:
+        """Advance model time by `duration` seconds in fixed dt steps (a remainder carries to the next call)."""
+        duration = float(duration)
+        if duration < 0 or math.isnan(duration):
+            raise InputError(f"step duration must be >= 0 s, got {duration}")
+        dt = self.params.dt
+        total = self._residual + duration
+        count = int(total / dt + 1e-9)
+        self._residual = max(0.0, total - count * dt)
+        refresh_steps = max(1, round(self.params.learning.refresh / dt))
+        eng, readout, u = self.engine, self.readout, self.engine.u
+        while count > 0:
+            chunk = count if not self._learning else min(count, refresh_steps)
+            for _ in range(chunk):
+                eng.step(1)
+                self.steps += 1
+                readout.update(u, self.steps * dt)
+            count -= chunk
+            if self._learning:
+                self._advance_learning(chunk * dt)
+        return self.readout.decision()
+
+    def decision(self) -> Decision:
+        return self.readout.decision()
+
+    def reset_activity(self) -> None:
+        """Between trials: every field back to rest, evidence, cue and R cleared; learning and task kept."""
+        self.set_reinforcement(0.0)
+        self.engine.reset()
+        self.readout.reset()
+        self._grip = self._transport = self._placed = (None, 0.0)
+        self._cue = None
+        self._update_inputs()
+
+    # --- inputs ---------------------------------------------------------------------------------------
+    def set_task(self, goals: Sequence[Goal]) -> None:
+        """The task input: number, heights and probabilities of the goals (preshapes PFC below u_TH)."""
+        goals = tuple(goals)
+        labels = [g.label for g in goals]
+        if len(set(labels)) != len(labels):
+            raise InputError(f"goal labels must be unique, got {labels}")
+        sites = []
+        for g in goals:
+            if not 0.0 <= float(g.probability) <= 1.0:
+                raise InputError(f"goal {g.label!r}: probability must be in [0, 1], got {g.probability}")
+            sites.append(self.layout.height_to_site(g.height))
+        min_sep = 4.0 * self.params.fields.sigma_exc
+        for i in range(len(sites)):
+            for j in range(i):
+                if abs(sites[i] - sites[j]) < min_sep:
+                    raise InputError(f"goals {labels[j]!r} and {labels[i]!r} are closer than "
+                                     f"{min_sep:g} PFC sites: PFC cannot tell them apart")
+        self.goals = goals
+        self._update_inputs()
+
+    def set_grip(self, label: str | None, confidence: float = 1.0) -> None:
+        """STS evidence for the observed grip (PG or FG), or None when nothing is seen."""
+        self._grip = self._evidence(label, confidence, GRIPS, "grip")
+        self._update_inputs()
+
+    def set_transport(self, label: str | None, confidence: float = 1.0) -> None:
+        """STS evidence for the observed transport (AT or BT), or None."""
+        self._transport = self._evidence(label, confidence, TRANSPORTS, "transport")
+        self._update_inputs()
+
+    def set_placed(self, label: str | None, confidence: float = 1.0) -> None:
+        """Vision saw the object placed at the task goal `label` (input to PFC at its height), or None."""
+        self._placed = self._evidence(label, confidence, tuple(g.label for g in self.goals), "placed goal")
+        self._update_inputs()
+
+    def set_cue(self, colour: str | None) -> None:
+        """The object colour seen (input to CUE), or None."""
+        if colour is not None and colour not in self.layout.colours:
+            raise InputError(f"unknown colour {colour!r}; known: {self.layout.colours}")
+        self._cue = colour
+        self._update_inputs()
+
+    def set_reinforcement(self, r: float) -> None:
+        """R(t) from covert planning: 1 while planning toward the goal posture succeeds, else 0."""
+        r = float(r)
+        if not 0.0 <= r <= 1.0 or math.isnan(r):
+            raise InputError(f"reinforcement must be in [0, 1], got {r}")
+        if r > 0 and not self._learning:
+            self._begin_window()
+        elif r == 0 and self._learning:
+            self._advance_learning(0.0)
+            self._learning = False
+            for w in self.weights.values():
+                w.end_window(self.params.learning)
+            self._rewire()
+        self.r = r
+
+    @staticmethod
+    def _evidence(label, confidence, known, what) -> tuple[str | None, float]:
+        if label is None:
+            return (None, 0.0)
+        if label not in known:
+            raise InputError(f"unknown {what} {label!r}; known: {known}")
+        return (label, _confidence(confidence, what))
+
+    def external_input(self) -> np.ndarray:
+        """The summed external input of every field, (fields, n)."""
+        lay, ip, n = self.layout, self.params.inputs, self.layout.n
+        ext = np.zeros((len(FIELDS), n))
+        for field, (label, conf) in (("STS_G", self._grip), ("STS_T", self._transport)):
+            if label is not None:
+                ext[lay.row(field)] += ip.a_vis * conf * gaussian(n, lay.centre(field, label), ip.sigma)
+        if self.goals:
+            p_max = max(g.probability for g in self.goals) or 1.0
+            for g in self.goals:
+                ext[lay.row("PFC")] += (ip.a_task * g.probability / p_max
+                                        * gaussian(n, lay.height_to_site(g.height), ip.sigma))
+        label, conf = self._placed
+        if label is not None:
+            height = next(g.height for g in self.goals if g.label == label)
+            ext[lay.row("PFC")] += ip.a_goal * conf * gaussian(n, lay.height_to_site(height), ip.sigma)
+        if self._cue is not None:
+            ext[lay.row("CUE")] += ip.a_cue * gaussian(n, lay.centre("CUE", self._cue), ip.sigma)
+        return ext
+
+    def _update_inputs(self) -> None:
+        self.engine.set_external(self.external_input())
+
+    def _goal_at_site(self, site: float) -> str | None:
+        """The task goal nearest to a PFC site, if within 2 sigma_exc sites of it."""
+        best = None
+        for g in self.goals:
+            d = abs(self.layout.height_to_site(g.height) - site)
+            if d <= 2.0 * self.params.fields.sigma_exc and (best is None or d < best[0]):
+                best = (d, g.label)
+        return best[1] if best else None
+
+    # --- learning (Eq. 3) -----------------------------------------------------------------------------
+    def _terms(self) -> list[Term]:
+        gains = learned_gains(self.params.couplings)
+        out = list(self._fixed)
+        for name, w in self.weights.items():
+            out += w.terms(*gains[name])
+        return out
+
+    def _rewire(self) -> None:
+        self.engine.set_terms(self._terms())
+
+    def _begin_window(self) -> None:
+        f2 = self.engine.f2()
+        row = self.layout.row
+        for w in self.weights.values():
+            w.begin_window(f2[row(w.x_field)], f2[row(w.y_field)])
+        self._learning = True
+        self._since_refresh = 0.0
+        self._rewire()
+
+    def _advance_learning(self, duration: float) -> None:
+        for w in self.weights.values():
+            w.advance(self.r, duration, self.params.learning)
+        self.engine.set_coefficients(np.array([t.c for t in self._terms()]))
+
+    # --- telemetry and persistence ---------------------------------------------------------------------
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Activation u of every field (float64 copies), keyed by field name."""
+        return {name: self.engine.u[i].astype(float) for i, name in enumerate(FIELDS)}
+
+    def link_strength(self, name: str, x_field_pop: float, y_site: float) -> float:
+        """a(x, y) of a learned connection at two sites (for tests and telemetry)."""
+        return float(self.weights[name].dense()[int(round(x_field_pop)), int(round(y_site))])
+
+    def save(self, path: str | os.PathLike):
+        return save_weights(path, self.weights)
+
+    def load(self, path: str | os.PathLike) -> None:
+        if self._learning:
+            raise InputError("cannot load weights during a learning window (R > 0)")
+        load_weights(path, self.weights)
+        self._rewire()
