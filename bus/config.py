@@ -5,6 +5,7 @@ Variables (ARCHITECTURE.md section 3):
     MF_ZENOH_MODE     peer | client | router (default: the file's mode, else peer)
     MF_ZENOH_CONNECT  comma-separated endpoints to connect to, e.g. "tcp/127.0.0.1:7447"
     MF_ZENOH_LISTEN   comma-separated endpoints to listen on
+    MF_ZENOH_CONNECT_TIMEOUT_S  how long a client waits for its router at start-up (default 10 s)
     MF_ZENOH_CONFIG   path of a zenoh json5 config file; everything in it (TLS under
                       transport/link/tls, user/password under transport/auth/usrpwd, ...) passes to zenoh
                       unchanged; the variables above override its mode and endpoints.
@@ -46,6 +47,7 @@ class BusConfig:
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     config_file: Path | None = None
+    connect_timeout_s: float = 10.0  # how long opening a client waits for its router (it retries)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "connect", tuple(self.connect))
@@ -63,6 +65,8 @@ class BusConfig:
                         f"{var}: {endpoint!r} is not an endpoint like 'tcp/127.0.0.1:7447'")
         if self.config_file is not None and not Path(self.config_file).is_file():
             raise BusConfigError(f"MF_ZENOH_CONFIG: no such file {str(self.config_file)!r}")
+        if not self.connect_timeout_s >= 0:
+            raise BusConfigError(f"MF_ZENOH_CONNECT_TIMEOUT_S: {self.connect_timeout_s!r} must be >= 0 seconds")
         if self.mode == "client" and not self.connect and self.config_file is None:
             raise BusConfigError("MF_ZENOH_CONNECT: client mode needs at least one endpoint to connect to")
 
@@ -77,6 +81,7 @@ class BusConfig:
             connect=_endpoints(env.get("MF_ZENOH_CONNECT", "")),
             listen=_endpoints(env.get("MF_ZENOH_LISTEN", "")),
             config_file=Path(config_file) if config_file else None,
+            connect_timeout_s=_seconds(env.get("MF_ZENOH_CONNECT_TIMEOUT_S", ""), 10.0),
         )
 
     def replace(self, **changes: Any) -> BusConfig:
@@ -87,7 +92,8 @@ class BusConfig:
         """The MF_* variables that reproduce this config in a child process."""
         out = {"MF_CELL": self.cell, "MF_ZENOH_CONNECT": ",".join(self.connect),
                "MF_ZENOH_LISTEN": ",".join(self.listen), "MF_ZENOH_MODE": self.mode or "",
-               "MF_ZENOH_CONFIG": str(self.config_file) if self.config_file else ""}
+               "MF_ZENOH_CONFIG": str(self.config_file) if self.config_file else "",
+               "MF_ZENOH_CONNECT_TIMEOUT_S": str(self.connect_timeout_s)}
         return out
 
     def file_settings(self) -> dict[str, Any]:
@@ -123,9 +129,21 @@ class BusConfig:
         _insert(conf, "scouting/multicast/enabled", bool(multicast), "MF_ZENOH_CONFIG")
         if self.connect:
             _insert(conf, "connect/endpoints", list(self.connect), "MF_ZENOH_CONNECT")
+        if settings.get("connect", {}).get("timeout_ms") is None:
+            # a client started before its router retries for this long instead of failing at once
+            _insert(conf, "connect/timeout_ms", int(self.connect_timeout_s * 1000), "MF_ZENOH_CONNECT_TIMEOUT_S")
         if self.listen:
             _insert(conf, "listen/endpoints", list(self.listen), "MF_ZENOH_LISTEN")
         return conf
+
+
+def _seconds(text: str, default: float) -> float:
+    if not text.strip():
+        return default
+    try:
+        return float(text)
+    except ValueError:
+        raise BusConfigError(f"MF_ZENOH_CONNECT_TIMEOUT_S: {text!r} is not a number of seconds") from None
 
 
 def _endpoints(text: str) -> tuple[str, ...]:

@@ -45,6 +45,7 @@ class Watch:
 
     def __init__(self, health: Health) -> None:
         self._events: collections.deque[tuple[str, bool]] = collections.deque()
+        self._state: dict[str, bool] = {}  # zenoh may report a token twice (history + live): emit changes only
         self._waiter: asyncio.Future | None = None
         self._closed = False
         self._health = health
@@ -59,8 +60,9 @@ class Watch:
             health._keys.health_all, callback(on_sample), history=True)
 
     def _push(self, event: tuple[str, bool]) -> None:
-        if self._closed:
+        if self._closed or self._state.get(event[0]) == event[1]:
             return
+        self._state[event[0]] = event[1]
         self._events.append(event)
         if self._waiter is not None and not self._waiter.done():
             self._waiter.set_result(None)

@@ -75,6 +75,11 @@ class BadInputLog:
                         "this key are counted, not logged)", key, source, error)
 
 
+def _expire(waiter: asyncio.Future) -> None:
+    if not waiter.done():
+        waiter.set_exception(asyncio.TimeoutError("no message within the timeout"))
+
+
 class Inbox(Generic[M]):
     """The consumer side of one subscription: an async iterator of decoded messages (or raw payloads)."""
 
@@ -135,8 +140,8 @@ class Inbox(Generic[M]):
                 return
 
     async def recv(self, timeout: float | None = None) -> M:
-        """The next message; asyncio.TimeoutError after `timeout` s; BusClosed-like StopAsyncIteration."""
-        return (await asyncio.wait_for(self._next(), timeout))[1]
+        """The next message; asyncio.TimeoutError after `timeout` s; StopAsyncIteration once closed."""
+        return (await self._next(timeout))[1]
 
     def _pop(self) -> Any:
         if self._latest:
@@ -144,28 +149,36 @@ class Inbox(Generic[M]):
             return self._slots.pop(key)
         return self._items.popleft()
 
-    async def _next(self) -> tuple[str, Any]:
-        while True:
-            while self._slots or self._items:
-                key, payload, source = self._extract(self._pop())
-                if self.msg_type is None:
+    async def _next(self, timeout: float | None = None) -> tuple[str, Any]:
+        timer = None
+        try:
+            while True:
+                while self._slots or self._items:
+                    key, payload, source = self._extract(self._pop())
+                    if self.msg_type is None:
+                        self.stats.delivered += 1
+                        return key, (payload, source)
+                    try:
+                        msg = decode(self.msg_type, payload)
+                    except BadMessage as exc:
+                        self.stats.bad += 1
+                        self._bad_log.record(key, source, exc)
+                        continue
                     self.stats.delivered += 1
-                    return key, (payload, source)
+                    return key, msg
+                if self._closed:
+                    raise StopAsyncIteration
+                loop = asyncio.get_running_loop()
+                waiter = self._waiter = loop.create_future()
+                if timeout is not None and timer is None:  # a timer, not wait_for: no extra task per call
+                    timer = loop.call_later(timeout, _expire, waiter)
                 try:
-                    msg = decode(self.msg_type, payload)
-                except BadMessage as exc:
-                    self.stats.bad += 1
-                    self._bad_log.record(key, source, exc)
-                    continue
-                self.stats.delivered += 1
-                return key, msg
-            if self._closed:
-                raise StopAsyncIteration
-            self._waiter = asyncio.get_running_loop().create_future()
-            try:
-                await self._waiter
-            finally:
-                self._waiter = None
+                    await waiter
+                finally:
+                    self._waiter = None
+        finally:
+            if timer is not None:
+                timer.cancel()
 
     def close(self) -> None:
         """Stop receiving; a consumer waiting in `async for` ends. Idempotent."""

@@ -1,0 +1,311 @@
+"""`mirrorfield bench bus`: the bus API against raw zenoh-python, side by side, across two processes.
+
+One run starts a router and an echo process (subprocess, never fork), then from this process measures on
+the same payloads, through the router:
+  - round trip (publish -> echo -> back) p50/p99 in microseconds, for a ~100 B message and a 300 KB
+    frame-like payload, raw zenoh (blocking channel recv in plain threads) and the bus (asyncio API,
+    validated typed messages: Ping and Frame);
+  - the same round trips through raw zenoh with only the minimal asyncio bridge (callback ->
+    call_soon_threadsafe), which separates what asyncio's thread hand-off costs from what the bus adds;
+  - one-way throughput in messages/s of the small message, counted at the receiver.
+Targets (issue 2): overhead_ratio_p50 (bus/raw, small) <= 1.25 and bus_p99_us <= 1000.
+`python -m services.bench_bus --echo` is the echo side.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from bus.config import BusConfig
+from bus.keys import Keys
+from bus.messages import Frame, Message, Ping, encode
+from bus.process import run
+from bus.session import Queue, open_bus
+from bus.zcompat import callback
+
+ECHO = "bench-echo"
+LARGE_BYTES = 300_000
+
+
+@dataclass(frozen=True)
+class _Count(Message):
+    """Reply of the echo side: how many flood messages arrived, between first and last arrival (s)."""
+
+    n: int
+    first_s: float
+    last_s: float
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def small_ping(seq: int = 0) -> Ping:
+    """A Ping whose encoded size is about 100 bytes."""
+    return Ping(t=1.0, seq=seq, sent_ns=time.perf_counter_ns(), pad=b"p" * 50)
+
+
+def large_frame(index: int = 0) -> Frame:
+    data = np.random.default_rng(index).integers(0, 256, LARGE_BYTES, dtype=np.uint8).tobytes()
+    return Frame(t=1.0, camera="left", index=index, encoding="png", data=data, width=640, height=480)
+
+
+# ------------------------------------------------------------------------------------------------ echo side
+
+class _Counter:
+    def __init__(self) -> None:
+        self.n, self.first, self.last = 0, 0.0, 0.0
+
+    def hit(self) -> None:
+        now = time.perf_counter()
+        if self.n == 0:
+            self.first = now
+        self.n += 1
+        self.last = now
+
+
+def _raw_echo(session: zenoh.Session, keys: Keys, topic: str) -> None:
+    """Raw zenoh echo: blocking channel recv in a plain thread, put back the same bytes."""
+    pub = session.declare_publisher(keys.bench(f"raw-{topic}-pong"))
+    sub = session.declare_subscriber(keys.bench(f"raw-{topic}-ping"))
+    for sample in sub.handler:
+        pub.put(sample.payload)
+
+
+async def _echo_main() -> None:
+    config = BusConfig.from_env()
+    keys = Keys(config.cell)
+    raw = zenoh.open(config.to_zenoh())
+    for topic in ("small", "large"):
+        threading.Thread(target=_raw_echo, args=(raw, keys, topic), daemon=True).start()
+    loop = asyncio.get_running_loop()
+    for topic in ("small", "large"):  # raw zenoh with the minimal asyncio bridge, no codec
+        apub = raw.declare_publisher(keys.bench(f"aio-{topic}-pong"))
+        raw.declare_subscriber(keys.bench(f"aio-{topic}-ping"), callback(
+            lambda sample, apub=apub: loop.call_soon_threadsafe(apub.put, sample.payload)))
+    raw_count = _Counter()
+    raw.declare_subscriber(keys.bench("raw-flood"), callback(lambda _s: raw_count.hit()))
+    async with open_bus(config, service=ECHO, alive=False) as bus:
+        bus_count = _Counter()
+
+        async def echo(topic: str, msg_type: type) -> None:
+            async for msg in bus.subscribe(keys.bench(f"bus-{topic}-ping"), msg_type, Queue(100)):
+                await bus.publish(keys.bench(f"bus-{topic}-pong"), msg)
+
+        async def flood() -> None:
+            async for _ in bus.subscribe(keys.bench("bus-flood"), Ping, Queue(1_000_000)):
+                bus_count.hit()
+
+        async def count(req: Ping) -> _Count:
+            c = raw_count if req.seq == 0 else bus_count
+            return _Count(t=0.0, n=c.n, first_s=c.first, last_s=c.last)
+
+        bus.serve(keys.bench("count"), Ping, count)
+        tasks = [asyncio.create_task(echo("small", Ping)), asyncio.create_task(echo("large", Frame)),
+                 asyncio.create_task(flood())]
+        await asyncio.sleep(0.3)  # declarations reach the router before we say ready
+        bus.declare_alive()
+        try:
+            await asyncio.gather(*tasks)
+        finally:
+            raw.close()
+
+
+# ------------------------------------------------------------------------------------------------ measuring side
+
+def _percentiles(samples_ns: list[int]) -> tuple[float, float]:
+    arr = np.asarray(samples_ns) / 1e3
+    return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
+
+
+class _RawPinger:
+    """Raw zenoh round trips: put, then block on the reply channel (the plainest fast zenoh-python)."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, topic: str, payload: bytes) -> None:
+        self.payload = payload
+        self.pub = session.declare_publisher(keys.bench(f"raw-{topic}-ping"))
+        self.sub = session.declare_subscriber(keys.bench(f"raw-{topic}-pong"))
+
+    def run(self, n: int) -> list[int]:
+        out = []
+        put, recv, payload = self.pub.put, self.sub.handler.recv, self.payload
+        for _ in range(n):
+            start = time.perf_counter_ns()
+            put(payload)
+            recv()
+            out.append(time.perf_counter_ns() - start)
+        return out
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.pub.undeclare()
+
+
+class _BusPinger:
+    """Bus round trips: publish a typed message, await the validated echo."""
+
+    def __init__(self, bus, keys: Keys, topic: str, msg: Message) -> None:
+        self.bus, self.msg = bus, msg
+        self.key = keys.bench(f"bus-{topic}-ping")
+        self.pong = bus.subscribe(keys.bench(f"bus-{topic}-pong"), type(msg), Queue(100))
+
+    async def run(self, n: int) -> list[int]:
+        out = []
+        publish, recv, key, msg = self.bus.publish, self.pong.recv, self.key, self.msg
+        for _ in range(n):
+            start = time.perf_counter_ns()
+            await publish(key, msg)
+            await recv(5.0)
+            out.append(time.perf_counter_ns() - start)
+        return out
+
+    def close(self) -> None:
+        self.pong.close()
+
+
+class _AioPinger:
+    """Raw zenoh through the minimal asyncio bridge (callback -> call_soon_threadsafe -> future): the
+    cost of asyncio itself, without the bus's codec, validation and bookkeeping."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, topic: str, payload: bytes) -> None:
+        self.payload = payload
+        self.loop = asyncio.get_running_loop()
+        self.future: asyncio.Future | None = None
+        self.pub = session.declare_publisher(keys.bench(f"aio-{topic}-ping"))
+        self.sub = session.declare_subscriber(keys.bench(f"aio-{topic}-pong"), callback(
+            lambda sample: self.loop.call_soon_threadsafe(self._arrived, sample)))
+
+    def _arrived(self, sample: zenoh.Sample) -> None:
+        if self.future is not None and not self.future.done():
+            self.future.set_result(sample.payload.to_bytes())
+
+    async def run(self, n: int) -> list[int]:
+        out = []
+        for _ in range(n):
+            start = time.perf_counter_ns()
+            self.future = self.loop.create_future()
+            self.pub.put(self.payload)
+            await asyncio.wait_for(self.future, 5.0)
+            out.append(time.perf_counter_ns() - start)
+        return out
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.pub.undeclare()
+
+
+async def _round_trips(bus, raw: zenoh.Session, keys: Keys, topic: str, msg: Message,
+                       n: int, blocks: int = 10) -> tuple[list[int], list[int], list[int]]:
+    """Raw, raw+asyncio and bus round trips interleaved in alternating blocks, so all see the same machine
+    load; a warm-up block of each is discarded."""
+    raw_pinger, bus_pinger = _RawPinger(raw, keys, topic, encode(msg)), _BusPinger(bus, keys, topic, msg)
+    aio_pinger = _AioPinger(raw, keys, topic, encode(msg))
+    await asyncio.sleep(0.3)
+    raw_ns: list[int] = []
+    aio_ns: list[int] = []
+    bus_ns: list[int] = []
+    per_block = max(1, n // blocks)
+    raw_pinger.run(per_block)
+    await aio_pinger.run(per_block)
+    await bus_pinger.run(per_block)
+    for _ in range(blocks):
+        raw_ns += raw_pinger.run(per_block)
+        aio_ns += await aio_pinger.run(per_block)
+        bus_ns += await bus_pinger.run(per_block)
+    for pinger in (raw_pinger, aio_pinger, bus_pinger):
+        pinger.close()
+    return raw_ns, aio_ns, bus_ns
+
+
+async def _throughputs(bus, raw: zenoh.Session, keys: Keys, n: int) -> tuple[float, float]:
+    payload = encode(small_ping())
+    pub = raw.declare_publisher(keys.bench("raw-flood"), congestion_control=zenoh.CongestionControl.BLOCK)
+    await asyncio.sleep(0.2)
+    for _ in range(n):
+        pub.put(payload)
+    msg = small_ping()
+    for _ in range(n):
+        await bus.publish(keys.bench("bus-flood"), msg, block=True)
+    await asyncio.sleep(0.5)
+    rates = []
+    for which in (0, 1):
+        c = await bus.request(keys.bench("count"), Ping(t=0.0, seq=which, sent_ns=0), _Count, timeout=5.0)
+        rates.append(c.n / (c.last_s - c.first_s) if c.n > 1 and c.last_s > c.first_s else 0.0)
+    return rates[0], rates[1]
+
+
+async def _measure(quick: bool) -> dict:
+    n_small, n_large, n_flood = (300, 60, 5000) if quick else (3000, 400, 50000)
+    cell = f"bench{os.getpid()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    env = {**os.environ, "MF_CELL": cell, "MF_LOG_LEVEL": "WARNING"}
+    repo = str(Path(__file__).resolve().parents[1])
+    router = subprocess.Popen([sys.executable, "-m", "services.router"], cwd=repo,
+                              env={**env, "MF_ZENOH_MODE": "router", "MF_ZENOH_LISTEN": endpoint})
+    echo = subprocess.Popen([sys.executable, "-m", "services.bench_bus", "--echo"], cwd=repo,
+                            env={**env, "MF_ZENOH_MODE": "client", "MF_ZENOH_CONNECT": endpoint})
+    config = BusConfig(cell=cell, mode="client", connect=(endpoint,))
+    keys = Keys(cell)
+    try:
+        await asyncio.sleep(0.5)  # the router listens
+        raw = await asyncio.to_thread(zenoh.open, config.to_zenoh())
+        async with open_bus(config, service="bench", alive=False) as bus:
+            deadline = time.monotonic() + 20
+            while ECHO not in await bus.alive(0.5):
+                if time.monotonic() > deadline or echo.poll() is not None:
+                    raise RuntimeError("the bench echo process did not come up")
+                await asyncio.sleep(0.1)
+            small, large = small_ping(), large_frame()
+            raw_small, aio_small, bus_small = map(
+                _percentiles, await _round_trips(bus, raw, keys, "small", small, n_small))
+            raw_large, aio_large, bus_large = map(
+                _percentiles, await _round_trips(bus, raw, keys, "large", large, n_large))
+            raw_rate, bus_rate = await _throughputs(bus, raw, keys, n_flood)
+        raw.close()
+    finally:
+        for proc in (echo, router):
+            proc.terminate()
+        for proc in (echo, router):
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    return {
+        "small_bytes": len(encode(small)), "large_bytes": len(encode(large)),
+        "raw_p50_us": round(raw_small[0], 1), "raw_p99_us": round(raw_small[1], 1),
+        "bus_p50_us": round(bus_small[0], 1), "bus_p99_us": round(bus_small[1], 1),
+        "overhead_ratio_p50": round(bus_small[0] / raw_small[0], 3),
+        "raw_asyncio_p50_us": round(aio_small[0], 1), "raw_asyncio_p99_us": round(aio_small[1], 1),
+        "overhead_ratio_p50_vs_raw_asyncio": round(bus_small[0] / aio_small[0], 3),
+        "raw_msgs_per_s": round(raw_rate), "bus_msgs_per_s": round(bus_rate),
+        "raw_p50_us_300kb": round(raw_large[0], 1), "raw_p99_us_300kb": round(raw_large[1], 1),
+        "bus_p50_us_300kb": round(bus_large[0], 1), "bus_p99_us_300kb": round(bus_large[1], 1),
+        "overhead_ratio_p50_300kb": round(bus_large[0] / raw_large[0], 3),
+        "raw_asyncio_p50_us_300kb": round(aio_large[0], 1),
+        "round_trips_small": n_small, "round_trips_large": n_large, "flood_messages": n_flood,
+    }
+
+
+def measure(quick: bool = False) -> dict:
+    """Figures of one side-by-side run (see the module docstring)."""
+    return asyncio.run(_measure(quick))
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] == ["--echo"]:
+        sys.exit(run(_echo_main))
+    import json
+    print(json.dumps(measure(quick="--quick" in sys.argv)))
