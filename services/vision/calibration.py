@@ -2,7 +2,7 @@
 
 The operator stages a checkerboard in several poses in front of both cameras; one of them (the reference)
 lies at a known place in the world (e.g. flat on the table against a fixture). Corners are found with
-`cv2.findChessboardCorners` and refined with `cv2.cornerSubPix`; each camera's intrinsics come from
+`cv2.findChessboardCornersSB` (or `cv2.findChessboardCorners` refined with `cv2.cornerSubPix`); each camera's intrinsics come from
 `cv2.calibrateCamera`, their relative pose from `cv2.stereoCalibrate`; the reference view then places
 the pair in the world frame. A planar grid is symmetric under a half turn, so the reference view has two
 consistent world poses; `approx_left_position` (where the left camera is mounted, known to a few
@@ -46,11 +46,17 @@ def _gray(image: np.ndarray) -> np.ndarray:
 def detect_corners(image: np.ndarray, board: Board) -> np.ndarray | None:
     """N x 2 sub-pixel corners in canonical order (first corner nearer the image's top left), or None."""
     gray = _gray(image)
-    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-    found, corners = cv2.findChessboardCorners(gray, board.pattern, flags=flags)
-    if not found:
-        return None
-    corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), SUBPIX_CRITERIA).reshape(-1, 2)
+    # the sector-based detector is the more accurate (about 0.2 px here against 0.3 px); the classic
+    # detector with cornerSubPix is the fallback for boards it misses
+    found, corners = cv2.findChessboardCornersSB(gray, board.pattern, flags=cv2.CALIB_CB_ACCURACY)
+    if found:
+        corners = corners.reshape(-1, 2)
+    else:
+        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        found, corners = cv2.findChessboardCorners(gray, board.pattern, flags=flags)
+        if not found:
+            return None
+        corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), SUBPIX_CRITERIA).reshape(-1, 2)
     if corners[0].sum() > corners[-1].sum():
         corners = corners[::-1].copy()
     return corners
