@@ -1,0 +1,38 @@
+"""Amari's bistability condition holds for the shipped parameters and rejects ones that cannot hold a peak."""
+
+from dataclasses import replace
+
+import pytest
+
+from cognition.amari import amari_w_integral, check_bistable, sigmoid
+from cognition.errors import ParameterError
+from cognition.params import FieldParams
+
+
+def test_default_field_is_bistable_with_margin():
+    check = check_bistable(FieldParams())
+    assert check.margin > 0.5
+    # a* = sigma sqrt(2 ln(A / w_inhib)) is where W peaks: W is smaller on either side.
+    p = FieldParams()
+    assert amari_w_integral(check.a_star, p) > amari_w_integral(0.8 * check.a_star, p)
+    assert amari_w_integral(check.a_star, p) > amari_w_integral(1.2 * check.a_star, p)
+    # the stable bump solves W(a) = -h beyond a*
+    assert check.bump_width > check.a_star
+    assert amari_w_integral(check.bump_width, p) == pytest.approx(-p.h, abs=1e-6)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"h": 0.5}, "resting level"),
+    ({"theta1": -1.0, "theta2": 0.0}, "theta1"),
+    ({"w_inhib": 5.0}, "w_inhib"),
+    ({"a_exc": 1.2}, "not bistable"),
+], ids=["h>=0", "theta1<theta2", "inhibition>excitation", "weak-excitation"])
+def test_parameters_that_cannot_hold_a_peak_are_rejected(change, message):
+    with pytest.raises(ParameterError, match=message):
+        check_bistable(replace(FieldParams(), **change))
+
+
+def test_sigmoid_is_half_at_threshold_and_never_overflows():
+    assert float(sigmoid(0.3, 4.0, 0.3)) == pytest.approx(0.5)
+    assert float(sigmoid(-1e6, 4.0, 0.0)) == 0.0
+    assert float(sigmoid(1e6, 4.0, 0.0)) == 1.0

@@ -1,0 +1,115 @@
+"""The paper's experiments (section 4) as specifications, run on the library alone.
+
+Every decision is read from the fields (peaks above u_TH in F5 and PFC); nothing but the dynamics decides.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cognition.errors import WeightsFileError
+from cognition.model import Model
+from cognition.params import U_TH, ModelParams
+from cognition.trials import EXPERIMENTS, Trial, always, run_trial, train
+
+
+def _link(model: Model, goal: str, chain: str) -> float:
+    """a(x, y) between the centre of a PF chain and the PFC site of a goal height."""
+    lay = model.layout
+    height = {"high": 0.12, "low": 0.0}[goal]
+    return model.link_strength("PFC-PF", lay.centre("PF", chain), lay.height_to_site(height))
+
+
+def test_experiment1_naive_model_copies_the_observed_means():
+    result = run_trial(Model(), EXPERIMENTS["copy-means"])
+    d = result.decision
+    assert (d.grip, d.transport, d.goal, d.chain) == ("PG", "AT", "high", "PG-AT")
+    # grasp seen from 0.3 s, transport from 0.8 s, placed object from 1.3 s: F5 follows the evidence.
+    assert 0.8 < d.t_grip < 1.3 and 0.8 < d.t_transport < 1.3 and 1.3 < d.t_goal < 1.8
+
+
+def test_experiment1_with_reinforcement_learning_links_the_high_goal_to_pg_at():
+    model = Model()
+    assert _link(model, "high", "PG-AT") == 0.0
+    run_trial(model, EXPERIMENTS["copy-means"], always(1.0))
+    strong = _link(model, "high", "PG-AT")
+    assert strong > 0.5
+    assert _link(model, "high", "FG-BT") < 0.05 * strong
+    assert _link(model, "low", "PG-AT") < 0.1 * strong
+
+
+def test_experiment1_without_reinforcement_nothing_is_learned():
+    model = Model()
+    result = run_trial(model, EXPERIMENTS["copy-means"], always(0.0))
+    assert result.decision.complete and result.reinforcement == 0.0
+    assert all(w.rank == 0 or np.all(w.c == 0) for w in model.weights.values())
+
+
+def test_after_training_the_task_input_alone_ignites_nothing(trained):
+    result = run_trial(trained, Trial(None, None, None))
+    assert result.history.max() < 15  # the cue field holds its colour peak; nothing else
+    peaks = result.history[-1].max(axis=1)
+    assert np.all(np.delete(peaks, 6) < U_TH)
+
+
+def test_experiment2_fg_alone_infers_the_low_goal(trained):
+    d = run_trial(trained, EXPERIMENTS["infer-goal"]).decision
+    assert (d.chain, d.goal, d.grip, d.transport) == ("FG-BT", "low", "FG", "BT")
+    # the paper's order: the chain FG-BT first, then the associated lower goal
+    assert d.t_chain <= d.t_goal
+
+
+def test_experiment3_the_goal_overrides_the_observed_grip(trained):
+    d = run_trial(trained, EXPERIMENTS["goal-override"]).decision
+    assert (d.goal, d.grip, d.transport, d.chain) == ("high", "PG", "AT", "PG-AT")
+
+
+def test_experiment3_needs_the_learned_links():
+    # The naive model has no goal-to-means links: the goal cannot choose the means.
+    d = run_trial(Model(), EXPERIMENTS["goal-override"]).decision
+    assert d.grip != "PG"
+
+
+@pytest.mark.parametrize("colour, goal", [("red", "high"), ("blue", "low")])
+def test_object_colour_alone_biases_pfc_to_the_goal_it_predicted(colour, goal):
+    model = Model()
+    train(model, colours=("red", "blue"))
+    u = run_trial(model, Trial(None, None, None, colour=colour)).history[-1][model.layout.row("PFC")]
+    site = {g: int(round(model.layout.height_to_site(h))) for g, h in (("high", 0.12), ("low", 0.0))}
+    other = "low" if goal == "high" else "high"
+    assert u[site[goal]] > u[site[other]] + 0.05
+    naive = run_trial(Model(), Trial(None, None, None, colour=colour)).history[-1][model.layout.row("PFC")]
+    assert u[site[goal]] > naive[site[goal]] + 0.05
+
+
+def test_same_inputs_and_seed_give_the_same_decision_and_timings():
+    noisy = replace(ModelParams(), noise=0.3, seed=7)
+    runs = []
+    for _ in range(2):
+        model = Model(noisy)
+        train(model)
+        runs.append(run_trial(model, EXPERIMENTS["infer-goal"]))
+    assert runs[0].decision == runs[1].decision
+    assert np.array_equal(runs[0].history, runs[1].history)
+
+
+def test_learned_weights_survive_a_restart(trained, tmp_path):
+    path = trained.save(tmp_path / "weights.npz")
+    fresh = Model()
+    fresh.load(path)
+    for name in trained.weights:
+        assert np.allclose(fresh.weights[name].dense(), trained.weights[name].dense())
+    for name in ("infer-goal", "goal-override"):
+        assert run_trial(fresh, EXPERIMENTS[name]).decision == run_trial(trained, EXPERIMENTS[name]).decision
+
+
+def test_a_weights_file_for_another_model_is_refused(tmp_path):
+    small = Model(replace(ModelParams(), n_sites=48))
+    run_trial(small, EXPERIMENTS["copy-means"], always(1.0))
+    path = small.save(tmp_path / "small.npz")
+    with pytest.raises(WeightsFileError, match="shapes"):
+        Model().load(path)
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(WeightsFileError, match="cannot read"):
+        Model().load(tmp_path / "junk.npz")
