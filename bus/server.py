@@ -16,12 +16,50 @@ from typing import Any
 
 import zenoh
 
-from bus.errors import BadMessage
+from bus.errors import BadMessage, RemoteError
 from bus.inbox import BadInputLog
 from bus.messages import ErrorReply, Message, decode, encode
 from bus.zcompat import callback
 
 log = logging.getLogger("bus")
+
+
+async def respond(server, payload: bytes, source: str) -> tuple[bytes, bool]:
+    """Decode a request for `server` (its key, req_type, handler, counters), run the handler, and return
+    (encoded reply, True) or (encoded ErrorReply, False). Never raises except on cancellation."""
+    try:
+        request = decode(server.req_type, payload)
+    except BadMessage as exc:
+        server.bad_input.record(server.key, source, exc)
+        server.failed += 1
+        return encode(ErrorReply(kind="BadMessage", message=str(exc))), False
+    try:
+        reply = await server.handler(request)
+        if not isinstance(reply, Message):
+            raise TypeError(f"handler returned {type(reply).__name__}, not a Message")
+        encoded = encode(reply)
+    except Exception as exc:
+        server.failed += 1
+        log.warning("server %s: handler failed on a request from %s: %s: %s", server.key, source,
+                    type(exc).__name__, exc)
+        return encode(ErrorReply(kind=type(exc).__name__, message=str(exc)[:2000])), False
+    server.handled += 1
+    return encoded, True
+
+
+def reply_value(key: str, ok: bytes | None, err: bytes | None, reply_type: type) -> Any:
+    """The requester's side: a validated reply, or RemoteError from an error reply."""
+    if ok is not None:
+        try:
+            return decode(reply_type, ok)
+        except BadMessage as exc:
+            raise BadMessage(f"reply on {key}: {exc}") from exc
+    raw = err or b""
+    try:
+        error = decode(ErrorReply, raw)
+    except BadMessage:
+        raise RemoteError(key, "zenoh", raw.decode("utf-8", "replace") or "error reply") from None
+    raise RemoteError(key, error.kind, error.message)
 
 
 class Server:
@@ -36,9 +74,9 @@ class Server:
         self.req_type = req_type
         self.handled = 0
         self.failed = 0
-        self._handler = handler
+        self.handler = handler
+        self.bad_input = bad_input
         self._loop = loop
-        self._bad_input = bad_input
         self._on_close = on_close
         self._limit = asyncio.Semaphore(concurrency)
         self._tasks: set[asyncio.Task] = set()
@@ -60,43 +98,21 @@ class Server:
 
     async def _handle(self, query: zenoh.Query) -> None:
         try:
+            payload = query.payload
+            source = (query.attachment.to_bytes().decode("utf-8", "replace") if query.attachment
+                      else "unknown source")
             async with self._limit:
-                reply, error = await self._answer(query)
-            if error is None:
-                query.reply(query.key_expr, encode(reply))
+                reply, ok = await respond(self, payload.to_bytes() if payload is not None else b"", source)
+            if ok:
+                query.reply(query.key_expr, reply)
             else:
-                query.reply_err(encode(error))
+                query.reply_err(reply)
         except asyncio.CancelledError:
             with contextlib.suppress(Exception):
                 query.reply_err(encode(ErrorReply(kind="Cancelled", message=f"server on {self.key} closed")))
             raise
-        except Exception as exc:  # e.g. the reply itself does not encode
-            log.exception("server %s: cannot reply", self.key)
-            with contextlib.suppress(Exception):
-                query.reply_err(encode(ErrorReply(kind=type(exc).__name__, message=str(exc))))
         finally:
             query.drop()
-
-    async def _answer(self, query: zenoh.Query) -> tuple[Message | None, ErrorReply | None]:
-        payload = query.payload
-        source = query.attachment.to_bytes().decode("utf-8", "replace") if query.attachment else "unknown source"
-        try:
-            request = decode(self.req_type, payload.to_bytes() if payload is not None else b"")
-        except BadMessage as exc:
-            self._bad_input.record(self.key, source, exc)
-            self.failed += 1
-            return None, ErrorReply(kind="BadMessage", message=str(exc))
-        try:
-            reply = await self._handler(request)
-            if not isinstance(reply, Message):
-                raise TypeError(f"handler returned {type(reply).__name__}, not a Message")
-        except Exception as exc:
-            self.failed += 1
-            log.warning("server %s: handler failed on a request from %s: %s: %s", self.key, source,
-                        type(exc).__name__, exc)
-            return None, ErrorReply(kind=type(exc).__name__, message=str(exc))
-        self.handled += 1
-        return reply, None
 
     def close(self) -> None:
         if self._closed:

@@ -23,12 +23,12 @@ from typing import Any, TypeVar
 import zenoh
 
 from bus.config import BusConfig
-from bus.errors import BadMessage, BusClosed, BusError, BusTimeout, RemoteError
+from bus.errors import BusClosed, BusError, BusTimeout
 from bus.health import Health
 from bus.inbox import BadInputLog, Inbox, Latest, Policy, Queue
 from bus.keys import Keys
-from bus.messages import ErrorReply, Message, decode, encode
-from bus.server import Server
+from bus.messages import Message, encode
+from bus.server import Server, reply_value
 from bus.zcompat import callback
 
 log = logging.getLogger("bus")
@@ -157,7 +157,7 @@ class Bus:
             reply = None
         if reply is None:
             raise BusTimeout(f"no reply on {key} within {timeout} s (no queryable answered)")
-        return _reply_value(key, reply, reply_type)
+        return _reply_value(key, reply, reply_type, timeout)
 
     # -- health
     def declare_alive(self, name: str | None = None):
@@ -197,20 +197,12 @@ class Bus:
         return self._closed
 
 
-def _reply_value(key: str, reply: zenoh.Reply, reply_type: type[R]) -> R:
-    ok = reply.ok
-    if ok is not None:
-        try:
-            return decode(reply_type, ok.payload.to_bytes())
-        except BadMessage as exc:
-            raise BadMessage(f"reply on {key}: {exc}") from exc
-    err = reply.err
-    raw = err.payload.to_bytes() if err is not None else b""
-    try:
-        error = decode(ErrorReply, raw)
-    except BadMessage:
-        raise RemoteError(key, "zenoh", raw.decode("utf-8", "replace") or "error reply") from None
-    raise RemoteError(key, error.kind, error.message)
+def _reply_value(key: str, reply: zenoh.Reply, reply_type: type[R], timeout: float) -> R:
+    ok, err = reply.ok, reply.err
+    if ok is None and err is not None and err.payload.to_bytes() == b"Timeout":  # zenoh's own query timeout
+        raise BusTimeout(f"no reply on {key} within {timeout} s (the queryable did not answer in time)")
+    return reply_value(key, ok.payload.to_bytes() if ok is not None else None,
+                       err.payload.to_bytes() if err is not None else None, reply_type)
 
 
 @contextlib.asynccontextmanager
