@@ -1,19 +1,24 @@
 """Classify a demonstration from tracked 3-D hand and object positions (the paper's vision outputs).
 
-- grip PG / FG from the palm's orientation relative to the object: in the frames before the object
-  moves, with the hand within `near` of it, PG puts the hand (palm down) above the object, FG beside it
-  (palm vertical against its side). The elevation angle of the hand seen from the object's centre, over
-  45 degrees for PG and under for FG, is that orientation; confidence grows with the distance from 45.
-- transport AT / BT from the path relative to the bar: the object's height while it crosses the
-  bridge's x range (or approaches its front within `approach`), above the bar top for AT, under the bar
-  underside for BT; confidence grows with the margin, full at `margin` (m).
-- goal high / low from the distance of the placed object's centre to each target's place position;
+- grip PG / FG from the palm's orientation relative to the object, at the grasp (the frames before the
+  lift where the hand is nearest the object's start). Two cues of that orientation, each a signed score
+  in [-1, 1] (positive for FG): which glove side faces the cameras (the magenta palm share of the glove's
+  pixels: a palm turned down over the object, PG, is never seen from cameras above the table, a palm
+  against the object's side, FG, is), split at `palm_share` = 0.3, full at 0.25 away; and where the
+  hand is (its elevation seen from the object's centre: above for PG, beside for FG), split at 45 deg,
+  full at 25 deg away. The verdict is the sign of their mean, its confidence the mean's magnitude, so
+  cues that disagree give an uncertain verdict rather than a confident wrong one.
+- transport AT / BT from the path relative to the bar: the carried object's highest centre while it is
+  over the bridge's x range (widened by `approach`): its bottom above the bar top is AT, its top under
+  the bar underside BT; confidence is the clearance over `margin`, 0 for a path through the bar.
+- goal high / low from the distance of the set-down object's centre to each target's place position;
   confidence 1 - d_near / d_far.
 - object colour: from the scene estimate (the object colour model with the largest blob).
 
 Each result is a `Verdict`; `visible` False (with label None) when the cameras never saw what it needs,
-e.g. behind the occluder. Numbers: `near` 0.15 m is a hand length; 45 degrees splits above from beside;
-`margin` 0.04 m is half the object's height; `approach` 0.06 m is about one object width.
+e.g. behind the occluder. Numbers: `near` 0.2 m is a hand length and a half; the lift is a move of
+`moved` 0.025 m up or towards the bridge (more than a hand's occlusion shifts the object's centroid,
+about 0.02 m, which moves it towards the cameras and never towards the bridge); `margin` 0.03 m.
 """
 
 from __future__ import annotations
@@ -41,13 +46,13 @@ class Verdict:
 
 @dataclass(frozen=True)
 class ClassifierParams:
-    near: float = 0.15
-    moved: float = 0.015  # the object has been lifted once its centre is this far from its start (m)
-    margin: float = 0.04
+    near: float = 0.2
+    moved: float = 0.025
+    margin: float = 0.03
     approach: float = 0.06
+    palm_share: float = 0.3
     min_samples: int = 2
-
-    # A verdict below this confidence is "uncertain": reported, but not to be acted upon with certainty.
+    # A verdict below this confidence is "uncertain": reported, but not to be acted upon as certain.
     uncertain_below: float = 0.5
 
 
@@ -68,51 +73,51 @@ def _object_start(obs: list[StereoObservation]) -> np.ndarray | None:
     return np.median(pts, axis=0) if pts else None
 
 
-def lift_index(obs: list[StereoObservation], start: np.ndarray, p: ClassifierParams) -> int | None:
-    """The first frame where the object is seen away from its start (it is being carried)."""
+def lift_index(obs: list[StereoObservation], start: np.ndarray, towards: np.ndarray,
+               p: ClassifierParams) -> int | None:
+    """The first of two consecutive frames with the object moved up or towards the bridge (`towards`)."""
+    run = 0
     for i, o in enumerate(obs):
         x = o.position("object")
-        if x is not None and np.linalg.norm(x - start) > p.moved:
-            return i
+        moved = x is not None and max(x[2] - start[2], float((x - start)[:2] @ towards)) > p.moved
+        run = run + 1 if moved else 0
+        if run == 2:
+            return i - 1
     return None
 
 
 def classify_grip(obs: list[StereoObservation], start: np.ndarray, lift: int | None,
                   p: ClassifierParams) -> Verdict:
     end = len(obs) if lift is None else lift
-    elev = []
+    frames = []
     for o in obs[:end]:
         hand = o.hand()
-        if hand is None:
-            continue
-        rel = hand - start
-        if np.linalg.norm(rel) <= p.near:
-            elev.append(math.degrees(math.atan2(rel[2], math.hypot(rel[0], rel[1]))))
-    if len(elev) < p.min_samples:
+        if hand is not None and np.linalg.norm(hand - start) <= p.near:
+            palm, back = sum(o.seen["palm"].area), sum(o.seen["back"].area)
+            frames.append((float(np.linalg.norm(hand - start)), hand - start, palm / max(palm + back, 1)))
+    if len(frames) < p.min_samples:
         return Verdict.unseen()
-    # the closest approach is the grasp itself: weigh the last frames before the lift
-    e = float(np.median(elev[-5:]))
-    return Verdict("PG" if e > 45.0 else "FG", _conf(e - 45.0, 30.0), True, len(elev))
+    nearest = min(f[0] for f in frames)
+    grasp = [f for f in frames if f[0] <= nearest + 0.015]
+    elev = float(np.median([math.degrees(math.atan2(r[2], math.hypot(r[0], r[1]))) for _, r, _ in grasp]))
+    share = float(np.median([s for _, _, s in grasp]))
+    score = (np.clip((share - p.palm_share) / 0.25, -1, 1) + np.clip((45.0 - elev) / 25.0, -1, 1)) / 2
+    return Verdict("FG" if score > 0 else "PG", float(abs(score)), True, len(grasp))
 
 
 def classify_transport(obs: list[StereoObservation], scene: SceneEstimate, lift: int | None,
-                       p: ClassifierParams) -> Verdict:
+                       object_height: float, p: ClassifierParams) -> Verdict:
     if lift is None:
         return Verdict.unseen()
     x0, x1 = scene.bridge_x
-    heights = []
-    for o in obs[lift:]:
-        x = o.position("object")
-        if x is not None and x0 - p.approach <= x[0] <= x1:
-            heights.append(float(x[2]))
+    heights = [float(x[2]) for o in obs[lift:] if (x := o.position("object")) is not None
+               and x0 - p.approach <= x[0] <= x1 + p.approach / 2]
     if len(heights) < p.min_samples:
         return Verdict.unseen()
-    # bottom of the carried object against the bar: above the top is AT, its centre under the underside BT
-    z = max(heights)
-    above = z - scene.bar_top
-    if above > 0:
-        return Verdict("AT", _conf(above, p.margin), True, len(heights))
-    return Verdict("BT", _conf(scene.bar_height - z, p.margin), True, len(heights))
+    z, half = max(heights), object_height / 2
+    if z > (scene.bar_top + scene.bar_height) / 2:
+        return Verdict("AT", _conf(max(0.0, z - half - scene.bar_top), p.margin), True, len(heights))
+    return Verdict("BT", _conf(max(0.0, scene.bar_height - z - half), p.margin), True, len(heights))
 
 
 def classify_goal(obs: list[StereoObservation], scene: SceneEstimate, start: np.ndarray,
@@ -125,10 +130,14 @@ def classify_goal(obs: list[StereoObservation], scene: SceneEstimate, start: np.
         return Verdict.unseen()
     x = np.median(last, axis=0)
     d = {g: float(np.linalg.norm(x - scene.place_position(g, object_height))) for g in scene.targets}
-    near, far = sorted(d, key=d.get)
-    if d[near] > p.near:  # put down somewhere else: no goal
+    if not d:
         return Verdict(None, 0.0, True, len(last))
-    return Verdict(near, float(1.0 - d[near] / max(d[far], 1e-9)), True, len(last))
+    ranked = sorted(d, key=d.get)
+    near = ranked[0]
+    if d[near] > p.near / 4:  # put down elsewhere (or on a target the scene lacks): no goal
+        return Verdict(None, 0.0, True, len(last))
+    far = d[ranked[1]] if len(ranked) > 1 else p.near
+    return Verdict(near, float(np.clip(1.0 - d[near] / max(far, 1e-9), 0.0, 1.0)), True, len(last))
 
 
 def classify(obs: list[StereoObservation], scene: SceneEstimate, object_height: float,
@@ -138,8 +147,11 @@ def classify(obs: list[StereoObservation], scene: SceneEstimate, object_height: 
     if start is None:
         u = Verdict.unseen()
         return Classification(u, u, u, _color(scene))
-    lift = lift_index(obs, start, p)
-    return Classification(classify_grip(obs, start, lift, p), classify_transport(obs, scene, lift, p),
+    towards = np.asarray(scene.bridge_position) - start[:2]
+    towards /= max(float(np.linalg.norm(towards)), 1e-9)
+    lift = lift_index(obs, start, towards, p)
+    return Classification(classify_grip(obs, start, lift, p),
+                          classify_transport(obs, scene, lift, object_height, p),
                           classify_goal(obs, scene, start, object_height, lift, p),
                           _color(scene))
 

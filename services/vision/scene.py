@@ -8,6 +8,11 @@ Marker layout (twin.world.marker_boxes): a patch on the front (-x) face of each 
 under the pillar top (= the top of the bar), and a patch on each target's top surface, `inset` in from
 its front (-x) and left (+y) edges. Identification: the two markers farthest apart in y are the pillars;
 of the other two the higher is the high target.
+
+Known limit (twin.world's marker layout, default rig): the high target's marker, at its front edge,
+sits 2.5 cm under the line of sight over the deck's back edge, so the robot-side cameras do not see it;
+a marker at the target's back edge (x + size / 2 - inset) would be in view. Until then the high target
+is reported missing.
 """
 
 from __future__ import annotations
@@ -16,7 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.vision.errors import NotVisible
+from services.vision.errors import NotVisible  # noqa: F401 (re-exported for callers)
+
+
+TABLE_BAND = 0.03  # a target marker this close to the table top is on the low target (m)
 
 
 @dataclass(frozen=True)
@@ -60,6 +68,10 @@ class SceneEstimate:
     markers_seen: int
     object_color_confidence: float = 0.0
 
+    @property
+    def missing(self) -> tuple[str, ...]:
+        return tuple(g for g in ("high", "low") if g not in self.targets)
+
     def place_position(self, target: str, object_height: float) -> np.ndarray:
         """Where an object of `object_height` (m) has its centre once placed on `target`."""
         t = self.targets[target]
@@ -67,10 +79,15 @@ class SceneEstimate:
 
 
 def identify_markers(points: np.ndarray) -> dict[str, np.ndarray]:
-    """Name four marker points: pillar_left (+y), pillar_right, high, low. NotVisible if fewer than 4."""
+    """Name the marker points: pillar_left (+y), pillar_right, and those of `high` and `low` seen.
+
+    NotVisible without both pillar markers. Of the other markers the highest is the high target's and
+    the lowest the low target's; a single one is the low target's when it lies within `TABLE_BAND` of
+    the table (the low target is a pad on the table), else the high target's.
+    """
     pts = np.asarray(points, float).reshape(-1, 3)
-    if len(pts) < 4:
-        raise NotVisible(f"scene needs the 4 markers, {len(pts)} seen")
+    if len(pts) < 2:
+        raise NotVisible(f"scene needs the two pillar markers, {len(pts)} markers seen")
     # the pillar pair: the two markers farthest apart in y at the same height (both under the bar top)
     dy = np.abs(pts[:, None, 1] - pts[None, :, 1])
     dy[np.abs(pts[:, None, 2] - pts[None, :, 2]) > 0.02] = -1.0
@@ -78,9 +95,13 @@ def identify_markers(points: np.ndarray) -> dict[str, np.ndarray]:
     if dy[a, b] <= 0:
         raise NotVisible("no pair of markers at one height: the pillar markers are not both seen")
     left, right = (pts[a], pts[b]) if pts[a, 1] > pts[b, 1] else (pts[b], pts[a])
+    out = {"pillar_left": left, "pillar_right": right}
     rest = sorted((pts[k] for k in range(len(pts)) if k not in (a, b)), key=lambda p: -p[2])
-    high, low = rest[0], rest[-1]
-    return {"pillar_left": left, "pillar_right": right, "high": high, "low": low}
+    if len(rest) >= 2:
+        out |= {"high": rest[0], "low": rest[-1]}
+    elif len(rest) == 1:
+        out["low" if rest[0][2] < TABLE_BAND else "high"] = rest[0]
+    return out
 
 
 def object_color(blobs: list[dict[str, list]], colors: tuple[str, ...]) -> tuple[str | None, float]:
@@ -95,7 +116,10 @@ def object_color(blobs: list[dict[str, list]], colors: tuple[str, ...]) -> tuple
 
 def estimate_scene(markers: np.ndarray, apparatus: Apparatus, object_position: np.ndarray | None = None,
                    object_color: str | None = None, color_confidence: float = 0.0) -> SceneEstimate:
-    """A scene from the 4 triangulated markers (m) and, if seen, the object's centre and colour."""
+    """A scene from the triangulated markers (m) and, if seen, the object's centre and colour.
+
+    A target whose marker was not seen is missing from `targets` (and listed in `missing`).
+    """
     m = identify_markers(markers)
     ap = apparatus
     pillars = np.vstack([m["pillar_left"], m["pillar_right"]])
@@ -103,6 +127,8 @@ def estimate_scene(markers: np.ndarray, apparatus: Apparatus, object_position: n
     top = float(pillars[:, 2].mean() + ap.below_top)
     targets = {}
     for name in ("high", "low"):
+        if name not in m:
+            continue  # not seen: the estimate says so by leaving it out
         p = m[name]
         targets[name] = TargetEstimate(
             (float(p[0] - ap.inset + ap.target_size[0] / 2), float(p[1] + ap.inset - ap.target_size[1] / 2)),

@@ -128,3 +128,20 @@ def twin_frames(request) -> TwinFrames:
             raise
     with np.load(path) as z:
         return TwinFrames({k: z[k] for k in z.files})
+
+
+@pytest.fixture(scope="session")
+def rig(twin_frames):
+    """The stereo pair as calibrated from the twin's checkerboard views (never its true parameters)."""
+    from services.vision.calibration import Board, calibrate_stereo
+
+    pairs = list(zip(twin_frames["calib_left"], twin_frames["calib_right"]))
+    return calibrate_stereo(pairs, Board((7, 5), 0.03), 0, twin_frames["calib_corners"][0],
+                            twin_frames["eye"]).rig
+
+
+@pytest.fixture(scope="session")
+def segmenter():
+    from services.vision.pipeline import palette_segmenter
+
+    return palette_segmenter()

@@ -1,0 +1,68 @@
+"""The vision pipeline end to end: palette models, the scene from a first frame, a demonstration's verdicts.
+
+What the tracking service runs, as plain functions over images so tests and benchmarks share it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.vision.classify import Classification, ClassifierParams, classify
+from services.vision.observe import StereoObservation, StereoObserver
+from services.vision.scene import Apparatus, SceneEstimate, estimate_scene, object_color
+from services.vision.segmentation import Segmenter, model_from_rgb
+from services.vision.stereo import StereoRig
+
+OBJECT_COLORS = ("red", "green", "blue")
+
+
+def palette_segmenter(min_area: int = 4) -> Segmenter:
+    """Models set per colour from the twin's palette (object colours, both glove sides, the markers).
+
+    min_area 4 px: a 2 cm marker at 1.2 m is about 6 x 6 px at 640 x 480 and 3 x 3 px at 320 x 240.
+    """
+    from twin.scenario import COLORS, GLOVE_BACK, GLOVE_PALM, MARKER
+
+    palette = dict(COLORS, palm=GLOVE_PALM, back=GLOVE_BACK, marker=MARKER)
+    return Segmenter([model_from_rgb(n, c) for n, c in palette.items()], min_area=min_area)
+
+
+def scene_from_frame(rig: StereoRig, segmenter: Segmenter, left: np.ndarray, right: np.ndarray,
+                     apparatus: Apparatus, t: float = 0.0) -> SceneEstimate:
+    """The scene from one stereo pair with the object at rest (NotVisible without the pillar markers)."""
+    color, share = object_color([segmenter.blobs(left), segmenter.blobs(right)], OBJECT_COLORS)
+    targets = {"object": color} if color else {}
+    obs = StereoObserver(rig, segmenter, targets).observe(t, left, right)
+    return estimate_scene(obs.markers, apparatus, obs.position("object") if color else None, color, share)
+
+
+@dataclass
+class DemonstrationTracker:
+    """Feeds stereo frames of one demonstration and classifies it on demand."""
+
+    rig: StereoRig
+    segmenter: Segmenter
+    scene: SceneEstimate
+    apparatus: Apparatus
+    params: ClassifierParams = ClassifierParams()
+
+    def __post_init__(self) -> None:
+        targets = {"palm": "palm", "back": "back"}
+        if self.scene.object_color:
+            targets["object"] = self.scene.object_color
+        self.observer = StereoObserver(self.rig, self.segmenter, targets)
+        self.observations: list[StereoObservation] = []
+
+    def reset(self) -> None:
+        self.observer.reset()
+        self.observations = []
+
+    def add(self, t: float, left: np.ndarray, right: np.ndarray) -> StereoObservation:
+        obs = self.observer.observe(t, left, right)
+        self.observations.append(obs)
+        return obs
+
+    def classify(self) -> Classification:
+        return classify(self.observations, self.scene, self.apparatus.object_size[2], self.params)
