@@ -223,3 +223,47 @@ class CameraInfo(Message):
     K: Annotated[np.ndarray, Array("float64", (3, 3))]
     distortion: Annotated[np.ndarray, Array("float64", (None,))]
     pose: Annotated[np.ndarray, Array("float64", (4, 4))]
+
+
+# ---------------------------------------------------------------------------------------------------
+# tracking (services/tracking.py; the algorithms are services/vision)
+
+@dataclass(frozen=True, kw_only=True)
+class Evidence(Message):
+    """What vision saw of the demonstration up to stereo frame `index`: each verdict with a confidence
+    in [0, 1]; a label of None with `*_visible` False means not seen (e.g. occluded)."""
+
+    index: Annotated[int, Range(0, None)]
+    grip: Literal["PG", "FG"] | None
+    grip_confidence: Annotated[float, Range(0.0, 1.0)]
+    grip_visible: bool
+    transport: Literal["AT", "BT"] | None
+    transport_confidence: Annotated[float, Range(0.0, 1.0)]
+    transport_visible: bool
+    goal: Literal["high", "low"] | None
+    goal_confidence: Annotated[float, Range(0.0, 1.0)]
+    goal_visible: bool
+    color: str | None
+    color_confidence: Annotated[float, Range(0.0, 1.0)]
+    hand: list[float] | None  # world position (m) this frame, None when not seen
+    object: list[float] | None
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scene(Message):
+    """The configuration structure measured by vision (m, world frame); a target not seen is absent."""
+
+    bridge_position: list[float]  # centre of the bar, x, y
+    bar_height: float  # underside above the table
+    bar_top: float
+    targets: dict[str, list[float]]  # "high" | "low" -> [x, y, surface height]
+    object_position: list[float] | None
+    object_color: str | None
+    markers_seen: Annotated[int, Range(0, None)]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneQuery(Message):
+    """Ask the tracking service for its current scene estimate (reply: Scene or ErrorReply)."""
+
+    t: float = 0.0
