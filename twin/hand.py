@@ -59,8 +59,20 @@ def posture(grip: str, closure: float) -> np.ndarray:
     return OPEN + w * (CLOSED[grip] - OPEN)
 
 
-def opening(grip: str, closure: float) -> np.ndarray:
-    """Release: from the grip's closed posture back to OPEN, all joints together (closure 1 -> 0)."""
-    if grip not in CLOSED:
-        raise HandError(f"grip: expected one of {', '.join(GRIPS)}, got {grip!r}")
-    return OPEN + smoothstep(closure) * (CLOSED[grip] - OPEN)
+def opening(start, progress: float) -> np.ndarray:
+    """Release: from `start` (the hand's posture when it lets go, 16 rad) back to OPEN.
+
+    Starting from the actual posture (not the closed targets, which lie inside the object) means no
+    joint keeps pressing while the others let go; the thumb leaves first, mirroring the closing order,
+    so the fingers do not pull the object off the target as they uncurl.
+    """
+    start = np.asarray(start, float)
+    if start.shape != (16,):
+        raise HandError(f"start: expected 16 joint values, got shape {start.shape}")
+    if not 0.0 <= progress <= 1.0:
+        raise HandError(f"progress: expected a value in [0, 1], got {progress!r}")
+    thumb = smoothstep(progress / FINGER_SHARE)
+    fingers = smoothstep((progress - THUMB_START) / (1.0 - THUMB_START))
+    w = np.full(16, fingers)
+    w[12:] = thumb
+    return start + w * (OPEN - start)

@@ -41,10 +41,12 @@ class PhysicsConfig:
     rest_offset: float = 0.0  # m
     sleep_threshold: float = 0.0  # never put a held object to sleep
     enhanced_determinism: bool = True
+    friction_every_iteration: bool = True
+    pcm: bool = True
     finger: Friction = Friction(1.0, 1.0)
     object: Friction = Friction(0.8, 0.8)
     furniture: Friction = Friction(0.6, 0.6)
-    fingertip_patch_radius: float = 0.004  # m: torsional friction patch on the fingertip spheres
+    fingertip_patch_radius: float = 0.008  # m: torsional friction patch on the fingertip spheres
 
 
 def validate(cfg: PhysicsConfig) -> PhysicsConfig:
@@ -68,11 +70,11 @@ def configure(cfg: PhysicsConfig = PhysicsConfig()) -> None:
     validate(cfg)
     sapien.physx.set_scene_config(
         bounce_threshold=2.0,
-        enable_pcm=True,
+        enable_pcm=cfg.pcm,
         enable_tgs=True,
         enable_ccd=False,
         enable_enhanced_determinism=cfg.enhanced_determinism,
-        enable_friction_every_iteration=True,
+        enable_friction_every_iteration=cfg.friction_every_iteration,
         cpu_workers=0,
     )
     sapien.physx.set_body_config(

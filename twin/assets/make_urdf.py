@@ -119,7 +119,7 @@ def sphere_inertia(m: float, r: float) -> Inertia:
 
 
 def _f(v: float) -> str:
-    return f"{v:.6g}"
+    return f"{v:.9g}"
 
 
 def _xyz(v) -> str:

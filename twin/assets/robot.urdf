@@ -15,9 +15,9 @@
   </link>
   <link name="link_1">
     <inertial>
-      <origin xyz="0.00666667 0 -0.0666667" rpy="0 0 0"/>
+      <origin xyz="0.00666666667 0 -0.0666666667" rpy="0 0 0"/>
       <mass value="12"/>
-      <inertia ixx="0.09" ixy="0" ixz="0" iyy="0.0862667" iyz="0" izz="0.0629333"/>
+      <inertia ixx="0.09" ixy="0" ixz="0" iyy="0.0862666667" iyz="0" izz="0.0629333333"/>
     </inertial>
     <visual><origin xyz="0 0 -0.1" rpy="0 0 0"/><geometry><cylinder radius="0.1" length="0.2"/></geometry><material name="kuka"/></visual>
     <collision><origin xyz="0 0 -0.1" rpy="0 0 0"/><geometry><cylinder radius="0.1" length="0.2"/></geometry></collision>
@@ -28,7 +28,7 @@
     <inertial>
       <origin xyz="0.2275 0 0" rpy="0 0 0"/>
       <mass value="10"/>
-      <inertia ixx="0.0184167" ixy="0" ixz="0" iyy="0.244167" iyz="0" izz="0.242417"/>
+      <inertia ixx="0.0184166667" ixy="0" ixz="0" iyy="0.244166667" iyz="0" izz="0.242416667"/>
     </inertial>
     <visual><origin xyz="0.2275 0 0" rpy="0 0 0"/><geometry><box size="0.53 0.1 0.11"/></geometry><material name="kuka"/></visual>
     <collision><origin xyz="0.2275 0 0" rpy="0 0 0"/><geometry><box size="0.53 0.1 0.11"/></geometry></collision>
@@ -37,7 +37,7 @@
     <inertial>
       <origin xyz="0 0 0.02" rpy="0 0 0"/>
       <mass value="5.5"/>
-      <inertia ixx="0.0155833" ixy="0" ixz="0" iyy="0.0179667" iyz="0" izz="0.0155833"/>
+      <inertia ixx="0.0155833333" ixy="0" ixz="0" iyy="0.0179666667" iyz="0" izz="0.0155833333"/>
     </inertial>
     <visual><origin xyz="0 0 0.02" rpy="0 0 0"/><geometry><box size="0.14 0.12 0.14"/></geometry><material name="kuka"/></visual>
     <collision><origin xyz="0 0 0.02" rpy="0 0 0"/><geometry><box size="0.14 0.12 0.14"/></geometry></collision>
@@ -48,8 +48,8 @@
       <mass value="4"/>
       <inertia ixx="0.00405" ixy="0" ixz="0" iyy="0.045225" iyz="0" izz="0.045225"/>
     </inertial>
-    <visual><origin xyz="0.23 0 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.045" length="0.36"/></geometry><material name="kuka"/></visual>
-    <collision><origin xyz="0.23 0 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.045" length="0.36"/></geometry></collision>
+    <visual><origin xyz="0.23 0 0" rpy="0 1.57079633 0"/><geometry><cylinder radius="0.045" length="0.36"/></geometry><material name="kuka"/></visual>
+    <collision><origin xyz="0.23 0 0" rpy="0 1.57079633 0"/><geometry><cylinder radius="0.045" length="0.36"/></geometry></collision>
   </link>
   <link name="link_5">
     <inertial>
@@ -66,50 +66,50 @@
       <mass value="0.3"/>
       <inertia ixx="0.0001536" ixy="0" ixz="0" iyy="8.04e-05" iyz="0" izz="8.04e-05"/>
     </inertial>
-    <visual><origin xyz="-0.006 0 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.032" length="0.012"/></geometry><material name="dark"/></visual>
-    <collision><origin xyz="-0.006 0 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.032" length="0.012"/></geometry></collision>
+    <visual><origin xyz="-0.006 0 0" rpy="0 1.57079633 0"/><geometry><cylinder radius="0.032" length="0.012"/></geometry><material name="dark"/></visual>
+    <collision><origin xyz="-0.006 0 0" rpy="0 1.57079633 0"/><geometry><cylinder radius="0.032" length="0.012"/></geometry></collision>
   </link>
   <joint name="A1" type="revolute">
     <parent link="base_link"/>
     <child link="link_1"/>
     <origin xyz="0 0 0.4" rpy="0 0 0"/>
     <axis xyz="0 0 -1"/>
-    <limit lower="-2.96706" upper="2.96706" effort="300" velocity="6.28319"/>
+    <limit lower="-2.96705973" upper="2.96705973" effort="300" velocity="6.28318531"/>
   </joint>
   <joint name="A2" type="revolute">
     <parent link="link_1"/>
     <child link="link_2"/>
     <origin xyz="0.025 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-3.31613" upper="0.785398" effort="300" velocity="5.23599"/>
+    <limit lower="-3.31612558" upper="0.785398163" effort="300" velocity="5.23598776"/>
   </joint>
   <joint name="A3" type="revolute">
     <parent link="link_2"/>
     <child link="link_3"/>
     <origin xyz="0.455 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-2.0944" upper="2.72271" effort="150" velocity="6.28319"/>
+    <limit lower="-2.0943951" upper="2.72271363" effort="150" velocity="6.28318531"/>
   </joint>
   <joint name="A4" type="revolute">
     <parent link="link_3"/>
     <child link="link_4"/>
     <origin xyz="0 0 0.035" rpy="0 0 0"/>
     <axis xyz="-1 0 0"/>
-    <limit lower="-3.22886" upper="3.22886" effort="40" velocity="6.6497"/>
+    <limit lower="-3.22885912" upper="3.22885912" effort="40" velocity="6.64970445"/>
   </joint>
   <joint name="A5" type="revolute">
     <parent link="link_4"/>
     <child link="link_5"/>
     <origin xyz="0.42 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-2.0944" upper="2.0944" effort="40" velocity="6.77188"/>
+    <limit lower="-2.0943951" upper="2.0943951" effort="40" velocity="6.7718775"/>
   </joint>
   <joint name="A6" type="revolute">
     <parent link="link_5"/>
     <child link="link_6"/>
     <origin xyz="0.08 0 0" rpy="0 0 0"/>
     <axis xyz="-1 0 0"/>
-    <limit lower="-6.10865" upper="6.10865" effort="25" velocity="10.7338"/>
+    <limit lower="-6.10865238" upper="6.10865238" effort="25" velocity="10.7337749"/>
   </joint>
   <joint name="flange_palm" type="fixed">
     <parent link="link_6"/>
@@ -118,12 +118,12 @@
   </joint>
   <link name="palm">
     <inertial>
-      <origin xyz="0.0505833 0 0" rpy="0 0 0"/>
+      <origin xyz="0.0505833333 0 0" rpy="0 0 0"/>
       <mass value="0.48"/>
-      <inertia ixx="0.000530121" ixy="0" ixz="0" iyy="0.000572598" iyz="0" izz="0.000942743"/>
+      <inertia ixx="0.000530121333" ixy="0" ixz="0" iyy="0.000572598" iyz="0" izz="0.000942743333"/>
     </inertial>
-    <visual><origin xyz="0.006 0 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.035" length="0.012"/></geometry><material name="finger"/></visual>
-    <collision><origin xyz="0.006 0 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.035" length="0.012"/></geometry></collision>
+    <visual><origin xyz="0.006 0 0" rpy="0 1.57079633 0"/><geometry><cylinder radius="0.035" length="0.012"/></geometry><material name="finger"/></visual>
+    <collision><origin xyz="0.006 0 0" rpy="0 1.57079633 0"/><geometry><cylinder radius="0.035" length="0.012"/></geometry></collision>
     <visual><origin xyz="0.0595 0 0" rpy="0 0 0"/><geometry><box size="0.095 0.113 0.0408"/></geometry><material name="finger"/></visual>
     <collision><origin xyz="0.0595 0 0" rpy="0 0 0"/><geometry><box size="0.095 0.113 0.0408"/></geometry></collision>
   </link>
@@ -154,7 +154,7 @@
     <inertial>
       <origin xyz="0.027 0 0" rpy="0 0 0"/>
       <mass value="0.065"/>
-      <inertia ixx="4.16173e-06" ixy="0" ixz="0" iyy="1.78759e-05" iyz="0" izz="1.78759e-05"/>
+      <inertia ixx="4.16173333e-06" ixy="0" ixz="0" iyy="1.78758667e-05" iyz="0" izz="1.78758667e-05"/>
     </inertial>
     <visual><origin xyz="0.027 0 0" rpy="0 0 0"/><geometry><box size="0.054 0.0196 0.0196"/></geometry><material name="finger"/></visual>
     <collision><origin xyz="0.027 0 0" rpy="0 0 0"/><geometry><box size="0.054 0.0196 0.0196"/></geometry></collision>
@@ -184,9 +184,9 @@
   </joint>
   <link name="index_distal">
     <inertial>
-      <origin xyz="0.0217556 0 0" rpy="0 0 0"/>
+      <origin xyz="0.0217555556 0 0" rpy="0 0 0"/>
       <mass value="0.027"/>
-      <inertia ixx="1.61947e-06" ixy="0" ixz="0" iyy="3.01555e-06" iyz="0" izz="3.01555e-06"/>
+      <inertia ixx="1.61946667e-06" ixy="0" ixz="0" iyy="3.01555e-06" iyz="0" izz="3.01555e-06"/>
     </inertial>
     <visual><origin xyz="0.01335 0 0" rpy="0 0 0"/><geometry><box size="0.0267 0.0196 0.0196"/></geometry><material name="finger"/></visual>
     <collision><origin xyz="0.01335 0 0" rpy="0 0 0"/><geometry><box size="0.0267 0.0196 0.0196"/></geometry></collision>
@@ -226,7 +226,7 @@
     <inertial>
       <origin xyz="0.027 0 0" rpy="0 0 0"/>
       <mass value="0.065"/>
-      <inertia ixx="4.16173e-06" ixy="0" ixz="0" iyy="1.78759e-05" iyz="0" izz="1.78759e-05"/>
+      <inertia ixx="4.16173333e-06" ixy="0" ixz="0" iyy="1.78758667e-05" iyz="0" izz="1.78758667e-05"/>
     </inertial>
     <visual><origin xyz="0.027 0 0" rpy="0 0 0"/><geometry><box size="0.054 0.0196 0.0196"/></geometry><material name="finger"/></visual>
     <collision><origin xyz="0.027 0 0" rpy="0 0 0"/><geometry><box size="0.054 0.0196 0.0196"/></geometry></collision>
@@ -256,9 +256,9 @@
   </joint>
   <link name="middle_distal">
     <inertial>
-      <origin xyz="0.0217556 0 0" rpy="0 0 0"/>
+      <origin xyz="0.0217555556 0 0" rpy="0 0 0"/>
       <mass value="0.027"/>
-      <inertia ixx="1.61947e-06" ixy="0" ixz="0" iyy="3.01555e-06" iyz="0" izz="3.01555e-06"/>
+      <inertia ixx="1.61946667e-06" ixy="0" ixz="0" iyy="3.01555e-06" iyz="0" izz="3.01555e-06"/>
     </inertial>
     <visual><origin xyz="0.01335 0 0" rpy="0 0 0"/><geometry><box size="0.0267 0.0196 0.0196"/></geometry><material name="finger"/></visual>
     <collision><origin xyz="0.01335 0 0" rpy="0 0 0"/><geometry><box size="0.0267 0.0196 0.0196"/></geometry></collision>
@@ -298,7 +298,7 @@
     <inertial>
       <origin xyz="0.027 0 0" rpy="0 0 0"/>
       <mass value="0.065"/>
-      <inertia ixx="4.16173e-06" ixy="0" ixz="0" iyy="1.78759e-05" iyz="0" izz="1.78759e-05"/>
+      <inertia ixx="4.16173333e-06" ixy="0" ixz="0" iyy="1.78758667e-05" iyz="0" izz="1.78758667e-05"/>
     </inertial>
     <visual><origin xyz="0.027 0 0" rpy="0 0 0"/><geometry><box size="0.054 0.0196 0.0196"/></geometry><material name="finger"/></visual>
     <collision><origin xyz="0.027 0 0" rpy="0 0 0"/><geometry><box size="0.054 0.0196 0.0196"/></geometry></collision>
@@ -328,9 +328,9 @@
   </joint>
   <link name="ring_distal">
     <inertial>
-      <origin xyz="0.0217556 0 0" rpy="0 0 0"/>
+      <origin xyz="0.0217555556 0 0" rpy="0 0 0"/>
       <mass value="0.027"/>
-      <inertia ixx="1.61947e-06" ixy="0" ixz="0" iyy="3.01555e-06" iyz="0" izz="3.01555e-06"/>
+      <inertia ixx="1.61946667e-06" ixy="0" ixz="0" iyy="3.01555e-06" iyz="0" izz="3.01555e-06"/>
     </inertial>
     <visual><origin xyz="0.01335 0 0" rpy="0 0 0"/><geometry><box size="0.0267 0.0196 0.0196"/></geometry><material name="finger"/></visual>
     <collision><origin xyz="0.01335 0 0" rpy="0 0 0"/><geometry><box size="0.0267 0.0196 0.0196"/></geometry></collision>
@@ -370,7 +370,7 @@
     <inertial>
       <origin xyz="0 0 -0.02" rpy="0 0 0"/>
       <mass value="0.065"/>
-      <inertia ixx="1.07475e-05" ixy="0" ixz="0" iyy="1.07475e-05" iyz="0" izz="4.16173e-06"/>
+      <inertia ixx="1.07475333e-05" ixy="0" ixz="0" iyy="1.07475333e-05" iyz="0" izz="4.16173333e-06"/>
     </inertial>
     <visual><origin xyz="0 0 -0.02" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.04"/></geometry><material name="finger"/></visual>
     <collision><origin xyz="0 0 -0.02" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.04"/></geometry></collision>
@@ -400,9 +400,9 @@
   </joint>
   <link name="thumb_distal">
     <inertial>
-      <origin xyz="0 0 -0.0179259" rpy="0 0 0"/>
+      <origin xyz="0 0 -0.0179259259" rpy="0 0 0"/>
       <mass value="0.027"/>
-      <inertia ixx="2.46452e-06" ixy="0" ixz="0" iyy="2.46452e-06" iyz="0" izz="1.61947e-06"/>
+      <inertia ixx="2.46451852e-06" ixy="0" ixz="0" iyy="2.46451852e-06" iyz="0" izz="1.61946667e-06"/>
     </inertial>
     <visual><origin xyz="0 0 -0.011" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.022"/></geometry><material name="finger"/></visual>
     <collision><origin xyz="0 0 -0.011" rpy="0 0 0"/><geometry><box size="0.0196 0.0196 0.022"/></geometry></collision>
@@ -424,7 +424,7 @@
   <joint name="palm_grasp_fg" type="fixed">
     <parent link="palm"/>
     <child link="grasp_fg"/>
-    <origin xyz="0.0856 -0.022 -0.0454" rpy="-1.5708 0 0"/>
+    <origin xyz="0.0856 -0.022 -0.0454" rpy="-1.57079633 0 0"/>
   </joint>
   <link name="grasp_fg"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.001"/><inertia ixx="1e-08" ixy="0" ixz="0" iyy="1e-08" iyz="0" izz="1e-08"/></inertial></link>
 </robot>

@@ -1,0 +1,253 @@
+"""Execution: follow a joint trajectory with the PD drives, close and open the hand, report the outcome.
+
+The object is carried by friction only: the hand closes along its grip synergy (twin.hand) and the
+physics decides whether the object comes along, slips or falls. The outcome is what the physics says:
+where the object came to rest (which target, by the layout's footprints and surface heights, or none),
+which robot links touched the bridge or the targets (and whether the carried object hit the bridge),
+the simulated duration and the worst PD tracking error.
+
+`Execution` advances step by step (the twin service publishes progress and frames in between);
+`execute` runs one to the end. Nothing here is random: the same scene, trajectory and configuration
+give the same outcome bit for bit (PhysX CPU with enhanced determinism, twin.physics).
+
+The scene is found by name: the obstacles are the entities named after the layout boxes
+("pillar_left", "pillar_right", "bar", "target_high", "target_low"), as twin/world.py and twin/rig.py
+name them. A bar parked away from the workspace simply never touches anything.
+
+Errors: `ExecutionError` (a ValueError) for a malformed trajectory, naming the field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import sapien
+from scipy.interpolate import PchipInterpolator
+
+from twin import hand, layout
+from twin.robot import Robot
+from twin.scenario import Scenario
+
+
+class ExecutionError(ValueError):
+    """A trajectory that cannot be executed; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Arm waypoints `q` (N x 6, rad) at `times` (N, s, from 0), and hand events.
+
+    The hand closes along `grip`'s synergy from `t_close` over `close_s` and opens from `t_open` over
+    `open_s` (either may be None). Between waypoints the path is a shape-preserving cubic (PCHIP), so
+    it never overshoots a waypoint.
+    """
+
+    times: np.ndarray
+    q: np.ndarray
+    grip: str | None = None
+    t_close: float | None = None
+    t_open: float | None = None
+    close_s: float = 0.8
+    open_s: float = 0.4
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+
+def validate(traj: Trajectory, robot: Robot, speed_margin: float = 1.05) -> Trajectory:
+    """Check shapes, time order, joint limits and joint speeds; return a copy with float arrays."""
+    times = np.asarray(traj.times, dtype=float)
+    q = np.asarray(traj.q, dtype=float)
+    if times.ndim != 1 or len(times) < 2:
+        raise ExecutionError(f"times: expected at least 2 sample times, got shape {times.shape}")
+    if q.shape != (len(times), 6):
+        raise ExecutionError(f"q: expected shape ({len(times)}, 6), got {q.shape}")
+    if not (np.isfinite(times).all() and np.isfinite(q).all()):
+        raise ExecutionError("times, q: values must be finite")
+    if abs(times[0]) > 1e-9 or np.any(np.diff(times) <= 0):
+        raise ExecutionError("times: must start at 0 and increase strictly")
+    lo, hi = robot.lower[:6] - 1e-6, robot.upper[:6] + 1e-6
+    bad = np.argwhere((q < lo) | (q > hi))
+    if len(bad):
+        i, j = bad[0]
+        raise ExecutionError(f"q[{i}][{j}]: {q[i, j]:.3f} rad is outside the limits of joint A{j + 1} "
+                             f"[{lo[j]:.3f}, {hi[j]:.3f}]")
+    speed = np.abs(np.diff(q, axis=0)) / np.diff(times)[:, None]
+    over = np.argwhere(speed > robot.max_velocity[:6] * speed_margin)
+    if len(over):
+        i, j = over[0]
+        raise ExecutionError(f"q[{i + 1}][{j}]: joint A{j + 1} would move at {speed[i, j]:.2f} rad/s, "
+                             f"over its {robot.max_velocity[j]:.2f} rad/s")
+    if traj.grip is not None and traj.grip not in hand.GRIPS:
+        raise ExecutionError(f"grip: expected one of {', '.join(hand.GRIPS)} or None, got {traj.grip!r}")
+    if (traj.t_close is not None or traj.t_open is not None) and traj.grip is None:
+        raise ExecutionError("grip: hand events need a grip")
+    for name in ("t_close", "t_open"):
+        t = getattr(traj, name)
+        if t is not None and not 0.0 <= t <= times[-1]:
+            raise ExecutionError(f"{name}: {t} s lies outside the trajectory [0, {times[-1]}] s")
+    if traj.t_close is not None and traj.t_open is not None and traj.t_open < traj.t_close + traj.close_s:
+        raise ExecutionError("t_open: the hand must finish closing (t_close + close_s) before it opens")
+    if traj.close_s <= 0 or traj.open_s <= 0:
+        raise ExecutionError("close_s, open_s: must be positive")
+    return Trajectory(times, q, traj.grip, traj.t_close, traj.t_open, traj.close_s, traj.open_s)
+
+
+@dataclass(frozen=True)
+class ExecutionConfig:
+    settle_s: float = 1.0  # at most this long after the last waypoint for the object to come to rest (s)
+    rest_speed: float = 0.005  # the object rests below this speed (m/s) ...
+    rest_hold_s: float = 0.1  # ... for this long (s)
+    place_tolerance: float = 0.01  # object bottom to target surface (m)
+    upright_cos: float = float(np.cos(np.deg2rad(15.0)))  # object z axis within 15 deg of vertical
+
+
+@dataclass(frozen=True)
+class Outcome:
+    placed_at: str | None  # "high" | "low" | None
+    object_position: tuple[float, float, float]
+    upright: bool
+    collisions: int  # distinct robot-link/obstacle pairs in contact, plus carried-object/bridge pairs
+    contacts: tuple[str, ...]  # those pairs, "link/obstacle", sorted
+    duration: float  # simulated seconds from the first waypoint until the object rested
+    max_tracking_error: float  # worst |q - q_ref| of an arm joint along the trajectory (rad)
+
+
+def hand_target(traj: Trajectory, t: float, released_from=None) -> np.ndarray | None:
+    """The hand's drive targets at time t, or None before any hand event (leave the hand as it is).
+
+    `released_from` is the hand's posture at `t_open` (the opening starts from where the hand is).
+    """
+    if traj.grip is None:
+        return None
+    if traj.t_open is not None and t >= traj.t_open:
+        return hand.opening(released_from, min((t - traj.t_open) / traj.open_s, 1.0))
+    if traj.t_close is not None and t >= traj.t_close:
+        return hand.posture(traj.grip, min((t - traj.t_close) / traj.close_s, 1.0))
+    return None
+
+
+def target_at(scenario: Scenario, pose: sapien.Pose, tolerance: float) -> str | None:
+    """The target the object rests on: its centre over the footprint, its lowest corner on the surface."""
+    half = np.asarray(scenario.object.size) / 2
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+    rot = pose.to_transformation_matrix()[:3, :3]
+    bottom = pose.p[2] + (corners @ rot.T)[:, 2].min()
+    for name, t in scenario.targets.items():
+        (tx, ty), (sx, sy) = t.position, t.size
+        if abs(pose.p[0] - tx) <= sx / 2 and abs(pose.p[1] - ty) <= sy / 2:
+            if abs(bottom - layout.surface_height(scenario, name)) <= tolerance:
+                return name
+    return None
+
+
+def _bridge_names(scenario: Scenario) -> set[str]:
+    return {b.name for b in layout.bridge(scenario, bar=True)}
+
+
+def _obstacle_names(scenario: Scenario) -> set[str]:
+    return _bridge_names(scenario) | {b.name for b in layout.targets(scenario)}
+
+
+@dataclass
+class Execution:
+    """One trajectory being executed in `scene` by `robot`, carrying `obj`; call `step` until done."""
+
+    scene: sapien.Scene
+    robot: Robot
+    obj: sapien.Entity
+    scenario: Scenario
+    traj: Trajectory
+    cfg: ExecutionConfig = field(default_factory=ExecutionConfig)
+
+    def __post_init__(self) -> None:
+        self.traj = validate(self.traj, self.robot)
+        self.dt = self.scene.get_timestep()
+        self.t = 0.0
+        self._path = PchipInterpolator(self.traj.times, self.traj.q, axis=0)
+        self._speed = self._path.derivative()
+        self._robot_entities = self.robot.entities
+        names = _obstacle_names(self.scenario)
+        self._obstacles = {e for e in self.scene.entities if e.name in names}
+        self._bridge = {e for e in self._obstacles if e.name in _bridge_names(self.scenario)}
+        self._body = self.obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+        self._pairs: set[str] = set()
+        self._max_error = 0.0
+        self._rest_since: float | None = None
+        self._released_from: np.ndarray | None = None
+        self.done = False
+
+    @property
+    def progress(self) -> float:
+        return min(self.t / self.traj.duration, 1.0)
+
+    def step(self, n: int = 1) -> bool:
+        """Advance n physics steps (fewer if it finishes); True once the outcome is ready."""
+        for _ in range(n):
+            if self.done:
+                break
+            self._one_step()
+        return self.done
+
+    def _one_step(self) -> None:
+        traj, t = self.traj, self.t
+        tt = min(t, traj.duration)
+        q_ref = self._path(tt)
+        qd_ref = self._speed(tt) if t < traj.duration else np.zeros(6)
+        if t < traj.duration:
+            self._max_error = max(self._max_error, float(np.abs(self.robot.arm_q - q_ref).max()))
+        self.robot.set_arm_target(q_ref, qd_ref)
+        if traj.t_open is not None and t >= traj.t_open and self._released_from is None:
+            self._released_from = self.robot.hand_q
+        h = hand_target(traj, t, self._released_from)
+        if h is not None:
+            self.robot.set_hand_target(h)
+        self.robot.compensate_gravity()
+        self.scene.step()
+        self.t = t + self.dt
+        self._record_contacts()
+        if self.t >= traj.duration:
+            self._check_rest()
+
+    def _record_contacts(self) -> None:
+        for contact in self.scene.get_contacts():
+            a, b = contact.bodies[0].entity, contact.bodies[1].entity
+            for mover, other in ((a, b), (b, a)):
+                hit = (mover in self._robot_entities and other in self._obstacles) or (
+                    mover is self.obj and other in self._bridge)
+                if hit and any(np.any(p.impulse != 0) for p in contact.points):
+                    self._pairs.add(f"{mover.name}/{other.name}")
+
+    def _check_rest(self) -> None:
+        speed = float(np.linalg.norm(self._body.get_linear_velocity()))
+        if speed < self.cfg.rest_speed:
+            self._rest_since = self.t if self._rest_since is None else self._rest_since
+        else:
+            self._rest_since = None
+        rested = self._rest_since is not None and self.t - self._rest_since >= self.cfg.rest_hold_s
+        if rested or self.t >= self.traj.duration + self.cfg.settle_s:
+            self.done = True
+
+    def outcome(self) -> Outcome:
+        pose = self.obj.get_pose()
+        z_axis = pose.to_transformation_matrix()[:3, 2]
+        return Outcome(
+            placed_at=target_at(self.scenario, pose, self.cfg.place_tolerance),
+            object_position=tuple(float(v) for v in pose.p),
+            upright=bool(z_axis[2] >= self.cfg.upright_cos),
+            collisions=len(self._pairs),
+            contacts=tuple(sorted(self._pairs)),
+            duration=round(self.t, 9),
+            max_tracking_error=self._max_error,
+        )
+
+
+def execute(scene: sapien.Scene, robot: Robot, obj: sapien.Entity, scenario: Scenario, traj: Trajectory,
+            cfg: ExecutionConfig = ExecutionConfig()) -> Outcome:
+    """Run a trajectory to the end and return its outcome."""
+    run = Execution(scene, robot, obj, scenario, traj, cfg)
+    while not run.step(100):
+        pass
+    return run.outcome()
