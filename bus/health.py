@@ -22,6 +22,9 @@ from bus.keys import Keys
 from bus.zcompat import callback
 
 
+WATCH_SETTLE_S = 0.3
+
+
 class Token:
     """One declared liveliness token; close() (idempotent) withdraws it."""
 
@@ -106,6 +109,7 @@ class Health:
         self._tokens: set[Token] = set()
         self._watches: set[Watch] = set()
         self._closed = False
+        self._quiet_after = 0.0  # loop time before which a liveliness get may see partial state
 
     def declare(self, service: str) -> Token:
         if self._closed:
@@ -120,6 +124,9 @@ class Health:
         if self._closed:
             raise BusClosed("health of a closed bus")
         loop = self._loop
+        wait = self._quiet_after - loop.time()
+        if wait > 0:
+            await asyncio.sleep(wait)
         names: set[str] = set()
         done = loop.create_future()
 
@@ -146,6 +153,9 @@ class Health:
             raise BusClosed("health of a closed bus")
         watch = Watch(self)
         self._watches.add(watch)
+        # Measured with zenoh 1.10: for some tens of ms after a liveliness subscriber is declared, a
+        # liveliness get from the same session can miss tokens. alive() waits this window out.
+        self._quiet_after = self._loop.time() + WATCH_SETTLE_S
         return watch
 
     async def aclose(self) -> None:

@@ -1,4 +1,4 @@
-"""The one place that builds zenoh callback handlers (their signature is marked unstable upstream)."""
+"""The one place that builds zenoh callback handlers (their `indirect` option is marked unstable upstream)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,17 @@ import zenoh
 
 
 def callback(on_item: Callable[[Any], Any], on_done: Callable[[], Any] | None = None) -> Any:
-    """A zenoh callback handler run directly on zenoh's network thread.
+    """A zenoh callback handler.
 
-    `indirect=False` saves a thread hop per message; it is safe because every bus callback only calls
-    `loop.call_soon_threadsafe` (never zenoh, never blocks). Falls back to the default where unsupported.
+    Without `on_done` (subscribers, queryables) it runs directly on zenoh's network thread
+    (`indirect=False`), saving a thread hop per message; that is safe because every bus callback only calls
+    `loop.call_soon_threadsafe` (never zenoh, never blocks). With `on_done` (gets) it keeps zenoh's default
+    dedicated callback thread, the only mode where `on_done` is guaranteed to run after the last item:
+    direct callbacks of one get may run on several threads, and `on_done` could overtake a reply.
     """
-    try:
-        return zenoh.handlers.Callback(on_item, on_done, indirect=False)
-    except TypeError:
+    if on_done is not None:
         return zenoh.handlers.Callback(on_item, on_done)
+    try:
+        return zenoh.handlers.Callback(on_item, indirect=False)
+    except TypeError:
+        return zenoh.handlers.Callback(on_item)
