@@ -1,0 +1,156 @@
+# The mirrorfield stack: one service per process. This one file is read by both
+#   mirrorfield up [-d] [--only router,rerun]       local processes (deploy/launcher.py; `down`, `status`)
+#   docker compose -f deploy/compose.yaml --profile stack up      containers of deploy/Dockerfile
+#
+# Convention for adding a service (copy an entry below):
+#   - the key is the service name; it is also the name of its health token mf/<cell>/health/<name>
+#     (open_bus(service="<name>")) and of its module: `command: [mirrorfield, serve, <name>]` runs
+#     services/<name>.py's `async def main()`.
+#   - `<<: *mf-service` (image, build, host network) and `environment: {<<: *bus-env, ...}` (client of
+#     the router: MF_ZENOH_MODE, MF_ZENOH_CONNECT, MF_CELL, telemetry hub); add your own MF_* settings.
+#   - `healthcheck: *alive-check` plus `test: [CMD, python, -m, deploy.probe, alive, <name>]`: healthy
+#     while its token is alive. Processes without a bus presence probe a port (`deploy.probe tcp H:P`).
+#   - `depends_on` with `condition: service_healthy` for what must be up first (router, rerun, ...).
+#   - `restart`: "no" | on-failure[:N] | always (quote "no": YAML reads a bare no as false).
+#   - `profiles`: [stack] once services/<name>.py exists (started by default: x-mirrorfield.default_profiles);
+#     [planned] while it does not (never started unless named: `mirrorfield up --only <name>`).
+#     router and rerun have no profile: they always start.
+#
+# Variables (${VAR:-default}; `mirrorfield up` sets MF_RUN_DIR and MF_RUN_ID for each run):
+#   MF_CELL (cell0), MF_ROUTER_HOST (127.0.0.1), MF_ROUTER_PORT (7447), MF_RERUN_PORT (9876),
+#   MF_RUN_DIR (logs and run.rrd), MF_RUN_ID (the Rerun recording id shared by every process).
+# Relative paths are relative to this directory, which is also the working directory in the image.
+
+name: mirrorfield
+
+x-bus-env: &bus-env
+  MF_CELL: ${MF_CELL:-cell0}
+  MF_ZENOH_MODE: client
+  MF_ZENOH_CONNECT: tcp/${MF_ROUTER_HOST:-127.0.0.1}:${MF_ROUTER_PORT:-7447}
+  MF_ZENOH_CONFIG: zenoh/client.json5
+  MF_RERUN_URL: rerun+http://127.0.0.1:${MF_RERUN_PORT:-9876}/proxy
+  MF_RUN_ID: ${MF_RUN_ID:-mirrorfield}
+
+x-mf-service: &mf-service
+  image: mirrorfield:latest
+  build: {context: .., dockerfile: deploy/Dockerfile}
+  network_mode: host          # loopback addresses mean the same in a container as on the host
+  volumes: ["../var/runs:/app/var/runs"]
+  stop_grace_period: 10s
+
+x-alive-check: &alive-check
+  interval: 10s               # the launcher re-checks at once when a token appears or vanishes
+  timeout: 5s
+  retries: 3
+  start_period: 120s          # the twin compiles shaders and builds its scene before declaring alive
+  start_interval: 1s
+
+x-mirrorfield:
+  bus: *bus-env               # the launcher watches liveliness through the same router
+  default_profiles: [stack]
+  restart_backoff: {initial: 0.5s, max: 30s, reset_after: 10s}
+
+services:
+  router:
+    <<: *mf-service
+    command: [mirrorfield, serve, router]
+    environment:
+      MF_CELL: ${MF_CELL:-cell0}
+      MF_ZENOH_MODE: router
+      MF_ZENOH_LISTEN: tcp/${MF_ROUTER_HOST:-127.0.0.1}:${MF_ROUTER_PORT:-7447}
+      MF_ZENOH_CONFIG: zenoh/router.json5
+    healthcheck:
+      test: [CMD, python, -m, deploy.probe, tcp, "${MF_ROUTER_HOST:-127.0.0.1}:${MF_ROUTER_PORT:-7447}"]
+      interval: 5s
+      timeout: 2s
+      retries: 3
+    restart: always
+    stop_grace_period: 5s
+
+  rerun:
+    <<: *mf-service
+    # The pip `rerun` is a wrapper around the real binary: the launcher signals the whole process group.
+    command: [rerun, --serve-grpc, --bind, 127.0.0.1, --port, "${MF_RERUN_PORT:-9876}",
+              --save, "${MF_RUN_DIR:-/app/var/runs/latest}/run.rrd"]
+    environment:
+      RERUN_ANALYTICS: "false"
+    healthcheck:
+      test: [CMD, python, -m, deploy.probe, tcp, "127.0.0.1:${MF_RERUN_PORT:-9876}"]
+      interval: 5s
+      timeout: 2s
+      retries: 3
+    restart: on-failure
+    stop_grace_period: 5s
+
+  twin:
+    <<: *mf-service
+    profiles: [planned]
+    command: [mirrorfield, serve, twin]
+    environment: {<<: *bus-env}
+    healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, twin]}
+    depends_on:
+      router: {condition: service_healthy}
+      rerun: {condition: service_healthy}
+    restart: on-failure
+
+  camera:
+    <<: *mf-service
+    profiles: [stack]
+    command: [mirrorfield, serve, camera]
+    environment:
+      <<: *bus-env
+      MF_CAMERA_SOURCE: ${MF_CAMERA_SOURCE:-twin}
+      MF_CAMERA_FPS: ${MF_CAMERA_FPS:-10}
+    healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, camera]}
+    depends_on:
+      router: {condition: service_healthy}
+      rerun: {condition: service_healthy}
+    restart: on-failure
+
+  tracking:
+    <<: *mf-service
+    profiles: [stack]
+    command: [mirrorfield, serve, tracking]
+    environment: {<<: *bus-env}
+    healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, tracking]}
+    depends_on:
+      router: {condition: service_healthy}
+      rerun: {condition: service_healthy}
+      camera: {condition: service_started}
+    restart: on-failure
+
+  cognition:
+    <<: *mf-service
+    profiles: [planned]
+    command: [mirrorfield, serve, cognition]
+    environment: {<<: *bus-env}
+    healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, cognition]}
+    depends_on:
+      router: {condition: service_healthy}
+      rerun: {condition: service_healthy}
+    restart: on-failure
+
+  planner:
+    <<: *mf-service
+    profiles: [planned]
+    command: [mirrorfield, serve, planner]
+    environment: {<<: *bus-env}
+    healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, planner]}
+    depends_on:
+      router: {condition: service_healthy}
+      rerun: {condition: service_healthy}
+    restart: on-failure
+
+  trial:
+    <<: *mf-service
+    profiles: [planned]
+    command: [mirrorfield, serve, trial]
+    environment: {<<: *bus-env}
+    healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, trial]}
+    depends_on:
+      twin: {condition: service_healthy}
+      camera: {condition: service_healthy}
+      tracking: {condition: service_healthy}
+      cognition: {condition: service_healthy}
+      planner: {condition: service_healthy}
+    restart: on-failure

@@ -1,0 +1,155 @@
+"""The local launcher: runs deploy/compose.yaml (or any compose file) as local processes, one per service.
+
+    compose = launcher_compose.load(path, env)          parse + interpolate + validate
+    code = asyncio.run(Launcher(compose, names, run_dir, state_file).up())
+
+Start order follows depends_on (each service starts once its dependencies are started, healthy or
+completed, per `condition`); health is the service's liveliness token or its healthcheck; logs go to
+`<run dir>/logs/<service>.log` and to the console prefixed; restart policies (no, always, on-failure[:N])
+are honoured with exponential backoff; SIGINT, SIGTERM or SIGHUP stop every service in reverse
+dependency order (stop signal to its process group, SIGKILL after stop_grace_period), so no process is
+left behind. The state file lets `down` and `status` work from another shell.
+
+Modules: launcher_compose (the file), launcher_values (interpolation, durations), launcher_health
+(probes, liveliness), launcher_proc (one supervised service), launcher_logs, launcher_state, launcher_cli.
+Exceptions (deploy.launcher_errors): LaunchError > ComposeError, StackError.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import IO
+
+import psutil
+
+from deploy import launcher_state
+from deploy.launcher_compose import Compose
+from deploy.launcher_health import AliveSet
+from deploy.launcher_logs import LogSink
+from deploy.launcher_proc import ServiceRunner
+
+
+class Launcher:
+    """Runs the services `names` of `compose` until a stop signal (or until all of them have ended)."""
+
+    def __init__(self, compose: Compose, names: tuple[str, ...], run_dir: Path, state_file: Path,
+                 console: IO[str] | None = sys.stdout, colour: bool | None = None,
+                 wait_timeout: float = 120.0) -> None:
+        self.compose = compose
+        self.names = names
+        self.run_dir = Path(run_dir)
+        self.state_file = Path(state_file)
+        self.wait_timeout = wait_timeout
+        self.logs = LogSink(self.run_dir / "logs", list(names), console, colour)
+        self.phase = "starting"
+        self.started_at = time.time()
+        self._stop = asyncio.Event()
+        self.runners: dict[str, ServiceRunner] = {}
+
+    # -- state file
+    def _state(self) -> dict:
+        me = psutil.Process()
+        return {"project": self.compose.name, "phase": self.phase, "started_at": self.started_at,
+                "run_dir": str(self.run_dir), "project_dir": str(self.compose.project_dir),
+                "supervisor": {"pid": me.pid, "create_time": me.create_time()},
+                "selected": list(self.names), "compose": self.compose.data,
+                "services": {n: r.snapshot() for n, r in self.runners.items()}}
+
+    def _save(self) -> None:
+        launcher_state.write(self.state_file, self._state())
+
+    def _set_phase(self, phase: str) -> None:
+        self.phase = phase
+        self._save()
+
+    # -- lifecycle
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    async def up(self) -> int:
+        """Start everything, wait until healthy, run until stopped; exit status 0 on a clean stop."""
+        loop = asyncio.get_running_loop()
+        for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            loop.add_signal_handler(signum, self.request_stop)
+        alive = AliveSet(self.compose.bus_env())
+        backoff = self.compose.settings.backoff
+        for name in self.names:
+            self.runners[name] = ServiceRunner(self.compose.services[name], self.logs, alive, backoff, self._save)
+        self._save()
+        tasks = {name: loop.create_task(r.run(self.runners), name=f"service {name}")
+                 for name, r in self.runners.items()}
+        code = 0
+        try:
+            code = await self._until_healthy(tasks)
+            if code == 0:
+                self._set_phase("healthy")
+                self.logs.event("launcher", f"{self.compose.name}: {len(self.names)} services up in "
+                                f"{time.time() - self.started_at:.1f} s; logs in {self.run_dir / 'logs'}")
+                await self._until_stop_or_all_done(tasks)
+                if not self._stop.is_set():  # every service ended by itself, as `docker compose up` ends
+                    code = 0 if all(r.exit_code == 0 for r in self.runners.values()) else 1
+        finally:
+            self._set_phase("stopping")
+            await self._stop_all(tasks)
+            await alive.aclose()
+            self.logs.event("launcher", f"{self.compose.name}: stopped")
+            self.logs.close()
+            for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+                loop.remove_signal_handler(signum)
+            with contextlib.suppress(FileNotFoundError):
+                self.state_file.unlink()
+        return code
+
+    async def _until_healthy(self, tasks: dict[str, asyncio.Task]) -> int:
+        deadline = time.monotonic() + self.wait_timeout
+        while not self._stop.is_set():
+            if all(r.ready for r in self.runners.values()):
+                return 0
+            failed = [n for n, r in self.runners.items() if r.completed.is_set() and r.exit_code != 0]
+            if failed:
+                self.logs.event("launcher", f"not up: {', '.join(failed)} exited and will not restart")
+                self._set_phase("failed")
+                return 1
+            if time.monotonic() >= deadline:
+                late = [n for n, r in self.runners.items() if not r.ready]
+                self.logs.event("launcher", f"not healthy within {self.wait_timeout:g} s: {', '.join(late)}")
+                self._set_phase("failed")
+                return 1
+            await asyncio.sleep(0.05)
+        return 130
+
+    async def _until_stop_or_all_done(self, tasks: dict[str, asyncio.Task]) -> None:
+        stop = asyncio.ensure_future(self._stop.wait())
+        everything = asyncio.ensure_future(asyncio.wait(set(tasks.values())))
+        await asyncio.wait({stop, everything}, return_when=asyncio.FIRST_COMPLETED)
+        for fut in (stop, everything):
+            fut.cancel()
+
+    async def _stop_all(self, tasks: dict[str, asyncio.Task]) -> None:
+        """Stop dependents before what they depend on (reverse start order, one layer at a time)."""
+        remaining = list(self.names)
+        while remaining:
+            needed = {d.service for n in remaining for d in self.compose.services[n].depends_on}
+            layer = [n for n in remaining if n not in needed] or remaining
+            await asyncio.gather(*(self.runners[n].stop() for n in layer))
+            await asyncio.gather(*(tasks[n] for n in layer), return_exceptions=True)
+            remaining = [n for n in remaining if n not in layer]
+
+
+def new_run_dir(project: str, base: Path | None = None) -> Path:
+    """`var/runs/<project>-<UTC time>` (a fresh directory per `up`)."""
+    base = Path(base or os.environ.get("MF_RUNS_DIR") or launcher_state.DEFAULT_RUNS_DIR)
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    path = base / f"{project}-{stamp}"
+    n = 1
+    while path.exists():
+        n += 1
+        path = base / f"{project}-{stamp}-{n}"
+    path.mkdir(parents=True)
+    return path

@@ -1,0 +1,197 @@
+"""`mirrorfield up | down | status`: the compose stack as local processes (ARCHITECTURE.md section 6).
+
+    mirrorfield up [-d] [-f FILE] [--only a,b] [--profile P] [--run-dir DIR] [--wait-timeout S]
+    mirrorfield down [-f FILE] [--timeout S]
+    mirrorfield status [-f FILE] [--json]
+
+`up` runs in the foreground until Ctrl-C; `up -d` starts the same supervisor in the background, waits
+until the stack is healthy and returns. The compose file defaults to $MF_COMPOSE_FILE or
+deploy/compose.yaml; the state file to <state dir>/<project>.json ($MF_STATE_DIR or var/launcher).
+`status` exits 1 when a selected service is not running or not healthy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from deploy import launcher_state as st
+from deploy.launcher import Launcher, new_run_dir
+from deploy.launcher_compose import from_data, load
+from deploy.launcher_errors import LaunchError, StackError
+from deploy.launcher_health import alive_now, command_ok, tcp_open
+
+DEFAULT_COMPOSE = Path(__file__).resolve().parent / "compose.yaml"
+
+
+def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
+    parser.add_argument("-f", "--file", type=Path,
+                        default=Path(os.environ.get("MF_COMPOSE_FILE") or DEFAULT_COMPOSE),
+                        help="compose file (default: $MF_COMPOSE_FILE or deploy/compose.yaml)")
+    parser.add_argument("--state-dir", help="where the state file lives (default: $MF_STATE_DIR or var/launcher)")
+    if command == "up":
+        parser.add_argument("-d", "--detach", action="store_true", help="run in the background")
+        parser.add_argument("--only", default="", help="comma-separated services (their dependencies come too)")
+        parser.add_argument("--profile", action="append", default=None,
+                            help="activate a compose profile (repeatable; default: x-mirrorfield.default_profiles)")
+        parser.add_argument("--run-dir", type=Path, help="logs and recordings (default: var/runs/<project>-<time>)")
+        parser.add_argument("--wait-timeout", type=float, default=120.0,
+                            help="seconds to become healthy before giving up (default 120)")
+        parser.add_argument("--no-color", action="store_true", help="no colours in prefixed logs")
+    elif command == "down":
+        parser.add_argument("--timeout", type=float, default=60.0,
+                            help="seconds for the supervisor to stop everything before SIGKILL (default 60)")
+    elif command == "status":
+        parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        return {"up": _up, "down": _down, "status": _status}[args.command](args)
+    except LaunchError as exc:
+        print(f"mirrorfield {args.command}: {exc}", file=sys.stderr)
+        return 1
+
+
+def _up(args: argparse.Namespace) -> int:
+    compose = load(args.file, os.environ)
+    path = st.state_path(compose.name, args.state_dir)
+    _refuse_if_up(path)
+    run_dir = (args.run_dir or new_run_dir(compose.name)).resolve()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    os.environ["MF_RUN_DIR"] = str(run_dir)  # for ${MF_RUN_DIR} in the file and for every service
+    os.environ.setdefault("MF_RUN_ID", run_dir.name)
+    compose = load(args.file, os.environ)
+    for name in sorted(compose.missing_variables):
+        print(f"mirrorfield up: warning: {name} is not set, using an empty string", file=sys.stderr)
+    names = compose.select(args.only.split(","), args.profile)
+    if args.detach:
+        return _detach(args, path, run_dir)
+    launcher = Launcher(compose, names, run_dir, path, colour=False if args.no_color else None,
+                        wait_timeout=args.wait_timeout)
+    return asyncio.run(launcher.up())
+
+
+def _refuse_if_up(path: Path) -> None:
+    state = st.read(path)
+    if state is None:
+        return
+    sup = state.get("supervisor", {})
+    if st.is_running(sup.get("pid"), sup.get("create_time")):
+        raise StackError(f"{state['project']} is already up (launcher pid {sup['pid']}); "
+                         "run `mirrorfield down` first")
+    # A launcher that died without cleaning up: end what it left, then start afresh.
+    if st.leftovers(state):
+        print(f"mirrorfield up: ending processes left by a dead launcher: {st.leftovers(state)}", file=sys.stderr)
+    st.stop_stack(path, timeout=0)
+
+
+def _detach(args: argparse.Namespace, path: Path, run_dir: Path) -> int:
+    argv = [sys.executable, "-m", "services.cli", "up", "-f", str(Path(args.file).resolve()),
+            "--run-dir", str(run_dir), "--wait-timeout", str(args.wait_timeout), "--no-color"]
+    if args.state_dir:
+        argv += ["--state-dir", str(Path(args.state_dir).resolve())]
+    if args.only:
+        argv += ["--only", args.only]
+    for profile in args.profile or ():
+        argv += ["--profile", profile]
+    log_path = run_dir / "launcher.log"
+    with open(log_path, "ab") as log:
+        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    deadline = time.monotonic() + args.wait_timeout + 30.0
+    while time.monotonic() < deadline:
+        code = proc.poll()
+        state = st.read(path) if code is None else None
+        if code is not None:
+            print(f"mirrorfield up: the stack did not come up (launcher exit {code}); last lines of "
+                  f"{log_path}:\n" + "".join(log_path.read_text(errors="replace").splitlines(True)[-15:]),
+                  file=sys.stderr)
+            return 1
+        if state and state.get("phase") == "healthy" and state["supervisor"]["pid"] == proc.pid:
+            print(f"{state['project']}: up (launcher pid {proc.pid}); logs in {run_dir}")
+            return _status(argparse.Namespace(file=args.file, state_dir=args.state_dir, json=False))
+        time.sleep(0.1)
+    st.stop_stack(path, timeout=30.0)
+    print("mirrorfield up: the launcher neither came up nor gave up in time; stopped it", file=sys.stderr)
+    return 1
+
+
+def _down(args: argparse.Namespace) -> int:
+    compose = load(args.file, os.environ)
+    path = st.state_path(compose.name, args.state_dir)
+    if st.read(path) is None:
+        print(f"{compose.name}: not up, nothing to stop")
+        return 0
+    forced = st.stop_stack(path, args.timeout)
+    print(f"{compose.name}: down" + (f" (killed what the launcher left: {', '.join(forced)})" if forced else ""))
+    return 0
+
+
+def _status(args: argparse.Namespace) -> int:
+    project = load(args.file, os.environ).name
+    state = st.read(st.state_path(project, args.state_dir))
+    if state is None:
+        if args.json:
+            print(json.dumps({"project": project, "up": False, "services": {}}))
+        else:
+            print(f"{project}: not up")
+        return 1
+    report = asyncio.run(_report(state))
+    sup = state.get("supervisor", {})
+    launcher_ok = st.is_running(sup.get("pid"), sup.get("create_time"))
+    bad = [n for n, row in report.items() if not row["ok"]]
+    if args.json:
+        print(json.dumps({"project": project, "up": True, "phase": state.get("phase"), "launcher_pid": sup.get("pid"),
+                          "launcher_running": launcher_ok, "run_dir": state.get("run_dir"), "services": report}))
+    else:
+        print(f"{project}: {state.get('phase')}, launcher pid {sup.get('pid')} "
+              f"{'running' if launcher_ok else 'GONE'}, run dir {state.get('run_dir')}")
+        width = max(len(n) for n in report) if report else 7
+        print(f"{'SERVICE':<{width}}  {'PROCESS':<12} {'PID':>7}  {'RESTARTS':>8}  HEALTH")
+        for name, row in report.items():
+            print(f"{name:<{width}}  {row['process']:<12} {row['pid'] or '-':>7}  {row['restarts']:>8}  "
+                  f"{row['health']}" + (f" ({row['check']})" if row["check"] else ""))
+    return 0 if launcher_ok and not bad else 1
+
+
+async def _report(state: dict) -> dict[str, dict]:
+    """Per service: its process (running / exited N / restarting) and its health checked now."""
+    compose = from_data(state["compose"], Path(state["project_dir"]))
+    checks = {n: compose.services[n].healthcheck for n in state["selected"]}
+    alive: set[str] | None = set()
+    if any(hc is not None and hc.kind == "alive" for hc in checks.values()):
+        try:
+            alive = await alive_now(compose.bus_env(), timeout=1.0)
+        except Exception:  # no router: nothing on the bus can be alive
+            alive = None
+    report = {}
+    for name in state["selected"]:
+        svc = state["services"].get(name, {})
+        running = st.is_running(svc.get("pid"), svc.get("create_time"))
+        process = "running" if running else svc.get("state", "waiting")
+        if not running and svc.get("state") in ("running", "exited"):
+            process = f"exited {svc.get('exit_code')}" if svc.get("exit_code") is not None else "gone"
+        hc = checks[name]
+        healthy = None if hc is None or not running else await _check_now(hc, alive, compose.services[name])
+        completed = not running and svc.get("state") == "exited" and svc.get("exit_code") == 0
+        report[name] = {"process": process, "pid": svc.get("pid") if running else None,
+                        "restarts": svc.get("restarts", 0), "check": hc.describe if hc else "",
+                        "health": "-" if hc is None else ("alive" if healthy else "down"),
+                        "ok": completed or (running and healthy is not False)}
+    return report
+
+
+async def _check_now(hc, alive: set[str] | None, service) -> bool:
+    if hc.kind == "alive":
+        return alive is not None and hc.target[0] in alive
+    if hc.kind == "tcp":
+        return await tcp_open(hc.target[0], int(hc.target[1]), min(hc.timeout, 2.0))
+    return await command_ok(hc.target, min(hc.timeout, 5.0), str(service.working_dir),
+                            {**os.environ, **service.env})

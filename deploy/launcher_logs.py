@@ -1,0 +1,73 @@
+"""Service logs: one file per service in the run directory, and the console with a `name | ` prefix.
+
+The launcher's own events (started, healthy, exited, restarting) go to both as `name | [launcher] ...`
+lines, so a service's file tells its whole story, restarts included.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import sys
+import time
+from pathlib import Path
+from typing import IO
+
+_COLOURS = (36, 33, 32, 35, 34, 31, 96, 93, 92, 95, 94, 91)
+
+
+class LogSink:
+    """Writes service output to `<log_dir>/<service>.log` and, prefixed, to `console` (None: files only)."""
+
+    def __init__(self, log_dir: Path, names: list[str], console: IO[str] | None = sys.stdout,
+                 colour: bool | None = None) -> None:
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.console = console
+        self.width = max([len(n) for n in names] + [8])
+        colour = bool(console is not None and console.isatty()) if colour is None else colour
+        self._prefix = {}
+        for i, name in enumerate(names):
+            text = f"{name:<{self.width}} | "
+            self._prefix[name] = f"\x1b[{_COLOURS[i % len(_COLOURS)]}m{text}\x1b[0m" if colour else text
+        self._files: dict[str, IO[bytes]] = {}
+
+    def path(self, name: str) -> Path:
+        return self.log_dir / f"{name}.log"
+
+    def _file(self, name: str) -> IO[bytes]:
+        if name not in self._files:
+            self._files[name] = open(self.path(name), "ab")  # noqa: SIM115 - closed in close()
+        return self._files[name]
+
+    def _emit(self, name: str, lines: list[bytes]) -> None:
+        out = self._file(name)
+        out.write(b"".join(line + b"\n" for line in lines))
+        out.flush()
+        if self.console is not None:
+            prefix = self._prefix.get(name, f"{name:<{self.width}} | ")
+            self.console.write("".join(prefix + line.decode("utf-8", "replace") + "\n" for line in lines))
+            self.console.flush()
+
+    def event(self, name: str, text: str) -> None:
+        """A launcher event about `name`, time-stamped."""
+        stamp = time.strftime("%H:%M:%S")
+        self._emit(name, [f"[launcher {stamp}] {text}".encode()])
+
+    def begin(self, name: str, pid: int, restarts: int) -> None:
+        self.event(name, f"started pid {pid}" + (f" (restart {restarts})" if restarts else ""))
+
+    async def pump(self, name: str, reader: asyncio.StreamReader) -> None:
+        """Copy the process output until EOF, line by line (a final partial line included)."""
+        pending = b""
+        while chunk := await reader.read(65536):
+            pending += chunk
+            *lines, pending = pending.split(b"\n")
+            if lines:
+                self._emit(name, [line.rstrip(b"\r") for line in lines])
+        if pending:
+            self._emit(name, [pending])
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+        self._files.clear()

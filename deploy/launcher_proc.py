@@ -1,0 +1,221 @@
+"""One compose service as a supervised local process: its own process group, logs, restarts, health, stop.
+
+A service's process group plays the part of its container: when the leader exits (crash or stop), what
+is left of the group is ended too (SIGTERM, then SIGKILL after the grace period), so a restart never
+leaves a stray child behind. Processes are started with subprocess (fork + exec at once), never by a
+bare fork, so nothing inherits a zenoh session (PLATFORM.md).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import shutil
+import signal
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import psutil
+
+from deploy.launcher_compose import Backoff, Service
+from deploy.launcher_health import AliveSet, check
+from deploy.launcher_logs import LogSink
+
+
+def resolve_program(argv: tuple[str, ...]) -> list[str]:
+    """argv with its program found: `python` is this interpreter; others are looked up next to it
+    (the virtual environment's bin: mirrorfield, rerun), then on PATH."""
+    program = argv[0]
+    if program in ("python", "python3"):
+        return [sys.executable, *argv[1:]]
+    if "/" not in program:
+        beside = Path(sys.executable).parent / program
+        found = str(beside) if beside.is_file() and os.access(beside, os.X_OK) else shutil.which(program)
+        if found:
+            return [found, *argv[1:]]
+    return list(argv)
+
+
+def group_alive(pgid: int) -> bool:
+    """Whether any process (zombies aside) is still in process group `pgid`."""
+    for proc in psutil.process_iter(["status"]):
+        with contextlib.suppress(psutil.Error, OSError):
+            if proc.info["status"] != psutil.STATUS_ZOMBIE and os.getpgid(proc.pid) == pgid:
+                return True
+    return False
+
+
+async def end_group(pgid: int, sig: int, grace: float) -> None:
+    """Send `sig` to the group, wait up to `grace` s for it to empty, then SIGKILL what is left."""
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, sig)
+    deadline = time.monotonic() + grace
+    while group_alive(pgid):
+        if time.monotonic() >= deadline:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(pgid, signal.SIGKILL)
+            return
+        await asyncio.sleep(0.05)
+
+
+class ServiceRunner:
+    """Runs one service until stop(): waits for its dependencies, starts it, restarts it per policy."""
+
+    def __init__(self, service: Service, logs: LogSink, alive: AliveSet, backoff: Backoff,
+                 on_change: Callable[[], None]) -> None:
+        self.service = service
+        self.logs = logs
+        self.alive = alive
+        self.backoff = backoff
+        self.on_change = on_change
+        self.state = "waiting"  # waiting | running | restarting | exited | stopped
+        self.pid: int | None = None
+        self.create_time: float | None = None
+        self.exit_code: int | None = None
+        self.restarts = 0
+        self.healthy: bool | None = None  # None: no healthcheck
+        self.started = asyncio.Event()
+        self.became_healthy = asyncio.Event()
+        self.completed = asyncio.Event()  # the process exited and will not run again
+        self._stopping = asyncio.Event()
+        self._proc: asyncio.subprocess.Process | None = None
+
+    # -- what the state file and status show
+    def snapshot(self) -> dict:
+        return {"state": self.state, "pid": self.pid, "pgid": self.pid, "create_time": self.create_time,
+                "exit_code": self.exit_code, "restarts": self.restarts, "healthy": self.healthy}
+
+    @property
+    def ready(self) -> bool:
+        """Started and, with a healthcheck, healthy; or finished with exit 0 and no restart due."""
+        if self.completed.is_set():
+            return self.exit_code == 0
+        return self.state == "running" and self.healthy is not False
+
+    def _set(self, **changes) -> None:
+        for key, value in changes.items():
+            setattr(self, key, value)
+        self.on_change()
+
+    # -- the supervision loop
+    async def run(self, deps: dict[str, ServiceRunner]) -> None:
+        for dep in self.service.depends_on:
+            runner = deps[dep.service]
+            event = {"service_started": runner.started, "service_healthy": runner.became_healthy,
+                     "service_completed_successfully": runner.completed}[dep.condition]
+            if not await self._until(event.wait()):
+                return
+            if dep.condition == "service_completed_successfully" and runner.exit_code != 0:
+                self.logs.event(self.service.name, f"not started: {dep.service} exited {runner.exit_code}")
+                self._set(state="exited")
+                self.completed.set()
+                return
+        failures = 0
+        while not self._stopping.is_set():
+            began = time.monotonic()
+            code = await self._run_once()
+            if self._stopping.is_set():
+                break
+            if time.monotonic() - began >= self.backoff.reset_after:
+                failures = 0
+            if not self.service.restart.should_restart(code, self.restarts):
+                self.logs.event(self.service.name, f"exited with {code}; restart policy "
+                                f"'{self.service.restart.mode}': not restarted")
+                self._set(state="exited")
+                self.completed.set()
+                return
+            delay = self.backoff.delay(failures)
+            failures += 1
+            self.logs.event(self.service.name, f"exited with {code}; restarting in {delay:.1f} s")
+            self._set(state="restarting")
+            if not await self._until(asyncio.sleep(delay)):
+                break
+            self._set(restarts=self.restarts + 1)
+        self._set(state="stopped")
+
+    async def _until(self, aw) -> bool:
+        """Await `aw` unless stop() comes first; True when `aw` finished."""
+        task = asyncio.ensure_future(aw)
+        stop = asyncio.ensure_future(self._stopping.wait())
+        await asyncio.wait({task, stop}, return_when=asyncio.FIRST_COMPLETED)
+        for t in (task, stop):
+            if not t.done():
+                t.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await t
+        return task.done() and not task.cancelled()
+
+    async def _run_once(self) -> int:
+        """Start the process, pump its output and check its health until it exits; its exit code
+        (negative: the signal that killed it; 127: it could not be started)."""
+        svc = self.service
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **svc.env}
+        argv = resolve_program(svc.command)
+        try:
+            proc = await asyncio.create_subprocess_exec(
+                *argv, cwd=str(svc.working_dir), env=env, start_new_session=True, stdin=asyncio.subprocess.DEVNULL,
+                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT)
+        except OSError as exc:
+            self.logs.event(svc.name, f"cannot start {argv[0]!r}: {exc}")
+            self._set(exit_code=127)
+            return 127
+        self._proc = proc
+        with contextlib.suppress(psutil.Error):
+            self.create_time = psutil.Process(proc.pid).create_time()
+        self.logs.begin(svc.name, proc.pid, self.restarts)
+        self._set(state="running", pid=proc.pid, exit_code=None,
+                  healthy=None if svc.healthcheck is None else False)
+        self.started.set()
+        health = asyncio.ensure_future(self._health_loop(env))
+        await self.logs.pump(svc.name, proc.stdout)
+        code = await proc.wait()
+        health.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await health
+        # The leader is gone: end the rest of its group, as docker ends a container with its main process.
+        await end_group(proc.pid, svc.stop_signal, svc.stop_grace_period)
+        self._proc = None
+        self._set(exit_code=code, healthy=None if svc.healthcheck is None else False)
+        return code
+
+    async def _health_loop(self, env: dict[str, str]) -> None:
+        hc = self.service.healthcheck
+        if hc is None:
+            return
+        began = time.monotonic()
+        failures = 0
+        while True:
+            ok = await check(hc, self.alive, str(self.service.working_dir), env)
+            if ok:
+                failures = 0
+                if not self.healthy:
+                    self.logs.event(self.service.name, f"healthy ({hc.describe})")
+                    self._set(healthy=True)
+                    self.became_healthy.set()
+            elif self.healthy and time.monotonic() - began >= hc.start_period:
+                failures += 1
+                if failures >= hc.retries:
+                    self.logs.event(self.service.name, f"unhealthy ({hc.describe})")
+                    self._set(healthy=False)
+            period = hc.interval if self.healthy else hc.start_interval
+            if hc.kind == "alive":  # a token appearing or vanishing is news: check at once
+                await self.alive.wait_change(period)
+            else:
+                await asyncio.sleep(period)
+
+    async def stop(self) -> None:
+        """Stop for good: the stop signal to the group, SIGKILL after the grace period; idempotent."""
+        self._stopping.set()
+        proc = self._proc
+        if proc is not None and proc.returncode is None:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(proc.pid, self.service.stop_signal)
+            try:
+                await asyncio.wait_for(asyncio.shield(proc.wait()), self.service.stop_grace_period)
+            except asyncio.TimeoutError:
+                self.logs.event(self.service.name, f"did not stop in {self.service.stop_grace_period:g} s: SIGKILL")
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(proc.pid, signal.SIGKILL)

@@ -1,0 +1,128 @@
+"""The state file of a running stack: who supervises it and every service's pid and process group.
+
+`up` (foreground or detached) rewrites it atomically on every change, so `down` and `status` work from
+another shell; it lives at `<state dir>/<project>.json` (default state dir: var/launcher in the
+repository, or MF_STATE_DIR). A pid counts as ours only while its process start time matches the one
+recorded, so a recycled pid is never signalled.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import psutil
+
+from deploy.launcher_errors import StackError
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_STATE_DIR = REPO / "var" / "launcher"
+DEFAULT_RUNS_DIR = REPO / "var" / "runs"
+
+
+def state_dir(explicit: str | Path | None = None) -> Path:
+    return Path(explicit or os.environ.get("MF_STATE_DIR") or DEFAULT_STATE_DIR)
+
+
+def state_path(project: str, directory: str | Path | None = None) -> Path:
+    return state_dir(directory) / f"{project}.json"
+
+
+def write(path: Path, state: dict[str, Any]) -> None:
+    """Replace the state file atomically (readers never see half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(state, indent=1, default=str))
+    os.replace(tmp, path)
+
+
+def read(path: Path) -> dict[str, Any] | None:
+    """The state, or None when there is no file; StackError when it is unreadable."""
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as exc:
+        raise StackError(f"state file {path} is unreadable ({exc}); remove it if no stack runs") from exc
+
+
+def is_running(pid: int | None, create_time: float | None) -> bool:
+    """Whether `pid` is alive (not a zombie) and is the process that was recorded."""
+    if not pid:
+        return False
+    try:
+        proc = psutil.Process(pid)
+        if proc.status() == psutil.STATUS_ZOMBIE:
+            return False
+        return create_time is None or abs(proc.create_time() - create_time) < 0.05
+    except psutil.Error:
+        return False
+
+
+def group_members(pgid: int, since: float | None) -> list[int]:
+    """Live processes of group `pgid` created no earlier than `since` (the leader's start time)."""
+    members = []
+    for proc in psutil.process_iter(["create_time", "status"]):
+        with contextlib.suppress(psutil.Error, OSError):
+            if proc.info["status"] == psutil.STATUS_ZOMBIE or os.getpgid(proc.pid) != pgid:
+                continue
+            if since is None or proc.info["create_time"] >= since - 0.05:
+                members.append(proc.pid)
+    return members
+
+
+def recorded_groups(state: dict[str, Any]) -> dict[str, tuple[int, float | None]]:
+    """service -> (pgid, leader start time) for every service the state records a process for."""
+    return {name: (svc["pgid"], svc.get("create_time")) for name, svc in state.get("services", {}).items()
+            if svc.get("pgid")}
+
+
+def leftovers(state: dict[str, Any]) -> dict[str, list[int]]:
+    """service -> pids still alive in its recorded process group."""
+    out = {}
+    for name, (pgid, since) in recorded_groups(state).items():
+        members = group_members(pgid, since)
+        if members:
+            out[name] = members
+    return out
+
+
+def kill_leftovers(state: dict[str, Any], sig: int = signal.SIGKILL) -> None:
+    for pgid, since in recorded_groups(state).values():
+        if group_members(pgid, since):
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(pgid, sig)
+
+
+def stop_stack(path: Path, timeout: float) -> list[str]:
+    """`down`: SIGTERM the supervisor (which stops every service in reverse dependency order), wait up
+    to `timeout` s; then SIGKILL any recorded process group still alive. Returns what was killed that way;
+    StackError if a process survives even that."""
+    state = read(path)
+    if state is None:
+        return []
+    sup = state.get("supervisor", {})
+    if is_running(sup.get("pid"), sup.get("create_time")):
+        os.kill(sup["pid"], signal.SIGTERM)
+        deadline = time.monotonic() + timeout
+        while is_running(sup.get("pid"), sup.get("create_time")) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if is_running(sup.get("pid"), sup.get("create_time")):
+            os.kill(sup["pid"], signal.SIGKILL)
+        state = read(path) or state
+    forced = sorted(leftovers(state))
+    kill_leftovers(state)
+    deadline = time.monotonic() + 5.0
+    while leftovers(state) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    survivors = leftovers(state)
+    if survivors:
+        raise StackError(f"processes survived SIGKILL: {survivors}")
+    with contextlib.suppress(FileNotFoundError):
+        Path(path).unlink()
+    return forced
