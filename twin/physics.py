@@ -3,13 +3,18 @@
 PhysX reads its scene, body and shape configs when a scene or body is *created*, so `configure` must run
 before `sapien.Scene()`; `create_scene` does both and is how twin/world.py and the tests make a scene.
 
-Why these numbers (PLATFORM.md, grasp stability): a grasp held by friction alone needs short steps and
-a converged contact solve. dt = 1/500 s with 20 position iterations keeps finger contacts from jittering
-(at 1/250 s a 0.1 kg box slips out of a 0.5 N m pinch); restitution 0 so a closing finger does not
-knock the object away; a 2 mm contact offset (PhysX's 1 cm default makes thin fingertips touch early
-and push the object while still apart); friction 1.0 on the fingertips' rubber, 0.8 on the object, 0.6
-on the furniture (PhysX averages the two materials of a contact). Enhanced determinism is on so that the
-same inputs give the same trajectory bit for bit (ARCHITECTURE.md section 4).
+Why these numbers (PLATFORM.md, grasp stability; measured with tests/twin/test_execution.py and
+twin/physics_bench.py on the default 0.14 kg box): dt = 1/250 s with 12 position iterations holds both
+grips through a transport as well as PLATFORM.md's 1/500 s with 20 iterations does (object within 3 mm
+of grasp_pg, 15 mm of grasp_fg, upright, either way) and runs about 2.5 times faster (physics_rtf about
+11 against 4 on a loaded 2-core machine), which is what the >= 10 real-time target needs. Margins at
+these settings: PG holds up to 0.3 kg and lets the object rotate in the pinch at 0.6 kg; FG holds
+0.6 kg; 0.04 to 0.06 m wide boxes are held. Restitution 0 so a closing finger does not knock the object
+away; a 2 mm contact offset (PhysX's default 1 cm makes every nearby finger a speculative contact for
+the solver; 2 mm is what a fingertip moving at 0.5 m/s covers in one step); friction 1.0 on the
+hand, 0.8 on the object, 0.6 on the furniture (PhysX averages the two materials of a contact); a
+torsional patch on the fingertips so a two-point pinch resists spinning. Enhanced determinism is on, so
+the same inputs give the same trajectory bit for bit (ARCHITECTURE.md section 4).
 
 Errors: `PhysicsError` (a ValueError) for a configuration that cannot work.
 """
@@ -34,8 +39,8 @@ class Friction:
 
 @dataclass(frozen=True)
 class PhysicsConfig:
-    dt: float = 1.0 / 500.0  # s
-    solver_position_iterations: int = 20
+    dt: float = 1.0 / 250.0  # s
+    solver_position_iterations: int = 12
     solver_velocity_iterations: int = 1
     contact_offset: float = 0.002  # m
     rest_offset: float = 0.0  # m

@@ -17,7 +17,7 @@ from twin import layout, physics
 from twin.robot import Robot, build_robot
 from twin.scenario import Scenario
 
-OBJECT_DENSITY = 500.0  # kg/m^3, wood: the default 0.05 x 0.05 x 0.08 m box weighs 0.1 kg
+OBJECT_DENSITY = 700.0  # kg/m^3, wood (as twin/world.py): the default 0.05 x 0.05 x 0.08 m box weighs 0.14 kg
 
 
 @dataclass

@@ -10,11 +10,12 @@ Joint order used everywhere in twin/ (and by the planner): the six arm joints A1
 joints finger by finger (index, middle, ring, thumb), each j0 (abduction) .. j3. SAPIEN's own order
 (breadth-first) is translated here once.
 
-Drive gains (PhysX implicit PD, force mode, so stiff gains stay stable at dt = 1/500 s): the arm's
-stiffness/damping are critically damped for the links' inertia at about 50 rad/s bandwidth, force limits
-are the URDF efforts; the fingers get 4 N m/rad and 0.7 N m limits (Allegro's joint torque), so a closed
-finger presses with at most a few newtons, what friction needs to hold a 0.1 kg object (PLATFORM.md:
-moderate finger force limits).
+Drive gains (PhysX implicit PD in force mode, stable with stiff gains at the twin's time step): the
+arm's gains are stiff and overdamped for its links' inertias (a few kg m^2), with the trajectory's
+velocity as the drive's velocity target, so a smooth trajectory is tracked within a fraction of a
+degree (tests/twin/test_execution.py); the force limits are the URDF efforts. The fingers get
+4 N m/rad and 0.7 N m limits (Allegro's joint torque): a closed finger presses with a few newtons, what
+friction needs to hold a 0.14 kg object (PLATFORM.md: moderate finger force limits).
 
 Errors: `RobotError` (a ValueError) for a wrong-sized or non-finite joint vector.
 """

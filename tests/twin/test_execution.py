@@ -1,0 +1,103 @@
+"""Execution: the PD drives follow a trajectory, grips hold by friction, outcomes are what the physics says."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from twin import execution as ex
+from twin import layout, rig, scripted
+from twin import scenario as scn
+from twin.robot import HOME
+
+S = scn.default()
+YAW = {"PG": np.deg2rad(90.0), "FG": np.deg2rad(-60.0)}  # hand headings the scripted IK reaches from HOME
+OVER_THE_BAR = [[0.36, 0.0, 0.26], [0.69, 0.07, 0.26]]  # object-centre via points for AT to the high target
+
+
+def hold(q, seconds: float) -> ex.Trajectory:
+    return ex.Trajectory(np.array([0.0, seconds]), np.array([q, q]))
+
+
+def test_pd_drives_track_a_smooth_trajectory():
+    r = rig.build_rig(S, bar=False)
+    t = np.linspace(0.0, 2.0, 41)
+    swing = np.deg2rad([25.0, 15.0, -20.0, 30.0, 25.0, 40.0])
+    q = HOME + np.outer(np.sin(np.pi * t / 2.0) ** 2, swing)
+    out = ex.execute(r.scene, r.robot, r.object, S, ex.Trajectory(t, q))
+    assert out.max_tracking_error < np.deg2rad(1.0)
+    assert np.abs(r.robot.arm_q - q[-1]).max() < np.deg2rad(0.2)
+    assert out.collisions == 0
+
+
+@pytest.mark.parametrize("grip", ["PG", "FG"])
+def test_grip_lifts_the_object_and_keeps_it_through_a_transport(grip):
+    r = rig.build_rig(S, bar=False)
+    via = [[0.36, -0.10, 0.20], [0.45, 0.05, 0.25]]
+    traj = scripted.pick_and_place(r.robot, S, grip, None, YAW[grip], via=via)
+    out = ex.execute(r.scene, r.robot, r.object, S, traj)
+    held_at = r.robot.link_pose(scripted.FRAMES[grip])[:3, 3]
+    assert out.object_position[2] > 0.2  # lifted off the table (start centre at 0.04)
+    assert np.linalg.norm(np.subtract(out.object_position, held_at)) < 0.02  # still in the hand
+    assert out.placed_at is None and out.collisions == 0
+
+
+@pytest.mark.parametrize("goal", ["high", "low"])
+def test_an_object_resting_on_a_target_is_reported_there(goal):
+    r = rig.build_rig(S)
+    rig.place_object(r, layout.place_position(S, goal))
+    out = ex.execute(r.scene, r.robot, r.object, S, hold(HOME, 0.3))
+    assert out.placed_at == goal and out.upright
+    assert out.object_position[:2] == pytest.approx(S.targets[goal].position, abs=2e-3)
+
+
+def test_an_object_on_the_table_beside_the_targets_is_reported_nowhere():
+    r = rig.build_rig(S)
+    out = ex.execute(r.scene, r.robot, r.object, S, hold(HOME, 0.3))
+    assert out.placed_at is None and out.collisions == 0
+
+
+def test_a_pg_over_the_bar_places_the_object_on_the_high_target():
+    r = rig.build_rig(S)
+    traj = scripted.pick_and_place(r.robot, S, "PG", "high", YAW["PG"], via=OVER_THE_BAR)
+    out = ex.execute(r.scene, r.robot, r.object, S, traj)
+    assert out.placed_at == "high" and out.upright
+    assert out.collisions == 0, out.contacts
+
+
+def test_a_trajectory_driven_into_the_bar_is_a_collision():
+    r = rig.build_rig(S)
+    through = [[0.36, 0.0, 0.10], [0.69, 0.07, 0.10]]  # the hand passes at the bar's height
+    traj = scripted.pick_and_place(r.robot, S, "PG", "high", YAW["PG"], via=through)
+    out = ex.execute(r.scene, r.robot, r.object, S, traj)
+    assert out.collisions >= 1
+    assert any(c.endswith("/bar") for c in out.contacts), out.contacts
+
+
+def test_the_same_trajectory_gives_the_same_outcome():
+    outcomes = []
+    for _ in range(2):
+        r = rig.build_rig(S, bar=False)
+        traj = scripted.pick_and_place(r.robot, S, "PG", None, YAW["PG"], via=[[0.36, 0.0, 0.12]])
+        outcomes.append(ex.execute(r.scene, r.robot, r.object, S, traj))
+    assert outcomes[0] == outcomes[1]
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return rig.build_rig(S).robot
+
+
+@pytest.mark.parametrize("change, match", [
+    (dict(times=np.array([0.0, 1.0, 1.0])), "times"),
+    (dict(q=np.zeros((3, 5))), "q"),
+    (dict(q=np.array([HOME, HOME, HOME + [0, 0, 0, 0, 3.0, 0]])), "A5"),
+    (dict(times=np.array([0.0, 1.0, 1.01])), "rad/s"),
+    (dict(grip="XG"), "grip"),
+    (dict(grip="PG", t_close=5.0), "t_close"),
+])
+def test_malformed_trajectories_are_refused_naming_the_field(robot, change, match):
+    q = np.array([HOME, HOME + 0.1, HOME + 0.2])
+    traj = dataclasses.replace(ex.Trajectory(np.array([0.0, 1.0, 2.0]), q), **change)
+    with pytest.raises(ex.ExecutionError, match=match):
+        ex.validate(traj, robot)
