@@ -2,8 +2,9 @@
 
 tau du/dt = -u + h + S + f1(u) [w * f2(u) - w_inhib sum f2(u)], forward Euler at fixed dt:
     u <- (1 - k) u + k (h + S) + k f1(u) (K f2(u)),   k = dt / tau,   K = A_s Gaussian - w_inhib (dense).
-Written with f_i = (1 + g_i) / 2, g_i = tanh(beta (u - theta_i) / 2) (the same sigmoid, no overflow), so
-every constant folds into precomputed arrays and one step is 13 numpy calls on the whole architecture:
+Written with f_i = (1 + g_i) / 2, g_i = tanh(v - beta theta_i / 2), v = beta u / 2 the stored state (the same
+sigmoid, no overflow), so every constant folds into precomputed arrays and one step is 11 numpy calls on
+the whole architecture, plus 3 to watch for a field crossing u_TH (so the readout costs nothing otherwise):
 - the lateral term: one stacked matmul (fields, n, n + 1) @ (fields, n + 1), the extra column carrying
   K 1 against a constant entry 1 of g2;
 - all connections between fields: pooled = B g2 (one row per outer-product term, plus the constant) and
@@ -18,7 +19,7 @@ import numpy as np
 
 from cognition.couplings import Term
 from cognition.layout import FIELDS, Layout
-from cognition.params import FieldParams
+from cognition.params import U_TH, FieldParams
 
 
 def lateral_kernel(n: int, fp: FieldParams) -> np.ndarray:
@@ -31,15 +32,15 @@ class Engine:
     """Stacked state u of shape (len(FIELDS), n); `step(count)` advances count Euler steps of dt."""
 
     def __init__(self, layout: Layout, fp: FieldParams, dt: float, noise: float = 0.0, seed: int = 0,
-                 dtype=np.float32):
+                 dtype=np.float32, plain_fields: Sequence[str] = ()):
         self.layout, self.fp, self.dt, self.dtype = layout, fp, float(dt), np.dtype(dtype)
         L, n = len(FIELDS), layout.n
         self.L, self.n = L, n
         k = self.dt / fp.tau
         self.k = k
         f = self.dtype
-        self.u = np.full((L, n), fp.h, dtype=f)
-        self._z = np.empty((L, n), f)
+        self._scale = 0.5 * fp.beta                 # v = scale * u
+        self._v = np.full((L, n), self._scale * fp.h, dtype=f)
         self._g2a = np.ones((L, n + 1), f)          # g2 in [:, :n]; the constant 1 in [:, n]
         self._g2 = self._g2a[:, :n]
         self._g2flat = self._g2a.reshape(-1)
@@ -47,18 +48,34 @@ class Engine:
         self._j3 = np.empty((L, n, 1), f)
         self._j = self._j3[:, :, 0]
         self._c2, self._c1 = f.type(0.5 * fp.beta * fp.theta2), f.type(0.5 * fp.beta * fp.theta1)
-        self._half_beta = f.type(0.5 * fp.beta)
         self._omk = f.type(1.0 - k)
         kern = lateral_kernel(n, fp)
         kg = np.empty((n, n + 1))
         kg[:, :n], kg[:, n] = kern, kern.sum(axis=1)
-        self._kg = np.ascontiguousarray(np.broadcast_to(0.25 * k * kg, (L, n, n + 1)), dtype=f)
+        self._kg = np.ascontiguousarray(np.broadcast_to(self._scale * 0.25 * k * kg, (L, n, n + 1)), dtype=f)
         self._g2a3 = self._g2a[:, :, None]
         self._rng = np.random.default_rng(seed)
-        self._noise_scale = f.type(noise * np.sqrt(self.dt) / fp.tau)
+        self._noise_scale = f.type(self._scale * noise * np.sqrt(self.dt) / fp.tau)
         self._xi = np.empty((L, n), f)
         self._ext = np.zeros((L, n))
+        self._vmax = np.empty(L, f)
+        self._above = np.zeros(L, bool)
+        self._above_now = np.zeros(L, bool)
+        self._v_th = f.type(self._scale * U_TH)
+        self.crossed = False
+        # rows in the plain Amari form (no f1 gate): their 2 f1 is held at 2
+        rows = sorted(layout.row(f) for f in plain_fields)
+        self._plain = [slice(r, r + 1) for r in rows]
         self.set_terms([])
+
+    @property
+    def u(self) -> np.ndarray:
+        """Activation u of every field, (fields, n), float64 copy."""
+        return self._v / self._scale
+
+    def max_u(self) -> np.ndarray:
+        """max_x u(x) of each field."""
+        return self._v.max(axis=1) / self._scale
 
     # --- wiring -------------------------------------------------------------------------------------
     def set_terms(self, terms: Sequence[Term]) -> None:
@@ -71,9 +88,9 @@ class Engine:
         for i, t in enumerate(terms):
             rs, rt = self.layout.row(t.source), self.layout.row(t.target)
             self._b[i, rs * (n + 1): rs * (n + 1) + n] = t.q
-            self._p[rt * n: (rt + 1) * n, i] = 0.5 * self.k * t.p
+            self._p[rt * n: (rt + 1) * n, i] = self._scale * 0.5 * self.k * t.p
             self._qsum[i] = float(np.sum(t.q))
-        self._a = np.zeros((L * n, K + 1), self.dtype)
+        self._a = np.zeros((L * n, K + 1), self.dtype, order="F")   # column-major: faster gemv
         self._pooled = np.empty(K + 1, self.dtype)
         self._s = np.empty(L * n, self.dtype)
         self._s2 = self._s.reshape(L, n)
@@ -97,46 +114,69 @@ class Engine:
         K = len(self._coef)
         self._a[:, :K] = self._p * self._coef
         # f2 = (1 + g2) / 2: the terms' constant parts join k (h + ext) in the base column.
-        base = self.k * (self.fp.h + self._ext).reshape(-1) + self._p @ (self._coef * self._qsum)
+        base = (self._scale * self.k * (self.fp.h + self._ext).reshape(-1)
+                + self._p @ (self._coef * self._qsum))
         self._a[:, K] = base
 
     # --- dynamics ------------------------------------------------------------------------------------
-    def step(self, count: int = 1) -> None:
-        """Advance `count` forward-Euler steps of Eq. 1 (no allocation inside the loop)."""
-        u, z, g1, g2, j = self.u, self._z, self._g1, self._g2, self._j
-        mul, sub, add, tanh, matmul = np.multiply, np.subtract, np.add, np.tanh, np.matmul
+    def step(self, count: int = 1, stop_on_crossing: bool = False) -> int:
+        """Advance up to `count` forward-Euler steps of Eq. 1 (no allocation inside the loop).
+
+        With stop_on_crossing, return right after the first step at which some field's maximum crossed
+        u_TH (either way, `self.crossed` then True); the return value is the number of steps done.
+        """
+        v, g1, g2, j = self._v, self._g1, self._g2, self._j
+        mul, sub, add, tanh, matmul, greater, vmax = (np.multiply, np.subtract, np.add, np.tanh, np.matmul,
+                                                      np.greater, np.max)
         kg, g2a3, j3, b, g2flat, pooled, a, s, s2 = (self._kg, self._g2a3, self._j3, self._b, self._g2flat,
                                                       self._pooled, self._a, self._s, self._s2)
-        hb, c1, c2, omk = self._half_beta, self._c1, self._c2, self._omk
+        c1, c2, omk, vm, above, now, vth = (self._c1, self._c2, self._omk, self._vmax, self._above,
+                                            self._above_now, self._v_th)
         gated = self.fp.gated
         noisy = self._noise_scale != 0
-        for _ in range(count):
-            mul(u, hb, out=z)
-            sub(z, c2, out=g2)
+        for done in range(1, count + 1):
+            sub(v, c2, out=g2)
             tanh(g2, out=g2)                          # g2 = 2 f2(u) - 1
             if gated:
-                sub(z, c1, out=g1)
+                sub(v, c1, out=g1)
                 tanh(g1, out=g1)
                 add(g1, 1.0, out=g1)                  # 2 f1(u)
-            matmul(kg, g2a3, out=j3)                  # k/4 K (1 + g2) = k/2 K f2
+                for r in self._plain:
+                    g1[r] = 2.0
+            matmul(kg, g2a3, out=j3)                  # k/4 K (1 + g2) = k/2 K f2   (times beta/2)
             if gated:
                 mul(g1, j, out=j)                     # k f1 K f2
             else:
                 add(j, j, out=j)                      # k K f2 (plain Amari form)
             matmul(b, g2flat, out=pooled)
             matmul(a, pooled, out=s)                  # k (h + S_ext + C f2)
-            mul(u, omk, out=u)
-            add(u, s2, out=u)
-            add(u, j, out=u)
+            mul(v, omk, out=v)
+            add(v, s2, out=v)
+            add(v, j, out=v)
             if noisy:
                 self._rng.standard_normal(out=self._xi, dtype=self.dtype)
-                self._xi *= self._noise_scale
-                add(u, self._xi, out=u)
+                mul(self._xi, self._noise_scale, out=self._xi)
+                add(v, self._xi, out=v)
+            if stop_on_crossing:
+                vmax(v, axis=1, out=vm)
+                greater(vm, vth, out=now)
+                if (now != above).any():
+                    above[:] = now
+                    self.crossed = True
+                    return done
+        self.crossed = False
+        return count
 
     def f2(self) -> np.ndarray:
         """f2(u) of every field (float64 copy)."""
-        return 0.5 * (1.0 + np.tanh(0.5 * self.fp.beta * (self.u.astype(float) - self.fp.theta2)))
+        return 0.5 * (1.0 + np.tanh(self._v.astype(float) - self._scale * self.fp.theta2))
 
     def reset(self) -> None:
         """All fields back to the resting level h."""
-        self.u[...] = self.fp.h
+        self._v[...] = self._scale * self.fp.h
+        self._above[:] = False
+
+    def set_u(self, u: np.ndarray) -> None:
+        """Set the activation of every field (tests, restoring a snapshot)."""
+        self._v[...] = self._scale * np.asarray(u, float).reshape(self.L, self.n)
+        self._above[:] = self._v.max(axis=1) > self._v_th

@@ -48,7 +48,8 @@ class Model:
         self.params = p = params or ModelParams()
         self.amari = check_bistable(p.fields)
         self.layout = Layout.from_params(p)
-        self.engine = Engine(self.layout, p.fields, p.dt, p.noise, p.seed, dtype=dtype)
+        self.engine = Engine(self.layout, p.fields, p.dt, p.noise, p.seed, dtype=dtype,
+                             plain_fields=p.plain_fields)
         self.weights: dict[str, LearnedWeights] = learned_weights(self.layout.n)
         self._fixed = fixed_terms(self.layout, p.couplings)
         self.readout = Readout(self.layout, self._goal_at_site)
@@ -80,16 +81,16 @@ class Model:
         count = int(total / dt + 1e-9)
         self._residual = max(0.0, total - count * dt)
         refresh_steps = max(1, round(self.params.learning.refresh / dt))
-        eng, readout, u = self.engine, self.readout, self.engine.u
+        eng, readout = self.engine, self.readout
         while count > 0:
             chunk = count if not self._learning else min(count, refresh_steps)
-            for _ in range(chunk):
-                eng.step(1)
-                self.steps += 1
-                readout.update(u, self.steps * dt)
-            count -= chunk
+            done = eng.step(chunk, stop_on_crossing=True)
+            self.steps += done
+            count -= done
+            if eng.crossed or count == 0:
+                readout.update(eng.u, self.steps * dt)
             if self._learning:
-                self._advance_learning(chunk * dt)
+                self._advance_learning(done * dt)
         return self.readout.decision()
 
     def decision(self) -> Decision:

@@ -14,22 +14,25 @@ U_TH = 0.0
 
 @dataclass(frozen=True)
 class FieldParams:
-    """Parameters of paper Eq. 1 for one layer.
+    """Parameters of paper Eq. 1, shared by every layer (the paper gives one equation for all of them).
 
-    tau: 0.02 s, a membrane-like time scale that makes a decision take a few hundred ms of model time (the
-        paper's Figs 3-6 show peaks building over a comparable fraction of a trial); tau << tau_s holds.
-    h: -3, the resting level; deep enough that the rest state is stable against one weak coupled input
-        (one STS population, +2) while two coincident inputs or one input plus a learned bias ignite a peak.
-    beta: 4, the common slope of f1 and f2 (paper: beta_1 = beta_2); steep enough that a site at rest
-        (u = h) sends essentially nothing (f2(h) ~ 2e-4) yet smooth for a dt = 1 ms Euler step.
-    theta1: 0, the gate f1 opens at u_TH = 0, so interaction (excitation and inhibition) is switched on
-        where a site has crossed the threshold: that is what makes u_TH the ignition threshold.
-    theta2: -1, below theta1 as the paper demands; a preshaped site (u about -1) already sends half of its
-        output (f2 = 0.5), which is how preshaping in PFC reaches PF through learned links.
-    a_exc, sigma_exc: 2.5 and 3 sites; local excitation wide enough for a bump of about 8 sites and strong
-        enough that Amari's condition max W > -h holds with margin (see amari.check_bistable).
-    w_inhib: 0.12 per site; global inhibition that lets one peak per field (or sub-field) win while
-        W(a*) stays well above -h.
+    Measured with these numbers (tests/cognition/test_dynamics.py): a Gaussian input (sigma 3 sites) of
+    amplitude <= 2.6 on the resting field settles at max u <= -0.4 and leaves nothing behind; >= 2.8 ignites
+    a peak that sustains itself after the input is gone. So the ignition threshold sits just below u_TH = 0.
+
+    tau: 0.02 s, a decision takes some 0.05-0.3 s of model time after its evidence arrives; tau << tau_s.
+    h: -3, the resting level: one coupled input (+2) keeps a population at -1, well below threshold; two
+        coincident ones (+4), or one plus a learned bias, ignite it.
+    beta: 4, the common slope of f1 and f2 (paper: beta_1 = beta_2); a site at rest sends f2(h) ~ 6e-6.
+    theta1: 0.5 and theta2: 0, theta1 > theta2 as the paper demands. With theta2 = 0 a sub-threshold
+        (preshaped, u ~ -0.7) site sends only f2 ~ 0.06, so Hebbian learning (Eq. 3 uses f2 of the relaxed
+        state) hardly associates the goal that was merely preshaped; the gate f1 opens just above u_TH, so
+        the interaction switches on where a site has crossed the threshold.
+    a_exc, sigma_exc: 3.0 and 3 sites; Amari: a* = 4.4 sites, max W = 5.27 > -h = 3 (margin 2.3), stable
+        bump width 8.2 sites: four chains fit PF's 64 sites without their peaks touching.
+    w_inhib: 1.0 per site; a full peak (about 8 sites) inhibits its competitor by about 8, more than a
+        competing peak's margin, so each field (or sub-field) holds one peak: a newer, stronger input
+        switches it, a weaker one is suppressed (Fig. 3A).
     gated: True is Eq. 1 as printed (interaction multiplied by f1(u)); False gives the plain Amari form.
     """
 
@@ -46,35 +49,45 @@ class FieldParams:
 
 @dataclass(frozen=True)
 class CouplingParams:
-    """Strengths of the connections between layers (activation units per unit of source output).
+    """Strengths of the connections between layers.
 
-    w_sts_pf: 2.0, each STS primitive peak excites the PF chains that contain it; one primitive alone
-        (+2 on h = -3) stays sub-threshold, two (a chain's grip and transport) ignite it.
-    w_pf_f5: 4.0, a PF chain peak drives its grip in F5_G and its transport in F5_T above threshold: F5 then
-        holds one grip and one transport.
-    sigma_map: 3 sites, the width of the Gaussian population-to-population maps (as wide as a peak).
-    gain_pfc_pf, gain_pf_pfc, gain_cue_pfc: 1.0, multipliers on the learned weights a(x, y) (PFC->PF),
-        a^T (PF->PFC) and the cue weights (CUE->PFC); the learned strength itself comes from eta.
+    Fixed maps are unit-height Gaussians at the target population times the source field's output pooled
+    with a unit-mass Gaussian at the source population; a self-sustained peak pools to about 0.6.
+    w_sts_pf: 2.6, so one STS primitive peak gives its chains about +1.6 (PF, a plain field, ignites above
+        about +2.1) and a chain whose grip and transport are both seen gets +3.2 and ignites (experiment 1:
+        PG + AT -> PG-AT). Swept: 2.3-2.8 keep every experiment; 2.9 lets one primitive decide a chain.
+    w_pf_f5: 6.5, a PF chain peak gives its grip in F5_G and its transport in F5_T well above threshold: F5
+        then holds one grip and one transport.
+    sigma_map: 3 sites, the width of those maps (as wide as a peak).
+    gain_pfc_pf: 3.5 on a(x, y) from PFC to PF. A learned link (c ~ 1) gives its chain about +1 from the
+        preshaped goal (the robot's expectation of means): with one STS primitive that ignites the chain
+        (experiment 2), alone it does not; from a goal peak the chain gets +20 or more, so a seen goal
+        decides PF (experiment 3). Swept: 2.5-4.5 keep every experiment.
+    gain_pf_pfc: 1.0 on a^T from PF to PFC: a chain peak gives its goal about +5, igniting it from the
+        preshaped level (experiment 2: FG-BT, then the low goal). Swept: 0.5 works as well.
+    gain_cue_pfc: 0.03 on the cue weights: an associated colour lifts its goal by about 0.1-0.2 (a bias,
+        never a decision), small enough that a colour paired with both goals cannot ignite PFC.
     """
 
-    w_sts_pf: float = 3.3
+    w_sts_pf: float = 2.6
     w_pf_f5: float = 6.5
     sigma_map: float = 3.0
-    gain_pfc_pf: float = 4.0
+    gain_pfc_pf: float = 3.5
     gain_pf_pfc: float = 1.0
     gain_cue_pfc: float = 0.03
 
 
 @dataclass(frozen=True)
 class LearningParams:
-    """Paper Eq. 3.
+    """Paper Eq. 3, tau_s da/dt = R (-a + eta f2(u1_bar) f2(u2_bar)).
 
-    tau_s: 0.5 s, 25 tau: learning is much slower than the field dynamics (tau << tau_s, paper).
-    eta: 0.12, so that one learning window of T_learn = 0.6 s (70 % of eta) gives a learned link whose
-        input from a preshaped PFC population is about +1.5: with one STS primitive (+2) that crosses the
-        threshold (experiment 2), alone it does not.
+    tau_s: 2.0 s, 100 tau (tau << tau_s, paper). Eq. 3 makes every weight decay while R = 1, so the window
+        (0.5 s, trials.TrialTiming) must be short against tau_s: a link learned in one trial keeps
+        exp(-0.25) = 78 % while the next trial learns another.
+    eta: 4.5, so one window gives eta (1 - exp(-0.25)) = 1.0: the learned c ~ 1 the gains are tuned for.
+        Swept: 3.5 keeps every experiment; 6 makes preshaped goals and their chains ignite each other.
     refresh: 0.01 s, the model-time interval at which the weights are updated from the exact solution of
-        Eq. 3 while R > 0 (exact at each refresh; constant in between, 10 steps).
+        Eq. 3 while R > 0 (exact at each refresh, constant for the 5 steps in between).
     max_rank: 16, learned weights are kept as a sum of outer products (Eq. 3 adds one per learning window);
         beyond this many terms they are recompressed by SVD.
     """
@@ -89,10 +102,12 @@ class LearningParams:
 class InputParams:
     """External inputs (from vision and the task), Gaussians over the populations they address.
 
-    a_vis: 4.0, STS evidence at confidence 1: above threshold, STS forms a peak for the observed primitive.
-    a_goal: 5.0, the placed object seen at a target, into PFC at that goal's height.
-    a_task: 2.4, the task input at the most probable goal; preshapes PFC to about -0.6, below u_TH.
-        Other goals get a_task * p / p_max.
+    a_vis: 4.5, STS evidence at confidence 1: ignites a peak that outlasts the evidence (the grasp stays
+        represented while the transport is occluded).
+    a_goal: 5.0, the placed object seen at a target, into PFC at that goal's height: a fast, sure peak.
+    a_task: 2.3, the task input at the most probable goal; preshapes PFC to about -0.7, below u_TH (and
+        below the -0.4 that still does not ignite); other goals get a_task * p / p_max. Swept: 2.0 keeps
+        every experiment; 2.5 lets the preshaped goals and their learned chains ignite each other.
     a_cue: 4.0, the object colour into the CUE field (a peak while the object is seen).
     sigma: 3 sites, the width of every external input.
     """
@@ -115,6 +130,12 @@ class ModelParams:
     colours: the object colours the CUE field knows.
     noise: 0, standard deviation of additive white noise on du (per sqrt(s)); off for the experiments.
     seed: the noise generator's seed.
+    plain_fields: ("PF",), the layers integrated in the plain Amari form (no f1 gate; MODEL.md allows it).
+        With the gate, inhibition only reaches sites above threshold, so a chain whose input (evidence plus
+        expectation) is above threshold ignites whatever its competitors do: experiment 3 then ends with
+        FG-BT and PG-AT both active. Ungated, PF's global inhibition reaches chains still below threshold
+        and one chain wins; it also keeps the losers' f2 near 0, so Eq. 3 does not associate them. Every
+        other layer uses Eq. 1 as printed.
     """
 
     n_sites: int = 64
@@ -123,6 +144,7 @@ class ModelParams:
     colours: tuple[str, ...] = ("red", "green", "blue", "yellow")
     noise: float = 0.0
     seed: int = 0
+    plain_fields: tuple[str, ...] = ("PF",)
     fields: FieldParams = field(default_factory=FieldParams)
     couplings: CouplingParams = field(default_factory=CouplingParams)
     learning: LearningParams = field(default_factory=LearningParams)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cognition.layout import FIELDS, Layout
+from cognition.layout import Layout
 from cognition.params import U_TH
 
 CATEGORY_FIELDS = {"goal": "PFC", "grip": "F5_G", "transport": "F5_T", "chain": "PF",
@@ -56,20 +56,16 @@ class Decision:
 
 
 class Readout:
-    """Tracks peaks across steps; `update(u, t)` is cheap unless a field crossed u_TH."""
+    """Labels and times of the current peaks; the model calls `update` when a field crosses u_TH."""
 
     def __init__(self, layout: Layout, goal_labeller: Callable[[float], str | None]):
         self.layout = layout
         self._goal_labeller = goal_labeller
-        self._max = np.empty(len(FIELDS), np.float32)
-        self._above = np.zeros(len(FIELDS), bool)
-        self._buf = np.zeros(len(FIELDS), bool)
         self.labels: dict[str, str | None] = {c: None for c in CATEGORY_FIELDS}
         self.times: dict[str, float | None] = {c: None for c in CATEGORY_FIELDS}
         self._rows = {c: layout.row(f) for c, f in CATEGORY_FIELDS.items()}
 
     def reset(self) -> None:
-        self._above[:] = False
         self.labels = {c: None for c in CATEGORY_FIELDS}
         self.times = {c: None for c in CATEGORY_FIELDS}
 
@@ -81,13 +77,10 @@ class Readout:
         return pops[int(np.argmin([abs(site - c) for c in centres]))]
 
     def update(self, u: np.ndarray, t: float) -> None:
-        np.max(u, axis=1, out=self._max)
-        np.greater(self._max, U_TH, out=self._buf)
-        if np.array_equal(self._buf, self._above):
-            return
-        self._above[:] = self._buf
+        """Re-read every category from u (fields, n) at model time t; keeps the time of unchanged peaks."""
+        peaks = u.max(axis=1) > U_TH
         for cat, row in self._rows.items():
-            if self._above[row]:
+            if peaks[row]:
                 label = self.label_at(CATEGORY_FIELDS[cat], float(np.argmax(u[row])))
                 if label != self.labels[cat]:
                     self.labels[cat], self.times[cat] = label, t

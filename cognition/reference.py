@@ -30,6 +30,7 @@ class Reference:
             self.fixed[key] = self.fixed.get(key, 0.0) + t.c * np.outer(t.p, t.q)
         self.gains = learned_gains(p.couplings)
         self.learned = {name: (w.x_field, w.y_field, w.reciprocal, w.dense()) for name, w in model.weights.items()}
+        self.plain = {FIELDS.index(f) for f in p.plain_fields}
         self.r = 0.0
         self.targets: dict[str, np.ndarray] = {}
 
@@ -62,7 +63,7 @@ class Reference:
             for i in range(len(self.u)):
                 lateral = np.convolve(f2[i], self.kernel, mode="full")[n - 1: 2 * n - 1]
                 lateral -= fp.w_inhib * f2[i].sum()
-                interaction = f1[i] * lateral if fp.gated else lateral
+                interaction = f1[i] * lateral if fp.gated and i not in self.plain else lateral
                 self.u[i] = self.u[i] + self.dt / fp.tau * (-self.u[i] + fp.h + inputs[i] + interaction)
             if self.r > 0:
                 for name, (xf, yf, recip, a) in self.learned.items():

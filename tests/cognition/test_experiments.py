@@ -14,6 +14,19 @@ from cognition.params import U_TH, ModelParams
 from cognition.trials import EXPERIMENTS, Trial, always, run_trial, train
 
 
+def _peaks(model: Model, result) -> dict[str, tuple[str, ...]]:
+    """The populations above u_TH in each decision layer at the end of a trial (goals by PFC site)."""
+    u, lay = result.history[-1], model.layout
+    out = {}
+    for field in ("PF", "F5_G", "F5_T"):
+        row = u[lay.row(field)]
+        out[field] = tuple(p for p in lay.populations(field) if row[int(lay.centre(field, p))] > U_TH)
+    row = u[lay.row("PFC")]
+    out["PFC"] = tuple(g for g, h in (("high", 0.12), ("low", 0.0))
+                       if row[int(round(lay.height_to_site(h)))] > U_TH)
+    return out
+
+
 def _link(model: Model, goal: str, chain: str) -> float:
     """a(x, y) between the centre of a PF chain and the PFC site of a goal height."""
     lay = model.layout
@@ -22,11 +35,23 @@ def _link(model: Model, goal: str, chain: str) -> float:
 
 
 def test_experiment1_naive_model_copies_the_observed_means():
-    result = run_trial(Model(), EXPERIMENTS["copy-means"])
+    model = Model()
+    result = run_trial(model, EXPERIMENTS["copy-means"])
     d = result.decision
     assert (d.grip, d.transport, d.goal, d.chain) == ("PG", "AT", "high", "PG-AT")
+    assert _peaks(model, result) == {"PF": ("PG-AT",), "F5_G": ("PG",), "F5_T": ("AT",), "PFC": ("high",)}
     # grasp seen from 0.3 s, transport from 0.8 s, placed object from 1.3 s: F5 follows the evidence.
     assert 0.8 < d.t_grip < 1.3 and 0.8 < d.t_transport < 1.3 and 1.3 < d.t_goal < 1.8
+
+
+@pytest.mark.parametrize("grip, transport, goal", [("PG", "AT", "high"), ("FG", "BT", "low")])
+def test_training_demonstrations_each_end_in_one_decision(grip, transport, goal):
+    model = Model()
+    if goal == "low":
+        run_trial(model, Trial("PG", "AT", "high"), always(1.0))
+    result = run_trial(model, Trial(grip, transport, goal), always(1.0))
+    assert _peaks(model, result) == {"PF": (f"{grip}-{transport}",), "F5_G": (grip,), "F5_T": (transport,),
+                                     "PFC": (goal,)}
 
 
 def test_experiment1_with_reinforcement_learning_links_the_high_goal_to_pg_at():
@@ -54,15 +79,23 @@ def test_after_training_the_task_input_alone_ignites_nothing(trained):
 
 
 def test_experiment2_fg_alone_infers_the_low_goal(trained):
-    d = run_trial(trained, EXPERIMENTS["infer-goal"]).decision
+    result = run_trial(trained, EXPERIMENTS["infer-goal"])
+    d = result.decision
     assert (d.chain, d.goal, d.grip, d.transport) == ("FG-BT", "low", "FG", "BT")
+    # one decision per layer, held to the end of the trial
+    assert _peaks(trained, result) == {"PF": ("FG-BT",), "F5_G": ("FG",), "F5_T": ("BT",), "PFC": ("low",)}
     # the paper's order: the chain FG-BT first, then the associated lower goal
     assert d.t_chain <= d.t_goal
 
 
 def test_experiment3_the_goal_overrides_the_observed_grip(trained):
-    d = run_trial(trained, EXPERIMENTS["goal-override"]).decision
+    result = run_trial(trained, EXPERIMENTS["goal-override"])
+    d = result.decision
     assert (d.goal, d.grip, d.transport, d.chain) == ("high", "PG", "AT", "PG-AT")
+    assert _peaks(trained, result) == {"PF": ("PG-AT",), "F5_G": ("PG",), "F5_T": ("AT",), "PFC": ("high",)}
+    # STS still describes what was seen: the full grip
+    sts = result.history[-1][trained.layout.row("STS_G")]
+    assert sts[int(trained.layout.centre("STS_G", "FG"))] > U_TH
 
 
 def test_experiment3_needs_the_learned_links():
