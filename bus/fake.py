@@ -20,7 +20,7 @@ from typing import Any, TypeVar
 from bus.config import BusConfig
 from bus.errors import BusClosed, BusTimeout
 from bus.inbox import BadInputLog, Inbox, Latest, Policy, Queue
-from bus.keys import Keys
+from bus.keys import Keys, check_expr
 from bus.messages import Message, encode
 from bus.server import reply_value, respond
 
@@ -160,10 +160,12 @@ class FakeBus:
 
     def put_raw(self, key: str, payload: bytes, *, block: bool = False) -> None:
         self._check_open()
+        check_expr(key)
         self._network.deliver(key, bytes(payload), self.service)
 
     def subscribe(self, key: str, msg_type: type[M] | None, policy: Policy = Queue()) -> Inbox[M]:
         self._check_open()
+        check_expr(key)
         entry: list[Any] = []
 
         def on_close() -> None:
@@ -179,12 +181,14 @@ class FakeBus:
     def serve(self, key: str, req_type: type[M], handler: Callable[[M], Awaitable[Message]], *,
               concurrency: int = 1) -> FakeServer:
         self._check_open()
+        check_expr(key)
         server = FakeServer(self._network, key, req_type, handler, self.bad_input)
         self._owned.append(server)
         return server
 
     async def request(self, key: str, req: Message, reply_type: type[M], *, timeout: float = 2.0) -> M:
         self._check_open()
+        check_expr(key)
         payload = encode(req)
         server = next((s for s in self._network.servers if matches(s.key, key)), None)
         if server is None:

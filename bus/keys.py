@@ -13,7 +13,7 @@ import re
 from dataclasses import dataclass
 
 from bus.config import DEFAULT_CELL
-from bus.errors import BusConfigError
+from bus.errors import BusConfigError, BusError
 
 ROOT = "mf"
 HEALTH = "health"
@@ -146,6 +146,18 @@ class Keys:
     # -- bench (services/bench_bus.py)
     def bench(self, topic: str) -> str:
         return self.key("bench", topic)
+
+
+def check_expr(expr: str) -> str:
+    """A key expression as zenoh accepts it (the subset the bus uses): non-empty chunks, `*` and `**` only
+    as whole chunks, no `**/**`. BusError naming the expression otherwise."""
+    chunks = expr.split("/") if isinstance(expr, str) else [""]
+    for i, chunk in enumerate(chunks):
+        bad = (not chunk or ("*" in chunk and chunk not in ("*", "**"))
+               or (chunk == "**" and i > 0 and chunks[i - 1] == "**"))
+        if bad:
+            raise BusError(f"invalid key expression {expr!r}")
+    return expr
 
 
 def parse(key: str) -> tuple[str, str, str]:

@@ -16,7 +16,7 @@ from typing import Any
 
 import zenoh
 
-from bus.errors import BadMessage, RemoteError
+from bus.errors import BadMessage, BusError, RemoteError
 from bus.inbox import BadInputLog
 from bus.messages import ErrorReply, Message, decode, encode
 from bus.zcompat import callback
@@ -86,7 +86,10 @@ class Server:
             with contextlib.suppress(RuntimeError):
                 loop.call_soon_threadsafe(self._start, query)
 
-        self._queryable = session.declare_queryable(key, callback(on_query))
+        try:
+            self._queryable = session.declare_queryable(key, callback(on_query))
+        except zenoh.ZError as exc:
+            raise BusError(f"zenoh refuses to serve {key!r}: {str(exc).split(' at /')[0]}") from exc
 
     def _start(self, query: zenoh.Query) -> None:
         if self._closed:

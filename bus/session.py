@@ -42,6 +42,10 @@ def _extract(sample: zenoh.Sample) -> tuple[str, bytes, str]:
     return str(sample.key_expr), sample.payload.to_bytes(), source
 
 
+def _zenoh_refuses(what: str, key: str, exc: Exception) -> BusError:
+    return BusError(f"zenoh refuses to {what} {key!r}: {str(exc).split(' at /')[0]}")
+
+
 class Bus:
     """One zenoh session of one service. Build it with `open_bus`; every method runs in its event loop."""
 
@@ -82,10 +86,17 @@ class Bus:
         """Send raw bytes (tools and tests; services publish typed messages)."""
         publisher = self._publishers.get((key, block))
         if publisher is None:
-            publisher = self._session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP)
+            self._check_open()
+            try:
+                publisher = self._session.declare_publisher(key, congestion_control=(
+                    zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP))
+            except zenoh.ZError as exc:
+                raise _zenoh_refuses("publish on", key, exc) from exc
             self._publishers[(key, block)] = publisher
-        publisher.put(payload, attachment=self._source)
+        try:
+            publisher.put(payload, attachment=self._source)
+        except zenoh.ZError as exc:
+            raise _zenoh_refuses("publish on", key, exc) from exc
 
     def subscribe(self, key: str, msg_type: type[M] | None, policy: Policy = Queue()) -> Inbox[M]:
         """An async iterator of validated `msg_type` messages on `key` (wildcards allowed).
@@ -113,7 +124,10 @@ class Bus:
                 zsub[0].undeclare()
 
         inbox = Inbox(key, msg_type, policy, _extract, self.bad_input, on_close)
-        zsub.append(self._session.declare_subscriber(key, callback(on_sample)))
+        try:
+            zsub.append(self._session.declare_subscriber(key, callback(on_sample)))
+        except zenoh.ZError as exc:
+            raise _zenoh_refuses("subscribe to", key, exc) from exc
         self._subs.add(inbox)
         return inbox
 
@@ -149,8 +163,11 @@ class Bus:
             with contextlib.suppress(RuntimeError):
                 loop.call_soon_threadsafe(settle, None)
 
-        self._session.get(key, callback(on_reply, on_done), payload=encode(req), timeout=timeout,
-                          attachment=self._source)
+        try:
+            self._session.get(key, callback(on_reply, on_done), payload=encode(req), timeout=timeout,
+                              attachment=self._source)
+        except zenoh.ZError as exc:
+            raise _zenoh_refuses("send a request to", key, exc) from exc
         try:
             reply = await asyncio.wait_for(future, timeout + 1.0)
         except asyncio.TimeoutError:

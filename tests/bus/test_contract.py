@@ -239,3 +239,13 @@ class _TinyWithBlob(Tiny):
 async def test_publish_refuses_an_oversized_message_at_the_sender(pair):
     with pytest.raises(BadMessage, match="_TinyWithBlob: encoded size .* exceeds the cap of 256 B"):
         await pair.a.publish(pair.a.keys.trial_events, _TinyWithBlob(t=0.0, n=1, blob=b"x" * 300))
+
+
+@pytest.mark.parametrize("bad_key", ["mf//x", "mf/x*", "mf/**/**"])
+async def test_invalid_keys_are_bus_errors_naming_the_key(pair, bad_key):
+    from bus.errors import BusError
+
+    with pytest.raises(BusError, match="mf"):
+        pair.a.subscribe(bad_key, Clock)
+    with pytest.raises(BusError, match="mf"):
+        pair.a.serve(bad_key, Clock, None)
