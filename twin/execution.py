@@ -30,6 +30,10 @@ from twin.robot import Robot
 from twin.scenario import Scenario
 
 
+INTERPOLATIONS = ("pchip", "min-jerk")
+MIN_JERK_PEAK = 1.875  # peak / mean speed of a minimum-jerk segment
+
+
 class ExecutionError(ValueError):
     """A trajectory that cannot be executed; the message names the field."""
 
@@ -39,8 +43,9 @@ class Trajectory:
     """Arm waypoints `q` (N x 6, rad) at `times` (N, s, from 0), and hand events.
 
     The hand closes along `grip`'s synergy from `t_close` over `close_s` and opens from `t_open` over
-    `open_s` (either may be None). Between waypoints the path is a shape-preserving cubic (PCHIP), so
-    it never overshoots a waypoint.
+    `open_s` (either may be None). Between waypoints the path is `interpolation`: "pchip", a
+    shape-preserving cubic through all waypoints (never overshoots one), or "min-jerk", a rest-to-rest
+    minimum-jerk move per segment (what planner/ produces: its `close_at`/`open_at` are t_close/t_open).
     """
 
     times: np.ndarray
@@ -50,6 +55,7 @@ class Trajectory:
     t_open: float | None = None
     close_s: float = 0.8
     open_s: float = 0.4
+    interpolation: str = "pchip"
 
     @property
     def duration(self) -> float:
@@ -74,7 +80,10 @@ def validate(traj: Trajectory, robot: Robot, speed_margin: float = 1.05) -> Traj
         i, j = bad[0]
         raise ExecutionError(f"q[{i}][{j}]: {q[i, j]:.3f} rad is outside the limits of joint A{j + 1} "
                              f"[{lo[j]:.3f}, {hi[j]:.3f}]")
-    speed = np.abs(np.diff(q, axis=0)) / np.diff(times)[:, None]
+    if traj.interpolation not in INTERPOLATIONS:
+        raise ExecutionError(f"interpolation: expected one of {', '.join(INTERPOLATIONS)}, got {traj.interpolation!r}")
+    peak = MIN_JERK_PEAK if traj.interpolation == "min-jerk" else 1.0
+    speed = peak * np.abs(np.diff(q, axis=0)) / np.diff(times)[:, None]
     over = np.argwhere(speed > robot.max_velocity[:6] * speed_margin)
     if len(over):
         i, j = over[0]
@@ -92,7 +101,27 @@ def validate(traj: Trajectory, robot: Robot, speed_margin: float = 1.05) -> Traj
         raise ExecutionError("t_open: the hand must finish closing (t_close + close_s) before it opens")
     if traj.close_s <= 0 or traj.open_s <= 0:
         raise ExecutionError("close_s, open_s: must be positive")
-    return Trajectory(times, q, traj.grip, traj.t_close, traj.t_open, traj.close_s, traj.open_s)
+    return Trajectory(times, q, traj.grip, traj.t_close, traj.t_open, traj.close_s, traj.open_s, traj.interpolation)
+
+
+def min_jerk(times: np.ndarray, q: np.ndarray):
+    """Reference (q, qd) at time t along rest-to-rest minimum-jerk segments between waypoints."""
+
+    def at(t: float):
+        k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
+        dur = times[k + 1] - times[k]
+        u = min(max((t - times[k]) / dur, 0.0), 1.0)
+        delta = q[k + 1] - q[k]
+        return q[k] + delta * u**3 * (10 - 15 * u + 6 * u**2), delta * 30 * u**2 * (1 - u) ** 2 / dur
+
+    return at
+
+
+def pchip(times: np.ndarray, q: np.ndarray):
+    """Reference (q, qd) at time t along a shape-preserving cubic through the waypoints."""
+    path = PchipInterpolator(times, q, axis=0)
+    speed = path.derivative()
+    return lambda t: (path(t), speed(t))
 
 
 @dataclass(frozen=True)
@@ -166,8 +195,7 @@ class Execution:
         self.traj = validate(self.traj, self.robot)
         self.dt = self.scene.get_timestep()
         self.t = 0.0
-        self._path = PchipInterpolator(self.traj.times, self.traj.q, axis=0)
-        self._speed = self._path.derivative()
+        self._reference = (min_jerk if self.traj.interpolation == "min-jerk" else pchip)(self.traj.times, self.traj.q)
         self._robot_entities = self.robot.entities
         names = _obstacle_names(self.scenario)
         self._obstacles = {e for e in self.scene.entities if e.name in names}
@@ -194,8 +222,9 @@ class Execution:
     def _one_step(self) -> None:
         traj, t = self.traj, self.t
         tt = min(t, traj.duration)
-        q_ref = self._path(tt)
-        qd_ref = self._speed(tt) if t < traj.duration else np.zeros(6)
+        q_ref, qd_ref = self._reference(tt)
+        if t >= traj.duration:
+            qd_ref = np.zeros(6)
         if t < traj.duration:
             self._max_error = max(self._max_error, float(np.abs(self.robot.arm_q - q_ref).max()))
         self.robot.set_arm_target(q_ref, qd_ref)

@@ -30,6 +30,25 @@ def test_pd_drives_track_a_smooth_trajectory():
     assert out.collisions == 0
 
 
+def test_min_jerk_segments_start_and_end_at_rest_on_the_waypoints():
+    times = np.array([0.0, 1.0, 3.0])
+    q = np.array([HOME, HOME + 0.2, HOME - 0.1])
+    ref = ex.min_jerk(times, q)
+    for t, k in ((0.0, 0), (1.0, 1), (3.0, 2)):
+        pos, vel = ref(t)
+        assert pos == pytest.approx(q[k]) and vel == pytest.approx(np.zeros(6), abs=1e-12)
+    pos, vel = ref(0.5)  # mid-segment: half way, at the peak speed 1.875 x the mean
+    assert pos == pytest.approx(HOME + 0.1) and vel == pytest.approx(np.full(6, 0.2 * 1.875))
+
+
+def test_pd_drives_track_a_min_jerk_trajectory():
+    r = rig.build_rig(S, bar=False)
+    q = np.array([HOME, HOME + np.deg2rad([30, 20, -25, 40, 30, 60]), HOME])
+    traj = ex.Trajectory(np.array([0.0, 1.5, 3.0]), q, interpolation="min-jerk")
+    out = ex.execute(r.scene, r.robot, r.object, S, traj)
+    assert out.max_tracking_error < np.deg2rad(1.0)
+
+
 @pytest.mark.parametrize("grip", ["PG", "FG"])
 def test_grip_lifts_the_object_and_keeps_it_through_a_transport(grip):
     r = rig.build_rig(S, bar=False)
@@ -95,6 +114,10 @@ def robot():
     (dict(times=np.array([0.0, 1.0, 1.01])), "rad/s"),
     (dict(grip="XG"), "grip"),
     (dict(grip="PG", t_close=5.0), "t_close"),
+    (dict(interpolation="spline"), "interpolation"),
+    # A6 turns 8 rad in 1 s: 8 rad/s on average is within its 10.7 rad/s, the min-jerk peak (15 rad/s) is not
+    (dict(q=np.array([HOME + [0, 0, 0, 0, 0, -4], HOME + [0, 0, 0, 0, 0, 4], HOME + [0, 0, 0, 0, 0, 4]]),
+          interpolation="min-jerk"), "A6 would move"),
 ])
 def test_malformed_trajectories_are_refused_naming_the_field(robot, change, match):
     q = np.array([HOME, HOME + 0.1, HOME + 0.2])
