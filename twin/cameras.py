@@ -26,6 +26,12 @@ from twin.world import PARK, WorldError, _render_material
 _SAPIEN_FROM_CV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
+# When the last scene's render system is freed SAPIEN drops its Vulkan pipelines, and the next scene's first
+# picture compiles the shaders again (4-20 s on lavapipe). Holding the newest render system keeps them
+# across re-staging (a service stages a new World per scenario; tests build many).
+_KEEPALIVE: list = [None]
+
+
 class CameraError(WorldError):
     """A camera or checkerboard that cannot be set up or staged."""
 
@@ -116,6 +122,7 @@ class StereoCameras:
     def __init__(self, scene: sapien.Scene, rig: StereoRig = StereoRig()):
         self.scene, self.rig = scene, rig
         sapien.render.set_camera_shader_dir("minimal")
+        _KEEPALIVE[0] = scene.render_system
         self.cameras: dict[str, sapien.render.RenderCameraComponent] = {}
         for name, pose in camera_poses(rig).items():
             cam = scene.add_camera(name, rig.width, rig.height, math.radians(rig.fovy_deg), rig.near, rig.far)
@@ -235,6 +242,6 @@ def occluder_pose(rig: StereoRig, distance: float = 0.30) -> np.ndarray:
     """
     R = look_rotation(rig.eye, rig.look_at)
     T = np.eye(4)
-    T[:3, :3] = np.stack([R[:, 2], R[:, 0], -R[:, 1]], axis=1)  # x along the view axis, z up in the image
+    T[:3, :3] = np.stack([R[:, 2], -R[:, 0], -R[:, 1]], axis=1)  # x along the view axis, z up in the image
     T[:3, 3] = np.asarray(rig.eye) + distance * R[:, 2]
     return T

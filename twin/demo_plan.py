@@ -139,8 +139,11 @@ class Plan:
         u = float(min_jerk((t - s.t0) / max(s.t1 - s.t0, 1e-9)))
         T = np.eye(4)
         T[:3, 3] = (1 - u) * s.a[:3, 3] + u * s.b[:3, 3]
-        rots = Rotation.from_matrix(np.stack([s.a[:3, :3], s.b[:3, :3]]))
-        T[:3, :3] = Slerp([0.0, 1.0], rots)(u).as_matrix()
+        if np.allclose(s.a[:3, :3], s.b[:3, :3]):
+            T[:3, :3] = s.b[:3, :3]
+        else:
+            rots = Rotation.from_matrix(np.stack([s.a[:3, :3], s.b[:3, :3]]))
+            T[:3, :3] = Slerp([0.0, 1.0], rots)(u).as_matrix()
         return T
 
     def holding(self, t: float) -> bool:
@@ -250,19 +253,23 @@ class ClearanceError(ValueError):
     """The demonstration would take the hand or the carried object through something solid."""
 
 
+_SIGNS = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=float)
+# every glove box's 8 corners in the hand frame, homogeneous, (4, 8 * len(GLOVE))
+_CORNERS = np.concatenate([box.matrix() @ np.c_[_SIGNS * box.half, np.ones(8)].T for box in GLOVE], axis=1)
+
+
 def glove_aabbs(hand: np.ndarray) -> np.ndarray:
     """World-axis bounding boxes (N, 2, 3) of every glove box at world-from-hand `hand` (conservative)."""
-    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=float)
-    out = np.empty((len(GLOVE), 2, 3))
-    for n, box in enumerate(GLOVE):
-        corners = signs * box.half
-        world = (hand @ box.matrix() @ np.c_[corners, np.ones(8)].T)[:3].T
-        out[n] = world.min(axis=0), world.max(axis=0)
-    return out
+    world = (hand @ _CORNERS)[:3].T.reshape(len(GLOVE), 8, 3)
+    return np.stack([world.min(axis=1), world.max(axis=1)], axis=1)
 
 
-def _overlaps(lo, hi, box: layout.Box, margin: float) -> bool:
-    return bool(np.all(lo < box.upper - margin) and np.all(hi > box.lower + margin))
+def _first_overlap(lo: np.ndarray, hi: np.ndarray, boxes: list[layout.Box], margin: float):
+    """The first obstacle any of the boxes [lo, hi] (N, 3) overlaps by more than `margin`, or None."""
+    b_lo = np.array([b.lower for b in boxes]) + margin
+    b_hi = np.array([b.upper for b in boxes]) - margin
+    hit = np.all((lo[:, None] < b_hi[None]) & (hi[:, None] > b_lo[None]), axis=2).any(axis=0)
+    return boxes[int(np.argmax(hit))] if hit.any() else None
 
 
 def check_clearance(scenario: Scenario, p: Plan, step: float = 0.02, margin: float = 0.001) -> None:
@@ -270,20 +277,17 @@ def check_clearance(scenario: Scenario, p: Plan, step: float = 0.02, margin: flo
     would pass through the table, a pillar, the bar (when present for the human) or a target."""
     obstacles = layout.obstacles(scenario, bar=p.bar)
     half = np.asarray(scenario.object.size) / 2
+    bar = f"bar {'present' if p.bar else 'absent'} for the human"
     for t in np.arange(0.0, p.duration + step, step):
-        hand = p.hand_pose(t)
-        for lo, hi in glove_aabbs(hand):
-            for box in obstacles:
-                if _overlaps(lo, hi, box, margin):
-                    raise ClearanceError(
-                        f"demonstration {p.grip}+{p.transport} to {p.goal}: the hand hits {box.name} during "
-                        f"{p.segment_at(t).phase} at t = {t:.2f} s (bar {'present' if p.bar else 'absent'} "
-                        "for the human)")
+        boxes = glove_aabbs(p.hand_pose(t))
+        box = _first_overlap(boxes[:, 0], boxes[:, 1], obstacles, margin)
         seg = p.segment_at(t)
+        if box is not None:
+            raise ClearanceError(f"demonstration {p.grip}+{p.transport} to {p.goal}: the hand hits {box.name} "
+                                 f"during {seg.phase} at t = {t:.2f} s ({bar})")
         if p.holding(t) and seg.phase == "transport":
             c = p.object_pose(t)[:3, 3]
-            for box in obstacles:
-                if _overlaps(c - half, c + half, box, margin):
-                    raise ClearanceError(
-                        f"demonstration {p.grip}+{p.transport} to {p.goal}: the object hits {box.name} "
-                        f"during transport at t = {t:.2f} s (bar {'present' if p.bar else 'absent'} for the human)")
+            box = _first_overlap((c - half)[None], (c + half)[None], obstacles, margin)
+            if box is not None:
+                raise ClearanceError(f"demonstration {p.grip}+{p.transport} to {p.goal}: the object hits "
+                                     f"{box.name} during transport at t = {t:.2f} s ({bar})")
