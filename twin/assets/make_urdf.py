@@ -89,11 +89,13 @@ OBJECT_SIZE = (0.05, 0.05, 0.08)
 GRASP_PG_GAP = 0.055  # palm face to object top in the top pinch, m
 GRASP_X_PG = THUMB_BASE[0] + FINGER_WIDTH / 2 + 0.005 + OBJECT_SIZE[0] / 2
 GRASP_PG = (GRASP_X_PG, 0.0, -(PALM_SIZE[2] / 2 + GRASP_PG_GAP + OBJECT_SIZE[2] / 2))
-# FG: the far face 3 mm short of the proximal finger links flexed at 90 deg, so they wrap it.
+# FG: the palm face against the object, its far face 15 mm short of the proximal finger links flexed at
+# 90 deg: where the wrapping fingers and the thumb leave the object once closed (measured in the twin:
+# within 1 mm along the fingers, 7 mm off the palm as the thumb turns it by about 9 deg).
 # FG: palm face against the object; the object centre sits below the palm centre along the (vertical)
 # spread axis so that the ring finger stays above the table while the object stands on it.
 GRASP_FG_DROP = 0.022
-GRASP_X_FG = FINGER_BASE_X + LINK_LENGTHS[0] - FINGER_WIDTH / 2 - 0.003 - OBJECT_SIZE[0] / 2
+GRASP_X_FG = FINGER_BASE_X + LINK_LENGTHS[0] - FINGER_WIDTH / 2 - 0.015 - OBJECT_SIZE[0] / 2
 GRASP_FG = (GRASP_X_FG, -GRASP_FG_DROP, -(PALM_SIZE[2] / 2 + OBJECT_SIZE[1] / 2))
 
 

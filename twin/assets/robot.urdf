@@ -424,7 +424,7 @@
   <joint name="palm_grasp_fg" type="fixed">
     <parent link="palm"/>
     <child link="grasp_fg"/>
-    <origin xyz="0.0856 -0.022 -0.0454" rpy="-1.57079633 0 0"/>
+    <origin xyz="0.0736 -0.022 -0.0454" rpy="-1.57079633 0 0"/>
   </joint>
   <link name="grasp_fg"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.001"/><inertia ixx="1e-08" ixy="0" ixz="0" iyy="1e-08" iyz="0" izz="1e-08"/></inertial></link>
 </robot>
