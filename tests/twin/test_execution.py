@@ -124,3 +124,29 @@ def test_malformed_trajectories_are_refused_naming_the_field(robot, change, matc
     traj = dataclasses.replace(ex.Trajectory(np.array([0.0, 1.0, 2.0]), q), **change)
     with pytest.raises(ex.ExecutionError, match=match):
         ex.validate(traj, robot)
+
+
+def _world_and_robot(bar: bool):
+    from twin.robot import build_robot
+    from twin.world import World
+
+    world = World(S)
+    world.set_bar(bar)
+    return world, build_robot(world.scene)
+
+
+@pytest.mark.parametrize("bar, hits_bar", [(True, True), (False, False)])
+def test_in_the_workspace_world_the_bar_counts_only_when_it_is_there(bar, hits_bar):
+    """twin/world.py's scene: the robot added to it, the kinematic bar present or parked away."""
+    world, robot = _world_and_robot(bar)
+    through = [[0.36, 0.0, 0.10], [0.69, 0.07, 0.10]]
+    traj = scripted.pick_and_place(robot, S, "PG", "high", YAW["PG"], via=through)
+    out = ex.execute(world.scene, robot, world.object, S, traj)
+    assert any(c.endswith("/bar") for c in out.contacts) == hits_bar, out.contacts
+
+
+def test_in_the_workspace_world_a_pg_over_the_bar_lands_on_the_high_target():
+    world, robot = _world_and_robot(True)
+    traj = scripted.pick_and_place(robot, S, "PG", "high", YAW["PG"], via=OVER_THE_BAR)
+    out = ex.execute(world.scene, robot, world.object, S, traj)
+    assert out.placed_at == "high" and out.collisions == 0, out
