@@ -101,7 +101,7 @@ def _detach(args: argparse.Namespace, path: Path, run_dir: Path) -> int:
         argv += ["--only", args.only]
     for profile in args.profile or ():
         argv += ["--profile", profile]
-    log_path = run_dir / "launcher.log"
+    log_path = run_dir / "console.log"  # what the foreground console would show
     with open(log_path, "ab") as log:
         proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                                 start_new_session=True)

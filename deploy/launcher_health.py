@@ -43,6 +43,8 @@ class Healthcheck:
 
     @property
     def describe(self) -> str:
+        if self.kind == "tcp":
+            return f"tcp {self.target[0]}:{self.target[1]}"
         return f"{self.kind} {' '.join(self.target)}"
 
 

@@ -61,6 +61,17 @@ async def end_group(pgid: int, sig: int, grace: float) -> None:
         await asyncio.sleep(0.05)
 
 
+async def wait_exit(proc: asyncio.subprocess.Process, timeout: float | None = None) -> int | None:
+    """The exit status once the process itself has exited (None after `timeout` s). Not proc.wait():
+    on Python 3.11 that also waits until every holder of the output pipe (a child) has closed it."""
+    deadline = None if timeout is None else time.monotonic() + timeout
+    while proc.returncode is None:
+        if deadline is not None and time.monotonic() >= deadline:
+            return None
+        await asyncio.sleep(0.02)
+    return proc.returncode
+
+
 class ServiceRunner:
     """Runs one service until stop(): waits for its dependencies, starts it, restarts it per policy."""
 
@@ -170,13 +181,18 @@ class ServiceRunner:
                   healthy=None if svc.healthcheck is None else False)
         self.started.set()
         health = asyncio.ensure_future(self._health_loop(env))
-        await self.logs.pump(svc.name, proc.stdout)
-        code = await proc.wait()
+        pump = asyncio.ensure_future(self.logs.pump(svc.name, proc.stdout))
+        code = await wait_exit(proc)
         health.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await health
-        # The leader is gone: end the rest of its group, as docker ends a container with its main process.
+        # The leader is gone: end the rest of its group, as docker ends a container with its main process
+        # (a child still holding the output pipe would otherwise keep the service half alive).
         await end_group(proc.pid, svc.stop_signal, svc.stop_grace_period)
+        try:
+            await asyncio.wait_for(pump, 2.0)
+        except asyncio.TimeoutError:  # a grandchild that left the group still holds the pipe
+            self.logs.event(svc.name, "output still open after the process group ended; not read further")
         self._proc = None
         self._set(exit_code=code, healthy=None if svc.healthcheck is None else False)
         return code
@@ -187,8 +203,10 @@ class ServiceRunner:
             return
         began = time.monotonic()
         failures = 0
-        while True:
+        while not self._stopping.is_set():
             ok = await check(hc, self.alive, str(self.service.working_dir), env)
+            if self._stopping.is_set():  # going down on purpose: not news
+                return
             if ok:
                 failures = 0
                 if not self.healthy:
@@ -213,9 +231,7 @@ class ServiceRunner:
         if proc is not None and proc.returncode is None:
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(proc.pid, self.service.stop_signal)
-            try:
-                await asyncio.wait_for(asyncio.shield(proc.wait()), self.service.stop_grace_period)
-            except asyncio.TimeoutError:
+            if await wait_exit(proc, self.service.stop_grace_period) is None:
                 self.logs.event(self.service.name, f"did not stop in {self.service.stop_grace_period:g} s: SIGKILL")
                 with contextlib.suppress(ProcessLookupError, PermissionError):
                     os.killpg(proc.pid, signal.SIGKILL)

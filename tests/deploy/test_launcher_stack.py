@@ -1,0 +1,138 @@
+"""The launcher on a small real stack (router, rerun hub, tiny bus services), brought up with `up -d`.
+
+The tests of this module share one stack and run in file order; the last one takes it down.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from deploy.launcher_health import alive_now
+from tests.deploy.conftest import (isolated_env, mf, read_state, running, stack_pids, state_file,
+                                   wait_for)
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("stack")
+    env = isolated_env(tmp)
+    run_dir = tmp / "run"
+    up = mf(env, "up", "-d", "--run-dir", str(run_dir), "--wait-timeout", "40")
+    log = (run_dir / "console.log").read_text() if (run_dir / "console.log").exists() else ""
+    assert up.returncode == 0, f"up -d failed:\n{up.stdout}\n{up.stderr}\n{log}"
+    yield {"env": env, "run_dir": run_dir, "up": up}
+    state = read_state(env)
+    mf(env, "down", "--timeout", "20")
+    if state is not None:  # whatever a failed test left behind
+        for pid in stack_pids(state):
+            if running(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+def bus_env(stack) -> dict[str, str]:
+    env = stack["env"]
+    return {"MF_CELL": env["MFT_CELL"], "MF_ZENOH_MODE": "client",
+            "MF_ZENOH_CONNECT": f"tcp/127.0.0.1:{env['MFT_ROUTER_PORT']}"}
+
+
+def status_json(stack) -> tuple[int, dict]:
+    result = mf(stack["env"], "status", "--json")
+    return result.returncode, json.loads(result.stdout)
+
+
+def test_up_detached_brings_the_stack_to_healthy(stack):
+    code, report = status_json(stack)
+    assert code == 0, report
+    assert report["phase"] == "healthy" and report["launcher_running"]
+    assert set(report["services"]) == {"router", "rerun", "steady", "flaky", "fragile"}
+    for name, row in report["services"].items():
+        assert row["process"] == "running" and row["health"] == "alive", (name, row)
+    assert "steady" in stack["up"].stdout  # up -d ends by printing the status table
+
+
+def test_dependencies_start_first(stack):
+    log = (stack["run_dir"] / "console.log").read_text()
+    lines = log.splitlines()
+    at = {name: next(i for i, line in enumerate(lines) if line.startswith(f"{name:<8} | ") and "started pid" in line)
+          for name in ("router", "steady", "fragile")}
+    router_healthy = next(i for i, line in enumerate(lines) if line.startswith("router") and "healthy" in line)
+    steady_healthy = next(i for i, line in enumerate(lines) if line.startswith("steady") and "healthy" in line)
+    assert at["router"] < router_healthy < at["steady"] < steady_healthy < at["fragile"]
+
+
+def test_service_failing_at_start_is_restarted_on_failure(stack):
+    assert (stack["run_dir"] / "flaky.starts").read_text() == "2"
+    assert read_state(stack["env"])["services"]["flaky"]["restarts"] == 1
+
+
+def test_logs_are_kept_per_service_and_shown_prefixed(stack):
+    own = (stack["run_dir"] / "logs" / "flaky.log").read_text()
+    assert "flaky: failing on purpose (start 1)" in own and "exited with 3; restarting" in own
+    assert "flaky: up (start 2)" in own
+    console = (stack["run_dir"] / "console.log").read_text()
+    assert "flaky    | flaky: failing on purpose (start 1)" in console
+    assert "steady   | steady: up (start 1)" in console
+
+
+def test_rerun_hub_records_into_the_run_directory(stack):
+    assert (stack["run_dir"] / "run.rrd").exists()
+
+
+def test_sigkilled_on_failure_service_is_restarted_and_its_group_ended(stack):
+    env = stack["env"]
+    before = read_state(env)["services"]["steady"]
+    child = int([line for line in (stack["run_dir"] / "steady.pids").read_text().split("\n")
+                 if line.startswith("child")][-1].split()[1])
+    assert running(child)
+    os.kill(before["pid"], signal.SIGKILL)
+    after = wait_for(lambda: (s := read_state(env)["services"]["steady"])["pid"] != before["pid"]
+                     and s["healthy"] and s, 15, "steady to come back")
+    assert after["restarts"] == before["restarts"] + 1
+    assert not running(child), "the killed leader's child survived in its process group"
+    assert "steady" in asyncio.run(alive_now(bus_env(stack)))
+
+
+def test_sigkilled_service_leaves_the_alive_set_and_status_reports_it_down(stack):
+    env = stack["env"]
+    pid = read_state(env)["services"]["fragile"]["pid"]
+    assert "fragile" in asyncio.run(alive_now(bus_env(stack)))
+    os.kill(pid, signal.SIGKILL)
+    killed = time.monotonic()
+    wait_for(lambda: "fragile" not in asyncio.run(alive_now(bus_env(stack), timeout=0.5)), 5,
+             "fragile to leave the alive set")
+    assert time.monotonic() - killed < 3.0
+    code, report = status_json(stack)
+    assert code == 1
+    assert report["services"]["fragile"]["health"] == "down"
+    assert report["services"]["fragile"]["process"] == f"exited {-signal.SIGKILL}"
+    assert all(row["ok"] for name, row in report["services"].items() if name != "fragile")
+    text = mf(env, "status")
+    assert text.returncode == 1 and "fragile" in text.stdout and "down" in text.stdout
+
+
+def test_restart_no_service_is_not_restarted(stack):
+    time.sleep(1.5)  # longer than the test stack's largest restart delay (1 s)
+    fragile = read_state(stack["env"])["services"]["fragile"]
+    assert fragile["state"] == "exited" and fragile["restarts"] == 0
+    assert (stack["run_dir"] / "fragile.starts").read_text() == "1"
+
+
+def test_down_leaves_no_process_behind(stack):
+    env = stack["env"]
+    pids = stack_pids(read_state(env))
+    assert len(pids) >= 6  # launcher, router, rerun wrapper + binary, steady + child, flaky
+    down = mf(env, "down")
+    assert down.returncode == 0, down.stderr
+    left = [pid for pid in pids if running(pid)]
+    assert not left, f"still running after down: {left}"
+    assert not state_file(env).exists()
+    assert mf(env, "status").returncode == 1
