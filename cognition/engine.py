@@ -5,8 +5,8 @@ tau du/dt = -u + h + S + f1(u) [w * f2(u) - w_inhib sum f2(u)], forward Euler at
 Written with f_i = (1 + g_i) / 2, g_i = tanh(v - beta theta_i / 2), v = beta u / 2 the stored state (the same
 sigmoid, no overflow), so every constant folds into precomputed arrays and one step is 11 numpy calls on
 the whole architecture, plus 3 to watch for a field crossing u_TH (so the readout costs nothing otherwise):
-- the lateral term: one stacked matmul (fields, n, n + 1) @ (fields, n + 1), the extra column carrying
-  K 1 against a constant entry 1 of g2;
+- the lateral term: one matrix product (fields, n + 1) @ (n + 1, n) (every field has the same kernel), the
+  extra row carrying K 1 against a constant entry 1 of g2;
 - all connections between fields: pooled = B g2 (one row per outer-product term, plus the constant) and
   S = A pooled (one column per term, plus h, the external inputs and the terms' constant parts).
 """
@@ -45,22 +45,24 @@ class Engine:
         self._g2 = self._g2a[:, :n]
         self._g2flat = self._g2a.reshape(-1)
         self._g1 = np.empty((L, n), f)
-        self._j3 = np.empty((L, n, 1), f)
-        self._j = self._j3[:, :, 0]
+        self._j = np.empty((L, n), f)
         self._c2, self._c1 = f.type(0.5 * fp.beta * fp.theta2), f.type(0.5 * fp.beta * fp.theta1)
         self._omk = f.type(1.0 - k)
         kern = lateral_kernel(n, fp)
         kg = np.empty((n, n + 1))
         kg[:, :n], kg[:, n] = kern, kern.sum(axis=1)
-        self._kg = np.ascontiguousarray(np.broadcast_to(self._scale * 0.25 * k * kg, (L, n, n + 1)), dtype=f)
-        self._g2a3 = self._g2a[:, :, None]
+        # every field shares the kernel, so the lateral term of all fields is one (L, n+1) @ (n+1, n) gemm
+        self._kgt = np.ascontiguousarray((self._scale * 0.25 * k * kg).T, dtype=f)
         self._rng = np.random.default_rng(seed)
         self._noise_scale = f.type(self._scale * noise * np.sqrt(self.dt) / fp.tau)
         self._xi = np.empty((L, n), f)
         self._ext = np.zeros((L, n))
+        self._base_cut = 0
         self._vmax = np.empty(L, f)
-        self._above = np.zeros(L, bool)
-        self._above_now = np.zeros(L, bool)
+        self._flags = np.zeros(8 * ((L + 7) // 8), bool)   # per-field "max u > u_TH", padded to 64 bits
+        self._above_now = self._flags[:L]
+        self._flag_word = self._flags.view(np.uint64)
+        self._above = 0
         self._v_th = f.type(self._scale * U_TH)
         self.crossed = False
         # rows in the plain Amari form (no f1 gate): their 2 f1 is held at 2
@@ -98,12 +100,18 @@ class Engine:
         self._refresh()
 
     def set_coefficients(self, coef: np.ndarray) -> None:
-        """New term weights c_k (same terms as the last set_terms)."""
+        """New term weights c_k (same terms as the last set_terms); only the columns from the first changed
+        one onwards are rewritten (learned terms come after the fixed ones, so learning touches few)."""
         coef = np.asarray(coef, float)
         if coef.shape != self._coef.shape:
             raise ValueError(f"expected {self._coef.shape[0]} coefficients, got {coef.shape}")
+        changed = np.flatnonzero(coef != self._coef)
+        if changed.size == 0:
+            return
+        lo = int(changed[0])
         self._coef = coef.copy()
-        self._refresh()
+        np.multiply(self._p[:, lo:], coef[lo:], out=self._a[:, lo:len(coef)])
+        self._set_base(lo)
 
     def set_external(self, ext: np.ndarray) -> None:
         """External input S_ext (fields, n) from vision, the task and the cue, held until changed."""
@@ -113,10 +121,18 @@ class Engine:
     def _refresh(self) -> None:
         K = len(self._coef)
         self._a[:, :K] = self._p * self._coef
-        # f2 = (1 + g2) / 2: the terms' constant parts join k (h + ext) in the base column.
-        base = (self._scale * self.k * (self.fp.h + self._ext).reshape(-1)
-                + self._p @ (self._coef * self._qsum))
-        self._a[:, K] = base
+        self._set_base(0)
+
+    def _set_base(self, lo: int) -> None:
+        """The base column: k (h + S_ext) plus the terms' constant parts (f2 = (1 + g2) / 2). The share of
+        the terms before column `lo` (unchanged) is cached, so a learning refresh costs little."""
+        K = len(self._coef)
+        if lo == 0 or lo < self._base_cut:
+            self._base_lo = (self._scale * self.k * (self.fp.h + self._ext).reshape(-1)
+                             + self._p[:, :lo] @ (self._coef[:lo] * self._qsum[:lo]))
+            self._base_cut = lo
+        cut = self._base_cut
+        self._a[:, K] = self._base_lo + self._p[:, cut:] @ (self._coef[cut:] * self._qsum[cut:])
 
     # --- dynamics ------------------------------------------------------------------------------------
     def step(self, count: int = 1, stop_on_crossing: bool = False) -> int:
@@ -127,11 +143,11 @@ class Engine:
         """
         v, g1, g2, j = self._v, self._g1, self._g2, self._j
         mul, sub, add, tanh, matmul, greater, vmax = (np.multiply, np.subtract, np.add, np.tanh, np.matmul,
-                                                      np.greater, np.max)
-        kg, g2a3, j3, b, g2flat, pooled, a, s, s2 = (self._kg, self._g2a3, self._j3, self._b, self._g2flat,
-                                                      self._pooled, self._a, self._s, self._s2)
-        c1, c2, omk, vm, above, now, vth = (self._c1, self._c2, self._omk, self._vmax, self._above,
-                                            self._above_now, self._v_th)
+                                                      np.greater, np.maximum.reduce)
+        kgt, g2a, b, g2flat, pooled, a, s, s2 = (self._kgt, self._g2a, self._b, self._g2flat, self._pooled,
+                                                 self._a, self._s, self._s2)
+        c1, c2, omk, vm, now, word, vth = (self._c1, self._c2, self._omk, self._vmax, self._above_now,
+                                           self._flag_word, self._v_th)
         gated = self.fp.gated
         noisy = self._noise_scale != 0
         for done in range(1, count + 1):
@@ -143,7 +159,7 @@ class Engine:
                 add(g1, 1.0, out=g1)                  # 2 f1(u)
                 for r in self._plain:
                     g1[r] = 2.0
-            matmul(kg, g2a3, out=j3)                  # k/4 K (1 + g2) = k/2 K f2   (times beta/2)
+            matmul(g2a, kgt, out=j)                   # k/4 K (1 + g2) = k/2 K f2   (times beta/2)
             if gated:
                 mul(g1, j, out=j)                     # k f1 K f2
             else:
@@ -160,8 +176,8 @@ class Engine:
             if stop_on_crossing:
                 vmax(v, axis=1, out=vm)
                 greater(vm, vth, out=now)
-                if (now != above).any():
-                    above[:] = now
+                if word[0] != self._above:
+                    self._above = int(word[0])
                     self.crossed = True
                     return done
         self.crossed = False
@@ -174,9 +190,11 @@ class Engine:
     def reset(self) -> None:
         """All fields back to the resting level h."""
         self._v[...] = self._scale * self.fp.h
-        self._above[:] = False
+        self._flags[:] = False
+        self._above = 0
 
     def set_u(self, u: np.ndarray) -> None:
         """Set the activation of every field (tests, restoring a snapshot)."""
         self._v[...] = self._scale * np.asarray(u, float).reshape(self.L, self.n)
-        self._above[:] = self._v.max(axis=1) > self._v_th
+        self._above_now[:] = self._v.max(axis=1) > self._v_th
+        self._above = int(self._flag_word[0])

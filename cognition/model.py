@@ -52,6 +52,7 @@ class Model:
                              plain_fields=p.plain_fields)
         self.weights: dict[str, LearnedWeights] = learned_weights(self.layout.n)
         self._fixed = fixed_terms(self.layout, p.couplings)
+        self._fixed_c = np.array([t.c for t in self._fixed])
         self.readout = Readout(self.layout, self._goal_at_site)
         self.goals: tuple[Goal, ...] = ()
         self._grip: tuple[str | None, float] = (None, 0.0)
@@ -226,7 +227,18 @@ class Model:
     def _advance_learning(self, duration: float) -> None:
         for w in self.weights.values():
             w.advance(self.r, duration, self.params.learning)
-        self.engine.set_coefficients(np.array([t.c for t in self._terms()]))
+        self.engine.set_coefficients(self._coefficients())
+
+    def _coefficients(self) -> np.ndarray:
+        """The c of every term, in the order of _terms(), without building the terms."""
+        gains = learned_gains(self.params.couplings)
+        parts = [self._fixed_c]
+        for name, w in self.weights.items():
+            gxy, gyx = gains[name]
+            parts.append(gxy * w.c)
+            if w.reciprocal:
+                parts.append(gyx * w.c)
+        return np.concatenate(parts)
 
     # --- telemetry and persistence ---------------------------------------------------------------------
     def snapshot(self) -> dict[str, np.ndarray]:

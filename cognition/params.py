@@ -86,15 +86,16 @@ class LearningParams:
         exp(-0.25) = 78 % while the next trial learns another.
     eta: 4.5, so one window gives eta (1 - exp(-0.25)) = 1.0: the learned c ~ 1 the gains are tuned for.
         Swept: 3.5 keeps every experiment; 6 makes preshaped goals and their chains ignite each other.
-    refresh: 0.01 s, the model-time interval at which the weights are updated from the exact solution of
-        Eq. 3 while R > 0 (exact at each refresh, constant for the 5 steps in between).
+    refresh: 0.02 s (1 % of tau_s), the model-time interval at which the weights are updated from the
+        exact solution of
+        Eq. 3 while R > 0 (exact at each refresh, constant for the 10 steps in between).
     max_rank: 16, learned weights are kept as a sum of outer products (Eq. 3 adds one per learning window);
         beyond this many terms they are recompressed by SVD.
     """
 
     tau_s: float = 2.0
     eta: float = 4.5
-    refresh: float = 0.01
+    refresh: float = 0.02
     max_rank: int = 16
 
 
