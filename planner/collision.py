@@ -50,7 +50,10 @@ def scene_from(scenario: Scenario, bar: bool | None = None, object_at: str | Non
     (object_at="start"), on a target (its name) or not at all (None)."""
     boxes = list(layout.obstacles(scenario, bar))
     if object_at is not None:
-        boxes.append(layout.object_box(scenario, None if object_at == "start" else object_at))
+        # the hand closes on the object: clearance to it is zero rather than ROBOT_MARGIN
+        o = layout.object_box(scenario, None if object_at == "start" else object_at)
+        half = tuple(max(h - ROBOT_MARGIN, 1e-4) for h in o.half_size)
+        boxes.append(layout.Box(o.name, o.kind, o.center, half))
     b = scenario.bridge
     bx, by = b.position
     half = b.span / 2 + b.pillar_width
@@ -76,35 +79,39 @@ class Bodies:
     box_rot: np.ndarray  # (B, M, 3, 3)
     box_half: np.ndarray  # (B, 3)
     box_margin: np.ndarray  # (B,)
+    box_hand: np.ndarray  # (B,) bool: wrist, hand or held object
 
 
 def bodies(model: RobotModel, frames: np.ndarray, hand: str, held: Hold | None) -> Bodies:
+    """Shapes of postures with link frames (M, 7, 4, 4), the hand `hand` ("open" | "closed"), holding
+    `held` or nothing."""
     def at(frame_index: int, point: tuple[float, float, float]) -> np.ndarray:
         f = frames[:, frame_index]
         return f[:, :3, :3] @ np.asarray(point, float) + f[:, :3, 3]
 
     caps = model.capsules
-    flange = frames[:, -1]
-    rot_f, pos_f = flange[:, :3, :3], flange[:, :3, 3]
-    names, cs, rots, halves, margins = [], [], [], [], []
-    for box in model.hand_boxes(hand):
+    names, cs, rots, halves, margins, is_hand = [], [], [], [], [], []
+    for box in (*model.boxes, *model.hand_boxes(hand)):
         names.append(box.name)
-        cs.append(rot_f @ np.asarray(box.center) + pos_f)
-        rots.append(rot_f)
+        cs.append(at(box.frame, box.center))
+        rots.append(frames[:, box.frame, :3, :3])
         halves.append(box.half_size)
         margins.append(ROBOT_MARGIN)
+        is_hand.append(box.hand)
     if held is not None:
+        flange = frames[:, -1]
         names.append("object")
-        cs.append(rot_f @ held.center + pos_f)
-        rots.append(rot_f @ held.rot)
+        cs.append(flange[:, :3, :3] @ held.center + flange[:, :3, 3])
+        rots.append(flange[:, :3, :3] @ held.rot)
         halves.append(held.half)
         margins.append(OBJECT_MARGIN)
+        is_hand.append(True)
     return Bodies(
         cap_names=tuple(c.name for c in caps),
         cap_p0=np.stack([at(c.a, c.pa) for c in caps]), cap_p1=np.stack([at(c.b, c.pb) for c in caps]),
         cap_r=np.array([c.radius for c in caps]),
         box_names=tuple(names), box_c=np.stack(cs), box_rot=np.stack(rots),
-        box_half=np.array(halves, float), box_margin=np.array(margins),
+        box_half=np.array(halves, float), box_margin=np.array(margins), box_hand=np.array(is_hand),
     )
 
 

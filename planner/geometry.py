@@ -72,21 +72,38 @@ def capsules_hit_boxes(p0: np.ndarray, p1: np.ndarray, radius: np.ndarray | floa
     return out
 
 
+def _world_cross(v: np.ndarray) -> np.ndarray:
+    """e_x, e_y, e_z crossed with each of the vectors v (P, 3, 3) (rows): (P, 9, 3)."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    o = np.zeros_like(x)
+    ex = np.stack([o, -z, y], axis=-1)
+    ey = np.stack([z, o, -x], axis=-1)
+    ez = np.stack([-y, x, o], axis=-1)
+    return np.concatenate([ex, ey, ez], axis=1)
+
+
 def obbs_hit_boxes(center: np.ndarray, rot: np.ndarray, half: np.ndarray,
                    lo: np.ndarray, hi: np.ndarray, margin: float = 0.0) -> np.ndarray:
     """Oriented boxes (centres (M, 3), rotations (M, 3, 3) with the box axes as columns, half sizes
-    (M, 3) or (3,)) against boxes [lo, hi] (K, 3): (M, K), by the separating-axis theorem (15 axes)."""
+    (M, 3) or (3,)) against boxes [lo, hi] (K, 3): (M, K), by the separating-axis theorem (15 axes).
+    The three world axes are tested first for all pairs (the oriented box's bounding box); the other
+    twelve only for the pairs that survive."""
     lo, hi = lo - margin, hi + margin
     bc, be = (lo + hi) / 2, np.maximum((hi - lo) / 2, 0.0)
     m = center.shape[0]
     half = np.broadcast_to(np.asarray(half, float), (m, 3))
-    world = np.broadcast_to(np.eye(3), (m, 3, 3))
-    own = np.swapaxes(rot, 1, 2)  # rows = the box's axes
-    cross = np.cross(world[:, :, None, :], own[:, None, :, :]).reshape(m, 9, 3)
-    axes = np.concatenate([world, own, cross], axis=1)  # (M, 15, 3)
-    offset = center[:, None, :] - bc[None, :, :]  # (M, K, 3)
-    dist = np.abs(np.einsum("mal,mkl->mka", axes, offset))
-    r_scene = np.einsum("mal,kl->mka", np.abs(axes), be)
-    r_own = np.einsum("mab,mb->ma", np.abs(axes @ rot), half)[:, None, :]
-    separated = dist > r_scene + r_own + 1e-12
-    return ~separated.any(axis=-1)
+    ext = (np.abs(rot) @ half[:, :, None])[..., 0]  # (M, 3) half extents of the bounding box
+    near = np.all(np.abs(center[:, None, :] - bc[None]) <= ext[:, None, :] + be[None] + 1e-12, axis=-1)
+    mi, ki = np.nonzero(near)
+    if mi.size == 0:
+        return near
+    own = np.swapaxes(rot[mi], 1, 2)  # (P, 3, 3) rows = the box's axes
+    axes = np.concatenate([own, _world_cross(own)], axis=1)  # (P, 12, 3)
+    offset = center[mi] - bc[ki]
+    dist = np.abs((axes @ offset[:, :, None])[..., 0])
+    r_scene = (np.abs(axes) @ be[ki][:, :, None])[..., 0]
+    r_own = (np.abs(axes @ rot[mi]) @ half[mi][:, :, None])[..., 0]
+    separated = (dist > r_scene + r_own + 1e-12).any(axis=1)
+    out = np.zeros_like(near)
+    out[mi[~separated], ki[~separated]] = True
+    return out

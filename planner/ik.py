@@ -2,8 +2,8 @@
 
 `solve` drives every (target, seed) pair towards its flange pose and keeps the converged ones, so a
 Cartesian goal with a *set* of admissible hand orientations yields a *set* of goal postures (MODEL.md
-section 5: P_G1 at the object, P_G2 and P_G3 at the targets). Tolerances (why): 1 mm and 0.01 rad
-(0.6 deg) are well inside the 3 mm contact gap and the grasp's slack.
+section 5: P_G1 at the object, P_G2 and P_G3 at the targets). Tolerances (why): 0.2 mm and 0.01 rad
+(0.6 deg): the FG palm clears the table by 5.5 mm, the collision margin takes 5 mm of it.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ class IKParams:
     iterations: int = 120
     damping: float = 0.02  # lambda of the damped pseudo-inverse (m)
     max_step: float = 0.25  # rad per iteration per joint
-    pos_tol: float = 1e-3  # m
+    pos_tol: float = 2e-4  # m
     rot_tol: float = 1e-2  # rad
     duplicate: float = 0.05  # solutions closer than this (rad, Euclidean) are one
 
@@ -35,8 +35,8 @@ def seeds_for(position: np.ndarray) -> np.ndarray:
     shapes, three forearm rolls and both wrist bends."""
     azimuth = math.atan2(position[1], position[0])
     grid = []
-    for a2 in (-70.0, -30.0, 10.0):
-        for a3 in (20.0, 70.0, 120.0):
+    for a2 in (-60.0, 0.0):
+        for a3 in (30.0, 100.0):
             for a4 in (-90.0, 0.0, 90.0):
                 for a5 in (-60.0, 60.0):
                     grid.append((-azimuth / DEG, a2, a3, a4, a5, 0.0))
@@ -44,14 +44,18 @@ def seeds_for(position: np.ndarray) -> np.ndarray:
 
 
 def solve(model: RobotModel, targets: np.ndarray, seeds: np.ndarray,
-          params: IKParams = IKParams()) -> tuple[np.ndarray, np.ndarray]:
+          params: IKParams = IKParams(), paired: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Postures for flange poses `targets` (P, 4, 4) from `seeds` (S, 6).
 
-    Returns (q (P*S, 6), converged (P*S,) bool); row p*S + s solves target p from seed s.
+    Returns (q (P*S, 6), converged (P*S,) bool); row p*S + s solves target p from seed s. With
+    `paired`, S == P and row p solves target p from seed p only.
     """
     p, s = targets.shape[0], seeds.shape[0]
-    tgt = np.repeat(targets, s, axis=0)
-    q = np.tile(seeds, (p, 1)).astype(float)
+    if paired:
+        tgt, q = np.asarray(targets, float), np.array(seeds, float)
+    else:
+        tgt = np.repeat(targets, s, axis=0)
+        q = np.tile(seeds, (p, 1)).astype(float)
     lo, hi = model.lower, model.upper
     lam2 = params.damping ** 2
     done = np.zeros(len(q), dtype=bool)

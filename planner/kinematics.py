@@ -62,6 +62,9 @@ def jacobian(model: RobotModel, frames: np.ndarray, point: np.ndarray) -> np.nda
         frame = frames[:, i + 1]  # the joint rotates its own frame; its axis is fixed in it
         axis = frame[:, :3, :3] @ np.asarray(joint.axis, float)
         origin = frame[:, :3, 3]
-        jac[:, :3, i] = np.cross(axis, point - origin)
+        r = point - origin
+        jac[:, 0, i] = axis[:, 1] * r[:, 2] - axis[:, 2] * r[:, 1]
+        jac[:, 1, i] = axis[:, 2] * r[:, 0] - axis[:, 0] * r[:, 2]
+        jac[:, 2, i] = axis[:, 0] * r[:, 1] - axis[:, 1] * r[:, 0]
         jac[:, 3:, i] = axis
     return jac

@@ -28,19 +28,16 @@ def check_primitive(primitive: str) -> str:
 
 
 def _probe_points(b: Bodies, arm: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Sample points (M, P, 3) and their radii (P,)."""
+    """Sample points (M, P, 3) and their radii (P,): every shape for AT, the wrist and hand for BT."""
     pts, radii = [], []
     if arm:
         for i in range(len(b.cap_names)):
             seg = b.cap_p0[i][:, None, :] + _T[None, :, None] * (b.cap_p1[i] - b.cap_p0[i])[:, None, :]
             pts.append(seg)
             radii.append(np.full(_T.size, b.cap_r[i]))
-    else:
-        wrist = b.cap_names.index("wrist")
-        seg = b.cap_p0[wrist][:, None, :] + _T[None, :, None] * (b.cap_p1[wrist] - b.cap_p0[wrist])[:, None, :]
-        pts.append(seg)
-        radii.append(np.full(_T.size, b.cap_r[wrist]))
     for i in range(len(b.box_names)):
+        if not (arm or b.box_hand[i]):
+            continue
         local = _LATTICE * b.box_half[i]  # (27, 3)
         pts.append(np.einsum("mij,pj->mpi", b.box_rot[i], local) + b.box_c[i][:, None, :])
         radii.append(np.zeros(len(local)))

@@ -1,24 +1,37 @@
-"""The KUKA KR 6 R900 sixx with the four-finger hand, as the planner sees it: joints and collision shapes.
+"""The KUKA KR 6 R900 sixx with the four-finger hand, as the planner sees it: joints, shapes, grasp frames.
 
-Joint table from PLATFORM.md (origins in the parent frame, unrotated joint frames, axes, limits, speeds).
-Collision shapes (why these numbers):
-- arm links are capsules around the segments between joint origins; radii from the KR 6 R900 outline
-  (base column 0.12 m, upper arm 0.07 m, forearm 0.06 m, wrist 0.045 m around the 63 mm flange);
-- the hand is boxes in the flange frame F (x_F = tool axis out of the flange, z_F = palm normal n,
-  y_F = palm width): the Allegro palm 0.095 x 0.113 x 0.0408 m on a 0.01 m adapter, and a finger
-  envelope that depends on the hand state: "open" (fingers straight along x_F, 0.135 m) or "closed"
-  (fingers curled towards the palm side, 0.04 m along x_F and 0.095 m along n).
-The grasp geometry (where the object sits in F for PG and FG) lives in planner/grasp.py.
+One robot model with the twin: `load()` reads twin/assets/robot.urdf (xml.etree, pure) for the joint
+origins, axes, limits and speeds, the palm box and the fixed grasp frames `grasp_pg` / `grasp_fg`;
+`default()` is the same from PLATFORM.md's table and the URDF generator's numbers, for when the file is
+missing. Frames: F is the flange (link_6) and the hand's palm frame (fixed to it, axes parallel):
+x_F along the fingers (the tool axis), y_F across the fingers, -z_F the palm normal.
+
+Collision shapes enclose the URDF's link bodies (twin/assets/make_urdf.py, ARM_LINKS):
+- capsules: the base column (r 0.12 m, the base cylinder and link_1), the upper arm (r 0.075 m around
+  the 0.53 x 0.10 x 0.11 m box), the forearm (r 0.045 m, the cylinder from 0.05 to 0.41 m);
+- boxes fixed to a link: the elbow housing (link_3), the wrist (link_5), flange and hand adapter;
+- the hand: boxes in F that enclose the URDF's fingers in each hand state: the palm (URDF box); the
+  thumb standing out of the palm face near the wrist (0.112 m long); and the three fingers, straight
+  when "open" (OPEN synergy, bent 0.1 rad back) or curled down in front of the object when "closed".
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+
+from planner.errors import RobotModelError
 
 DEG = math.pi / 180.0
+URDF = Path(__file__).resolve().parent.parent / "twin" / "assets" / "robot.urdf"
+ARM_JOINTS = ("A1", "A2", "A3", "A4", "A5", "A6")
+GRASP_JOINTS = {"PG": "palm_grasp_pg", "FG": "palm_grasp_fg"}
+GRASP_OBJECT = (0.05, 0.05, 0.08)  # the object size the URDF's grasp frames were tuned for (m)
 
 
 @dataclass(frozen=True)
@@ -33,10 +46,11 @@ class Joint:
 
 @dataclass(frozen=True)
 class Capsule:
-    """A capsule around the segment from joint frame `a` (point `pa`) to frame `b` (point `pb`), radius m."""
+    """A capsule around the segment from point `pa` in frame `a` to `pb` in frame `b`; radius (m).
+    Frame indices: 0 = base, i = the link after joint i (6 = the flange F)."""
 
     name: str
-    a: int  # frame index: 0 = base, i = after joint i (6 = flange)
+    a: int
     pa: tuple[float, float, float]
     b: int
     pb: tuple[float, float, float]
@@ -44,23 +58,25 @@ class Capsule:
 
 
 @dataclass(frozen=True)
-class HandBox:
-    """An oriented box fixed in the flange frame F: its centre and half sizes along x_F, y_F, z_F (m)."""
+class LinkBox:
+    """A box fixed in link frame `frame` (6 = the flange F): centre and half sizes along its axes (m).
+    `hand` marks the wrist and hand shapes (the ones BT keeps below the bar)."""
 
     name: str
+    frame: int
     center: tuple[float, float, float]
     half_size: tuple[float, float, float]
+    hand: bool = True
 
 
-def _box(name: str, lo: tuple[float, float, float], hi: tuple[float, float, float]) -> HandBox:
-    c = tuple((a + b) / 2 for a, b in zip(lo, hi))
-    h = tuple((b - a) / 2 for a, b in zip(lo, hi))
-    return HandBox(name, c, h)
+def box(name: str, lo: tuple[float, float, float], hi: tuple[float, float, float],
+        frame: int = 6, hand: bool = True) -> LinkBox:
+    return LinkBox(name, frame, tuple((a + b) / 2 for a, b in zip(lo, hi)),
+                   tuple((b - a) / 2 for a, b in zip(lo, hi)), hand)
 
 
-PALM_HALF_THICKNESS = 0.0204  # Allegro palm 0.0408 m along the palm normal
-PALM_HALF_WIDTH = 0.0565  # 0.113 m across the finger bases
-PALM_X = (0.010, 0.105)  # adapter 0.01 m, then the 0.095 m palm along the tool axis
+PALM_X = (0.012, 0.107)  # the 0.012 m wrist adapter, then the 0.095 m palm (URDF)
+PALM_HALF = (0.0565, 0.0204)  # half width (y) and half thickness (z) of the palm (URDF)
 
 KUKA_JOINTS = (
     Joint("A1", (0.0, 0.0, 0.400), (0.0, 0.0, -1.0), -170 * DEG, 170 * DEG, 360 * DEG),
@@ -72,29 +88,54 @@ KUKA_JOINTS = (
 )
 
 ARM_CAPSULES = (
-    # the base column stands on the table: start it above the table top so it never "collides" with it
-    Capsule("base", 0, (0.0, 0.0, 0.13), 1, (0.0, 0.0, 0.0), 0.12),
-    Capsule("upper_arm", 2, (0.0, 0.0, 0.0), 3, (0.0, 0.0, 0.0), 0.07),
-    Capsule("forearm", 3, (0.0, 0.0, 0.035), 5, (0.0, 0.0, 0.0), 0.06),
-    Capsule("wrist", 5, (0.0, 0.0, 0.0), 6, (0.0, 0.0, 0.0), 0.045),
+    Capsule("base", 0, (0.0, 0.0, 0.13), 1, (0.0, 0.0, 0.0), 0.12),  # starts above the table it stands on
+    Capsule("upper_arm", 2, (0.0, 0.0, 0.0), 2, (0.455, 0.0, 0.0), 0.075),
+    Capsule("forearm", 4, (0.095, 0.0, 0.0), 4, (0.365, 0.0, 0.0), 0.045),
+)
+ARM_BOXES = (
+    box("elbow", (-0.07, -0.06, -0.05), (0.07, 0.06, 0.09), frame=3, hand=False),
+    box("wrist", (-0.015, -0.04, -0.04), (0.075, 0.04, 0.04), frame=5),
+    box("flange", (-0.012, -0.035, -0.035), (0.012, 0.035, 0.035), frame=6),
 )
 
-HAND_PALM = _box("palm", (PALM_X[0], -PALM_HALF_WIDTH, -PALM_HALF_THICKNESS),
-                 (PALM_X[1], PALM_HALF_WIDTH, PALM_HALF_THICKNESS))
-FINGERS_OPEN = _box("fingers", (PALM_X[1], -PALM_HALF_WIDTH, -PALM_HALF_THICKNESS),
-                    (PALM_X[1] + 0.135, PALM_HALF_WIDTH, 0.030))
-FINGERS_CLOSED = _box("fingers", (PALM_X[1], -PALM_HALF_WIDTH, -PALM_HALF_THICKNESS),
-                      (PALM_X[1] + 0.040, PALM_HALF_WIDTH, 0.095))
-HAND_STATES = ("open", "closed")
+_PY, _PZ = PALM_HALF
+PALM = box("palm", (PALM_X[0], -_PY, -_PZ), (PALM_X[1], _PY, _PZ))
+HAND_SHAPES = {
+    "open": (
+        PALM,
+        box("thumb", (0.005, -0.012, -0.135), (0.045, 0.012, -_PZ)),
+        box("fingers", (PALM_X[1], -_PY, -0.025), (PALM_X[1] + 0.148, _PY, 0.035)),
+    ),
+    "closed": (
+        PALM,
+        box("thumb", (0.020, -0.012, -0.130), (0.100, 0.012, -_PZ)),
+        box("fingers", (PALM_X[1], -_PY, -0.110), (PALM_X[1] + 0.038, _PY, _PZ)),
+    ),
+}
+HAND_STATES = tuple(HAND_SHAPES)
+
+
+def _pose(xyz, rpy) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()  # URDF rpy: fixed axes x, then y, then z
+    t[:3, 3] = xyz
+    return t
+
+
+# The generator's numbers (twin/assets/make_urdf.py), used when the URDF is missing.
+DEFAULT_GRASP = {
+    "PG": _pose((0.0708, 0.0, -0.1154), (0.0, 0.0, 0.0)),
+    "FG": _pose((0.0856, -0.022, -0.0454), (-math.pi / 2, 0.0, 0.0)),
+}
 
 
 @dataclass(frozen=True)
 class RobotModel:
     joints: tuple[Joint, ...] = KUKA_JOINTS
     capsules: tuple[Capsule, ...] = ARM_CAPSULES
-    palm: HandBox = HAND_PALM
-    fingers_open: HandBox = FINGERS_OPEN
-    fingers_closed: HandBox = FINGERS_CLOSED
+    boxes: tuple[LinkBox, ...] = ARM_BOXES
+    hand: dict[str, tuple[LinkBox, ...]] = field(default_factory=lambda: dict(HAND_SHAPES))
+    grasp: dict[str, np.ndarray] = field(default_factory=lambda: dict(DEFAULT_GRASP))  # T_F<-G (4, 4)
     source: str = "PLATFORM.md"
 
     @property
@@ -113,18 +154,73 @@ class RobotModel:
     def max_speed(self) -> np.ndarray:
         return np.array([j.max_speed for j in self.joints])
 
-    def hand_boxes(self, state: str) -> tuple[HandBox, ...]:
-        if state not in HAND_STATES:
-            raise ValueError(f"hand state: expected one of {HAND_STATES}, got {state!r}")
-        return (self.palm, self.fingers_open if state == "open" else self.fingers_closed)
+    def hand_boxes(self, state: str) -> tuple[LinkBox, ...]:
+        if state not in self.hand:
+            raise ValueError(f"hand state: expected one of {tuple(self.hand)}, got {state!r}")
+        return self.hand[state]
 
     def key(self) -> str:
-        """A stable text naming the kinematics and shapes (part of the network cache key)."""
-        return repr((self.joints, self.capsules, self.palm, self.fingers_open, self.fingers_closed))
+        """A stable text naming kinematics and shapes (part of the network cache key)."""
+        grasp = {k: np.round(v, 6).tolist() for k, v in sorted(self.grasp.items())}
+        return repr((self.joints, self.capsules, self.boxes, sorted(self.hand.items()), grasp))
 
 
 def default() -> RobotModel:
     return RobotModel()
+
+
+def _floats(text: str | None, n: int, where: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in (text or "").split())
+    except ValueError as exc:
+        raise RobotModelError(f"{where}: not numbers: {text!r}") from exc
+    if len(values) != n:
+        raise RobotModelError(f"{where}: expected {n} numbers, got {text!r}")
+    return values
+
+
+def load(path: str | Path = URDF) -> RobotModel:
+    """The robot model from the twin's URDF: arm joints, grasp frames; collision shapes as above."""
+    path = Path(path)
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise RobotModelError(f"cannot read the robot description {path}: {exc}") from exc
+    joints = {j.get("name"): j for j in root.iter("joint")}
+
+    def origin(j: ET.Element, name: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        o = j.find("origin")
+        xyz = _floats(o.get("xyz", "0 0 0") if o is not None else "0 0 0", 3, f"joint {name} origin xyz")
+        rpy = _floats(o.get("rpy", "0 0 0") if o is not None else "0 0 0", 3, f"joint {name} origin rpy")
+        return xyz, rpy
+
+    arm = []
+    for name in ARM_JOINTS:
+        j = joints.get(name)
+        if j is None:
+            raise RobotModelError(f"{path}: no joint {name}")
+        xyz, rpy = origin(j, name)
+        if any(abs(v) > 1e-9 for v in rpy):
+            raise RobotModelError(f"joint {name}: rotated joint frames are not supported (rpy {rpy})")
+        axis = _floats(j.find("axis").get("xyz") if j.find("axis") is not None else None, 3, f"joint {name} axis")
+        lim = j.find("limit")
+        if lim is None:
+            raise RobotModelError(f"joint {name}: no limit")
+        arm.append(Joint(name, xyz, axis, float(lim.get("lower")), float(lim.get("upper")), float(lim.get("velocity"))))
+    mount = joints.get("flange_palm")
+    t_mount = _pose(*origin(mount, "flange_palm")) if mount is not None else np.eye(4)
+    grasp = {}
+    for grip, name in GRASP_JOINTS.items():
+        j = joints.get(name)
+        if j is None:
+            raise RobotModelError(f"{path}: no grasp frame joint {name}")
+        grasp[grip] = t_mount @ _pose(*origin(j, name))
+    return RobotModel(joints=tuple(arm), grasp=grasp, source=str(path))
+
+
+def load_or_default(path: str | Path = URDF) -> RobotModel:
+    """The URDF's model when the file exists, else PLATFORM.md's (the same numbers)."""
+    return load(path) if Path(path).exists() else default()
 
 
 HOME = np.array([0.0, -90.0, 90.0, 0.0, 0.0, 0.0]) * DEG  # PLATFORM.md's upright home (rad)

@@ -58,9 +58,11 @@ def _check(adj: sp.spmatrix, goals: np.ndarray) -> tuple[sp.csr_matrix, np.ndarr
     return adj, goals
 
 
-def wavefront(adj: sp.spmatrix, goals: np.ndarray, start: int | None = None) -> Wave:
-    """Run the wave from `goals` over a symmetric weighted adjacency (n, n) until it reaches `start`."""
+def wavefront(adj: sp.spmatrix, goals: np.ndarray, start: int | np.ndarray | None = None) -> Wave:
+    """Run the wave from `goals` over a symmetric weighted adjacency (n, n) until it reaches `start`
+    (a node, or any node of an array of start candidates)."""
     adj, goals = _check(adj, goals)
+    starts = None if start is None else np.atleast_1d(np.asarray(start, dtype=int))
     n = adj.shape[0]
     step = np.full(n, -1)
     mant = np.zeros(n)
@@ -70,7 +72,7 @@ def wavefront(adj: sp.spmatrix, goals: np.ndarray, start: int | None = None) -> 
     frontier = goals
     t = 0
     pattern = adj.astype(bool).astype(np.int8)
-    while frontier.size and not (start is not None and step[start] >= 0):
+    while frontier.size and not (starts is not None and (step[starts] >= 0).any()):
         t += 1
         f = np.zeros(n)
         f[frontier] = mant[frontier]
@@ -88,7 +90,7 @@ def wavefront(adj: sp.spmatrix, goals: np.ndarray, start: int | None = None) -> 
     hit = step >= 0
     with np.errstate(divide="ignore"):
         log_v[hit] = np.log(mant[hit]) + np.asarray(scale)[step[hit]]
-    reached = start is not None and step[start] >= 0
+    reached = starts is not None and bool((step[starts] >= 0).any())
     return Wave(step, log_v, bool(reached), t)
 
 

@@ -1,0 +1,255 @@
+"""Covert planning of a whole act: start -> pre-grasp -> grasp at X1 -> transport with the primitive ->
+place at the goal -> retreat (MODEL.md section 5, ARCHITECTURE.md section 5).
+
+`plan_act` returns a PlanResult: success with a time-parameterised trajectory, or failure with a reason
+a person can read ("no collision-free place posture for PG at target low: palm hits bar"). The result
+is the reinforcement signal for the cognition; an unreachable goal is a failure, never an exception
+(only malformed arguments raise PlannerInputError). The hand's joints are not planned: the trajectory
+carries the grip and when the hand closes and opens, and the twin runs the grip's synergy.
+
+Phases and their constraints (scene S = table, bridge, targets; O = the object at its start):
+  reach     start -> pre-grasp     hand open, S + O, no primitive        (posture network)
+  approach  pre-grasp -> grasp     hand open, S (the hand meets the object), straight
+  close     dwell CLOSE_S at the grasp
+  lift      grasp -> LIFT up       hand closed holding the object, S, the primitive, straight
+  transport lift -> pre-place      the same                                (posture network)
+  lower     pre-place -> place     the same, straight
+  open      dwell OPEN_S at the place
+  retreat   place -> APPROACH back hand open, S, straight
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.collision import scene_from
+from planner.constraint import Constraint, interpolate, motion_valid
+from planner.errors import PlannerInputError
+from planner.goals import grasp_holds, offset_paths, posture_sets
+from planner.grasp import APPROACH, LIFT, UP, approach_direction, check_grip, flange_rotations
+from planner.network import PostureNetwork
+from planner.primitive import check_primitive
+from planner.robot import RobotModel
+from planner.search import Budget, connect
+from planner.trajectory import path_length, segment_durations, shortcut
+from twin import layout
+from twin.scenario import Scenario
+
+CLOSE_S = 0.8  # s the hand takes to close (the twin's synergy)
+OPEN_S = 0.5
+MAX_FAMILIES = 4  # hand orientations tried for the transport, best first
+
+
+@dataclass
+class Trajectory:
+    """Waypoints (W, 6) rad at times (W,) s, rest-to-rest minimum-jerk between them."""
+
+    times: np.ndarray
+    q: np.ndarray
+    segments: list[tuple[str, int, int]]  # phase name, first and last waypoint index
+    grip: str
+    close_at: float  # s: the hand starts closing (arrived at the grasp)
+    close_s: float
+    open_at: float  # s: the hand starts opening (arrived at the place)
+    open_s: float
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+
+@dataclass
+class PlanResult:
+    ok: bool
+    reason: str
+    trajectory: Trajectory | None = None
+    telemetry: dict = field(default_factory=dict)
+    phases: dict = field(default_factory=dict)  # phase -> (path (P, 6), Constraint), for checks
+
+
+def _fail(reason: str, tele: dict, t0: float) -> PlanResult:
+    tele["plan_ms"] = 1e3 * (time.perf_counter() - t0)
+    return PlanResult(False, reason, None, tele)
+
+
+def _check_inputs(model: RobotModel, scenario: Scenario, start, grip, primitive, goal) -> np.ndarray:
+    check_grip(grip)
+    check_primitive(primitive)
+    if goal not in scenario.targets:
+        raise PlannerInputError(f"goal: expected one of {', '.join(scenario.targets)}, got {goal!r}")
+    q = np.asarray(start, float)
+    if q.shape != (model.dof,) or not np.all(np.isfinite(q)):
+        raise PlannerInputError(f"start: expected a finite ({model.dof},) posture in rad, got {np.shape(start)}")
+    if np.any(q < model.lower - 1e-9) or np.any(q > model.upper + 1e-9):
+        bad = int(np.argmax((q < model.lower) | (q > model.upper)))
+        raise PlannerInputError(f"start: joint {model.joints[bad].name} = {q[bad]:.3f} rad is outside its limits")
+    return q
+
+
+def plan_act(model: RobotModel, net: PostureNetwork, scenario: Scenario, start: np.ndarray, grip: str,
+             primitive: str, goal: str, bar: bool | None = None, budget: Budget = Budget()) -> PlanResult:
+    """Plan the act of moving the object from its start to target `goal` with `grip` and `primitive`
+    ("AT" | "BT" | "direct"); `bar` overrides whether the bar is there for the robot."""
+    t0 = time.perf_counter()
+    q0 = _check_inputs(model, scenario, start, grip, primitive, goal)
+    tele: dict = {"network_size": net.size, "grip": grip, "primitive": primitive, "goal": goal}
+    s_free = scene_from(scenario, bar, object_at=None)
+    s_reach = scene_from(scenario, bar, object_at="start")
+    c_reach = Constraint(model, s_reach, "open", None)
+    c_open = Constraint(model, s_free, "open", None)
+    size = np.asarray(scenario.object.size, float)
+    x1 = layout.object_start(scenario)
+    rots, holds = grasp_holds(model, grip, x1, size)
+
+    def carry(h):
+        return Constraint(model, s_free, "closed", h, primitive)
+
+    # --- grasp at X1 (P_G1) with its pre-grasp and lift neighbours
+    grasps = posture_sets(model, grip, x1, holds, rots, carry)
+    families = []
+    rejected: dict = {}
+    for ps in grasps:
+        for k, v in ps.rejected.items():
+            rejected[k] = rejected.get(k, 0) + v
+        if len(ps.q) == 0:
+            continue
+        approach = approach_direction(model, grip, ps.rot_f)
+        back, ok1 = offset_paths(model, ps.q, -APPROACH * approach)  # grasp -> pre-grasp
+        up, ok2 = offset_paths(model, ps.q, LIFT * UP)  # grasp -> lift
+        keep = [i for i in np.nonzero(ok1 & ok2)[0]
+                if c_reach.valid(back[i, -1])[0] and _path_ok(c_open, back[i]) and _path_ok(carry(ps.held), up[i])]
+        if keep:
+            families.append((ps, back[keep][:, ::-1], up[keep]))
+    tele["grasp_postures"] = int(sum(len(f[1]) for f in families))
+    if not families:
+        if sum(ps.solved for ps in grasps) == 0:
+            return _fail(f"the object at X1 is out of reach for {grip}", tele, t0)
+        if not any(len(ps.q) for ps in grasps):
+            why = max(rejected, key=rejected.get) if rejected else "no inverse kinematics solution"
+            return _fail(f"no collision-free grasp posture for {grip} at the object: {why}", tele, t0)
+        return _fail(f"no collision-free approach or lift for {grip} at the object", tele, t0)
+
+    # --- place at the goal (P_G2 / P_G3) with its pre-place and retreat neighbours
+    target = layout.place_position(scenario, goal)
+    place_rots = flange_rotations(model, grip, target)
+    plans, place_rejected, solved = [], {}, 0
+    flat_holds = [f[0].held for f in families for _ in place_rots]
+    flat_rots = np.concatenate([place_rots for _ in families])
+    all_sets = posture_sets(model, grip, target, flat_holds, flat_rots, carry)  # one batched IK
+    for n, (ps, approach_paths, lift_paths) in enumerate(families):
+        c_carry = carry(ps.held)
+        sets = all_sets[n * len(place_rots):(n + 1) * len(place_rots)]
+        lowers, retreats = [], []
+        for s in sets:
+            solved += s.solved
+            for k, v in s.rejected.items():
+                place_rejected[k] = place_rejected.get(k, 0) + v
+            if len(s.q) == 0:
+                continue
+            up, ok1 = offset_paths(model, s.q, LIFT * UP)  # place -> pre-place
+            back, ok2 = offset_paths(model, s.q, -APPROACH * approach_direction(model, grip, s.rot_f))
+            for i in np.nonzero(ok1 & ok2)[0]:
+                if not _path_ok(c_carry, up[i]):
+                    place_rejected[f"lowering onto the target: {_first_bad(c_carry, up[i])}"] = place_rejected.get(
+                        f"lowering onto the target: {_first_bad(c_carry, up[i])}", 0) + 1
+                elif not _path_ok(c_open, back[i]):
+                    key = f"retreat with the open hand: {_first_bad(c_open, back[i])}"
+                    place_rejected[key] = place_rejected.get(key, 0) + 1
+                else:
+                    lowers.append(up[i][::-1])
+                    retreats.append(back[i])
+        if lowers:
+            plans.append((ps, approach_paths, lift_paths, np.array(lowers), np.array(retreats)))
+    tele["place_postures"] = int(sum(len(p[3]) for p in plans))
+    if not plans:
+        if solved == 0:
+            return _fail(f"target {goal} is out of reach for {grip}", tele, t0)
+        why = max(place_rejected, key=place_rejected.get) if place_rejected else "no valid pre-place or retreat"
+        return _fail(f"no collision-free place posture for {grip} at target {goal}: {why}", tele, t0)
+
+    # --- transport on the posture network, then the reach to the chosen grasp
+    plans.sort(key=lambda p: -len(p[3]))
+    last = ""
+    for ps, approach_paths, lift_paths, lowers, retreats in plans[:MAX_FAMILIES]:
+        c_carry = carry(ps.held)
+        mt = connect(net, c_carry, lift_paths[:, -1], lowers[:, 0], budget)
+        tele["transport"] = mt.telemetry
+        if not mt.ok:
+            last = f"no {primitive} transport path for {grip} to target {goal}: {mt.reason}"
+            continue
+        i, j = mt.start_index, mt.goal_index
+        mr = connect(net, c_reach, q0, approach_paths[i, :1], budget)
+        tele["reach"] = mr.telemetry
+        if not mr.ok:
+            last = f"no path from the start to the pre-grasp for {grip}: {mr.reason}"
+            continue
+        reach = shortcut(mr.path, c_reach, seed=budget.seed)
+        transport = shortcut(mt.path, c_carry, seed=budget.seed)
+        phases = {
+            "reach": (reach, c_reach),
+            "approach": (approach_paths[i], c_open),
+            "lift": (lift_paths[i], c_carry),
+            "transport": (transport, c_carry),
+            "lower": (lowers[j], c_carry),
+            "retreat": (retreats[j], c_open),
+        }
+        traj = _timed(model, phases, grip)
+        tele.update(wavefront_reach=mt.telemetry.get("wavefront_reach", 0),
+                    path_nodes=int(len(mt.path)), path_len=path_length(transport),
+                    act_path_len=float(sum(path_length(p) for p, _ in phases.values())),
+                    duration_s=traj.duration, network_size=mt.telemetry.get("network_size", net.size))
+        tele["plan_ms"] = 1e3 * (time.perf_counter() - t0)
+        return PlanResult(True, "ok", traj, tele, phases)
+    return _fail(last, tele, t0)
+
+
+def _path_ok(c: Constraint, path: np.ndarray) -> bool:
+    """Every posture valid and every step between them densely valid."""
+    return bool(c.valid(path).all()) and all(motion_valid(c, a, b) for a, b in zip(path[:-1], path[1:]))
+
+
+def _first_bad(c: Constraint, path: np.ndarray) -> str:
+    for a, b in zip(path[:-1], path[1:]):
+        for q in interpolate(a, b):
+            if not c.valid(q)[0]:
+                return c.why(q)
+    return "valid"
+
+
+def _timed(model: RobotModel, phases: dict, grip: str) -> Trajectory:
+    qs, times, segments = [], [0.0], []
+    t = 0.0
+    close_at = open_at = 0.0
+
+    def add(path: np.ndarray, name: str) -> None:
+        nonlocal t
+        first = len(qs) - 1 if qs else 0
+        if not qs:
+            qs.append(path[0])
+        for d, q in zip(segment_durations(path, model.max_speed), path[1:]):
+            t += float(d)
+            qs.append(q)
+            times.append(t)
+        segments.append((name, first, len(qs) - 1))
+
+    def dwell(seconds: float, name: str) -> float:
+        nonlocal t
+        at = t
+        t += seconds
+        qs.append(qs[-1])
+        times.append(t)
+        segments.append((name, len(qs) - 2, len(qs) - 1))
+        return at
+
+    add(phases["reach"][0], "reach")
+    add(phases["approach"][0], "approach")
+    close_at = dwell(CLOSE_S, "close")
+    add(phases["lift"][0], "lift")
+    add(phases["transport"][0], "transport")
+    add(phases["lower"][0], "lower")
+    open_at = dwell(OPEN_S, "open")
+    add(phases["retreat"][0], "retreat")
+    return Trajectory(np.array(times), np.array(qs), segments, grip, close_at, CLOSE_S, open_at, OPEN_S)

@@ -1,0 +1,70 @@
+"""What a posture must satisfy in one phase of an act: not in P_O, and in P_F5 of the primitive.
+
+A `Constraint` bundles the scene, the hand state, the held object and the primitive; `valid(q)` tests
+postures (forward kinematics, then collision and primitive tests, vectorised), `motion_valid(a, b)`
+tests the straight joint-space segment between two postures densely: samples no further apart than
+DENSE_STEP of Cartesian motion anywhere on the robot (bounded by sum |dq_i| * LEVER_i, where LEVER_i is
+the farthest any robot point, hand and held object included, lies from joint i's axis).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.collision import Scene, bodies, first_contact, in_collision
+from planner.grasp import Hold
+from planner.kinematics import fk
+from planner.primitive import check_primitive, compatible
+from planner.robot import RobotModel
+
+DENSE_STEP = 0.01  # m of Cartesian motion between two tested postures, at most
+LEVER = np.array([1.20, 1.20, 0.80, 0.30, 0.40, 0.25])  # m: hand tip + held object from each joint axis
+
+
+@dataclass(frozen=True)
+class Constraint:
+    model: RobotModel
+    scene: Scene
+    hand: str  # "open" | "closed"
+    held: Hold | None
+    primitive: str = "direct"
+
+    def __post_init__(self) -> None:
+        check_primitive(self.primitive)
+
+    def valid_frames(self, frames: np.ndarray) -> np.ndarray:
+        b = bodies(self.model, frames, self.hand, self.held)
+        return ~in_collision(self.scene, b) & compatible(self.scene, b, self.primitive)
+
+    def valid(self, q: np.ndarray, chunk: int = 4096) -> np.ndarray:
+        """(M,) True for postures in P_F5 minus P_O."""
+        q = np.atleast_2d(q)
+        out = np.empty(len(q), dtype=bool)
+        for i in range(0, len(q), chunk):
+            out[i:i + chunk] = self.valid_frames(fk(self.model, q[i:i + chunk]))
+        return out
+
+    def why(self, q: np.ndarray) -> str:
+        """A person's reason a posture is not valid ('wrist hits bar', 'palm over the bridge in BT')."""
+        frames = fk(self.model, np.atleast_2d(q)[:1])
+        b = bodies(self.model, frames, self.hand, self.held)
+        contact = first_contact(self.scene, b, 0)
+        if contact:
+            return contact
+        if not compatible(self.scene, b, self.primitive)[0]:
+            side = "below" if self.primitive == "AT" else "above"
+            return f"{self.primitive} needs the {'arm and hand above' if self.primitive == 'AT' else 'hand below'} the bar, a part is {side} it over the bridge"
+        return "valid"
+
+
+def interpolate(a: np.ndarray, b: np.ndarray, step: float = DENSE_STEP) -> np.ndarray:
+    """Postures from a to b (both included), no more than `step` m of motion apart."""
+    n = max(1, int(np.ceil(np.abs(b - a) @ LEVER / step)))
+    t = np.linspace(0.0, 1.0, n + 1)[:, None]
+    return a + t * (b - a)
+
+
+def motion_valid(c: Constraint, a: np.ndarray, b: np.ndarray, step: float = DENSE_STEP) -> bool:
+    return bool(c.valid(interpolate(a, b, step)).all())

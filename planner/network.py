@@ -1,0 +1,136 @@
+"""The posture network (MODEL.md section 5): N stored postures over the joint space, cached on disk.
+
+Sampling (why): uniform joint samples mostly hold the hand in the air behind or above the robot, so
+half of the nodes are drawn uniformly in SAMPLE_BOX and half are kept only when the flange lies in the
+work volume over the table in front of the robot (WORK_BOX), where all acts happen; nodes whose arm or
+open hand cut the table are dropped (the table is the same in every scenario, twin/layout.py). The
+graph itself (k nearest neighbours among the nodes valid for one query, w = exp(-d), d the Euclidean
+joint distance) is built per query by planner/search.py, because P_O and P_F5 differ per phase.
+
+Cache: `load_or_build(model, params, cache_dir)` keeps an .npz named by a hash of the robot model and
+the parameters; a file that does not match raises NetworkCacheError and is rebuilt.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planner.collision import Scene, bodies, in_collision
+from planner.errors import NetworkCacheError, PlannerInputError
+from planner.kinematics import fk
+from planner.robot import RobotModel
+from twin import layout
+from twin.scenario import Scenario
+
+DEG = math.pi / 180.0
+SAMPLE_BOX = np.array([[-120, 120], [-170, 30], [-60, 156], [-185, 185], [-120, 120], [-180, 180]]) * DEG
+WORK_BOX = np.array([[0.15, 0.95], [-0.50, 0.50], [0.0, 0.45]])  # flange x, y, z (m)
+FORMAT = 1
+
+
+@dataclass(frozen=True)
+class NetworkParams:
+    nodes: int = 3000
+    k: int = 12  # neighbours per node
+    seed: int = 0
+    work_share: float = 0.5  # part of the nodes with the flange in WORK_BOX
+
+    def __post_init__(self) -> None:
+        if self.nodes < 10 or self.k < 2 or not 0.0 <= self.work_share <= 1.0:
+            raise PlannerInputError(f"network params: need nodes >= 10, k >= 2, work_share in [0, 1], got {self}")
+
+
+@dataclass
+class PostureNetwork:
+    """Nodes (N, 6) in rad and what they were built for; grows by refinement."""
+
+    nodes: np.ndarray
+    params: NetworkParams
+    model_key: str
+    build_s: float = 0.0
+
+    @property
+    def size(self) -> int:
+        return len(self.nodes)
+
+    def copy(self) -> "PostureNetwork":
+        return PostureNetwork(self.nodes.copy(), self.params, self.model_key, self.build_s)
+
+    def add(self, q: np.ndarray) -> None:
+        self.nodes = np.concatenate([self.nodes, np.atleast_2d(q)], axis=0)
+
+
+def _table_scene() -> Scene:
+    t = layout.table(Scenario())
+    return Scene(("table",), ("table",), t.lower[None], t.upper[None], False, 0.0, 0.0, (0.0, 0.0, 0.0, 0.0))
+
+
+def build(model: RobotModel, params: NetworkParams = NetworkParams()) -> PostureNetwork:
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(params.seed)
+    lo = np.maximum(SAMPLE_BOX[:, 0], model.lower)
+    hi = np.minimum(SAMPLE_BOX[:, 1], model.upper)
+    table = _table_scene()
+    want_work = int(round(params.nodes * params.work_share))
+    work, free = [], []
+    n_work = n_free = 0
+    while n_work < want_work or n_free < params.nodes - want_work:
+        q = rng.uniform(lo, hi, size=(4096, model.dof))
+        frames = fk(model, q)
+        ok = ~in_collision(table, bodies(model, frames, "open", None))
+        p = frames[:, -1, :3, 3]
+        inside = np.all((p >= WORK_BOX[:, 0]) & (p <= WORK_BOX[:, 1]), axis=1)
+        work.append(q[ok & inside])
+        free.append(q[ok & ~inside])
+        n_work += int((ok & inside).sum())
+        n_free += int((ok & ~inside).sum())
+    nodes = np.concatenate([np.concatenate(work)[:want_work], np.concatenate(free)[:params.nodes - want_work]])
+    return PostureNetwork(nodes, params, model.key(), time.perf_counter() - t0)
+
+
+def cache_name(model: RobotModel, params: NetworkParams) -> str:
+    digest = hashlib.sha256(repr((FORMAT, model.key(), sorted(asdict(params).items()))).encode()).hexdigest()
+    return f"network-{digest[:16]}.npz"
+
+
+def save(net: PostureNetwork, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, nodes=net.nodes, model_key=net.model_key, params=repr(sorted(asdict(net.params).items())),
+             build_s=net.build_s)
+    tmp.replace(path)
+
+
+def load(path: Path, model: RobotModel, params: NetworkParams) -> PostureNetwork:
+    try:
+        with np.load(path) as data:
+            nodes, key, prm, build_s = data["nodes"], str(data["model_key"]), str(data["params"]), float(data["build_s"])
+    except (OSError, KeyError, ValueError) as exc:
+        raise NetworkCacheError(f"cannot read the cached network {path}: {exc}") from exc
+    if key != model.key() or prm != repr(sorted(asdict(params).items())):
+        raise NetworkCacheError(f"{path} was built for another robot model or other parameters")
+    if nodes.ndim != 2 or nodes.shape[1] != model.dof:
+        raise NetworkCacheError(f"{path}: nodes have shape {nodes.shape}")
+    return PostureNetwork(nodes, params, key, build_s)
+
+
+def load_or_build(model: RobotModel, params: NetworkParams = NetworkParams(),
+                  cache_dir: str | Path | None = None) -> PostureNetwork:
+    """The network from the cache when there is a matching file, else built (and cached)."""
+    if cache_dir is None:
+        return build(model, params)
+    path = Path(cache_dir) / cache_name(model, params)
+    if path.exists():
+        try:
+            return load(path, model, params)
+        except NetworkCacheError:
+            pass  # stale or broken: rebuild below
+    net = build(model, params)
+    save(net, path)
+    return net
