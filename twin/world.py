@@ -175,24 +175,13 @@ class World:
     def object_position(self) -> np.ndarray:
         return np.asarray(self.object.get_pose().p, dtype=float)
 
+    def placed_at(self, tolerance: float = 0.01) -> str | None:
+        """The target the object rests on now (twin.execution's rule, the outcome's), or None."""
+        from twin.execution import target_at  # noqa: PLC0415 - the robot side's module, one rule for both
+
+        return target_at(self.scenario, self.object.get_pose(), tolerance)
+
     def step(self, n: int = 1) -> None:
         for _ in range(n):
             self.scene.step()
 
-
-def target_at(scenario: Scenario, position, tolerance: float = 0.01) -> str | None:
-    """The target the object's centre `position` (m) rests on, or None.
-
-    On a target: the centre lies over its footprint and the object's bottom is within `tolerance` of the
-    target's surface.
-    """
-    p = np.asarray(position, dtype=float)
-    if p.shape != (3,) or not np.isfinite(p).all():
-        raise WorldError(f"target_at: position must be 3 finite numbers, got {position!r}")
-    half_z = scenario.object.size[2] / 2
-    for name, t in scenario.targets.items():
-        (tx, ty), (sx, sy) = t.position, t.size
-        if abs(p[0] - tx) <= sx / 2 and abs(p[1] - ty) <= sy / 2:
-            if abs(p[2] - half_z - layout.surface_height(scenario, name)) <= tolerance:
-                return name
-    return None

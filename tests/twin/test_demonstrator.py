@@ -168,15 +168,13 @@ def test_without_occlusion_the_transport_stays_in_view():
                                 dict(grip="FG", transport="AT", goal="high", bar=False)],
                          ids=["PG-AT-high", "FG-BT-low", "FG-AT-high-no-bar"])
 def test_the_demonstration_carries_the_object_to_the_goal(kw):
-    from twin.world import target_at
-
     world, _, d = staged(**kw)
     d.start()
     assert world.bar_present == kw.get("bar", True)
     play(world, d)
-    assert target_at(world.scenario, world.object_position()) == kw["goal"]
+    assert world.placed_at() == kw["goal"]
     world.reset()  # back to the robot's view: the bar as bridge.bar says, the object at its start
-    assert world.bar_present and target_at(world.scenario, world.object_position()) is None
+    assert world.bar_present and world.placed_at() is None
 
 
 def test_an_impossible_demonstration_is_refused_before_anything_moves():

@@ -6,7 +6,7 @@ import sapien
 
 from twin import layout
 from twin import scenario as S
-from twin.world import PARK, World, marker_boxes, target_at
+from twin.world import PARK, World, marker_boxes
 
 
 @pytest.fixture(scope="module")
@@ -73,18 +73,14 @@ def test_markers_sit_on_the_pillar_fronts_and_target_tops_clear_of_a_placed_obje
 
 
 @pytest.mark.parametrize("goal", ["high", "low"])
-def test_target_at_names_the_target_an_object_rests_on(goal):
-    sc = S.default()
-    assert target_at(sc, layout.place_position(sc, goal)) == goal
-    assert target_at(sc, layout.place_position(sc, goal) + [0, 0, 0.05]) is None  # held above it
-    assert target_at(sc, layout.object_start(sc)) is None
-
-
-def test_target_at_refuses_a_malformed_position():
-    from twin.world import WorldError
-
-    with pytest.raises(WorldError, match="position"):
-        target_at(S.default(), [0.1, 0.2])
+def test_placed_at_names_the_target_the_object_rests_on(world, goal):
+    sc = world.scenario
+    world.object.set_pose(sapien.Pose(layout.place_position(sc, goal)))
+    assert world.placed_at() == goal
+    world.object.set_pose(sapien.Pose(layout.place_position(sc, goal) + [0, 0, 0.05]))
+    assert world.placed_at() is None  # held above it
+    world.reset()
+    assert world.placed_at() is None
 
 
 @pytest.mark.parametrize("data, key", [

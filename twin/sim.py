@@ -1,0 +1,136 @@
+"""The whole twin in one object: world, robot, cameras, demonstrator, and one activity at a time.
+
+The twin service drives this (twin.sim knows nothing of the bus): `stage` builds a scenario's world,
+`start_demonstration` / `start_execution` begin an activity, `advance(seconds)` steps physics in whole
+steps of dt and reports the activity's state, `capture` renders the stereo pair. Simulation time `t`
+and the step count are the twin's clock (ARCHITECTURE.md section 4): they only move in `advance`, so
+the same calls give the same states, frames and outcomes whatever the machine's load.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin import cameras, execution
+from twin.demonstrator import Demonstrator
+from twin.robot import HOME, build_robot
+from twin.scenario import Scenario
+from twin.world import World, WorldError
+
+
+@dataclass(frozen=True)
+class Activity:
+    """What the twin is doing: kind idle | demonstration | execution, its progress in [0, 1], the phase."""
+
+    kind: str
+    progress: float
+    phase: str
+    done: bool
+
+
+IDLE = Activity("idle", 0.0, "idle", True)
+
+
+class TwinSim:
+    """One staged scenario with the robot at HOME, the stereo pair and the demonstrator."""
+
+    def __init__(self, scenario: Scenario, rig: cameras.StereoRig = cameras.StereoRig()):
+        self.rig = rig
+        self.t, self.steps, self.frames = 0.0, 0, 0
+        self.stage(scenario)
+
+    def stage(self, scenario: Scenario) -> None:
+        """Build `scenario`'s world anew (robot at HOME, open hand, object at its start); time goes on."""
+        self.world = World(scenario)
+        self.robot = build_robot(self.world.scene)
+        self.cameras = cameras.StereoCameras(self.world.scene, self.rig)
+        self.demonstrator = Demonstrator(self.world, cameras.occluder_pose(self.rig))
+        self._activity: str = "idle"
+        self._demo_t = 0.0
+        self._execution: execution.Execution | None = None
+        self.last_outcome: execution.Outcome | None = None
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.world.scenario
+
+    @property
+    def dt(self) -> float:
+        return self.world.dt
+
+    def reset(self) -> None:
+        """Object back at its start at rest, the robot's bridge, occluder away, robot at HOME; idle."""
+        from twin import hand
+
+        self.world.reset()
+        self.robot.reset(HOME, hand.OPEN)
+        self._activity, self._execution = "idle", None
+
+    def start_demonstration(self) -> float:
+        """Begin the scenario's demonstration (DemonstrationError if impossible); returns its duration (s)."""
+        self._require_idle("a demonstration")
+        self.world.reset()
+        plan = self.demonstrator.start()
+        self._activity, self._demo_t = "demonstration", 0.0
+        return plan.duration
+
+    def start_execution(self, traj: execution.Trajectory) -> float:
+        """Begin executing `traj` from the object's start (ExecutionError if malformed); its duration (s)."""
+        self._require_idle("an execution")
+        self.world.reset()
+        self._execution = execution.Execution(self.world.scene, self.robot, self.world.object, self.scenario, traj)
+        self._activity = "execution"
+        return traj.duration
+
+    def _require_idle(self, what: str) -> None:
+        if self._activity != "idle":
+            raise WorldError(f"cannot start {what}: the twin is busy with a {self._activity}")
+
+    def activity(self) -> Activity:
+        if self._activity == "demonstration":
+            plan = self.demonstrator.plan
+            done = self._demo_t >= plan.duration
+            return Activity("demonstration", min(self._demo_t / plan.duration, 1.0),
+                            "done" if done else plan.segment_at(self._demo_t).phase, done)
+        if self._activity == "execution":
+            run = self._execution
+            return Activity("execution", run.progress, "settling" if run.t >= run.traj.duration else "moving", run.done)
+        return IDLE
+
+    def advance(self, seconds: float) -> Activity:
+        """Step physics for `seconds` of sim time (whole steps, at least one) and drive the activity."""
+        n = max(1, math.ceil(seconds / self.dt - 1e-9))
+        for _ in range(n):
+            if self._activity == "demonstration":
+                self.demonstrator.update(self._demo_t)
+                self.world.step()
+                self._demo_t += self.dt
+            elif self._activity == "execution" and not self._execution.done:
+                self._execution.step()
+            else:
+                self.robot.compensate_gravity()
+                self.world.step()
+            self.steps += 1
+            self.t = self.steps * self.dt
+        return self.activity()
+
+    def finish(self) -> Activity:
+        """Close the finished activity (the execution's outcome lands in `last_outcome`); now idle."""
+        act = self.activity()
+        if act.kind == "execution" and act.done:
+            self.last_outcome = self._execution.outcome()
+        self._activity, self._execution = "idle", None
+        return act
+
+    def placed_at(self) -> str | None:
+        """The target the object rests on now (layout footprints and surfaces), or None."""
+        return execution.target_at(self.scenario, self.world.object.get_pose(), 0.01)
+
+    def capture(self) -> dict[str, np.ndarray]:
+        """Render the stereo pair now: camera name -> uint8 RGB image; counts frames."""
+        images = self.cameras.capture()
+        self.frames += 1
+        return images
