@@ -267,3 +267,42 @@ class SceneQuery(Message):
     """Ask the tracking service for its current scene estimate (reply: Scene or ErrorReply)."""
 
     t: float = 0.0
+
+
+# ---------------------------------------------------------------------------------------------------
+# cognition (services/cognition.py; the fields are cognition/)
+
+@dataclass(frozen=True, kw_only=True)
+class Decision(Message):
+    """What the fields decided: goal (PFC), grip and transport (F5), chain (PF); None where no
+    self-sustained peak. t_* are the model times (s, = sim time) each peak formed; `complete` when PFC holds
+    a goal and F5 one grip and one transport."""
+
+    goal: str | None
+    grip: Literal["PG", "FG"] | None
+    transport: Literal["AT", "BT"] | None
+    chain: Literal["PG-AT", "FG-BT", "PG-BT", "FG-AT"] | None
+    t_goal: float | None
+    t_grip: float | None
+    t_transport: float | None
+    t_chain: float | None
+    complete: bool
+    trial: Annotated[int, Range(0, None)] = 0
+
+
+@dataclass(frozen=True, kw_only=True)
+class FieldSnapshot(Message):
+    """Activation u of every field at sim time `t`: rows in the order of `fields`, one column per site."""
+
+    fields: list[str]
+    u: Annotated[np.ndarray, Array("float32", (None, None))]
+    pfc_heights: list[float]  # the target heights (m) PFC's first and last site stand for
+
+
+@dataclass(frozen=True, kw_only=True)
+class Reinforcement(Message):
+    """R(t) from covert planning (planner): 1 while planning toward the goal posture succeeds, else 0."""
+
+    r: Annotated[float, Range(0.0, 1.0)]
+    goal: str | None = None
+    note: str = ""
