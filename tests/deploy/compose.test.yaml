@@ -64,3 +64,11 @@ services:
       steady: {condition: service_healthy}
     restart: "no"
     stop_grace_period: 3s
+
+  broken:          # only with --only broken: exits 3 at every start and must not be restarted
+    profiles: [broken]
+    command: [python, tiny_service.py, broken, --fail-first, "99"]
+    environment: {<<: *bus-env}
+    healthcheck: {<<: *alive, test: [CMD, python, -m, deploy.probe, alive, broken]}
+    depends_on: {router: {condition: service_healthy}}
+    restart: "no"
