@@ -82,6 +82,31 @@ class Keys:
     def twin_execute(self) -> str:  # queryable: execute a trajectory
         return self.key("twin", "execute")
 
+    @property
+    def twin_progress(self) -> str:
+        return self.key("twin", "progress")
+
+    def twin_frame(self, camera: str) -> str:  # rendered stereo frames, per camera name
+        return self.key("twin", "frame", camera)
+
+    @property
+    def twin_frames(self) -> str:  # every twin camera's frames (subscribe)
+        return f"{ROOT}/{self.cell}/twin/frame/*"
+
+    def twin_info(self, camera: str) -> str:  # the true CameraInfo of each twin camera
+        return self.key("twin", "info", camera)
+
+    @property
+    def twin_infos(self) -> str:
+        return f"{ROOT}/{self.cell}/twin/info/*"
+
+    def frame_ack(self, service: str) -> str:  # a consumer's FrameAck, which an unpaced twin waits for
+        return self.key(service, "frame_ack")
+
+    @property
+    def frame_acks(self) -> str:
+        return f"{ROOT}/{self.cell}/*/frame_ack"
+
     # -- camera: encoded frames per camera name, and each camera's intrinsics/pose
     def camera_frame(self, camera: str) -> str:
         return self.key("camera", "frame", camera)

@@ -198,6 +198,94 @@ class Clock(Message):
     dt: Annotated[float, Range(0.0, None)]
 
 
+@dataclass(frozen=True, kw_only=True)
+class Stage(Message):
+    """Request on twin/stage: build this scenario (TOML text; empty = the embedded default). Reply: Ack."""
+
+    t: float = 0.0
+    scenario: str = ""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Reset(Message):
+    """Request on twin/reset: object at its start, robot at HOME, the robot's bridge. Reply: Ack."""
+
+    t: float = 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlayDemo(Message):
+    """Request on twin/demo: play the staged demonstration after `lead_in` s of still scene. Reply: DemoDone."""
+
+    t: float = 0.0
+    lead_in: Annotated[float, Range(0.0, 10.0)] = 0.5
+
+
+@dataclass(frozen=True, kw_only=True)
+class DemoDone(Message):
+    """Reply to PlayDemo once the demonstration has ended: where the object came to rest, frames sent."""
+
+    duration: Annotated[float, Range(0.0, None)]  # sim seconds of the act itself
+    placed_at: Literal["high", "low"] | None
+    frames: Annotated[int, Range(0, None)]  # stereo frames published while it played
+
+
+@dataclass(frozen=True, kw_only=True)
+class Trajectory(Message):
+    """Request on twin/execute: arm waypoints q (N x 6, rad) at times (N, s) and the hand's events
+    (twin.execution.Trajectory). Reply: Outcome once the object has come to rest."""
+
+    t: float = 0.0
+    times: Annotated[np.ndarray, Array("float64", (None,))]
+    q: Annotated[np.ndarray, Array("float64", (None, 6))]
+    grip: Literal["PG", "FG"] | None = None
+    t_close: float | None = None
+    t_open: float | None = None
+    close_s: Annotated[float, Range(0.0, None)] = 0.8
+    open_s: Annotated[float, Range(0.0, None)] = 0.4
+    interpolation: Literal["pchip", "min-jerk"] = "pchip"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Progress(Message):
+    """On twin/progress while a demonstration or an execution runs: fraction done and phase."""
+
+    activity: Literal["demonstration", "execution"]
+    progress: Annotated[float, Range(0.0, 1.0)]
+    phase: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotState(Message):
+    """On twin/state: the robot's 22 joints (A1..A6, then the hand's 16; rad, rad/s) and the object."""
+
+    q: Annotated[np.ndarray, Array("float64", (22,))]
+    qd: Annotated[np.ndarray, Array("float64", (22,))]
+    object_position: Annotated[np.ndarray, Array("float64", (3,))]
+    activity: Literal["idle", "demonstration", "execution"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Outcome(Message):
+    """On twin/outcome and as the reply to Trajectory: what the physics says happened."""
+
+    placed_at: Literal["high", "low"] | None
+    object_position: Annotated[np.ndarray, Array("float64", (3,))]
+    upright: bool
+    collisions: Annotated[int, Range(0, None)]
+    contacts: list[str]  # "robot link/obstacle" pairs that touched
+    duration: Annotated[float, Range(0.0, None)]  # sim seconds until the object rested
+    max_tracking_error: Annotated[float, Range(0.0, None)]  # rad
+
+
+@dataclass(frozen=True, kw_only=True)
+class FrameAck(Message):
+    """On <consumer>/frame_ack: `consumer` has processed stereo frame `index` (an unpaced twin waits)."""
+
+    consumer: str
+    index: Annotated[int, Range(0, None)]
+
+
 # ---------------------------------------------------------------------------------------------------
 # camera
 
