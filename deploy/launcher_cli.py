@@ -153,7 +153,7 @@ def _status(args: argparse.Namespace) -> int:
     else:
         print(f"{project}: {state.get('phase')}, launcher pid {sup.get('pid')} "
               f"{'running' if launcher_ok else 'GONE'}, run dir {state.get('run_dir')}")
-        width = max(len(n) for n in report) if report else 7
+        width = max([len(n) for n in report] + [len("SERVICE")])
         print(f"{'SERVICE':<{width}}  {'PROCESS':<12} {'PID':>7}  {'RESTARTS':>8}  HEALTH")
         for name, row in report.items():
             print(f"{name:<{width}}  {row['process']:<12} {row['pid'] or '-':>7}  {row['restarts']:>8}  "

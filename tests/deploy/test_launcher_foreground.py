@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -61,3 +62,21 @@ def test_up_refuses_a_second_stack_of_the_same_project(env, tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_down_ends_what_a_killed_launcher_left_behind(env, tmp_path):
+    up = subprocess.run([sys.executable, "-m", "services.cli", "up", "-d", "-f", str(TEST_COMPOSE), "--only",
+                         "steady", "--run-dir", str(tmp_path / "run")], env=env, cwd=REPO,
+                        capture_output=True, text=True, timeout=40)
+    assert up.returncode == 0, up.stdout + up.stderr
+    state = read_state(env)
+    pids = stack_pids(state)
+    os.kill(state["supervisor"]["pid"], signal.SIGKILL)  # no clean-up from the launcher itself
+    wait_for(lambda: not running(state["supervisor"]["pid"]), 5, "the launcher to die")
+    status = subprocess.run([sys.executable, "-m", "services.cli", "status", "-f", str(TEST_COMPOSE)], env=env,
+                            cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert status.returncode == 1 and "GONE" in status.stdout
+    down = subprocess.run([sys.executable, "-m", "services.cli", "down", "-f", str(TEST_COMPOSE)], env=env,
+                          cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert down.returncode == 0 and "killed what the launcher left: router, steady" in down.stdout, down
+    assert not [pid for pid in pids if running(pid)]
