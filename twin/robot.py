@@ -15,7 +15,11 @@ arm's gains are stiff and overdamped for its links' inertias (a few kg m^2), wit
 velocity as the drive's velocity target, so a smooth trajectory is tracked within a fraction of a
 degree (tests/twin/test_execution.py); the force limits are the URDF efforts. The fingers get
 4 N m/rad and 0.7 N m limits (Allegro's joint torque): a closed finger presses with a few newtons, what
-friction needs to hold a 0.14 kg object (PLATFORM.md: moderate finger force limits).
+friction needs to hold a 0.14 kg object (PLATFORM.md: moderate finger force limits). The thumb is
+limited to 0.3 N m: on a 0.05 m object only the middle finger meets it in a PG pinch (the index and ring
+pass beside), and a full-strength thumb, on its shorter lever, pushed the object 3 cm along the fingers
+during the planner's fast transports until it fell out; at 0.3 N m both pinch forces balance and the
+planner's PG + AT act places the object on the high target.
 
 Errors: `RobotError` (a ValueError) for a wrong-sized or non-finite joint vector.
 """
@@ -52,6 +56,7 @@ class DriveGains:
     hand_stiffness: float = 4.0  # N m / rad
     hand_damping: float = 0.1  # N m s / rad
     hand_force_limit: float = make_urdf.FINGER_EFFORT  # N m
+    thumb_force_limit: float = 0.3  # N m: one finger opposes it in a PG pinch (see the module docstring)
 
 
 def _vector(q, n: int, what: str) -> np.ndarray:
@@ -91,7 +96,8 @@ class Robot:
                 effort = make_urdf.ARM_JOINTS[i][7]
                 joint.set_drive_property(g.arm_stiffness[i], g.arm_damping[i], effort)
             else:
-                joint.set_drive_property(g.hand_stiffness, g.hand_damping, g.hand_force_limit)
+                limit = g.thumb_force_limit if JOINTS[i].startswith("thumb") else g.hand_force_limit
+                joint.set_drive_property(g.hand_stiffness, g.hand_damping, limit)
 
     # ------------------------------------------------------------ state
     def ours(self, v: np.ndarray) -> np.ndarray:
