@@ -1,0 +1,221 @@
+"""The cognition service: tracking evidence and the scene in, the decision and field snapshots out.
+
+`CognitionService` is the logic (no bus): it drives a cognition.Model in model time taken from the message
+timestamps (sim time; never the wall clock), so its decisions do not depend on machine load:
+- Scene: the targets become the task input (goals at their heights, equal probabilities); a scene also
+  starts a new observation (field activity back to rest; learned weights kept);
+- Evidence: the model is stepped to the evidence's time, then grip / transport / placed goal / colour
+  become field inputs (an item not visible removes its input; STS holds what it saw);
+- Reinforcement (planner): R(t) gates learning (Eq. 3); when R falls back to 0 the learned weights are
+  saved (MF_COGNITION_WEIGHTS), so a restart keeps them.
+It emits a Decision whenever the decision changes and a FieldSnapshot at most every snapshot period of sim
+time. A message the model refuses (an unknown label, a target height PFC cannot hold) is counted in
+`counters` and dropped; undecodable payloads are counted by the bus. Nothing stops the service.
+
+Environment: MF_COGNITION_WEIGHTS (default var/cognition/weights.npz), MF_COGNITION_SNAPSHOT_HZ (default
+20, per second of sim time), MF_COGNITION_MAX_GAP (default 5 s: a longer jump in sim time, or one backwards,
+starts a new observation instead of integrating across it).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import sys
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bus.inbox import Queue
+from bus.messages import Decision, Evidence, FieldSnapshot, Message, Reinforcement, Scene
+from cognition.errors import CognitionError
+from cognition.layout import FIELDS
+from cognition.model import Goal, Model
+
+log = logging.getLogger("services.cognition")
+
+
+@dataclass(frozen=True)
+class CognitionConfig:
+    weights_path: str = "var/cognition/weights.npz"
+    snapshot_period: float = 0.05
+    max_gap: float = 5.0
+
+    @staticmethod
+    def from_env(env: Mapping[str, str] | None = None) -> "CognitionConfig":
+        env = os.environ if env is None else env
+        try:
+            hz = float(env.get("MF_COGNITION_SNAPSHOT_HZ", "20"))
+            gap = float(env.get("MF_COGNITION_MAX_GAP", "5"))
+        except ValueError as exc:
+            raise ValueError(f"MF_COGNITION_SNAPSHOT_HZ / MF_COGNITION_MAX_GAP: not a number ({exc})") from None
+        if not hz > 0 or not gap > 0:
+            raise ValueError(f"MF_COGNITION_SNAPSHOT_HZ and MF_COGNITION_MAX_GAP must be > 0, got {hz}, {gap}")
+        return CognitionConfig(env.get("MF_COGNITION_WEIGHTS", CognitionConfig.weights_path), 1.0 / hz, gap)
+
+
+class CognitionService:
+    """Messages in, messages out: `handle(msg) -> list of Decision / FieldSnapshot to publish`."""
+
+    def __init__(self, config: CognitionConfig = CognitionConfig(), model: Model | None = None):
+        self.config = config
+        self.model = model or Model()
+        self.counters: Counter[str] = Counter()
+        self.trial = 0
+        self._offset: float | None = None      # sim time - model time
+        self._last_snapshot = -np.inf
+        self._last_decision = None
+        self._last_index = -1
+        self._logged: set[str] = set()
+        path = Path(config.weights_path)
+        if path.exists():
+            try:
+                self.model.load(path)
+                log.info("loaded learned weights from %s", path)
+            except CognitionError as exc:
+                self.counters["weights_unreadable"] += 1
+                log.warning("starting naive: %s", exc)
+
+    # -- time
+    def sim_time(self) -> float:
+        return self.model.t + (self._offset or 0.0)
+
+    def _advance(self, t: float) -> list[Message]:
+        """Step the model to sim time t (in snapshot-period chunks, emitting snapshots on the way)."""
+        if self._offset is None:
+            self._offset = t - self.model.t
+        target = t - self._offset
+        if target < self.model.t - 1e-9:
+            if self.model.t - target > self.config.max_gap:
+                self._new_observation(t, "sim time went back")
+            else:
+                self.counters["late"] += 1        # applied at the current model time
+            return []
+        if target - self.model.t > self.config.max_gap:
+            self._new_observation(t, "sim time jumped")
+            return []
+        out: list[Message] = []
+        while target - self.model.t > 1e-9:
+            next_snap = self._last_snapshot + self.config.snapshot_period
+            self.model.step(min(target, max(next_snap, self.model.t + self.model.params.dt)) - self.model.t)
+            if self.model.t >= next_snap - 1e-9:
+                out.append(self.snapshot())
+            if self.model.t < target and target - self.model.t < self.model.params.dt:
+                break                              # the remainder carries over inside the model
+        return out
+
+    def _new_observation(self, t: float, why: str) -> None:
+        self.model.reset_activity()
+        self.trial += 1
+        self._offset = t - self.model.t
+        self._last_decision = None
+        self._last_snapshot = -np.inf
+        log.info("trial %d: new observation (%s)", self.trial, why)
+
+    # -- messages
+    def handle(self, msg: Message) -> list[Message]:
+        handler = {Scene: self._scene, Evidence: self._evidence, Reinforcement: self._reinforcement}.get(type(msg))
+        if handler is None:
+            raise TypeError(f"cognition does not handle {type(msg).__name__}")
+        out = self._advance(msg.t)
+        try:
+            handler(msg)
+        except CognitionError as exc:
+            kind = type(msg).__name__
+            self.counters[f"bad_{kind}"] += 1
+            if kind not in self._logged:
+                self._logged.add(kind)
+                log.warning("dropped a %s the model refuses: %s (further ones are counted)", kind, exc)
+        decision = self.decision()
+        if self._last_decision is None or _labels(decision) != _labels(self._last_decision):
+            self._last_decision = decision
+            out.append(decision)
+        return out
+
+    def _scene(self, msg: Scene) -> None:
+        goals = [Goal(label, float(pos[2]), 1.0 / len(msg.targets)) for label, pos in sorted(msg.targets.items())
+                 if len(pos) == 3]
+        if len(goals) != len(msg.targets):
+            raise CognitionError(f"scene targets must be [x, y, height], got {msg.targets}")
+        self._new_observation(msg.t, "scene")
+        self.model.set_task(goals)
+        self._last_index = -1
+        if msg.object_color in self.model.layout.colours:
+            self.model.set_cue(msg.object_color)
+
+    def _evidence(self, ev: Evidence) -> None:
+        if ev.index < self._last_index:
+            self._new_observation(ev.t, "evidence index restarted")
+        self._last_index = ev.index
+        m = self.model
+        m.set_grip(ev.grip if ev.grip_visible else None, ev.grip_confidence)
+        m.set_transport(ev.transport if ev.transport_visible else None, ev.transport_confidence)
+        known_goal = ev.goal is not None and ev.goal in {g.label for g in m.goals}
+        m.set_placed(ev.goal if ev.goal_visible and known_goal else None, ev.goal_confidence)
+        if ev.goal_visible and ev.goal is not None and not known_goal:
+            raise CognitionError(f"placed goal {ev.goal!r} is not a target of the scene")
+        m.set_cue(ev.color if ev.color in m.layout.colours else None)
+
+    def _reinforcement(self, msg: Reinforcement) -> None:
+        was_learning = self.model.r > 0
+        self.model.set_reinforcement(msg.r)
+        if was_learning and msg.r == 0:
+            path = self.model.save(self.config.weights_path)
+            self.counters["saves"] += 1
+            log.info("learning event over: weights saved to %s", path)
+
+    # -- outputs
+    def decision(self) -> Decision:
+        d = self.model.decision()
+        off = self._offset or 0.0
+
+        def sim(t):
+            return None if t is None else t + off
+
+        return Decision(t=self.sim_time(), goal=d.goal, grip=d.grip, transport=d.transport, chain=d.chain,
+                        t_goal=sim(d.t_goal), t_grip=sim(d.t_grip), t_transport=sim(d.t_transport),
+                        t_chain=sim(d.t_chain), complete=d.complete, trial=self.trial)
+
+    def snapshot(self) -> FieldSnapshot:
+        self._last_snapshot = self.model.t
+        return FieldSnapshot(t=self.sim_time(), fields=list(FIELDS),
+                             u=self.model.engine.u.astype(np.float32),
+                             pfc_heights=list(self.model.layout.pfc_heights))
+
+
+def _labels(d: Decision) -> tuple:
+    return (d.goal, d.grip, d.transport, d.chain, d.complete, d.trial)
+
+
+async def serve(bus, service: CognitionService) -> None:
+    """Connect the service to the bus: every message queued (evidence order matters), outputs published."""
+    keys = bus.keys
+    out_keys = {Decision: keys.cognition_decision, FieldSnapshot: keys.cognition_fields}
+
+    async def pump(key: str, msg_type: type[Message]) -> None:
+        async for msg in bus.subscribe(key, msg_type, Queue(10000)):
+            for out in service.handle(msg):
+                await bus.publish(out_keys[type(out)], out)
+
+    async with asyncio.TaskGroup() as tg:
+        tg.create_task(pump(keys.tracking_scene, Scene))
+        tg.create_task(pump(keys.tracking_evidence, Evidence))
+        tg.create_task(pump(keys.planner_reinforcement, Reinforcement))
+
+
+async def main() -> None:
+    from bus.session import open_bus
+
+    service = CognitionService(CognitionConfig.from_env())
+    async with open_bus(service="cognition") as bus:
+        await serve(bus, service)
+
+
+if __name__ == "__main__":
+    from bus.process import run
+
+    sys.exit(run(main))
