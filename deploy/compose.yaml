@@ -121,7 +121,7 @@ services:
 
   cognition:
     <<: *mf-service
-    profiles: [planned]
+    profiles: [stack]
     command: [mirrorfield, serve, cognition]
     environment: {<<: *bus-env}
     healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, cognition]}

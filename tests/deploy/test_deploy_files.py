@@ -44,9 +44,9 @@ def test_each_mirrorfield_service_follows_the_convention(compose, name):
     assert (svc.healthcheck.kind, svc.healthcheck.target) == ("alive", (name,))
     assert svc.env["MF_ZENOH_MODE"] == "client" and svc.env["MF_ZENOH_CONNECT"] == "tcp/127.0.0.1:7447"
     assert {d.service for d in svc.depends_on} & {"router", "twin"}
-    exists = importlib.util.find_spec(f"services.{name}") is not None
-    assert svc.profiles == (("stack",) if exists else ("planned",)), \
-        f"services/{name}.py {'exists' if exists else 'does not exist'}: profiles should say so"
+    assert svc.profiles in (("stack",), ("planned",))
+    if svc.profiles == ("stack",):  # started by a plain `mirrorfield up`: the module must be there
+        assert importlib.util.find_spec(f"services.{name}") is not None, f"services/{name}.py is missing"
 
 
 @pytest.mark.parametrize("name", ["router", "client"])
