@@ -1,0 +1,190 @@
+"""The tracking service: stereo frames in, per-frame Evidence and the Scene out (ARCHITECTURE.md section 2).
+
+`FrameTracker` is the logic (no bus): it decodes each Frame, pairs left and right by frame index, and
+runs services.vision's pipeline on each pair. The first good pair gives the scene (the object at rest,
+the markers in view); every later pair adds to the demonstration and yields an Evidence. Bad frames never
+stop it: each kind is counted in `counters` (dropped: a pair never completed because a newer index
+arrived; empty: zero bytes; wrong_size: not the camera's announced size; corrupt: not a decodable image).
+
+`main()` wires it to the bus: frames in (every message, queued), Evidence and Scene out, the scene as a
+queryable. Environment: MF_STEREO_CALIBRATION (an .npz written by services.vision.stereo.StereoRig.save;
+without it the cameras' announced CameraInfo is used), MF_CAMERAS ("left,right").
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import sys
+from collections import Counter
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from bus.messages import CameraInfo, Evidence, Frame, Scene, SceneQuery
+from services.vision.errors import VisionError
+from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
+from services.vision.scene import Apparatus, SceneEstimate
+from services.vision.stereo import PinholeCamera, StereoRig
+
+log = logging.getLogger("services.tracking")
+
+
+def decode_frame(frame: Frame) -> np.ndarray:
+    """Frame -> uint8 RGB; ValueError naming the problem (empty, corrupt, wrong size)."""
+    if not frame.data:
+        raise ValueError("empty")
+    img = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError("corrupt")
+    if img.shape[:2] != (frame.height, frame.width):
+        raise ValueError("wrong_size")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def rig_from_infos(left: CameraInfo, right: CameraInfo) -> StereoRig:
+    cams = [PinholeCamera(i.camera, i.K, i.distortion, i.pose, i.width, i.height) for i in (left, right)]
+    return StereoRig(cams[0], cams[1])
+
+
+def scene_message(s: SceneEstimate, t: float) -> Scene:
+    return Scene(t=t, bridge_position=list(s.bridge_position), bar_height=s.bar_height, bar_top=s.bar_top,
+                 targets={g: [*v.position, v.height] for g, v in s.targets.items()},
+                 object_position=None if s.object_position is None else list(s.object_position),
+                 object_color=s.object_color, markers_seen=s.markers_seen)
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    cameras: tuple[str, str] = ("left", "right")
+    calibration: str | None = None
+
+    @staticmethod
+    def from_env() -> "TrackingConfig":
+        names = tuple(os.environ.get("MF_CAMERAS", "left,right").split(","))
+        if len(names) != 2 or not all(names):
+            raise ValueError(f"MF_CAMERAS: expected two camera names 'left,right', got {names!r}")
+        return TrackingConfig(names, os.environ.get("MF_STEREO_CALIBRATION") or None)
+
+
+class FrameTracker:
+    """Pairs, decodes and tracks stereo frames; `push(frame)` returns an Evidence when a pair completes."""
+
+    def __init__(self, rig: StereoRig | None, apparatus: Apparatus = Apparatus(),
+                 cameras: tuple[str, str] = ("left", "right")) -> None:
+        self.rig, self.apparatus, self.cameras = rig, apparatus, cameras
+        self.segmenter = palette_segmenter()
+        self.counters: Counter[str] = Counter()
+        self.scene: SceneEstimate | None = None
+        self.demo: DemonstrationTracker | None = None
+        self._pending: dict[str, tuple[int, float, np.ndarray]] = {}
+
+    def set_infos(self, infos: dict[str, CameraInfo]) -> None:
+        if self.rig is None and all(c in infos for c in self.cameras):
+            self.rig = rig_from_infos(infos[self.cameras[0]], infos[self.cameras[1]])
+
+    def reset(self) -> None:
+        """Forget the scene and the demonstration (a new trial)."""
+        self.scene, self.demo, self._pending = None, None, {}
+
+    def push(self, frame: Frame) -> Evidence | None:
+        self.counters["received"] += 1
+        if frame.camera not in self.cameras:
+            self.counters["unknown_camera"] += 1
+            return None
+        try:
+            image = decode_frame(frame)
+        except ValueError as exc:
+            self.counters[str(exc)] += 1
+            return None
+        other = self.cameras[1 - self.cameras.index(frame.camera)]
+        mine = self._pending.get(frame.camera)
+        if mine is not None and mine[0] != frame.index:
+            self.counters["dropped"] += 1  # its partner never came
+        self._pending[frame.camera] = (frame.index, frame.t, image)
+        theirs = self._pending.get(other)
+        if theirs is None or theirs[0] != frame.index:
+            return None
+        left, right = (self._pending.pop(c)[2] for c in self.cameras)
+        return self._pair(frame.index, frame.t, left, right)
+
+    def _pair(self, index: int, t: float, left: np.ndarray, right: np.ndarray) -> Evidence | None:
+        if self.rig is None:
+            self.counters["uncalibrated"] += 1
+            return None
+        if left.shape != right.shape:
+            self.counters["wrong_size"] += 1
+            return None
+        self.counters["pairs"] += 1
+        try:
+            if self.scene is None:
+                self.scene = scene_from_frame(self.rig, self.segmenter, left, right, self.apparatus, t)
+                self.demo = DemonstrationTracker(self.rig, self.segmenter, self.scene, self.apparatus)
+            obs = self.demo.add(t, left, right)
+            c = self.demo.classify()
+        except VisionError as exc:
+            self.counters["no_scene"] += 1
+            log.debug("frame %d: %s", index, exc)
+            return None
+        hand, obj = obs.hand(), obs.position("object")
+        return Evidence(t=t, index=index,
+                        grip=c.grip.label, grip_confidence=c.grip.confidence, grip_visible=c.grip.visible,
+                        transport=c.transport.label, transport_confidence=c.transport.confidence,
+                        transport_visible=c.transport.visible,
+                        goal=c.goal.label, goal_confidence=c.goal.confidence, goal_visible=c.goal.visible,
+                        color=c.color.label, color_confidence=c.color.confidence,
+                        hand=None if hand is None else [float(v) for v in hand],
+                        object=None if obj is None else [float(v) for v in obj])
+
+
+async def serve(bus, tracker: FrameTracker) -> None:
+    """Run `tracker` on a bus (real or fake) until cancelled."""
+    keys = bus.keys
+
+    async def scene_reply(_: SceneQuery):
+        if tracker.scene is None:
+            raise VisionError("no scene estimated yet (no stereo pair with the markers in view)")
+        return scene_message(tracker.scene, 0.0)
+
+    bus.serve(keys.tracking_scene_query, SceneQuery, scene_reply)
+    infos: dict[str, CameraInfo] = {}
+    # subscribe before the first await, so no frame published after serve() starts is missed
+    info_inbox = bus.subscribe(keys.camera_infos, CameraInfo)
+    frame_inbox = bus.subscribe(keys.camera_frames, Frame)  # every frame, queued: each one is evidence
+
+    async def watch_infos() -> None:
+        async for info in info_inbox:
+            infos[info.camera] = info
+            tracker.set_infos(infos)
+
+    async def track() -> None:
+        had_scene = False
+        async for frame in frame_inbox:
+            evidence = tracker.push(frame)
+            if tracker.scene is not None and not had_scene:
+                had_scene = True
+                await bus.publish(keys.tracking_scene, scene_message(tracker.scene, frame.t))
+            if evidence is not None:
+                await bus.publish(keys.tracking_evidence, evidence)
+
+    async with asyncio.TaskGroup() as tg:
+        tg.create_task(watch_infos())
+        tg.create_task(track())
+
+
+async def main() -> None:
+    from bus.process import forever  # noqa: F401 - the service runner's conventions
+    from bus.session import open_bus
+
+    config = TrackingConfig.from_env()
+    rig = StereoRig.load(config.calibration) if config.calibration else None
+    async with open_bus(service="tracking") as bus:
+        await serve(bus, FrameTracker(rig, cameras=config.cameras))
+
+
+if __name__ == "__main__":
+    from bus.process import run
+
+    sys.exit(run(main))

@@ -1,0 +1,93 @@
+"""The camera and tracking services on the in-memory bus: frames in, Evidence and Scene out, bad frames counted."""
+
+import asyncio
+
+import numpy as np
+import pytest
+
+from bus.fake import FakeNetwork, open_fake_bus
+from bus.messages import Evidence, Frame, Scene, SceneQuery
+from services import camera, tracking
+from services.tracking import FrameTracker
+from services.vision.scene import Apparatus
+from twin.scenario import default
+
+
+class Frames:
+    """A camera source over cached twin frames (the scene at rest, then one demonstration)."""
+
+    fps = 8.0
+
+    def __init__(self, twin_frames, demo_id, infos):
+        t, left, right = twin_frames.demo(demo_id)
+        self.items = [(0.0, {"left": twin_frames["scene_left"], "right": twin_frames["scene_right"]})]
+        self.items += [(0.5 + float(tt), {"left": a, "right": b}) for tt, a, b in zip(t, left, right)]
+        self._infos = infos
+
+    def infos(self):
+        return self._infos
+
+    def frames(self):
+        yield from self.items
+
+
+def test_frames_round_trip_through_png(twin_frames):
+    img = twin_frames["scene_left"]
+    frame = camera.encode_frame("left", 3, 0.25, img)
+    assert (frame.width, frame.height, frame.index) == (640, 480, 3)
+    assert np.array_equal(tracking.decode_frame(frame), img)
+
+
+def test_bad_frames_are_counted_and_never_stop_the_tracker(rig, twin_frames):
+    tr = FrameTracker(rig, Apparatus.of(default()))
+    good = camera.encode_frame("left", 0, 0.0, twin_frames["scene_left"])
+    bad = [Frame(t=0.0, camera="left", index=1, encoding="png", data=b"", width=640, height=480),
+           Frame(t=0.0, camera="left", index=2, encoding="png", data=b"\x89PNG garbage", width=640, height=480),
+           Frame(t=0.0, camera="left", index=3, encoding="png", data=good.data, width=320, height=240)]
+    for f in bad:
+        assert tr.push(f) is None
+    assert tr.push(camera.encode_frame("left", 4, 0.0, twin_frames["scene_left"])) is None
+    assert tr.push(camera.encode_frame("left", 5, 0.0, twin_frames["scene_left"])) is None  # 4 never paired
+    ev = tr.push(camera.encode_frame("right", 5, 0.0, twin_frames["scene_right"]))
+    assert isinstance(ev, Evidence)
+    assert {k: tr.counters[k] for k in ("empty", "corrupt", "wrong_size", "dropped", "pairs")} == \
+        {"empty": 1, "corrupt": 1, "wrong_size": 1, "dropped": 1, "pairs": 1}
+    assert tr.scene is not None and tr.scene.object_color == "red"
+
+
+def test_without_markers_in_view_there_is_no_scene_yet(rig):
+    tr = FrameTracker(rig)
+    grey = np.full((480, 640, 3), 100, np.uint8)
+    tr.push(camera.encode_frame("left", 0, 0.0, grey))
+    assert tr.push(camera.encode_frame("right", 0, 0.0, grey)) is None
+    assert tr.counters["no_scene"] == 1 and tr.scene is None
+
+
+@pytest.mark.asyncio
+async def test_tracking_publishes_evidence_and_serves_the_scene(rig, twin_frames):
+    net = FakeNetwork()
+    async with open_fake_bus(net, service="camera") as cam, open_fake_bus(net, service="tracking") as trk, \
+            open_fake_bus(net, service="cognition") as cog:
+        evidence = cog.subscribe(cog.keys.tracking_evidence, Evidence)
+        scenes = cog.subscribe(cog.keys.tracking_scene, Scene)
+        tr = FrameTracker(rig, Apparatus.of(default()))
+        service = asyncio.create_task(tracking.serve(trk, tr))
+        await asyncio.sleep(0)  # serve() subscribes in its first step
+        source = Frames(twin_frames, "FG-BT-low", {})
+        sent = await camera.publish(cam, source)
+        got = []
+        while len(got) < sent:
+            try:
+                got.append(await asyncio.wait_for(evidence.__anext__(), 20))
+            except TimeoutError:
+                raise AssertionError(f"{len(got)} of {sent} evidences; {tr.counters} {service.done()} "
+                                     f"{service.exception() if service.done() else ''}")
+        scene = await asyncio.wait_for(scenes.__anext__(), 5)
+        reply = await cog.request(cog.keys.tracking_scene_query, SceneQuery(), Scene)
+        service.cancel()
+    assert [e.index for e in got] == list(range(sent))
+    last = got[-1]
+    assert (last.grip, last.transport, last.goal) == ("FG", "BT", "low")
+    assert last.color == "red" and last.object is not None
+    assert scene.object_color == "red" and "low" in scene.targets
+    assert reply.bridge_position == pytest.approx(scene.bridge_position)
