@@ -7,7 +7,6 @@ FROM debian:bookworm-slim
 
 ENV DEBIAN_FRONTEND=noninteractive \
     PYTHONUNBUFFERED=1 \
-    RERUN_ANALYTICS=false \
     MF_VENV=/app/.venv
 
 # setup.sh installs the Vulkan loader, lavapipe and the virtual environment; python itself comes first.

@@ -71,9 +71,7 @@ services:
     <<: *mf-service
     # The pip `rerun` is a wrapper around the real binary: the launcher signals the whole process group.
     command: [rerun, --serve-grpc, --bind, 127.0.0.1, --port, "${MF_RERUN_PORT:-9876}",
-              --save, "${MF_RUN_DIR:-/app/var/runs/latest}/run.rrd"]
-    environment:
-      RERUN_ANALYTICS: "false"
+              --save, "${MF_RUN_DIR:-/app/var/runs}/run.rrd"]
     healthcheck:
       test: [CMD, python, -m, deploy.probe, tcp, "127.0.0.1:${MF_RERUN_PORT:-9876}"]
       interval: 5s

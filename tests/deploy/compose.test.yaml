@@ -32,7 +32,6 @@ services:
   rerun:
     command: [rerun, --serve-grpc, --bind, 127.0.0.1, --port, "${MFT_RERUN_PORT:?set by the test}",
               --save, "${MF_RUN_DIR}/run.rrd"]
-    environment: {RERUN_ANALYTICS: "false"}
     healthcheck:
       test: [CMD, python, -m, deploy.probe, tcp, "127.0.0.1:${MFT_RERUN_PORT}"]
       interval: 1s

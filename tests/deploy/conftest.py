@@ -29,7 +29,7 @@ def isolated_env(tmp: Path) -> dict[str, str]:
     """The environment of one test stack: its own ports, cell and state directory."""
     env = {k: v for k, v in os.environ.items() if not k.startswith(("MF_", "MFT_"))}
     env.update(MFT_ROUTER_PORT=str(free_port()), MFT_RERUN_PORT=str(free_port()),
-               MFT_CELL=f"lt{uuid.uuid4().hex[:8]}", MF_STATE_DIR=str(tmp / "state"), RERUN_ANALYTICS="false")
+               MFT_CELL=f"lt{uuid.uuid4().hex[:8]}", MF_STATE_DIR=str(tmp / "state"))
     return env
 
 
