@@ -15,6 +15,7 @@ close) run in `asyncio.to_thread`; each query is dropped after its reply. Never 
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import logging
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -108,15 +109,25 @@ class Bus:
         inbox: Inbox[M]
         zsub: list[Any] = []
         latest = isinstance(policy, Latest)
+        pending: collections.deque[zenoh.Sample] = collections.deque()
+        scheduled = [False]
 
-        def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: hand over, nothing else
-            try:
-                loop.call_soon_threadsafe(push, sample)
-            except RuntimeError:  # loop closed during shutdown
-                pass
+        def on_sample(sample: zenoh.Sample) -> None:
+            # zenoh thread: hand over, nothing else. One wake-up per burst: while a drain is already
+            # scheduled, further samples only join the deque (saves a syscall and a loop pass each).
+            pending.append(sample)
+            if not scheduled[0]:
+                scheduled[0] = True
+                try:
+                    loop.call_soon_threadsafe(drain)
+                except RuntimeError:  # loop closed during shutdown
+                    pass
 
-        def push(sample: zenoh.Sample) -> None:
-            inbox.push(sample, str(sample.key_expr) if latest else None)
+        def drain() -> None:  # event loop thread
+            scheduled[0] = False  # first: a sample appended from now on schedules another drain
+            while pending:
+                sample = pending.popleft()
+                inbox.push(sample, str(sample.key_expr) if latest else None)
 
         def on_close() -> None:
             self._subs.discard(inbox)

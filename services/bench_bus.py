@@ -30,11 +30,13 @@ import zenoh
 from bus.config import BusConfig
 from bus.keys import Keys
 from bus.messages import Frame, Message, Ping, encode
-from bus.process import run
+from bus.process import loop_factory, run
 from bus.session import Queue, open_bus
 from bus.zcompat import callback
 
 ECHO = "bench-echo"
+# every round-trip publisher blocks rather than drops under congestion: a lost ping would stall the run
+_BLOCK = zenoh.CongestionControl.BLOCK
 LARGE_BYTES = 300_000
 
 
@@ -79,7 +81,7 @@ class _Counter:
 
 def _raw_echo(session: zenoh.Session, keys: Keys, topic: str) -> None:
     """Raw zenoh echo: blocking channel recv in a plain thread, put back the same bytes."""
-    pub = session.declare_publisher(keys.bench(f"raw-{topic}-pong"))
+    pub = session.declare_publisher(keys.bench(f"raw-{topic}-pong"), congestion_control=_BLOCK)
     sub = session.declare_subscriber(keys.bench(f"raw-{topic}-ping"))
     for sample in sub.handler:
         pub.put(sample.payload)
@@ -93,7 +95,7 @@ async def _echo_main() -> None:
         threading.Thread(target=_raw_echo, args=(raw, keys, topic), daemon=True).start()
     loop = asyncio.get_running_loop()
     for topic in ("small", "large"):  # raw zenoh with the minimal asyncio bridge, no codec
-        apub = raw.declare_publisher(keys.bench(f"aio-{topic}-pong"))
+        apub = raw.declare_publisher(keys.bench(f"aio-{topic}-pong"), congestion_control=_BLOCK)
         raw.declare_subscriber(keys.bench(f"aio-{topic}-ping"), callback(
             lambda sample, apub=apub: loop.call_soon_threadsafe(apub.put, sample.payload)))
     raw_count = _Counter()
@@ -103,7 +105,7 @@ async def _echo_main() -> None:
 
         async def echo(topic: str, msg_type: type) -> None:
             async for msg in bus.subscribe(keys.bench(f"bus-{topic}-ping"), msg_type, Queue(100)):
-                await bus.publish(keys.bench(f"bus-{topic}-pong"), msg)
+                await bus.publish(keys.bench(f"bus-{topic}-pong"), msg, block=True)
 
         async def flood() -> None:
             async for _ in bus.subscribe(keys.bench("bus-flood"), Ping, Queue(1_000_000)):
@@ -136,7 +138,7 @@ class _RawPinger:
 
     def __init__(self, session: zenoh.Session, keys: Keys, topic: str, payload: bytes) -> None:
         self.payload = payload
-        self.pub = session.declare_publisher(keys.bench(f"raw-{topic}-ping"))
+        self.pub = session.declare_publisher(keys.bench(f"raw-{topic}-ping"), congestion_control=_BLOCK)
         self.sub = session.declare_subscriber(keys.bench(f"raw-{topic}-pong"))
 
     def run(self, n: int) -> list[int]:
@@ -167,7 +169,7 @@ class _BusPinger:
         publish, recv, key, msg = self.bus.publish, self.pong.recv, self.key, self.msg
         for _ in range(n):
             start = time.perf_counter_ns()
-            await publish(key, msg)
+            await publish(key, msg, block=True)
             await recv(5.0)
             out.append(time.perf_counter_ns() - start)
         return out
@@ -184,7 +186,7 @@ class _AioPinger:
         self.payload = payload
         self.loop = asyncio.get_running_loop()
         self.future: asyncio.Future | None = None
-        self.pub = session.declare_publisher(keys.bench(f"aio-{topic}-ping"))
+        self.pub = session.declare_publisher(keys.bench(f"aio-{topic}-ping"), congestion_control=_BLOCK)
         self.sub = session.declare_subscriber(keys.bench(f"aio-{topic}-pong"), callback(
             lambda sample: self.loop.call_soon_threadsafe(self._arrived, sample)))
 
@@ -300,8 +302,11 @@ async def _measure(quick: bool) -> dict:
 
 
 def measure(quick: bool = False) -> dict:
-    """Figures of one side-by-side run (see the module docstring)."""
-    return asyncio.run(_measure(quick))
+    """Figures of one side-by-side run (see the module docstring), on the loop services run on."""
+    with asyncio.Runner(loop_factory=loop_factory()) as runner:
+        figures = runner.run(_measure(quick))
+    figures["event_loop"] = os.environ.get("MF_EVENT_LOOP", "") or ("uvloop" if loop_factory() else "asyncio")
+    return figures
 
 
 if __name__ == "__main__":
