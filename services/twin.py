@@ -1,0 +1,284 @@
+"""The twin service: the SAPIEN twin (twin.sim) on the bus; it owns simulation time.
+
+Requests (queryables; one at a time, in arrival order):
+    twin/stage    Stage -> Ack          build a scenario (TOML text, empty = default); bad key -> RemoteError
+    twin/reset    Reset -> Ack          object at its start, robot at HOME
+    twin/demo     PlayDemo -> DemoDone  lead-in of still scene, the demonstration, settle; placed_at
+    twin/execute  Trajectory -> Outcome execute with the PD drives until the object rests
+Streams: twin/clock (Clock), twin/state (RobotState), twin/progress (Progress), twin/outcome (Outcome),
+twin/frame/<camera> (Frame: PNG or JPEG, stereo index shared by both cameras), twin/info/<camera>
+(CameraInfo, the true parameters; again every second for late joiners).
+
+Time: while an activity runs, physics advances and frames are rendered every 1/fps s of *sim* time.
+Paced (MF_TWIN_PACED=1, default) it sleeps so sim time follows wall time (RTF 1, for watching).
+Unpaced it runs as fast as it can but never more than MF_TWIN_MAX_LAG stereo frames ahead of each
+consumer named in MF_TWIN_ACK_FROM (they publish FrameAck on <consumer>/frame_ack); a consumer silent
+for MF_TWIN_ACK_TIMEOUT wall seconds is logged and no longer waited for in that activity. Between
+activities sim time stands still; clock, state and infos are repeated once a wall second.
+
+Environment (read once, TwinConfig): MF_TWIN_FPS (10), MF_TWIN_STATE_HZ (25), MF_TWIN_SIZE (320x240),
+MF_TWIN_ENCODING (png|jpeg), MF_TWIN_PACED (1|0), MF_TWIN_ACK_FROM (comma-separated), MF_TWIN_MAX_LAG
+(2), MF_TWIN_ACK_TIMEOUT (10), MF_SCENARIO (a scenario file; default: the embedded one).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from bus.messages import (Ack, CameraInfo, Clock, DemoDone, Frame, FrameAck, Outcome, PlayDemo, Progress, Reset,
+                          RobotState, Stage, Trajectory)
+
+log = logging.getLogger("twin")
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    fps: float = 10.0
+    state_hz: float = 25.0
+    width: int = 320
+    height: int = 240
+    encoding: str = "png"
+    paced: bool = True
+    ack_from: tuple[str, ...] = ()
+    max_lag: int = 2
+    ack_timeout: float = 10.0
+    scenario: str | None = None
+
+    def __post_init__(self) -> None:
+        if not 0 < self.fps <= 120:
+            raise ValueError(f"MF_TWIN_FPS: {self.fps} is outside (0, 120]")
+        if not 0 < self.state_hz <= 500:
+            raise ValueError(f"MF_TWIN_STATE_HZ: {self.state_hz} is outside (0, 500]")
+        if self.encoding not in ("png", "jpeg"):
+            raise ValueError(f"MF_TWIN_ENCODING: expected png or jpeg, got {self.encoding!r}")
+        if self.max_lag < 0:
+            raise ValueError(f"MF_TWIN_MAX_LAG: must be >= 0, got {self.max_lag}")
+
+    @staticmethod
+    def from_env(env: Mapping[str, str] = os.environ) -> "TwinConfig":
+        def number(key: str, default: str, kind=float):
+            try:
+                return kind(env.get(key, default))
+            except ValueError:
+                raise ValueError(f"{key}: not a number: {env[key]!r}") from None
+
+        size = env.get("MF_TWIN_SIZE", "320x240")
+        try:
+            width, height = (int(v) for v in size.lower().split("x"))
+        except ValueError:
+            raise ValueError(f"MF_TWIN_SIZE: expected WIDTHxHEIGHT, got {size!r}") from None
+        paced = env.get("MF_TWIN_PACED", "1")
+        if paced not in ("0", "1"):
+            raise ValueError(f"MF_TWIN_PACED: expected 0 or 1, got {paced!r}")
+        return TwinConfig(
+            fps=number("MF_TWIN_FPS", "10"), state_hz=number("MF_TWIN_STATE_HZ", "25"), width=width,
+            height=height, encoding=env.get("MF_TWIN_ENCODING", "png"), paced=paced == "1",
+            ack_from=tuple(s for s in env.get("MF_TWIN_ACK_FROM", "").split(",") if s),
+            max_lag=number("MF_TWIN_MAX_LAG", "2", int), ack_timeout=number("MF_TWIN_ACK_TIMEOUT", "10"),
+            scenario=env.get("MF_SCENARIO") or None)
+
+
+def encode_image(camera: str, index: int, t: float, rgb: np.ndarray, encoding: str = "png") -> Frame:
+    """A uint8 RGB image as a Frame (PNG lossless, so chroma segmentation sees what was rendered)."""
+    bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    if encoding == "png":
+        ok, data = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    else:
+        ok, data = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 92])
+    if not ok:
+        raise ValueError(f"camera {camera}: could not encode frame {index} as {encoding}")
+    h, w = rgb.shape[:2]
+    return Frame(t=t, camera=camera, index=index, encoding=encoding, data=data.tobytes(), width=w, height=h)
+
+
+class TwinService:
+    """A TwinSim behind the twin's keys. `serve()` declares the queryables; `run()` serves until cancelled."""
+
+    def __init__(self, bus, sim, cfg: TwinConfig = TwinConfig()):
+        self.bus, self.sim, self.cfg, self.keys = bus, sim, cfg, bus.keys
+        self.index = 0  # next stereo frame index (never reused, across activities)
+        self.acked: dict[str, int] = {}
+        self._ack_changed = asyncio.Event()
+        self._lock = asyncio.Lock()
+        self._next_frame = self._next_state = 0.0  # sim times of the next frame and state publication
+
+    # ------------------------------------------------------------ requests
+    async def stage(self, req: Stage) -> Ack:
+        from twin.scenario import default, loads
+
+        scenario = loads(req.scenario) if req.scenario.strip() else default()  # ScenarioError names the key
+        async with self._lock:
+            self.sim.stage(scenario)
+            await self.publish_infos()
+        return Ack(t=self.sim.t, note=f"staged seed {scenario.seed}")
+
+    async def reset(self, req: Reset) -> Ack:
+        async with self._lock:
+            self.sim.reset()
+            await self.publish_state()
+        return Ack(t=self.sim.t)
+
+    async def demo(self, req: PlayDemo) -> DemoDone:
+        async with self._lock:
+            first = self.index
+            await self._play(lambda: None, req.lead_in)
+            duration = self.sim.start_demonstration()
+            await self._play(lambda: self.sim.activity().done)
+            self.sim.finish()
+            await self._play(lambda: None, 0.3)  # the released object settles on camera
+            return DemoDone(t=self.sim.t, duration=duration, placed_at=self.sim.placed_at(), frames=self.index - first)
+
+    async def execute(self, req: Trajectory) -> Outcome:
+        from twin import execution
+
+        traj = execution.Trajectory(times=req.times, q=req.q, grip=req.grip, t_close=req.t_close, t_open=req.t_open,
+                                    close_s=req.close_s, open_s=req.open_s, interpolation=req.interpolation)
+        async with self._lock:
+            self.sim.start_execution(traj)  # ExecutionError names what is wrong
+            await self._play(lambda: self.sim.activity().done)
+            self.sim.finish()
+            o = self.sim.last_outcome
+            outcome = Outcome(t=self.sim.t, placed_at=o.placed_at, object_position=np.array(o.object_position),
+                              upright=o.upright, collisions=o.collisions, contacts=list(o.contacts),
+                              duration=o.duration, max_tracking_error=o.max_tracking_error)
+            await self.bus.publish(self.keys.twin_outcome, outcome, block=True)
+            return outcome
+
+    # ------------------------------------------------------------ the sim-time loop
+    async def _play(self, done, seconds: float | None = None) -> None:
+        """Advance sim time (for `seconds`, or until `done()`), publishing frames and state on schedule."""
+        sim, cfg = self.sim, self.cfg
+        t0, wall0 = sim.t, time.perf_counter()
+        end = None if seconds is None else t0 + seconds
+        frame_dt, state_dt = 1.0 / cfg.fps, 1.0 / cfg.state_hz
+        # one schedule across calls: consecutive phases of a request neither repeat nor skip a frame
+        self._next_frame = max(self._next_frame, t0) if self._next_frame <= t0 + frame_dt else t0
+        self._next_state = max(self._next_state, t0) if self._next_state <= t0 + state_dt else t0
+        waited_on: set[str] = set(cfg.ack_from)
+        while True:
+            if sim.t >= self._next_state - 1e-9:
+                await self.publish_state(progress=True)
+                self._next_state += state_dt
+            if sim.t >= self._next_frame - 1e-9:
+                waited_on = await self._wait_for_consumers(waited_on)
+                await self.publish_frames()
+                self._next_frame += frame_dt
+            if done() or (end is not None and sim.t >= end - 1e-9):
+                return
+            target = min(self._next_frame, self._next_state)
+            target = target if end is None else min(target, end)
+            sim.advance(target - sim.t)
+            if cfg.paced:
+                await asyncio.sleep(max(0.0, wall0 + (sim.t - t0) - time.perf_counter()))
+            else:
+                await asyncio.sleep(0)
+
+    async def _wait_for_consumers(self, waiting: set[str]) -> set[str]:
+        """Hold frame `index` until every consumer has acknowledged `index - max_lag - 1`; drop the silent."""
+        if self.cfg.paced or not waiting:
+            return waiting
+        need = self.index - self.cfg.max_lag - 1
+        deadline = time.perf_counter() + self.cfg.ack_timeout
+        while True:
+            behind = {c for c in waiting if self.acked.get(c, -1) < need}
+            if not behind:
+                return waiting
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                log.warning("twin: no frame ack from %s for %.1f s; not waiting for them this activity",
+                            ", ".join(sorted(behind)), self.cfg.ack_timeout)
+                return waiting - behind
+            self._ack_changed.clear()
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self._ack_changed.wait(), left)
+
+    async def _collect_acks(self) -> None:
+        async for ack in self.bus.subscribe(self.keys.frame_acks, FrameAck):
+            if ack.index > self.acked.get(ack.consumer, -1):
+                self.acked[ack.consumer] = ack.index
+                self._ack_changed.set()
+
+    # ------------------------------------------------------------ publishing
+    async def publish_frames(self) -> None:
+        images = self.sim.capture()
+        for name, rgb in images.items():
+            frame = encode_image(name, self.index, self.sim.t, rgb, self.cfg.encoding)
+            await self.bus.publish(self.keys.twin_frame(name), frame, block=True)
+        self.index += 1
+
+    async def publish_state(self, progress: bool = False) -> None:
+        sim = self.sim
+        await self.bus.publish(self.keys.twin_clock, Clock(t=sim.t, step=sim.steps, dt=sim.dt))
+        act = sim.activity()
+        await self.bus.publish(self.keys.twin_state, RobotState(
+            t=sim.t, q=np.asarray(sim.robot.q, float), qd=np.asarray(sim.robot.qd, float),
+            object_position=sim.world.object_position(), activity=act.kind))
+        if progress and act.kind != "idle":
+            await self.bus.publish(self.keys.twin_progress, Progress(
+                t=sim.t, activity=act.kind, progress=act.progress, phase=act.phase))
+
+    async def publish_infos(self) -> None:
+        for name, p in self.sim.cameras.parameters().items():
+            await self.bus.publish(self.keys.twin_info(name), CameraInfo(
+                t=self.sim.t, camera=name, width=p.width, height=p.height, K=p.K, distortion=p.distortion,
+                pose=p.pose))
+
+    # ------------------------------------------------------------ lifetime
+    def serve(self) -> None:
+        k = self.keys
+        self.bus.serve(k.twin_stage, Stage, self.stage)
+        self.bus.serve(k.twin_reset, Reset, self.reset)
+        self.bus.serve(k.twin_demo, PlayDemo, self.demo)
+        self.bus.serve(k.twin_execute, Trajectory, self.execute)
+
+    async def run(self) -> None:
+        """Serve requests and repeat clock, state and infos once a wall second, until cancelled."""
+        self.serve()
+        acks = asyncio.create_task(self._collect_acks())
+        try:
+            while True:
+                if not self._lock.locked():
+                    await self.publish_state()
+                    await self.publish_infos()
+                await asyncio.sleep(1.0)
+        finally:
+            acks.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await acks
+
+
+def build_sim(cfg: TwinConfig):
+    from twin.cameras import StereoRig
+    from twin.scenario import default, load
+    from twin.sim import TwinSim
+
+    scenario = load(cfg.scenario) if cfg.scenario else default()
+    return TwinSim(scenario, StereoRig(width=cfg.width, height=cfg.height))
+
+
+async def main() -> int:
+    from bus.session import open_bus
+
+    cfg = TwinConfig.from_env()
+    sim = build_sim(cfg)
+    async with open_bus(service="twin", alive=False) as bus:
+        service = TwinService(bus, sim, cfg)
+        bus.declare_alive()
+        await service.run()
+    return 0
+
+
+if __name__ == "__main__":
+    from bus.process import run
+
+    sys.exit(run(main))

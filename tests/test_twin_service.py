@@ -1,0 +1,145 @@
+"""The twin service on the in-memory bus: stage, demonstrate, execute, stream frames bounded by acks."""
+
+import asyncio
+
+import cv2
+import numpy as np
+import pytest
+import pytest_asyncio
+
+from bus.errors import RemoteError
+from bus.fake import FakeNetwork, open_fake_bus
+from bus.messages import (Ack, CameraInfo, Clock, DemoDone, Frame, FrameAck, Outcome, PlayDemo, Progress, Reset, Stage,
+                          Trajectory)
+from services.twin import TwinConfig, TwinService, build_sim
+
+pytestmark = [pytest.mark.render, pytest.mark.slow]
+
+CFG = TwinConfig(fps=5.0, state_hz=10.0, paced=False, ack_from=("tester",), max_lag=1, ack_timeout=5.0)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return build_sim(CFG)
+
+
+async def drain(inbox, into: list):
+    async for msg in inbox:
+        into.append(msg)
+
+
+class Harness:
+    def __init__(self, twin_bus, tester, service):
+        self.twin_bus, self.tester, self.service = twin_bus, tester, service
+
+
+@pytest_asyncio.fixture
+async def harness(sim):
+    network = FakeNetwork()
+    async with open_fake_bus(network, service="twin") as twin_bus, open_fake_bus(network, service="tester") as tester:
+        service = TwinService(twin_bus, sim, CFG)
+        task = asyncio.create_task(service.run())
+        await asyncio.sleep(0.05)
+        try:
+            yield Harness(twin_bus, tester, service)
+        finally:
+            task.cancel()
+            with pytest.raises(asyncio.CancelledError):
+                await task
+
+
+@pytest.mark.asyncio
+async def test_a_demonstration_streams_acknowledged_frames_and_reports_the_goal(harness):
+    tester, keys = harness.tester, harness.tester.keys
+    frames, clocks, progress, infos = [], [], [], []
+    lag = []
+
+    async def consume():
+        async for frame in tester.subscribe(keys.twin_frames, Frame):
+            frames.append(frame)
+            if frame.camera == "right":  # a stereo pair is complete: acknowledge it
+                lag.append(frame.index - harness.service.acked.get("tester", -1))
+                await tester.publish(keys.frame_ack("tester"), FrameAck(t=frame.t, consumer="tester", index=frame.index))
+
+    tasks = [asyncio.create_task(consume()),
+             asyncio.create_task(drain(tester.subscribe(keys.twin_clock, Clock), clocks)),
+             asyncio.create_task(drain(tester.subscribe(keys.twin_progress, Progress), progress)),
+             asyncio.create_task(drain(tester.subscribe(keys.twin_infos, CameraInfo), infos))]
+    await asyncio.sleep(0)
+    assert isinstance(await tester.request(keys.twin_stage, Stage(), Ack), Ack)
+    done = await tester.request(keys.twin_demo, PlayDemo(lead_in=0.4), DemoDone, timeout=120.0)
+    await asyncio.sleep(0.05)
+    for task in tasks:
+        task.cancel()
+    assert done.placed_at == "high"  # the default demonstration: PG, AT, to the high target
+    assert done.frames == len({f.index for f in frames})
+    # frames every 1/fps of sim time, both cameras per index, consecutive, decodable at the set size
+    lefts = [f for f in frames if f.camera == "left"]
+    assert [f.index for f in lefts] == list(range(lefts[0].index, lefts[0].index + len(lefts)))
+    np.testing.assert_allclose(np.diff([f.t for f in lefts]), 1.0 / CFG.fps, atol=0.005)
+    img = cv2.imdecode(np.frombuffer(lefts[0].data, np.uint8), cv2.IMREAD_COLOR)
+    assert img.shape == (CFG.height, CFG.width, 3)
+    assert max(lag) <= CFG.max_lag + 1  # never more than max_lag frames ahead of the consumer
+    times = [c.t for c in clocks]
+    assert times == sorted(times) and times[-1] >= done.duration
+    assert {p.activity for p in progress} == {"demonstration"} and max(p.progress for p in progress) == 1.0
+    assert {i.camera for i in infos} == {"left", "right"}
+
+
+@pytest.mark.asyncio
+async def test_without_acks_an_unpaced_twin_stops_max_lag_frames_ahead(harness):
+    tester, keys = harness.tester, harness.tester.keys
+    frames = []
+    task = asyncio.create_task(drain(tester.subscribe(keys.twin_frames, Frame), frames))
+    await asyncio.sleep(0)
+    start = harness.service.index
+    request = asyncio.create_task(tester.request(keys.twin_demo, PlayDemo(lead_in=0.0), DemoDone, timeout=60.0))
+    await asyncio.sleep(1.5)
+    held = {f.index for f in frames}
+    acked = harness.service.acked.get("tester", -1)
+    assert max(held) - max(acked, start - 1) <= CFG.max_lag + 1  # waiting, not running ahead
+    assert not request.done()
+    await tester.publish(keys.frame_ack("tester"), FrameAck(t=0.0, consumer="tester", index=10**6))
+    done = await request
+    assert done.placed_at == "high"
+    task.cancel()
+
+
+@pytest.mark.asyncio
+async def test_a_broken_scenario_is_refused_naming_the_key(harness):
+    tester = harness.tester
+    with pytest.raises(RemoteError, match=r"object\.color"):
+        await tester.request(tester.keys.twin_stage, Stage(scenario='[object]\ncolor = "purple"\n'), Ack)
+
+
+@pytest.mark.asyncio
+async def test_a_held_posture_executes_without_collisions_and_is_published(harness, sim):
+    from twin.robot import HOME
+
+    tester, keys = harness.tester, harness.tester.keys
+    outcomes = []
+    task = asyncio.create_task(drain(tester.subscribe(keys.twin_outcome, Outcome), outcomes))
+    await tester.publish(keys.frame_ack("tester"), FrameAck(t=0.0, consumer="tester", index=10**6))
+    assert isinstance(await tester.request(keys.twin_reset, Reset(), Ack), Ack)
+    traj = Trajectory(times=np.array([0.0, 0.5]), q=np.stack([HOME, HOME]))
+    outcome = await tester.request(keys.twin_execute, traj, Outcome, timeout=60.0)
+    await asyncio.sleep(0.05)
+    task.cancel()
+    assert outcome.collisions == 0 and outcome.placed_at is None and outcome.upright
+    np.testing.assert_allclose(outcome.object_position[:2], sim.scenario.object.position, atol=0.005)
+    assert outcomes and outcomes[-1].duration == outcome.duration
+
+
+@pytest.mark.asyncio
+async def test_a_malformed_trajectory_is_refused_naming_the_field(harness):
+    tester = harness.tester
+    bad = Trajectory(times=np.array([0.0, 0.5, 0.2]), q=np.zeros((3, 6)))
+    with pytest.raises(RemoteError, match="times"):
+        await tester.request(tester.keys.twin_execute, bad, Outcome, timeout=10.0)
+
+
+@pytest.mark.parametrize("env, key", [({"MF_TWIN_FPS": "0"}, "MF_TWIN_FPS"), ({"MF_TWIN_SIZE": "big"}, "MF_TWIN_SIZE"),
+                                      ({"MF_TWIN_PACED": "yes"}, "MF_TWIN_PACED")], ids=["fps", "size", "paced"])
+def test_bad_environment_is_refused_naming_the_variable(env, key):
+    with pytest.raises(ValueError, match=key):
+        TwinConfig.from_env(env)
