@@ -105,23 +105,31 @@ def validate(traj: Trajectory, robot: Robot, speed_margin: float = 1.05) -> Traj
 
 
 def min_jerk(times: np.ndarray, q: np.ndarray):
-    """Reference (q, qd) at time t along rest-to-rest minimum-jerk segments between waypoints."""
+    """Reference (q, qd) at times t (array, s) along rest-to-rest minimum-jerk segments between waypoints."""
 
-    def at(t: float):
-        k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
+    def at(t):
+        t = np.atleast_1d(np.asarray(t, float))
+        k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
         dur = times[k + 1] - times[k]
-        u = min(max((t - times[k]) / dur, 0.0), 1.0)
+        u = np.clip((t - times[k]) / dur, 0.0, 1.0)[:, None]
         delta = q[k + 1] - q[k]
-        return q[k] + delta * u**3 * (10 - 15 * u + 6 * u**2), delta * 30 * u**2 * (1 - u) ** 2 / dur
+        pos = q[k] + delta * u**3 * (10 - 15 * u + 6 * u**2)
+        vel = delta * 30 * u**2 * (1 - u) ** 2 / dur[:, None]
+        return pos, vel
 
     return at
 
 
 def pchip(times: np.ndarray, q: np.ndarray):
-    """Reference (q, qd) at time t along a shape-preserving cubic through the waypoints."""
+    """Reference (q, qd) at times t (array, s) along a shape-preserving cubic through the waypoints."""
     path = PchipInterpolator(times, q, axis=0)
     speed = path.derivative()
-    return lambda t: (path(t), speed(t))
+
+    def at(t):
+        t = np.atleast_1d(np.clip(np.asarray(t, float), times[0], times[-1]))
+        return path(t), speed(t)
+
+    return at
 
 
 @dataclass(frozen=True)
@@ -195,7 +203,13 @@ class Execution:
         self.traj = validate(self.traj, self.robot)
         self.dt = self.scene.get_timestep()
         self.t = 0.0
-        self._reference = (min_jerk if self.traj.interpolation == "min-jerk" else pchip)(self.traj.times, self.traj.q)
+        reference = (min_jerk if self.traj.interpolation == "min-jerk" else pchip)(self.traj.times, self.traj.q)
+        # The reference at every step, computed once (per-step interpolation calls cost more than PhysX).
+        steps = np.arange(int(np.ceil(self.traj.duration / self.dt)) + 1) * self.dt
+        self._q_ref, self._qd_ref = reference(np.minimum(steps, self.traj.duration))
+        self._qd_ref[steps >= self.traj.duration] = 0.0
+        self._k = 0
+        self._hand_set: np.ndarray | None = None
         self._robot_entities = self.robot.entities
         names = _obstacle_names(self.scenario)
         self._obstacles = {e for e in self.scene.entities if e.name in names}
@@ -221,21 +235,21 @@ class Execution:
 
     def _one_step(self) -> None:
         traj, t = self.traj, self.t
-        tt = min(t, traj.duration)
-        q_ref, qd_ref = self._reference(tt)
-        if t >= traj.duration:
-            qd_ref = np.zeros(6)
+        k = min(self._k, len(self._q_ref) - 1)
+        q_ref, qd_ref = self._q_ref[k], self._qd_ref[k]
         if t < traj.duration:
             self._max_error = max(self._max_error, float(np.abs(self.robot.arm_q - q_ref).max()))
-        self.robot.set_arm_target(q_ref, qd_ref)
+        self.robot.track(q_ref, qd_ref)
         if traj.t_open is not None and t >= traj.t_open and self._released_from is None:
             self._released_from = self.robot.hand_q
         h = hand_target(traj, t, self._released_from)
-        if h is not None:
+        if h is not None and (self._hand_set is None or not np.array_equal(h, self._hand_set)):
             self.robot.set_hand_target(h)
+            self._hand_set = h
         self.robot.compensate_gravity()
         self.scene.step()
-        self.t = t + self.dt
+        self._k += 1
+        self.t = self._k * self.dt
         self._record_contacts()
         if self.t >= traj.duration:
             self._check_rest()

@@ -79,6 +79,7 @@ class Robot:
         if missing:
             raise RobotError(f"URDF lacks joints {missing}")
         self.joints = [joints[n] for n in JOINTS]
+        self._arm_joints = self.joints[:6]
         order = [j.name for j in articulation.get_active_joints()]
         self.index = np.array([order.index(n) for n in JOINTS])  # ours -> SAPIEN's
         self.links = {link.name: link for link in articulation.get_links()}
@@ -145,6 +146,12 @@ class Robot:
         for joint, qi, vi in zip(self.joints[:6], q, qd):
             joint.set_drive_target(float(qi))
             joint.set_drive_velocity_target(float(vi))
+
+    def track(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Arm PD targets without checks, for the execution loop (its trajectory is validated once)."""
+        for joint, qi, vi in zip(self._arm_joints, q.tolist(), qd.tolist()):
+            joint.set_drive_target(qi)
+            joint.set_drive_velocity_target(vi)
 
     def set_hand_target(self, q) -> None:
         """PD targets for the 16 hand joints (rad), our order; clipped to the joint limits."""

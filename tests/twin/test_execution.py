@@ -34,11 +34,10 @@ def test_min_jerk_segments_start_and_end_at_rest_on_the_waypoints():
     times = np.array([0.0, 1.0, 3.0])
     q = np.array([HOME, HOME + 0.2, HOME - 0.1])
     ref = ex.min_jerk(times, q)
-    for t, k in ((0.0, 0), (1.0, 1), (3.0, 2)):
-        pos, vel = ref(t)
-        assert pos == pytest.approx(q[k]) and vel == pytest.approx(np.zeros(6), abs=1e-12)
+    pos, vel = ref([0.0, 1.0, 3.0])
+    assert pos == pytest.approx(q) and vel == pytest.approx(np.zeros((3, 6)), abs=1e-12)
     pos, vel = ref(0.5)  # mid-segment: half way, at the peak speed 1.875 x the mean
-    assert pos == pytest.approx(HOME + 0.1) and vel == pytest.approx(np.full(6, 0.2 * 1.875))
+    assert pos[0] == pytest.approx(HOME + 0.1) and vel[0] == pytest.approx(np.full(6, 0.2 * 1.875))
 
 
 def test_pd_drives_track_a_min_jerk_trajectory():
