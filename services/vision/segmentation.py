@@ -6,8 +6,8 @@ scales a surface's (U - 128, V - 128) vector but keeps its angle, so a sector mo
 darker exposure; the chroma and luminance floors reject the grey table, specular highlights and noise.
 
 All models of a `Segmenter` are compiled once into a 256 x 256 lookup table over (U, V), so one frame
-costs one colour conversion, one table look-up and, per colour, a compare, an opening and
-`cv2.connectedComponentsWithStats`.
+costs one colour conversion and table look-up on a coarse grid and, per colour region found there, the
+same at full resolution inside its window, an opening and a contour trace with `cv2.moments`.
 """
 
 from __future__ import annotations
@@ -180,9 +180,9 @@ class Segmenter:
             found: list[Blob] = []
             if mask.any():
                 mask = cv2.dilate(mask, self._dilate)
-                n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-                for i in range(1, n):
-                    x, y, bw, bh = (int(v) for v in stats[i, :4])
+                contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+                for contour in contours:
+                    x, y, bw, bh = cv2.boundingRect(contour)
                     x0, y0 = max(0, (x - 1) * stride), max(0, (y - 1) * stride)
                     x1, y1 = min(w, (x + bw + 1) * stride), min(h, (y + bh + 1) * stride)
                     found += self._fine(image[y0:y1, x0:x1], k, m, x0, y0)
@@ -215,11 +215,22 @@ def _unique(blobs: list[Blob]) -> list[Blob]:
 
 
 def blobs_of_mask(mask: np.ndarray, name: str, min_area: int) -> list[Blob]:
-    """Connected components of a binary mask with `min_area` or more pixels, largest first."""
+    """Connected regions (8-connected outer contours) of a binary mask with `min_area` or more pixels,
+    largest first; centroid and area are the pixel moments inside each region's bounding box.
+
+    Contours rather than `cv2.connectedComponentsWithStats`: on the small windows this runs on, the
+    latter's fixed cost (about 0.3 ms a call here) is several times the contour trace.
+    """
     if not mask.any():
         return []
-    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    out = [Blob(name, (float(centroids[i, 0]), float(centroids[i, 1])), int(stats[i, cv2.CC_STAT_AREA]),
-                tuple(int(s) for s in stats[i, :4]))
-           for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= min_area]
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    out = []
+    for contour in contours:
+        x, y, w, h = cv2.boundingRect(contour)
+        if w * h < min_area:
+            continue
+        m = cv2.moments(mask[y:y + h, x:x + w], binaryImage=True)
+        if m["m00"] >= min_area:
+            out.append(Blob(name, (x + m["m10"] / m["m00"], y + m["m01"] / m["m00"]), int(m["m00"]),
+                            (x, y, w, h)))
     return sorted(out, key=lambda b: -b.area)
