@@ -5,10 +5,16 @@ object's centre once the hand has closed, G's z is the object's up axis. Orienta
 - PG (top grasp): G's z up, so the palm faces down above the object; the fingers (x_G) horizontal at a
   yaw within +-PG_YAW of the radial direction from the robot base (a reach over the table points the
   fingers away from the robot; beyond 75 deg the forearm twists across the base).
-- FG (side grasp): G's z up and the palm normal y_G horizontal, within +-FG_YAW of the radial
-  direction: the palm is on the robot's side of the object and faces the transport direction. Why the
-  range: at 60 deg half of the palm's push still runs along the transport (cos 60 = 0.5), and the yaw
-  is what lets the wrist stay in front of the bridge while the hand reaches under the deck.
+- FG (side grasp): G's z up and the palm normal y_G horizontal, at a yaw FG_YAW = [0, 105] deg from
+  the radial direction; the fingers (x_G) are horizontal and point away from the robot. At 0 the palm
+  is on the robot's side of the object facing the transport direction (fingers to the right); at 90
+  it is on the object's right side with the fingers forward, the hand flat and low, which is how it
+  fits under the deck with its wrist in front of the bridge. Why the range: the fingers must point
+  away from the base (x_G . radial >= 0, yaw in [0, 180]) so the arm reaches the wrist from its own
+  side; past 105 deg the palm turns back towards the robot and the forearm would cross the hand.
+  (The URDF puts the object low in the palm, so y_F points up and the mirrored grip does not exist.)
+The approach (pre-grasp to grasp) and the retreat run along the fingers for FG (the open hand slides
+in and out along the tool axis; its thumb stays behind the object's near face) and vertically for PG.
 Each set is sampled at evenly spaced yaws. An object stands upright with its own yaw; once grasped it is
 rigid in F (`Hold`). For another object size than the URDF's (GRASP_OBJECT) the centre moves so that the
 pinched top (PG) or the bottom clearance (FG) and the contact faces stay where the URDF put them.
@@ -26,8 +32,8 @@ from planner.robot import GRASP_OBJECT, RobotModel
 
 GRIPS = ("PG", "FG")
 DEG = math.pi / 180.0
-PG_YAW, PG_YAW_SAMPLES = 75 * DEG, 7
-FG_YAW, FG_YAW_SAMPLES = 60 * DEG, 9
+PG_YAW = (-75 * DEG, 75 * DEG, 7)  # lowest, highest yaw from the radial direction (rad), samples
+FG_YAW = (0.0, 105 * DEG, 8)
 APPROACH = 0.06  # pre-grasp / retreat distance along the approach direction (m)
 LIFT = 0.03  # lift off the support before the transport, and the pre-place height (m)
 UP = np.array([0.0, 0.0, 1.0])
@@ -55,9 +61,8 @@ def rot_z(yaw: float) -> np.ndarray:
 
 
 def yaw_offsets(grip: str) -> np.ndarray:
-    check_grip(grip)
-    limit, n = (PG_YAW, PG_YAW_SAMPLES) if grip == "PG" else (FG_YAW, FG_YAW_SAMPLES)
-    return np.linspace(-limit, limit, n)
+    lo, hi, n = PG_YAW if check_grip(grip) == "PG" else FG_YAW
+    return np.linspace(lo, hi, n)
 
 
 def flange_rotations(model: RobotModel, grip: str, position: np.ndarray) -> np.ndarray:
@@ -108,6 +113,6 @@ def flange_pose(center_world: np.ndarray, rot_f: np.ndarray, held: Hold) -> np.n
 
 
 def approach_direction(model: RobotModel, grip: str, rot_f: np.ndarray) -> np.ndarray:
-    """Unit vector (world) the hand moves along onto the object: down for PG, the palm normal for FG."""
+    """Unit vector (world) the hand moves along onto the object: down for PG, along the fingers for FG."""
     r_g = rot_f @ model.grasp[check_grip(grip)][:3, :3]
-    return -r_g[:, 2] if grip == "PG" else r_g[:, 1]
+    return -r_g[:, 2] if grip == "PG" else r_g[:, 0]

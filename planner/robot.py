@@ -104,7 +104,7 @@ HAND_SHAPES = {
     "open": (
         PALM,
         box("thumb", (0.005, -0.012, -0.135), (0.045, 0.012, -_PZ)),
-        box("fingers", (PALM_X[1], -_PY, -0.025), (PALM_X[1] + 0.148, _PY, 0.035)),
+        box("fingers", (PALM_X[1], -_PY, -0.012), (PALM_X[1] + 0.148, _PY, 0.030)),
     ),
     "closed": (
         PALM,
