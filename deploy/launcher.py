@@ -70,6 +70,11 @@ class Launcher:
 
     # -- lifecycle
     def request_stop(self) -> None:
+        """First SIGINT/SIGTERM: a clean stop. A second one while stopping: SIGKILL every group now."""
+        if self._stop.is_set():
+            self.logs.event("launcher", "second stop signal: killing every process group")
+            for runner in self.runners.values():
+                runner.kill()
         self._stop.set()
 
     async def up(self) -> int:

@@ -273,8 +273,7 @@ def _restart(value: Any, where: str) -> RestartPolicy:
 
 
 def _signal(value: Any, where: str) -> int:
-    name = str(value).upper()
-    name = name if name.startswith("SIG") else "SIG" + name
+    name = "SIG" + str(value).upper().removeprefix("SIG")
     try:
         return int(signal.Signals[name])
     except KeyError:
@@ -291,12 +290,8 @@ def _settings(value: Any) -> LauncherSettings:
     backoff = value.get("restart_backoff") or {}
     if not isinstance(backoff, dict) or set(backoff) - {"initial", "max", "reset_after"}:
         raise ComposeError("x-mirrorfield.restart_backoff: a mapping of initial, max, reset_after")
-    defaults = Backoff()
+    defaults = {"initial": Backoff.initial, "max": Backoff.maximum, "reset_after": Backoff.reset_after}
+    times = [parse_duration(backoff.get(k, d), f"x-mirrorfield.restart_backoff.{k}") for k, d in defaults.items()]
     return LauncherSettings(
-        bus=tuple(bus.items()),
-        backoff=Backoff(
-            parse_duration(backoff.get("initial", defaults.initial), "x-mirrorfield.restart_backoff.initial"),
-            parse_duration(backoff.get("max", defaults.maximum), "x-mirrorfield.restart_backoff.max"),
-            parse_duration(backoff.get("reset_after", defaults.reset_after),
-                           "x-mirrorfield.restart_backoff.reset_after")),
+        bus=tuple(bus.items()), backoff=Backoff(*times),
         default_profiles=tuple(_strings(value.get("default_profiles", []), "x-mirrorfield.default_profiles")))

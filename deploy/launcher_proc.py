@@ -224,6 +224,13 @@ class ServiceRunner:
             else:
                 await asyncio.sleep(period)
 
+    def kill(self) -> None:
+        """SIGKILL the process group at once (and run no more)."""
+        self._stopping.set()
+        if self._proc is not None and self._proc.returncode is None:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self._proc.pid, signal.SIGKILL)
+
     async def stop(self) -> None:
         """Stop for good: the stop signal to the group, SIGKILL after the grace period; idempotent."""
         self._stopping.set()

@@ -71,3 +71,13 @@ services:
     healthcheck: {<<: *alive, test: [CMD, python, -m, deploy.probe, alive, broken]}
     depends_on: {router: {condition: service_healthy}}
     restart: "no"
+
+  stubborn:        # ignores SIGTERM: stopping it takes its grace period, then SIGKILL
+    profiles: [stubborn]
+    command: [python, -c, "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); print('ready', flush=True); time.sleep(600)"]
+    stop_grace_period: 1500ms
+
+  mulish:          # ignores SIGTERM for a minute: only a second Ctrl-C ends it early
+    profiles: [stubborn]
+    command: [python, -c, "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); print('ready', flush=True); time.sleep(600)"]
+    stop_grace_period: 60s

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -79,4 +80,42 @@ def test_down_ends_what_a_killed_launcher_left_behind(env, tmp_path):
     down = subprocess.run([sys.executable, "-m", "services.cli", "down", "-f", str(TEST_COMPOSE)], env=env,
                           cwd=REPO, capture_output=True, text=True, timeout=30)
     assert down.returncode == 0 and "killed what the launcher left: router, steady" in down.stdout, down
+    assert not [pid for pid in pids if running(pid)]
+
+
+def run_until_healthy(env, tmp_path, only: str):
+    proc = start_up(env, tmp_path, "--only", only)
+    state = wait_for(lambda: (s := read_state(env)) and s["phase"] == "healthy" and s, 30, "healthy stack")
+    log = tmp_path / "run" / "logs" / f"{only}.log"  # SIGTERM is ignored once it says so
+    wait_for(lambda: log.exists() and "ready" in log.read_text(), 10, f"{only} to ignore SIGTERM")
+    return proc, stack_pids(state)
+
+
+def test_a_process_that_ignores_sigterm_is_killed_after_its_grace_period(env, tmp_path):
+    proc, pids = run_until_healthy(env, tmp_path, "stubborn")
+    try:
+        start = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+        took = time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "did not stop in 1.5 s: SIGKILL" in out
+    assert took >= 1.5
+    assert not [pid for pid in pids if running(pid)]
+
+
+def test_a_second_ctrl_c_kills_at_once(env, tmp_path):
+    proc, pids = run_until_healthy(env, tmp_path, "mulish")
+    try:
+        proc.send_signal(signal.SIGINT)
+        time.sleep(1.0)
+        assert proc.poll() is None  # still waiting out mulish's 60 s grace period
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "second stop signal: killing every process group" in out
     assert not [pid for pid in pids if running(pid)]
