@@ -1,0 +1,140 @@
+"""`mirrorfield bench twin`: physics real-time factor, stereo render cost, the twin service's sustained stream.
+
+Figures (lavapipe on the CPU, this machine, all in one run):
+  physics_*            twin.physics_bench (full robot holding the object; its dt and solver stated)
+  stereo_ms_WxH        one rendered stereo pair of the full twin (workspace, robot, glove), minimal shader,
+                       mean over repeated captures after the first (shader compilation excluded)
+  stereo_pairs_per_s_320x240  1000 / stereo_ms_320x240 (target >= 30)
+  camera_fps_sustained stereo pairs per wall second that a subscriber on a real zenoh session receives,
+                       decodes (PNG) and acknowledges while the unpaced twin plays the demonstration
+                       (physics, rendering, encoding, transport and the ack round trip together)
+  anchor_stereo_ms_320x240_default_shader  the same pair with SAPIEN's default shader (what PLATFORM.md's
+                       11-13 ms per frame refers to), measured in a fresh scene in this run (not with --quick)
+"""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import time
+
+import numpy as np
+
+
+def _stereo_ms(width: int, height: int, repeats: int) -> float:
+    from twin.cameras import StereoRig
+    from twin.scenario import default
+    from twin.sim import TwinSim
+
+    sim = TwinSim(default(), StereoRig(width=width, height=height))
+    sim.demonstrator.start()
+    sim.demonstrator.update(sim.demonstrator.plan.grasp_time)  # the hand at the object, all in view
+    sim.capture()  # the first picture compiles shaders
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        sim.capture()
+    return (time.perf_counter() - t0) / repeats * 1e3
+
+
+def _default_shader_ms(repeats: int) -> float:
+    import sapien
+
+    from twin import cameras
+    from twin.scenario import default
+    from twin.world import World
+
+    world = World(default())
+    previous = sapien.render.get_camera_shader_dir()
+    try:
+        rig = cameras.StereoRig()
+        cams = cameras.StereoCameras.__new__(cameras.StereoCameras)
+        sapien.render.set_camera_shader_dir("default")
+        cams.scene, cams.rig, cams.cameras = world.scene, rig, {}
+        for name, pose in cameras.camera_poses(rig).items():
+            cam = world.scene.add_camera(name, rig.width, rig.height, np.radians(rig.fovy_deg), rig.near, rig.far)
+            T = np.eye(4)
+            T[:3, :3] = pose[:3, :3] @ cameras._SAPIEN_FROM_CV.T
+            T[:3, 3] = pose[:3, 3]
+            cam.set_entity_pose(sapien.Pose(T))
+            cams.cameras[name] = cam
+        cams.capture()
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            cams.capture()
+        return (time.perf_counter() - t0) / repeats * 1e3
+    finally:
+        sapien.render.set_camera_shader_dir(previous)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def _sustained_fps(quick: bool) -> dict:
+    import cv2
+
+    from bus.config import BusConfig
+    from bus.messages import DemoDone, Frame, FrameAck, PlayDemo
+    from bus.session import open_bus
+    from services.twin import TwinConfig, TwinService, build_sim
+
+    cfg = TwinConfig(fps=30.0, state_hz=30.0, paced=False, ack_from=("bench",), max_lag=2)
+    sim = build_sim(cfg)
+    sim.capture()  # shader compilation is not part of the stream
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    async with open_bus(BusConfig(mode="peer", listen=(endpoint,)), service="twin") as twin_bus, \
+            open_bus(BusConfig(mode="peer", connect=(endpoint,)), service="bench") as bench_bus:
+        service = TwinService(twin_bus, sim, cfg)
+        server = asyncio.create_task(service.run())
+        await asyncio.sleep(0.5)
+        keys = bench_bus.keys
+        arrivals: list[float] = []
+
+        async def consume() -> None:
+            async for frame in bench_bus.subscribe(keys.twin_frames, Frame):
+                cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
+                if frame.camera == "right":
+                    arrivals.append(time.perf_counter())
+                    await bench_bus.publish(keys.frame_ack("bench"), FrameAck(t=frame.t, consumer="bench", index=frame.index))
+
+        consumer = asyncio.create_task(consume())
+        await asyncio.sleep(0.2)
+        done = await bench_bus.request(keys.twin_demo, PlayDemo(lead_in=0.0 if quick else 1.0), DemoDone, timeout=300.0)
+        await asyncio.sleep(0.2)
+        consumer.cancel()
+        server.cancel()
+        for task in (consumer, server):
+            try:
+                await task
+            except asyncio.CancelledError:
+                pass
+    span = arrivals[-1] - arrivals[0] if len(arrivals) > 1 else float("nan")
+    return {"camera_fps_sustained": round((len(arrivals) - 1) / span, 1),
+            "camera_stream_pairs": len(arrivals), "camera_stream_sim_fps": cfg.fps,
+            "camera_stream_sim_s": round(done.duration, 2),
+            "camera_stream_rtf": round(len(arrivals) / cfg.fps / span, 2)}
+
+
+def measure(quick: bool) -> dict:
+    figures: dict = {}
+    try:
+        from twin.physics_bench import measure_physics_rtf
+    except ImportError:
+        figures["physics_rtf"] = None
+    else:
+        figures.update(measure_physics_rtf(quick))
+    repeats = 10 if quick else 40
+    figures["stereo_ms_320x240"] = round(_stereo_ms(320, 240, repeats), 2)
+    figures["stereo_pairs_per_s_320x240"] = round(1e3 / figures["stereo_ms_320x240"], 1)
+    figures["stereo_ms_640x480"] = round(_stereo_ms(640, 480, max(3, repeats // 3)), 2)
+    figures.update(asyncio.run(_sustained_fps(quick)))
+    if not quick:
+        figures["anchor_stereo_ms_320x240_default_shader"] = round(_default_shader_ms(repeats), 2)
+    figures["renderer"] = "lavapipe (CPU), minimal shader"
+    return figures
+
+
+if __name__ == "__main__":
+    print(measure(quick=True))
