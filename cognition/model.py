@@ -243,11 +243,12 @@ class Model:
     # --- telemetry and persistence ---------------------------------------------------------------------
     def snapshot(self) -> dict[str, np.ndarray]:
         """Activation u of every field (float64 copies), keyed by field name."""
-        return {name: self.engine.u[i].astype(float) for i, name in enumerate(FIELDS)}
+        u = self.engine.u
+        return {name: u[i] for i, name in enumerate(FIELDS)}
 
-    def link_strength(self, name: str, x_field_pop: float, y_site: float) -> float:
-        """a(x, y) of a learned connection at two sites (for tests and telemetry)."""
-        return float(self.weights[name].dense()[int(round(x_field_pop)), int(round(y_site))])
+    def link_strength(self, name: str, x_site: float, y_site: float) -> float:
+        """a(x, y) of a learned connection between site x of its x_field and site y of its y_field."""
+        return float(self.weights[name].dense()[int(round(x_site)), int(round(y_site))])
 
     def save(self, path: str | os.PathLike):
         return save_weights(path, self.weights)

@@ -115,7 +115,8 @@ def plot_fig3(plt, path: Path) -> None:
         courses[label] = (ts, us)
     alone = Model()
     ext_alone = np.zeros((len(FIELDS), n))
-    ext_alone[0] = 2.8 * gaussian(n, lay.centre("STS_G", "FG"), 3) + 2.0 * gaussian(n, lay.centre("STS_G", "PG"), 3)
+    ext_alone[0] = (2.8 * gaussian(n, lay.centre("STS_G", "FG"), 3)
+                    + 2.0 * gaussian(n, lay.centre("STS_G", "PG"), 3))
     alone.engine.set_external(ext_alone)           # the same FG input, PG only preshaped
     fg_alone = []
     for _ in range(150):
@@ -212,9 +213,9 @@ def render(outdir: Path) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        import matplotlib  # noqa: F401
-    except ModuleNotFoundError:
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is None:
         print("mirrorfield figures: matplotlib is not installed (pip install matplotlib)", file=sys.stderr)
         return 2
     for path in render(args.outdir):

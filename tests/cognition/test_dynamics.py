@@ -3,7 +3,6 @@
 from dataclasses import replace
 
 import numpy as np
-import pytest
 
 from cognition.layout import gaussian
 from cognition.model import Goal, Model

@@ -125,6 +125,9 @@ def test_same_inputs_and_seed_give_the_same_decision_and_timings():
         runs.append(run_trial(model, EXPERIMENTS["infer-goal"]))
     assert runs[0].decision == runs[1].decision
     assert np.array_equal(runs[0].history, runs[1].history)
+    other = Model(replace(noisy, seed=8))
+    train(other)
+    assert not np.array_equal(run_trial(other, EXPERIMENTS["infer-goal"]).history, runs[0].history)
 
 
 def test_learned_weights_survive_a_restart(trained, tmp_path):

@@ -98,7 +98,8 @@ def test_a_goal_that_is_no_target_is_counted_and_dropped(tmp_path):
 async def test_service_on_the_fake_bus_survives_garbage_and_decides(tmp_path):
     network = FakeNetwork()
     svc = CognitionService(CognitionConfig(weights_path=str(tmp_path / "w.npz")))
-    async with open_fake_bus(network, service="cognition") as cbus, open_fake_bus(network, service="tracking") as tb:
+    async with (open_fake_bus(network, service="cognition") as cbus,
+                open_fake_bus(network, service="tracking") as tb):
         keys = tb.keys
         decisions = tb.subscribe(keys.cognition_decision, Decision)
         task = asyncio.create_task(serve(cbus, svc))
