@@ -73,7 +73,6 @@ class Robot:
 
     def __init__(self, articulation: sapien.physx.PhysxArticulation, gains: DriveGains):
         self.articulation = articulation
-        self.gains = gains
         joints = {j.name: j for j in articulation.get_active_joints()}
         missing = [n for n in JOINTS if n not in joints]
         if missing:
@@ -85,13 +84,14 @@ class Robot:
         self.links = {link.name: link for link in articulation.get_links()}
         limits = np.array([j.get_limits()[0] for j in self.joints])
         self.lower, self.upper = limits[:, 0], limits[:, 1]
-        self.max_velocity = np.array([min(float(np.deg2rad(1e4)), make_urdf.FINGER_SPEED)] * 22)
+        self.max_velocity = np.full(len(JOINTS), make_urdf.FINGER_SPEED)  # rad/s
         self.max_velocity[:6] = np.deg2rad([j[6] for j in make_urdf.ARM_JOINTS])
         self._pinocchio = None
-        self._set_gains()
+        self.set_gains(gains)
 
-    def _set_gains(self) -> None:
-        g = self.gains
+    def set_gains(self, gains: DriveGains) -> None:
+        """Apply drive stiffness, damping and force limits to every joint."""
+        self.gains = g = gains
         for i, joint in enumerate(self.joints):
             if i < 6:
                 effort = make_urdf.ARM_JOINTS[i][7]
@@ -132,6 +132,10 @@ class Robot:
     def reset(self, arm_q, hand_q) -> None:
         """Teleport to a posture at rest (only between trials) and hold it."""
         q = np.concatenate([_vector(arm_q, 6, "arm_q"), _vector(hand_q, 16, "hand_q")])
+        outside = np.flatnonzero((q < self.lower - 1e-6) | (q > self.upper + 1e-6))
+        if len(outside):
+            i = outside[0]
+            raise RobotError(f"reset: {JOINTS[i]} = {q[i]:.3f} rad is outside [{self.lower[i]:.3f}, {self.upper[i]:.3f}]")
         q = np.clip(q, self.lower, self.upper)
         self.articulation.set_qpos(self.theirs(q))
         self.articulation.set_qvel(np.zeros(len(JOINTS)))

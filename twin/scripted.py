@@ -60,7 +60,7 @@ def timed(qs: list[np.ndarray], speed: float = SPEED, min_dt: float = 0.05) -> n
 
 
 def pick_and_place(robot: Robot, scenario: Scenario, grip: str, goal: str | None, yaw: float,
-                   via: list | None = None, lift: float = 0.05, hold_s: float = 0.3) -> Trajectory:
+                   via: list | None = None, lift: float = 0.05, hold_s: float = 0.3, rise: float = 0.05) -> Trajectory:
     """Reach, grasp with `grip`, lift by `lift`, pass the `via` points, lower onto `goal`, open, back off.
 
     `goal` None keeps the object in the hand at the last via point (a transport without placing).
@@ -69,8 +69,8 @@ def pick_and_place(robot: Robot, scenario: Scenario, grip: str, goal: str | None
     start = layout.object_start(scenario)
     off = approach_offset(grip, yaw)
     q0 = robot.arm_q
-    reach = cartesian(robot, grip, yaw, [start + off + [0, 0, 0.05], start + off, start], ik.solve(
-        robot, FRAMES[grip], _pose(start + off + [0, 0, 0.05], yaw), q0))
+    above = start + off + [0, 0, rise]  # the hand comes down onto the pre-grasp from `rise` above it
+    reach = cartesian(robot, grip, yaw, [above, start + off, start], ik.solve(robot, FRAMES[grip], _pose(above, yaw), q0))
     carry_points = [start, start + [0, 0, lift], *(np.asarray(v, float) for v in (via or []))]
     if goal is not None:
         place = layout.place_position(scenario, goal) + [0, 0, 0.003]

@@ -109,7 +109,8 @@ def test_hand_closes_freely_onto_its_targets(robot):
     assert np.abs(r.hand_q - target).max() < 0.05
 
 
-@pytest.mark.parametrize("bad, what", [(np.zeros(5), "arm_q"), (np.full(6, np.nan), "arm_q")])
+@pytest.mark.parametrize("bad, what", [(np.zeros(5), "arm_q"), (np.full(6, np.nan), "arm_q"),
+                                       (np.array([0, 0, 0, 0, 2.5, 0]), "A5")])
 def test_reset_refuses_a_wrong_joint_vector(robot, bad, what):
     _, r = robot
     with pytest.raises(RobotError, match=what):
