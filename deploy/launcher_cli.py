@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _up(args: argparse.Namespace) -> int:
     compose = load(args.file, os.environ)
+    compose.select(args.only.split(","), args.profile)  # a bad name fails before anything is created
     path = st.state_path(compose.name, args.state_dir)
     _refuse_if_up(path)
     run_dir = (args.run_dir or new_run_dir(compose.name)).resolve()
