@@ -30,6 +30,8 @@ x-bus-env: &bus-env
   MF_ZENOH_CONFIG: zenoh/client.json5
   MF_RERUN_URL: rerun+http://127.0.0.1:${MF_RERUN_PORT:-9876}/proxy
   MF_RUN_ID: ${MF_RUN_ID:-mirrorfield}
+  MF_SCENARIO:                # no value: passed through from the environment of `up` (compose semantics)
+  MF_LOG_LEVEL:
 
 x-mf-service: &mf-service
   image: mirrorfield:latest
@@ -82,7 +84,7 @@ services:
 
   twin:
     <<: *mf-service
-    profiles: [planned]
+    profiles: [stack]
     command: [mirrorfield, serve, twin]
     environment: {<<: *bus-env}
     healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, twin]}
