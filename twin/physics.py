@@ -5,11 +5,11 @@ before `sapien.Scene()`; `create_scene` does both and is how twin/world.py and t
 
 Why these numbers (PLATFORM.md, grasp stability; measured with tests/twin/test_execution.py and
 twin/physics_bench.py on the default 0.14 kg box): dt = 1/250 s with 12 position iterations holds both
-grips through a transport as well as PLATFORM.md's 1/500 s with 20 iterations does (object within 3 mm
-of grasp_pg, 15 mm of grasp_fg, upright, either way) and runs about 2.5 times faster (physics_rtf about
-11 against 4 on a loaded 2-core machine), which is what the >= 10 real-time target needs. Margins at
-these settings: PG holds up to 0.3 kg and lets the object rotate in the pinch at 0.6 kg; FG holds
-0.6 kg; 0.04 to 0.06 m wide boxes are held. Restitution 0 so a closing finger does not knock the object
+grips through a transport as well as PLATFORM.md's 1/500 s with 20 iterations does (the object within
+6 mm of grasp_pg and 7 mm of grasp_fg, tilted under 1 deg, against 10 and 9 mm at 1/500 s) and runs
+about 2.5 to 4 times faster, which is what the >= 10 real-time target needs. Margins at these settings:
+PG holds up to 0.3 kg and drops 0.6 kg; FG holds 1 kg; 0.04 to 0.06 m wide boxes are held.
+Restitution 0 so a closing finger does not knock the object
 away; a 2 mm contact offset (PhysX's default 1 cm makes every nearby finger a speculative contact for
 the solver; 2 mm is what a fingertip moving at 0.5 m/s covers in one step); friction 1.0 on the
 hand, 0.8 on the object, 0.6 on the furniture (PhysX averages the two materials of a contact); a
