@@ -376,6 +376,7 @@ class Decision(Message):
     t_chain: float | None
     complete: bool
     trial: Annotated[int, Range(0, None)] = 0
+    ambiguous: tuple[str, ...] = ()  # categories holding two peaks at once (then their label is None)
 
 
 @dataclass(frozen=True, kw_only=True)

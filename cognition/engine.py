@@ -58,11 +58,15 @@ class Engine:
         self._xi = np.empty((L, n), f)
         self._ext = np.zeros((L, n))
         self._base_cut = 0
-        self._vmax = np.empty(L, f)
-        self._flags = np.zeros(8 * ((L + 7) // 8), bool)   # per-field "max u > u_TH", padded to 64 bits
-        self._above_now = self._flags[:L]
+        # crossing watch: the max of every block of sites (8 blocks per field when n allows)
+        self._blocks = 8 if n % 8 == 0 else 1
+        self._v3 = self._v.reshape(L, self._blocks, n // self._blocks)
+        self._vmax = np.empty((L, self._blocks), f)
+        nb = L * self._blocks
+        self._flags = np.zeros(8 * ((nb + 7) // 8), bool)  # per block "max u > u_TH", padded to 64-bit words
+        self._above_now = self._flags[:nb].reshape(L, self._blocks)
         self._flag_word = self._flags.view(np.uint64)
-        self._above = 0
+        self._above = self._flag_word.tobytes()
         self._v_th = f.type(self._scale * U_TH)
         self.crossed = False
         # rows in the plain Amari form (no f1 gate): their 2 f1 is held at 2
@@ -139,15 +143,16 @@ class Engine:
         """Advance up to `count` forward-Euler steps of Eq. 1 (no allocation inside the loop).
 
         With stop_on_crossing, return right after the first step at which some field's maximum crossed
-        u_TH (either way, `self.crossed` then True); the return value is the number of steps done.
+        u_TH (either way) in some block of sites (`self.crossed` then True): a new peak anywhere, even in a
+        field that already holds one. The return value is the number of steps done.
         """
         v, g1, g2, j = self._v, self._g1, self._g2, self._j
         mul, sub, add, tanh, matmul, greater, vmax = (np.multiply, np.subtract, np.add, np.tanh, np.matmul,
                                                       np.greater, np.maximum.reduce)
         kgt, g2a, b, g2flat, pooled, a, s, s2 = (self._kgt, self._g2a, self._b, self._g2flat, self._pooled,
                                                  self._a, self._s, self._s2)
-        c1, c2, omk, vm, now, word, vth = (self._c1, self._c2, self._omk, self._vmax, self._above_now,
-                                           self._flag_word, self._v_th)
+        c1, c2, omk, vm, now, word, vth, v3 = (self._c1, self._c2, self._omk, self._vmax, self._above_now,
+                                               self._flag_word, self._v_th, self._v3)
         gated = self.fp.gated
         noisy = self._noise_scale != 0
         for done in range(1, count + 1):
@@ -174,10 +179,10 @@ class Engine:
                 mul(self._xi, self._noise_scale, out=self._xi)
                 add(v, self._xi, out=v)
             if stop_on_crossing:
-                vmax(v, axis=1, out=vm)
+                vmax(v3, axis=2, out=vm)
                 greater(vm, vth, out=now)
-                if word[0] != self._above:
-                    self._above = int(word[0])
+                if word.tobytes() != self._above:
+                    self._above = word.tobytes()
                     self.crossed = True
                     return done
         self.crossed = False
@@ -191,10 +196,10 @@ class Engine:
         """All fields back to the resting level h."""
         self._v[...] = self._scale * self.fp.h
         self._flags[:] = False
-        self._above = 0
+        self._above = self._flag_word.tobytes()
 
     def set_u(self, u: np.ndarray) -> None:
         """Set the activation of every field (tests, restoring a snapshot)."""
         self._v[...] = self._scale * np.asarray(u, float).reshape(self.L, self.n)
-        self._above_now[:] = self._v.max(axis=1) > self._v_th
-        self._above = int(self._flag_word[0])
+        self._above_now[:] = self._v3.max(axis=2) > self._v_th
+        self._above = self._flag_word.tobytes()

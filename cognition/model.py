@@ -53,7 +53,7 @@ class Model:
         self.weights: dict[str, LearnedWeights] = learned_weights(self.layout.n)
         self._fixed = fixed_terms(self.layout, p.couplings)
         self._fixed_c = np.array([t.c for t in self._fixed])
-        self.readout = Readout(self.layout, self._goal_at_site)
+        self.readout = Readout(self.layout, self._goal_sites)
         self.goals: tuple[Goal, ...] = ()
         self._grip: tuple[str | None, float] = (None, 0.0)
         self._transport: tuple[str | None, float] = (None, 0.0)
@@ -195,14 +195,9 @@ class Model:
     def _update_inputs(self) -> None:
         self.engine.set_external(self.external_input())
 
-    def _goal_at_site(self, site: float) -> str | None:
-        """The task goal nearest to a PFC site, if within 2 sigma_exc sites of it."""
-        best = None
-        for g in self.goals:
-            d = abs(self.layout.height_to_site(g.height) - site)
-            if d <= 2.0 * self.params.fields.sigma_exc and (best is None or d < best[0]):
-                best = (d, g.label)
-        return best[1] if best else None
+    def _goal_sites(self) -> dict[str, float]:
+        """The PFC site of every task goal."""
+        return {g.label: self.layout.height_to_site(g.height) for g in self.goals}
 
     # --- learning (Eq. 3) -----------------------------------------------------------------------------
     def _terms(self) -> list[Term]:

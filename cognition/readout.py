@@ -1,8 +1,9 @@
 """The decision readout: which population of each category holds a self-sustained peak, and since when.
 
-A population counts as decided once the maximum activation of its field crosses u_TH = 0 at a site nearest
-to that population (the threshold for a self-sustained pattern, paper section 3.2); the recorded time is
-the model time of that crossing. A field whose maximum falls back below u_TH is undecided again.
+A population counts as decided once its activation (the maximum within 2 sites of its centre; a goal's
+site in PFC) crosses u_TH = 0, the threshold for a self-sustained pattern (paper section 3.2); the recorded
+time is the model time of that crossing. A category is decided while exactly one of its populations is
+above u_TH: with none, or with two (an ambiguous state, listed in `ambiguous`), its label is None.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ class Decision:
     t_grip: float | None = None
     t_transport: float | None = None
     t_chain: float | None = None
+    ambiguous: tuple[str, ...] = ()
 
     @property
     def complete(self) -> bool:
@@ -47,48 +49,53 @@ class Decision:
         def sh(t):
             return None if t is None else round(t + offset, 9)
         return Decision(self.goal, self.grip, self.transport, self.chain, sh(self.t_goal), sh(self.t_grip),
-                        sh(self.t_transport), sh(self.t_chain))
+                        sh(self.t_transport), sh(self.t_chain), self.ambiguous)
 
     def as_dict(self) -> dict:
         return {"goal": self.goal, "grip": self.grip, "transport": self.transport, "chain": self.chain,
                 "t_goal": self.t_goal, "t_grip": self.t_grip, "t_transport": self.t_transport,
-                "t_chain": self.t_chain, "t_decision": self.t_decision}
+                "t_chain": self.t_chain, "t_decision": self.t_decision, "ambiguous": list(self.ambiguous)}
 
 
 class Readout:
-    """Labels and times of the current peaks; the model calls `update` when a field crosses u_TH."""
+    """Labels and times of the current peaks; the model calls `update` when some site block crosses u_TH."""
 
-    def __init__(self, layout: Layout, goal_labeller: Callable[[float], str | None]):
+    HALF_WIDTH = 2  # sites either side of a population's centre
+
+    def __init__(self, layout: Layout, goal_sites: Callable[[], dict[str, float]]):
         self.layout = layout
-        self._goal_labeller = goal_labeller
-        self.labels: dict[str, str | None] = {c: None for c in CATEGORY_FIELDS}
-        self.times: dict[str, float | None] = {c: None for c in CATEGORY_FIELDS}
+        self._goal_sites = goal_sites
         self._rows = {c: layout.row(f) for c, f in CATEGORY_FIELDS.items()}
+        self._centres = {f: {p: layout.centre(f, p) for p in layout.populations(f)}
+                         for f in CATEGORY_FIELDS.values() if f != "PFC"}
+        self.reset()
 
     def reset(self) -> None:
-        self.labels = {c: None for c in CATEGORY_FIELDS}
-        self.times = {c: None for c in CATEGORY_FIELDS}
+        self.labels: dict[str, str | None] = {c: None for c in CATEGORY_FIELDS}
+        self.times: dict[str, float | None] = {c: None for c in CATEGORY_FIELDS}
+        self.ambiguous: set[str] = set()
 
-    def label_at(self, field: str, site: float) -> str | None:
-        if field == "PFC":
-            return self._goal_labeller(site)
-        pops = self.layout.populations(field)
-        centres = [self.layout.centre(field, p) for p in pops]
-        return pops[int(np.argmin([abs(site - c) for c in centres]))]
+    def above(self, field: str, row: np.ndarray) -> list[str]:
+        """The populations of `field` whose activation in `row` exceeds u_TH."""
+        sites = self._goal_sites() if field == "PFC" else self._centres[field]
+        w = self.HALF_WIDTH
+        return [p for p, c in sites.items() if row[max(0, int(round(c)) - w): int(round(c)) + w + 1].max() > U_TH]
 
     def update(self, u: np.ndarray, t: float) -> None:
         """Re-read every category from u (fields, n) at model time t; keeps the time of unchanged peaks."""
-        peaks = u.max(axis=1) > U_TH
         for cat, row in self._rows.items():
-            if peaks[row]:
-                label = self.label_at(CATEGORY_FIELDS[cat], float(np.argmax(u[row])))
-                if label != self.labels[cat]:
-                    self.labels[cat], self.times[cat] = label, t
+            pops = self.above(CATEGORY_FIELDS[cat], u[row])
+            label = pops[0] if len(pops) == 1 else None
+            if len(pops) > 1:
+                self.ambiguous.add(cat)
             else:
-                self.labels[cat], self.times[cat] = None, None
+                self.ambiguous.discard(cat)
+            if label != self.labels[cat]:
+                self.labels[cat], self.times[cat] = label, (t if label is not None else None)
 
     def decision(self) -> Decision:
         lab, tim = self.labels, self.times
+        amb = tuple(c for c in ("goal", "chain", "grip", "transport") if c in self.ambiguous)
         return Decision(goal=lab["goal"], grip=lab["grip"], transport=lab["transport"], chain=lab["chain"],
                         t_goal=tim["goal"], t_grip=tim["grip"], t_transport=tim["transport"],
-                        t_chain=tim["chain"])
+                        t_chain=tim["chain"], ambiguous=amb)

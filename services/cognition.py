@@ -178,7 +178,8 @@ class CognitionService:
 
         return Decision(t=self.sim_time(), goal=d.goal, grip=d.grip, transport=d.transport, chain=d.chain,
                         t_goal=sim(d.t_goal), t_grip=sim(d.t_grip), t_transport=sim(d.t_transport),
-                        t_chain=sim(d.t_chain), complete=d.complete, trial=self.trial)
+                        t_chain=sim(d.t_chain), complete=d.complete, trial=self.trial,
+                        ambiguous=tuple(d.ambiguous))
 
     def snapshot(self) -> FieldSnapshot:
         self._last_snapshot = self.model.t
@@ -188,7 +189,7 @@ class CognitionService:
 
 
 def _labels(d: Decision) -> tuple:
-    return (d.goal, d.grip, d.transport, d.chain, d.complete, d.trial)
+    return (d.goal, d.grip, d.transport, d.chain, d.complete, d.trial, d.ambiguous)
 
 
 async def serve(bus, service: CognitionService) -> None:

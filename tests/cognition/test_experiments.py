@@ -98,6 +98,16 @@ def test_experiment3_the_goal_overrides_the_observed_grip(trained):
     assert sts[int(trained.layout.centre("STS_G", "FG"))] > U_TH
 
 
+def test_a_conflict_between_two_peaks_is_reported_not_decided(trained):
+    # The goal seen only after FG-BT has won (placed object at 1.3 s, not with the grasp): the learned
+    # links then hold both chains and both goals. The readout says so instead of picking one.
+    result = run_trial(trained, Trial("FG", None, "high"))
+    d = result.decision
+    assert not d.complete
+    assert set(d.ambiguous) == {"goal", "chain", "grip", "transport"}
+    assert d.goal is None and d.grip is None
+
+
 def test_experiment3_needs_the_learned_links():
     # The naive model has no goal-to-means links: the goal cannot choose the means.
     d = run_trial(Model(), EXPERIMENTS["goal-override"]).decision
