@@ -136,6 +136,10 @@ class Keys:
         return self.key("tracking", "scene_query")
 
     @property
+    def tracking_trial(self) -> str:  # queryable: a trial starts (TrialStart: forget scene and demonstration)
+        return self.key("tracking", "trial")
+
+    @property
     def tracking_calibration(self) -> str:  # queryable: calibrate the stereo pair
         return self.key("tracking", "calibration")
 
@@ -147,6 +151,10 @@ class Keys:
     @property
     def cognition_fields(self) -> str:
         return self.key("cognition", "fields")
+
+    @property
+    def cognition_trial(self) -> str:  # queryable: a trial starts (TrialStart: fields at rest, which links)
+        return self.key("cognition", "trial")
 
     # cognition's reinforcement input is planner_reinforcement (keys are named by their publisher)
 
@@ -167,6 +175,10 @@ class Keys:
     @property
     def trial_events(self) -> str:
         return self.key("trial", "events")
+
+    @property
+    def trial_run(self) -> str:  # queryable: run one experiment (RunExperiment -> ExperimentReport)
+        return self.key("trial", "run")
 
     # -- bench (services/bench_bus.py)
     def bench(self, topic: str) -> str:

@@ -395,3 +395,52 @@ class Reinforcement(Message):
     r: Annotated[float, Range(0.0, 1.0)]
     goal: str | None = None
     note: str = ""
+
+
+# ---------------------------------------------------------------------------------------------------
+# trial (services/trial.py: the protocol of one trial over the bus)
+
+@dataclass(frozen=True, kw_only=True)
+class TrialStart(Message):
+    """Request on cognition/trial and tracking/trial: trial `trial` of `experiment` begins (reply: Ack).
+    Tracking forgets its scene and demonstration; cognition clears its fields and takes its learned links
+    from `weights`: "naive" (none), "links" (the file `train` persisted; ErrorReply when there is none) or
+    "keep" (what it holds now). `persist`: save the links after each learning event (only `train` does)."""
+
+    t: float = 0.0
+    trial: Annotated[int, Range(0, None)]
+    experiment: str
+    weights: Literal["naive", "links", "keep"] = "keep"
+    persist: bool = False
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrialEvent(Message):
+    """On trial/events: a protocol step of trial `trial` (start, demonstration, decision, planned,
+    executed, result, error) with a readable `text` and its figures in `data`."""
+
+    trial: Annotated[int, Range(0, None)]
+    experiment: str
+    phase: Literal["start", "demonstration", "decision", "planned", "executed", "result", "error"]
+    text: str = ""
+    data: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunExperiment(Message):
+    """Request on trial/run: run one experiment (ARCHITECTURE.md section 6) on the staged stack; `scenario`
+    is TOML text (empty: the embedded default), `seed` overrides its seed. Reply: ExperimentReport."""
+
+    t: float = 0.0
+    experiment: Literal["train", "copy-means", "infer-goal", "goal-override"]
+    scenario: str = ""
+    seed: int | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExperimentReport(Message):
+    """The result of RunExperiment: `report` is the section 6 JSON object (one per trial for `train`)."""
+
+    t: float = 0.0
+    report: dict[str, Any]
+    trials: list[dict[str, Any]] = dataclasses.field(default_factory=list)
