@@ -1,0 +1,80 @@
+"""Inbox policies in isolation (no network): Latest per key, bounded Queue, bad input, close, timeouts."""
+
+import asyncio
+
+import pytest
+
+from bus.errors import BusError
+from bus.inbox import BadInputLog, Inbox, Latest, Queue
+from bus.messages import Clock, encode
+from bus.process import loop_factory
+
+def _inbox(policy, log=None):
+    return Inbox("mf/c/twin/clock", Clock, policy, lambda item: item, log or BadInputLog(), lambda: None)
+
+
+def _item(step, key="mf/c/twin/clock"):
+    return key, encode(Clock(t=step * 0.1, step=step, dt=0.1)), "twin"
+
+
+@pytest.mark.asyncio
+async def test_queue_delivers_everything_in_order_up_to_maxsize():
+    inbox = _inbox(Queue(maxsize=4))
+    for step in range(6):
+        inbox.push(_item(step))
+    assert [(await inbox.recv(0.1)).step for _ in range(4)] == [0, 1, 2, 3]
+    assert inbox.stats.overflowed == 2 and inbox.stats.received == 6
+
+
+@pytest.mark.asyncio
+async def test_latest_keeps_the_newest_per_key_in_arrival_order():
+    inbox = _inbox(Latest())
+    for step, key in [(1, "a"), (2, "b"), (3, "a")]:
+        inbox.push(_item(step, key), key)
+    assert [(await inbox.recv(0.1)).step for _ in range(2)] == [2, 3]
+    assert inbox.stats.skipped == 1
+
+
+@pytest.mark.asyncio
+async def test_bad_items_are_skipped_and_counted_per_key():
+    log = BadInputLog()
+    inbox = _inbox(Queue(), log)
+    inbox.push(("k1", b"\xc1", "x"))
+    inbox.push(_item(5))
+    assert (await inbox.recv(0.1)).step == 5
+    assert inbox.stats.bad == 1 and log.counts == {"k1": 1}
+
+
+@pytest.mark.asyncio
+async def test_recv_times_out_and_close_ends_iteration():
+    inbox = _inbox(Queue())
+    with pytest.raises(asyncio.TimeoutError):
+        await inbox.recv(0.05)
+    inbox.push(_item(1))
+    inbox.close()
+    assert [m.step async for m in inbox] == [1]  # what arrived before close is still delivered
+    inbox.push(_item(2))  # ignored after close
+    assert inbox.stats.received == 1
+
+
+@pytest.mark.parametrize("policy", [Queue(maxsize=1), Latest()], ids=["queue", "latest"])
+@pytest.mark.asyncio
+async def test_a_waiting_consumer_wakes_on_push(policy):
+    inbox = _inbox(policy)
+    waiter = asyncio.create_task(inbox.recv(1.0))
+    await asyncio.sleep(0)
+    inbox.push(_item(7), "mf/c/twin/clock")
+    assert (await waiter).step == 7
+
+
+def test_policies_are_validated():
+    with pytest.raises(BusError, match="maxsize"):
+        Queue(maxsize=0)
+    with pytest.raises(BusError, match="policy"):
+        _inbox("latest")
+
+
+def test_event_loop_choice(monkeypatch):
+    assert loop_factory("asyncio") is None
+    monkeypatch.setenv("MF_EVENT_LOOP", "asyncio")
+    assert loop_factory() is None
