@@ -4,7 +4,7 @@ tau du/dt = -u + h + S + f1(u) [w * f2(u) - w_inhib sum f2(u)], forward Euler at
     u <- (1 - k) u + k (h + S) + k f1(u) (K f2(u)),   k = dt / tau,   K = A_s Gaussian - w_inhib (dense).
 Written with f_i = (1 + g_i) / 2, g_i = tanh(v - beta theta_i / 2), v = beta u / 2 the stored state (the same
 sigmoid, no overflow), so every constant folds into precomputed arrays and one step is 11 numpy calls on
-the whole architecture, plus 3 to watch for a field crossing u_TH (so the readout costs nothing otherwise):
+the whole architecture, plus 2 to watch for a site crossing u_TH (so the readout costs nothing otherwise):
 - the lateral term: one matrix product (fields, n + 1) @ (n + 1, n) (every field has the same kernel), the
   extra row carrying K 1 against a constant entry 1 of g2;
 - all connections between fields: pooled = B g2 (one row per outer-product term, plus the constant) and
@@ -58,15 +58,10 @@ class Engine:
         self._xi = np.empty((L, n), f)
         self._ext = np.zeros((L, n))
         self._base_cut = 0
-        # crossing watch: the max of every block of sites (8 blocks per field when n allows)
-        self._blocks = 8 if n % 8 == 0 else 1
-        self._v3 = self._v.reshape(L, self._blocks, n // self._blocks)
-        self._vmax = np.empty((L, self._blocks), f)
-        nb = L * self._blocks
-        self._flags = np.zeros(8 * ((nb + 7) // 8), bool)  # per block "max u > u_TH", padded to 64-bit words
-        self._above_now = self._flags[:nb].reshape(L, self._blocks)
-        self._flag_word = self._flags.view(np.uint64)
-        self._above = self._flag_word.tobytes()
+        # crossing watch: which sites are above u_TH (any change: a peak formed, died, widened or moved)
+        self._flags = np.zeros(8 * ((L * n + 7) // 8), bool)
+        self._above_now = self._flags[:L * n].reshape(L, n)
+        self._above = self._flags.tobytes()
         self._v_th = f.type(self._scale * U_TH)
         self.crossed = False
         # rows in the plain Amari form (no f1 gate): their 2 f1 is held at 2
@@ -143,16 +138,15 @@ class Engine:
         """Advance up to `count` forward-Euler steps of Eq. 1 (no allocation inside the loop).
 
         With stop_on_crossing, return right after the first step at which some field's maximum crossed
-        u_TH (either way) in some block of sites (`self.crossed` then True): a new peak anywhere, even in a
-        field that already holds one. The return value is the number of steps done.
+        u_TH (either way) at some site (`self.crossed` then True): a new peak anywhere, even in a field that
+        already holds one. The return value is the number of steps done.
         """
         v, g1, g2, j = self._v, self._g1, self._g2, self._j
-        mul, sub, add, tanh, matmul, greater, vmax = (np.multiply, np.subtract, np.add, np.tanh, np.matmul,
-                                                      np.greater, np.maximum.reduce)
+        mul, sub, add, tanh, matmul, greater = np.multiply, np.subtract, np.add, np.tanh, np.matmul, np.greater
         kgt, g2a, b, g2flat, pooled, a, s, s2 = (self._kgt, self._g2a, self._b, self._g2flat, self._pooled,
                                                  self._a, self._s, self._s2)
-        c1, c2, omk, vm, now, word, vth, v3 = (self._c1, self._c2, self._omk, self._vmax, self._above_now,
-                                               self._flag_word, self._v_th, self._v3)
+        c1, c2, omk, now, flags, vth = (self._c1, self._c2, self._omk, self._above_now, self._flags,
+                                        self._v_th)
         gated = self.fp.gated
         noisy = self._noise_scale != 0
         for done in range(1, count + 1):
@@ -179,10 +173,9 @@ class Engine:
                 mul(self._xi, self._noise_scale, out=self._xi)
                 add(v, self._xi, out=v)
             if stop_on_crossing:
-                vmax(v3, axis=2, out=vm)
-                greater(vm, vth, out=now)
-                if word.tobytes() != self._above:
-                    self._above = word.tobytes()
+                greater(v, vth, out=now)
+                if flags.tobytes() != self._above:
+                    self._above = flags.tobytes()
                     self.crossed = True
                     return done
         self.crossed = False
@@ -196,10 +189,10 @@ class Engine:
         """All fields back to the resting level h."""
         self._v[...] = self._scale * self.fp.h
         self._flags[:] = False
-        self._above = self._flag_word.tobytes()
+        self._above = self._flags.tobytes()
 
     def set_u(self, u: np.ndarray) -> None:
         """Set the activation of every field (tests, restoring a snapshot)."""
         self._v[...] = self._scale * np.asarray(u, float).reshape(self.L, self.n)
-        self._above_now[:] = self._v3.max(axis=2) > self._v_th
-        self._above = self._flag_word.tobytes()
+        np.greater(self._v, self._v_th, out=self._above_now)
+        self._above = self._flags.tobytes()

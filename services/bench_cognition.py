@@ -1,8 +1,8 @@
 """`mirrorfield bench cognition`: the fast stacked field engine against a naive numpy implementation.
 
 Both step the whole architecture (7 fields, all couplings, a learning window open so Eq. 3 runs too) from
-the same state in the same process. Times are the best of several repetitions (the machine is shared;
-the minimum is the least disturbed figure). Anchor: a C++ DNF simulator's 10.7 ns per site-step
+the same state in the same process. Times are the best of several repetitions, the two taking turns (the
+machine is shared; the minimum is the least disturbed figure). Anchor: a C++ DNF simulator's 10.7 ns per site-step
 (PLATFORM.md); target speed-up over the naive implementation >= 5.
 """
 
@@ -32,12 +32,14 @@ def _prepared_model() -> Model:
     return model
 
 
-def _best_us_per_step(run, steps: int, repeats: int) -> float:
-    best = float("inf")
+def _interleaved_best(runs: dict, steps: dict, repeats: int) -> dict[str, float]:
+    """Best us/step of each run, the runs taking turns (so a load spike on the shared machine hits both)."""
+    best = {name: float("inf") for name in runs}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        run(steps)
-        best = min(best, (time.perf_counter() - t0) / steps * 1e6)
+        for name, run in runs.items():
+            t0 = time.perf_counter()
+            run(steps[name])
+            best[name] = min(best[name], (time.perf_counter() - t0) / steps[name] * 1e6)
     return best
 
 
@@ -66,8 +68,9 @@ def measure(quick: bool = False) -> dict:
     model.set_reinforcement(1.0)
     reference.set_reinforcement(1.0)
     dt = model.params.dt
-    fast = _best_us_per_step(lambda n: model.step(n * dt), steps, repeats)
-    naive = _best_us_per_step(reference.step, ref_steps, repeats)
+    best = _interleaved_best({"fast": lambda n: model.step(n * dt), "naive": reference.step},
+                             {"fast": steps, "naive": ref_steps}, repeats)
+    fast, naive = best["fast"], best["naive"]
     model.set_reinforcement(0.0)
     sites = len(FIELDS) * model.layout.n
     trained = Model()
