@@ -36,7 +36,7 @@ def encode_frame(camera: str, index: int, t: float, rgb: np.ndarray) -> Frame:
 class TwinSource:
     """The twin's stereo pair over a staged scenario; each `frames()` item advances sim time 1 / fps."""
 
-    def __init__(self, scenario=None, fps: float = 10.0, width: int = 320, height: int = 240) -> None:
+    def __init__(self, scenario=None, fps: float = 10.0, width: int = 640, height: int = 480) -> None:
         from twin.cameras import StereoCameras, StereoRig, occluder_pose
         from twin.demonstrator import Demonstrator
         from twin.scenario import default

@@ -68,9 +68,14 @@ def _conf(margin: float, full: float) -> float:
     return float(np.clip(abs(margin) / full, 0.0, 1.0))
 
 
-def _object_start(obs: list[StereoObservation]) -> np.ndarray | None:
-    pts = [o.position("object") for o in obs[:10] if o.position("object") is not None]
-    return np.median(pts, axis=0) if pts else None
+def _object_start(obs: list[StereoObservation], p: ClassifierParams) -> np.ndarray | None:
+    """Where the object stood: the median of its first sightings (up to 5) near the very first one."""
+    pts = [x for o in obs if (x := o.position("object")) is not None]
+    if not pts:
+        return None
+    first = pts[0]
+    near = [x for x in pts[:5] if np.linalg.norm(x - first) <= p.moved]
+    return np.median(near, axis=0)
 
 
 def lift_index(obs: list[StereoObservation], start: np.ndarray, towards: np.ndarray,
@@ -143,7 +148,7 @@ def classify_goal(obs: list[StereoObservation], scene: SceneEstimate, start: np.
 def classify(obs: list[StereoObservation], scene: SceneEstimate, object_height: float,
              p: ClassifierParams = ClassifierParams()) -> Classification:
     """All four verdicts for one demonstration, from its per-frame observations in time order."""
-    start = _object_start(obs)
+    start = _object_start(obs, p)
     if start is None:
         u = Verdict.unseen()
         return Classification(u, u, u, _color(scene))

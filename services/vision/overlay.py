@@ -45,26 +45,20 @@ def draw(image: np.ndarray, obs: StereoObservation, verdicts: Classification | N
 
 
 def main(path: str) -> int:
-    from twin.cameras import StagedCheckerboard, StereoCameras, StereoRig, calibration_poses
+    from twin.cameras import StereoCameras, StereoRig
     from twin.demonstrator import Demonstrator
     from twin.scenario import default
     from twin.world import World
 
-    from services.vision.calibration import Board, calibrate_stereo
     from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
     from services.vision.scene import Apparatus
+    from services.vision.twin_calibration import calibrate_in
 
     scenario = default().with_demonstration(grip="FG", transport="BT", goal="low")
     world = World(scenario)
     rig = StereoRig(width=640, height=480)
-    cams, board = StereoCameras(world.scene, rig), StagedCheckerboard(world.scene)
-    pairs, corners = [], []
-    for pose in calibration_poses(rig, 12):
-        corners.append(board.stage(pose))
-        im = cams.capture()
-        pairs.append((im["left"], im["right"]))
-    board.park()
-    stereo = calibrate_stereo(pairs, Board((7, 5), 0.03), 0, corners[0], np.asarray(rig.eye)).rig
+    cams = StereoCameras(world.scene, rig)
+    stereo = calibrate_in(world.scene, cams, rig).rig
     seg, ap = palette_segmenter(), Apparatus.of(scenario)
     im = cams.capture()
     tracker = DemonstrationTracker(stereo, seg, scene_from_frame(stereo, seg, im["left"], im["right"], ap), ap)

@@ -91,3 +91,32 @@ async def test_tracking_publishes_evidence_and_serves_the_scene(rig, twin_frames
     assert last.color == "red" and last.object is not None
     assert scene.object_color == "red" and "low" in scene.targets
     assert reply.bridge_position == pytest.approx(scene.bridge_position)
+
+
+def test_a_video_file_is_a_camera_source(tmp_path):
+    import cv2
+
+    path = str(tmp_path / "clip.avi")
+    writer = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+    if not writer.isOpened():
+        pytest.skip("this OpenCV build cannot write MJPG video")
+    for k in range(3):
+        writer.write(np.full((48, 64, 3), 40 * k, np.uint8))
+    writer.release()
+    source = camera.CaptureSource(path, name="left")
+    info = source.infos()["left"]
+    frames = list(source.frames())
+    assert (info.width, info.height) == (64, 48)
+    assert len(frames) == 3 and frames[1][1]["left"].shape == (48, 64, 3)
+    assert frames[2][0] == pytest.approx(0.2)
+
+
+def test_an_unopenable_source_and_bad_settings_are_named(tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match="MF_CAMERA_SOURCE"):
+        camera.CaptureSource(str(tmp_path / "missing.avi"))
+    monkeypatch.setenv("MF_CAMERA_FPS", "fast")
+    with pytest.raises(ValueError, match="MF_CAMERA_FPS"):
+        camera.CameraConfig.from_env()
+    monkeypatch.setenv("MF_CAMERAS", "left")
+    with pytest.raises(ValueError, match="MF_CAMERAS"):
+        tracking.TrackingConfig.from_env()
