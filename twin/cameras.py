@@ -9,7 +9,7 @@ the camera's horizontal axis, pinhole with zero distortion.
 Conventions (what vision's calibration must recover): `K` in pixels; `pose` is world-from-camera, 4x4,
 in the OpenCV camera frame (x right, y down, z forward), so a world point X projects to
 K @ (inv(pose) @ X)[:3]. Rendering uses SAPIEN's "minimal" shader (about half the cost of the default on
-lavapipe, PLATFORM.md). Errors: `CameraError` (a `twin.world.WorldError`).
+lavapipe, PLATFORM.md), 8-bit colour and no MSAA (see StereoCameras). Errors: `CameraError` (a `twin.world.WorldError`).
 """
 
 from __future__ import annotations
@@ -121,7 +121,11 @@ class StereoCameras:
 
     def __init__(self, scene: sapien.Scene, rig: StereoRig = StereoRig()):
         self.scene, self.rig = scene, rig
+        # Measured on lavapipe (320x240 pair): 8-bit colour read-back and no MSAA cost a quarter of
+        # float32 + 4x MSAA, and unblended edges keep glove/object chroma pure for segmentation.
         sapien.render.set_camera_shader_dir("minimal")
+        sapien.render.set_msaa(1)
+        sapien.render.set_picture_format("Color", "r8g8b8a8unorm")
         _KEEPALIVE[0] = scene.render_system
         self.cameras: dict[str, sapien.render.RenderCameraComponent] = {}
         for name, pose in camera_poses(rig).items():
@@ -150,7 +154,9 @@ class StereoCameras:
         for name, cam in self.cameras.items():
             cam.take_picture()
             rgba = cam.get_picture("Color")
-            images[name] = (np.clip(rgba[..., :3], 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+            if rgba.dtype != np.uint8:  # another component switched the format back to float
+                rgba = (np.clip(rgba, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+            images[name] = np.ascontiguousarray(rgba[..., :3])
         return images
 
 
