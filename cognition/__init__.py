@@ -20,5 +20,9 @@ Exceptions (cognition.errors): CognitionError
 """
 
 from cognition.errors import CognitionError, InputError, ParameterError, WeightsFileError
+from cognition.model import Goal, Model
+from cognition.params import ModelParams
+from cognition.readout import Decision
 
-__all__ = ["CognitionError", "InputError", "ParameterError", "WeightsFileError"]
+__all__ = ["CognitionError", "InputError", "ParameterError", "WeightsFileError", "Goal", "Model", "ModelParams",
+           "Decision"]

@@ -156,6 +156,10 @@ def test_a_weights_file_for_another_model_is_refused(tmp_path):
     path = small.save(tmp_path / "small.npz")
     with pytest.raises(WeightsFileError, match="shapes"):
         Model().load(path)
+    future = tmp_path / "future.npz"
+    np.savez(future, format_version=np.array(99), n_sites=np.array(64), names=np.array(["CUE-PFC", "PFC-PF"]))
+    with pytest.raises(WeightsFileError, match="format version 99"):
+        Model().load(future)
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(WeightsFileError, match="cannot read"):
         Model().load(tmp_path / "junk.npz")
