@@ -40,7 +40,7 @@ from twin.scenario import Scenario
 
 CLOSE_S = 0.8  # s the hand takes to close (the twin's synergy)
 OPEN_S = 0.5
-MAX_FAMILIES = 4  # hand orientations tried for the transport, best first
+MAX_FAMILIES = 2  # hand orientations tried for the transport, best first
 
 
 @dataclass

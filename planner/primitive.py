@@ -39,7 +39,7 @@ def _probe_points(b: Bodies, arm: bool) -> tuple[np.ndarray, np.ndarray]:
         if not (arm or b.box_hand[i]):
             continue
         local = _LATTICE * b.box_half[i]  # (27, 3)
-        pts.append(np.einsum("mij,pj->mpi", b.box_rot[i], local) + b.box_c[i][:, None, :])
+        pts.append(np.swapaxes(b.box_rot[i] @ local.T, 1, 2) + b.box_c[i][:, None, :])
         radii.append(np.zeros(len(local)))
     return np.concatenate(pts, axis=1), np.concatenate(radii)
 

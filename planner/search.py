@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from planner.constraint import Constraint, motion_valid
+from planner.constraint import Constraint, interpolate
 from planner.errors import PlannerInputError
 from planner.network import PostureNetwork
 from planner.wavefront import backtrack, wavefront
@@ -57,12 +57,27 @@ def _graph(x: np.ndarray, k: int, banned: set[tuple[int, int]], ids: np.ndarray)
     cols, d = idx[:, 1:].ravel(), dist[:, 1:].ravel()
     keep = np.isfinite(d) & (cols < n)
     rows, cols, d = rows[keep], cols[keep], d[keep]
-    if banned:
-        bad = np.array([(min(ids[a], ids[b]), max(ids[a], ids[b])) in banned for a, b in zip(rows, cols)], bool)
-        rows, cols, d = rows[~bad], cols[~bad], d[~bad]
     w = np.exp(-d)
     m = sp.coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
-    return m.maximum(m.T).tocsr()  # symmetric: i ~ j when either is among the other's neighbours
+    m = m.maximum(m.T).tocsr()  # symmetric: i ~ j when either is among the other's neighbours
+    if banned:
+        local = {int(g): i for i, g in enumerate(ids)}
+        pairs = np.array([(local[a], local[b]) for a, b in banned if a in local and b in local], int).reshape(-1, 2)
+        if len(pairs):
+            m = m.tolil()
+            m[pairs[:, 0], pairs[:, 1]] = 0.0
+            m[pairs[:, 1], pairs[:, 0]] = 0.0
+            m = m.tocsr()
+            m.eliminate_zeros()
+    return m
+
+
+def _edges_valid(c: Constraint, x: np.ndarray, pairs: list[tuple[int, int]]) -> np.ndarray:
+    """Dense validity of several straight edges in one vectorised call: (E,) bool."""
+    chunks = [interpolate(x[a], x[b]) for a, b in pairs]
+    ok = c.valid(np.concatenate(chunks))
+    ends = np.cumsum([len(ch) for ch in chunks])
+    return np.array([seg.all() for seg in np.split(ok, ends[:-1])])
 
 
 def _check(start: np.ndarray, goals: np.ndarray, dof: int) -> tuple[np.ndarray, np.ndarray]:
@@ -119,25 +134,23 @@ def connect(net: PostureNetwork, c: Constraint, start: np.ndarray, goals: np.nda
             hit = s_local[wave.step[s_local] >= 0]
             first = int(hit[np.argmax(wave.log_v[hit])])
             path = backtrack(adj, wave, first)
-            broken = None
-            for a, b in zip(path[:-1], path[1:]):
-                key = (min(ids[a], ids[b]), max(ids[a], ids[b]))
-                if key in good:
-                    continue
-                if motion_valid(c, x[a], x[b]):
-                    good.add(key)
+            pairs = [(int(a), int(b)) for a, b in zip(path[:-1], path[1:])]
+            keys = [(min(ids[a], ids[b]), max(ids[a], ids[b])) for a, b in pairs]
+            todo = [i for i, key in enumerate(keys) if key not in good]
+            ok = _edges_valid(c, x, [pairs[i] for i in todo]) if todo else np.zeros(0, bool)
+            for i, fine in zip(todo, ok):
+                if fine:
+                    good.add(keys[i])
                 else:
-                    broken = (a, b, key)
-                    break
-            if broken is None:
+                    a, b = pairs[i]
+                    banned.add(keys[i])
+                    tele["edges_removed"] += 1
+                    adj[a, b] = 0.0
+                    adj[b, a] = 0.0
+            if ok.all():
                 tele.update(path_nodes=int(len(path)), plan_ms=1e3 * (time.perf_counter() - t0), network_size=net.size)
                 return Motion(True, x[path], "ok", int(g_map[path[-1] - n_nodes - ns]), tele,
                               int(s_map[first - n_nodes]))
-            a, b, key = broken
-            banned.add(key)
-            tele["edges_removed"] += 1
-            adj[a, b] = 0.0
-            adj[b, a] = 0.0
             adj.eliminate_zeros()
         if rnd == budget.rounds:
             break
