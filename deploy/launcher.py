@@ -91,7 +91,7 @@ class Launcher:
                  for name, r in self.runners.items()}
         code = 0
         try:
-            code = await self._until_healthy(tasks)
+            code = await self._until_healthy(alive)
             if code == 0:
                 self._set_phase("healthy")
                 self.logs.event("launcher", f"{self.compose.name}: {len(self.names)} services up in "
@@ -111,7 +111,7 @@ class Launcher:
                 self.state_file.unlink()
         return code
 
-    async def _until_healthy(self, tasks: dict[str, asyncio.Task]) -> int:
+    async def _until_healthy(self, alive: AliveSet) -> int:
         deadline = time.monotonic() + self.wait_timeout
         while not self._stop.is_set():
             if all(r.ready for r in self.runners.values()):
@@ -123,7 +123,8 @@ class Launcher:
                 return 1
             if time.monotonic() >= deadline:
                 late = [n for n, r in self.runners.items() if not r.ready]
-                self.logs.event("launcher", f"not healthy within {self.wait_timeout:g} s: {', '.join(late)}")
+                why = f" (liveliness: {alive.error})" if alive.error else ""
+                self.logs.event("launcher", f"not healthy within {self.wait_timeout:g} s: {', '.join(late)}{why}")
                 self._set_phase("failed")
                 return 1
             await asyncio.sleep(0.05)
@@ -143,7 +144,10 @@ class Launcher:
             needed = {d.service for n in remaining for d in self.compose.services[n].depends_on}
             layer = [n for n in remaining if n not in needed] or remaining
             await asyncio.gather(*(self.runners[n].stop() for n in layer))
-            await asyncio.gather(*(tasks[n] for n in layer), return_exceptions=True)
+            results = await asyncio.gather(*(tasks[n] for n in layer), return_exceptions=True)
+            for name, result in zip(layer, results):
+                if isinstance(result, BaseException) and not isinstance(result, asyncio.CancelledError):
+                    self.logs.event(name, f"supervision failed: {type(result).__name__}: {result}")
             remaining = [n for n in remaining if n not in layer]
 
 

@@ -125,6 +125,18 @@ def test_restart_no_service_is_not_restarted(stack):
     assert (stack["run_dir"] / "fragile.starts").read_text() == "1"
 
 
+def test_always_restarts_the_router_and_services_come_back_on_the_bus(stack):
+    env = stack["env"]
+    before = read_state(env)["services"]["router"]
+    os.kill(before["pid"], signal.SIGKILL)
+    after = wait_for(lambda: (s := read_state(env)["services"]["router"])["pid"] != before["pid"]
+                     and s["healthy"] and s, 15, "the router to come back")
+    assert after["restarts"] == before["restarts"] + 1
+    # zenoh clients reconnect to the new router and declare their tokens again
+    wait_for(lambda: {"steady", "flaky"} <= asyncio.run(alive_now(bus_env(stack), timeout=0.5)), 15,
+             "steady and flaky to be alive through the new router")
+
+
 def test_down_leaves_no_process_behind(stack):
     env = stack["env"]
     pids = stack_pids(read_state(env))
