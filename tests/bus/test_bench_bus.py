@@ -1,0 +1,19 @@
+"""`mirrorfield bench bus` smoke test: one quick side-by-side run yields every figure (no timing assertions)."""
+
+import math
+
+import pytest
+
+from services import bench_bus
+
+REQUIRED = ["raw_p50_us", "bus_p50_us", "bus_p99_us", "overhead_ratio_p50", "bus_msgs_per_s",
+            "raw_p50_us_300kb", "bus_p50_us_300kb", "raw_asyncio_p50_us", "raw_msgs_per_s"]
+
+
+@pytest.mark.slow
+def test_quick_bench_reports_every_figure():
+    figures = bench_bus.measure(quick=True)
+    for key in REQUIRED:
+        assert isinstance(figures[key], (int, float)) and math.isfinite(figures[key]) and figures[key] > 0, key
+    assert figures["overhead_ratio_p50"] == pytest.approx(figures["bus_p50_us"] / figures["raw_p50_us"], rel=0.01)
+    assert 80 <= figures["small_bytes"] <= 120 and figures["large_bytes"] >= 300_000
