@@ -3,8 +3,9 @@
 tau du/dt = -u + h + S + f1(u) [w * f2(u) - w_inhib sum f2(u)], forward Euler at fixed dt:
     u <- (1 - k) u + k (h + S) + k f1(u) (K f2(u)),   k = dt / tau,   K = A_s Gaussian - w_inhib (dense).
 Written with f_i = (1 + g_i) / 2, g_i = tanh(v - beta theta_i / 2), v = beta u / 2 the stored state (the same
-sigmoid, no overflow), so every constant folds into precomputed arrays and one step is 11 numpy calls on
-the whole architecture, plus 2 to watch for a site crossing u_TH (so the readout costs nothing otherwise):
+sigmoid, no overflow), so every constant folds into precomputed arrays and one step is 12 numpy calls on
+the whole architecture (+1 per field in the plain Amari form, whose 2 f1 is held at 2), plus 2 to watch for
+a site crossing u_TH (so the readout costs nothing otherwise):
 - the lateral term: one matrix product (fields, n + 1) @ (n + 1, n) (every field has the same kernel), the
   extra row carrying K 1 against a constant entry 1 of g2;
 - all connections between fields: pooled = B g2 (one row per outer-product term, plus the constant) and
