@@ -83,6 +83,10 @@ class Keys:
         return self.key("twin", "execute")
 
     @property
+    def twin_calibrate(self) -> str:  # queryable: checkerboard frames for stereo calibration
+        return self.key("twin", "calibrate")
+
+    @property
     def twin_progress(self) -> str:
         return self.key("twin", "progress")
 

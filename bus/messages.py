@@ -222,6 +222,16 @@ class PlayDemo(Message):
 
 
 @dataclass(frozen=True, kw_only=True)
+class Calibrate(Message):
+    """Request on twin/calibrate: show the checkerboard in `n` poses (deterministic in `seed`), one stereo
+    frame each on twin/frame/<camera>, sim time standing still. Reply: Ack (note: the frame indices)."""
+
+    t: float = 0.0
+    n: Annotated[int, Range(1, 100)] = 12
+    seed: Annotated[int, Range(0, None)] = 0
+
+
+@dataclass(frozen=True, kw_only=True)
 class DemoDone(Message):
     """Reply to PlayDemo once the demonstration has ended: where the object came to rest, frames sent."""
 

@@ -5,6 +5,7 @@ Requests (queryables; one at a time, in arrival order):
     twin/reset    Reset -> Ack          object at its start, robot at HOME
     twin/demo     PlayDemo -> DemoDone  lead-in of still scene, the demonstration, settle; placed_at
     twin/execute  Trajectory -> Outcome execute with the PD drives until the object rests
+    twin/calibrate Calibrate -> Ack     the checkerboard in n poses, one stereo frame each (sim time still)
 Streams: twin/clock (Clock), twin/state (RobotState), twin/progress (Progress), twin/outcome (Outcome),
 twin/frame/<camera> (Frame: PNG or JPEG, stereo index shared by both cameras), twin/info/<camera>
 (CameraInfo, the true parameters; again every second for late joiners).
@@ -35,7 +36,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from bus.messages import (Ack, CameraInfo, Clock, DemoDone, Frame, FrameAck, Outcome, PlayDemo, Progress, Reset,
+from bus.messages import (Ack, Calibrate, CameraInfo, Clock, DemoDone, Frame, FrameAck, Outcome, PlayDemo, Progress, Reset,
                           RobotState, Stage, Trajectory)
 
 log = logging.getLogger("twin")
@@ -154,6 +155,15 @@ class TwinService:
             await self.bus.publish(self.keys.twin_outcome, outcome, block=True)
             return outcome
 
+    async def calibrate(self, req: Calibrate) -> Ack:
+        async with self._lock:
+            first = self.index
+            for _, images in self.sim.calibration_images(req.n, req.seed):
+                await self.publish_frames(images)
+                await asyncio.sleep(0)
+            await self.publish_infos()
+            return Ack(t=self.sim.t, note=f"checkerboard frames {first}..{self.index - 1}")
+
     # ------------------------------------------------------------ the sim-time loop
     async def _play(self, done, seconds: float | None = None) -> None:
         """Advance sim time (for `seconds`, or until `done()`), publishing frames and state on schedule."""
@@ -209,8 +219,8 @@ class TwinService:
                 self._ack_changed.set()
 
     # ------------------------------------------------------------ publishing
-    async def publish_frames(self) -> None:
-        images = self.sim.capture()
+    async def publish_frames(self, images=None) -> None:
+        images = self.sim.capture() if images is None else images
         for name, rgb in images.items():
             frame = encode_image(name, self.index, self.sim.t, rgb, self.cfg.encoding)
             await self.bus.publish(self.keys.twin_frame(name), frame, block=True)
@@ -240,6 +250,7 @@ class TwinService:
         self.bus.serve(k.twin_reset, Reset, self.reset)
         self.bus.serve(k.twin_demo, PlayDemo, self.demo)
         self.bus.serve(k.twin_execute, Trajectory, self.execute)
+        self.bus.serve(k.twin_calibrate, Calibrate, self.calibrate)
 
     async def run(self) -> None:
         """Serve requests and repeat clock, state and infos once a wall second, until cancelled."""

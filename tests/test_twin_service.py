@@ -9,7 +9,7 @@ import pytest_asyncio
 
 from bus.errors import RemoteError
 from bus.fake import FakeNetwork, open_fake_bus
-from bus.messages import (Ack, CameraInfo, Clock, DemoDone, Frame, FrameAck, Outcome, PlayDemo, Progress, Reset, Stage,
+from bus.messages import (Ack, Calibrate, CameraInfo, Clock, DemoDone, Frame, FrameAck, Outcome, PlayDemo, Progress, Reset, Stage,
                           Trajectory)
 from services.twin import TwinConfig, TwinService, build_sim
 
@@ -143,3 +143,35 @@ async def test_a_malformed_trajectory_is_refused_naming_the_field(harness):
 def test_bad_environment_is_refused_naming_the_variable(env, key):
     with pytest.raises(ValueError, match=key):
         TwinConfig.from_env(env)
+
+
+@pytest.mark.asyncio
+async def test_calibration_shows_a_findable_checkerboard_in_each_frame(harness):
+    tester, keys = harness.tester, harness.tester.keys
+    frames = []
+    task = asyncio.create_task(drain(tester.subscribe(keys.twin_frames, Frame), frames))
+    await asyncio.sleep(0)
+    t_before = harness.service.sim.t
+    await tester.publish(keys.frame_ack("tester"), FrameAck(t=0.0, consumer="tester", index=10**6))
+    reply = await tester.request(keys.twin_calibrate, Calibrate(n=3, seed=1), Ack, timeout=60.0)
+    await asyncio.sleep(0.05)
+    task.cancel()
+    assert "checkerboard frames" in reply.note and harness.service.sim.t == t_before  # sim time stood still
+    assert len(frames) == 6
+    for frame in frames:
+        gray = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        found, _ = cv2.findChessboardCorners(gray, (7, 5))
+        assert found, (frame.camera, frame.index)
+
+
+@pytest.mark.asyncio
+async def test_paced_time_does_not_run_ahead_of_the_wall_clock(sim):
+    import time
+
+    network = FakeNetwork()
+    async with open_fake_bus(network, service="twin") as twin_bus:
+        service = TwinService(twin_bus, sim, TwinConfig(fps=5.0, paced=True))
+        t0, wall0 = sim.t, time.perf_counter()
+        await service._play(lambda: False, 0.6)
+        assert sim.t - t0 == pytest.approx(0.6, abs=sim.dt)
+        assert time.perf_counter() - wall0 >= 0.6 - 0.02  # real-time factor at most 1

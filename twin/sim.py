@@ -48,6 +48,7 @@ class TwinSim:
         self.robot = build_robot(self.world.scene)
         self.cameras = cameras.StereoCameras(self.world.scene, self.rig)
         self.demonstrator = Demonstrator(self.world, cameras.occluder_pose(self.rig))
+        self.checkerboard = cameras.StagedCheckerboard(self.world.scene)
         self._activity: str = "idle"
         self._demo_t = 0.0
         self._execution: execution.Execution | None = None
@@ -124,6 +125,17 @@ class TwinSim:
             self.last_outcome = self._execution.outcome()
         self._activity, self._execution = "idle", None
         return act
+
+    def calibration_images(self, n: int, seed: int = 0):
+        """The checkerboard in `n` poses facing the pair (sim time stands still): yields (world corners
+        (N, 3), images) per pose, then parks the board. Only while idle."""
+        self._require_idle("a calibration")
+        try:
+            for pose in cameras.calibration_poses(self.rig, n, seed):
+                corners = self.checkerboard.stage(pose)
+                yield corners, self.capture()
+        finally:
+            self.checkerboard.park()
 
     def placed_at(self) -> str | None:
         """The target the object rests on now (layout footprints and surfaces), or None."""
