@@ -1,4 +1,4 @@
-"""Helpers for the launcher tests: free ports, an isolated environment, the CLI as a subprocess."""
+"""Helpers for the launcher tests: free ports, an isolated environment, the CLI as a subprocess, pids."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ import uuid
 from pathlib import Path
 
 import psutil
-import pytest
 
 HERE = Path(__file__).resolve().parent
 TEST_COMPOSE = HERE / "compose.test.yaml"
@@ -80,8 +79,3 @@ def stack_pids(state: dict) -> set[int]:
         except psutil.NoSuchProcess:
             pass
     return pids
-
-
-@pytest.fixture
-def env(tmp_path: Path) -> dict[str, str]:
-    return isolated_env(tmp_path)
