@@ -3,9 +3,9 @@
 tau du/dt = -u + h + S + f1(u) [w * f2(u) - w_inhib sum f2(u)], forward Euler at fixed dt:
     u <- (1 - k) u + k (h + S) + k f1(u) (K f2(u)),   k = dt / tau,   K = A_s Gaussian - w_inhib (dense).
 Written with f_i = (1 + g_i) / 2, g_i = tanh(v - beta theta_i / 2), v = beta u / 2 the stored state (the same
-sigmoid, no overflow), so every constant folds into precomputed arrays and one step is 12 numpy calls on
-the whole architecture (+1 per field in the plain Amari form, whose 2 f1 is held at 2), plus 2 to watch for
-a site crossing u_TH (so the readout costs nothing otherwise):
+sigmoid, no overflow), so every constant folds into precomputed arrays and one step is 10 numpy calls on
+the whole architecture (g1 and g2 computed by one subtract and one tanh; a field in the plain Amari form
+has theta1 = -inf, so f1 = 1), plus 2 to watch for a site crossing u_TH (the readout costs nothing else):
 - the lateral term: one matrix product (fields, n + 1) @ (n + 1, n) (every field has the same kernel), the
   extra row carrying K 1 against a constant entry 1 of g2;
 - all connections between fields: pooled = B g2 (one row per outer-product term, plus the constant) and
@@ -42,12 +42,19 @@ class Engine:
         f = self.dtype
         self._scale = 0.5 * fp.beta                 # v = scale * u
         self._v = np.full((L, n), self._scale * fp.h, dtype=f)
-        self._g2a = np.ones((L, n + 1), f)          # g2 in [:, :n]; the constant 1 in [:, n]
-        self._g2 = self._g2a[:, :n]
+        # g2 and g1 side by side, so one subtract and one tanh give both: z[0] = g2 (with the constant 1 in
+        # column n, for the kernel's K 1 and the base column), z[1] = g1.
+        self._z = np.ones((2, L, n + 1), f)
+        self._zin = self._z[:, :, :n]
+        self._g2a = self._z[0]
         self._g2flat = self._g2a.reshape(-1)
-        self._g1 = np.empty((L, n), f)
+        self._g1 = self._z[1, :, :n]
         self._j = np.empty((L, n), f)
-        self._c2, self._c1 = f.type(0.5 * fp.beta * fp.theta2), f.type(0.5 * fp.beta * fp.theta1)
+        # theta per row: g = tanh(v - c); a row in the plain Amari form gets c1 = -inf, so g1 = 1 (f1 = 1)
+        plain = {layout.row(name) for name in plain_fields} | (set(range(L)) if not fp.gated else set())
+        self._c = np.empty((2, L, 1), f)
+        self._c[0] = 0.5 * fp.beta * fp.theta2
+        self._c[1] = [[-np.inf] if r in plain else [0.5 * fp.beta * fp.theta1] for r in range(L)]
         self._omk = f.type(1.0 - k)
         kern = lateral_kernel(n, fp)
         kg = np.empty((n, n + 1))
@@ -65,9 +72,6 @@ class Engine:
         self._above = self._flags.tobytes()
         self._v_th = f.type(self._scale * U_TH)
         self.crossed = False
-        # rows in the plain Amari form (no f1 gate): their 2 f1 is held at 2
-        rows = sorted(layout.row(f) for f in plain_fields)
-        self._plain = [slice(r, r + 1) for r in rows]
         self.set_terms([])
 
     @property
@@ -142,33 +146,23 @@ class Engine:
         u_TH (either way) at some site (`self.crossed` then True): a new peak anywhere, even in a field that
         already holds one. The return value is the number of steps done.
         """
-        v, g1, g2, j = self._v, self._g1, self._g2, self._j
+        v, g1, j, zin, c = self._v, self._g1, self._j, self._zin, self._c
         mul, sub, add, tanh, matmul, greater = np.multiply, np.subtract, np.add, np.tanh, np.matmul, np.greater
         kgt, g2a, b, g2flat, pooled, a, s, s2 = (self._kgt, self._g2a, self._b, self._g2flat, self._pooled,
                                                  self._a, self._s, self._s2)
-        c1, c2, omk, now, flags, vth = (self._c1, self._c2, self._omk, self._above_now, self._flags,
-                                        self._v_th)
-        gated = self.fp.gated
+        omk, now, flags, vth = self._omk, self._above_now, self._flags, self._v_th
         noisy = self._noise_scale != 0
         for done in range(1, count + 1):
-            sub(v, c2, out=g2)
-            tanh(g2, out=g2)                          # g2 = 2 f2(u) - 1
-            if gated:
-                sub(v, c1, out=g1)
-                tanh(g1, out=g1)
-                add(g1, 1.0, out=g1)                  # 2 f1(u)
-                for r in self._plain:
-                    g1[r] = 2.0
+            sub(v, c, out=zin)
+            tanh(zin, out=zin)                        # g2 = 2 f2(u) - 1 and g1 = 2 f1(u) - 1
             matmul(g2a, kgt, out=j)                   # k/4 K (1 + g2) = k/2 K f2   (times beta/2)
-            if gated:
-                mul(g1, j, out=j)                     # k f1 K f2
-            else:
-                add(j, j, out=j)                      # k K f2 (plain Amari form)
+            mul(g1, j, out=g1)                        # with j: (1 + g1) j = k f1 K f2
             matmul(b, g2flat, out=pooled)
             matmul(a, pooled, out=s)                  # k (h + S_ext + C f2)
             mul(v, omk, out=v)
             add(v, s2, out=v)
             add(v, j, out=v)
+            add(v, g1, out=v)
             if noisy:
                 self._rng.standard_normal(out=self._xi, dtype=self.dtype)
                 mul(self._xi, self._noise_scale, out=self._xi)
