@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib.util
+import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -81,3 +83,30 @@ def test_serve_of_an_unknown_service_exits_2_with_a_message():
 def test_dockerfile_installs_with_the_setup_script_on_bookworm():
     text = (DEPLOY / "Dockerfile").read_text()
     assert "FROM debian:bookworm" in text and "deploy/setup.sh" in text
+
+
+def probe(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "deploy.probe", *args], capture_output=True, text=True,
+                          timeout=30)
+
+
+def test_tcp_probe_command_tells_an_open_port_from_a_closed_one():
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        port = server.getsockname()[1]
+        assert probe("tcp", f"127.0.0.1:{port}").returncode == 0
+    closed = probe("tcp", f"127.0.0.1:{port}")
+    assert closed.returncode == 1 and "nothing accepts TCP connections" in closed.stderr
+    assert probe("tcp", "nohostport").returncode == 2
+
+
+def test_alive_probe_command_fails_clearly_without_a_router():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    result = subprocess.run([sys.executable, "-m", "deploy.probe", "alive", "twin", "--timeout", "0.5"],
+                            capture_output=True, text=True, timeout=30,
+                            env={**os.environ, "MF_ZENOH_MODE": "client",
+                                 "MF_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}"})
+    assert result.returncode == 1 and "cannot query liveliness" in result.stderr

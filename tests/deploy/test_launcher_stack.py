@@ -9,6 +9,8 @@ import asyncio
 import json
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import pytest
@@ -56,6 +58,14 @@ def test_up_detached_brings_the_stack_to_healthy(stack):
     for name, row in report["services"].items():
         assert row["process"] == "running" and row["health"] == "alive", (name, row)
     assert "steady" in stack["up"].stdout  # up -d ends by printing the status table
+
+
+def test_alive_probe_command_sees_a_service_through_the_router(stack):
+    env = {**stack["env"], **bus_env(stack)}
+    probe = [sys.executable, "-m", "deploy.probe", "alive"]
+    assert subprocess.run([*probe, "steady"], env=env, capture_output=True, timeout=30).returncode == 0
+    missing = subprocess.run([*probe, "nobody"], env=env, capture_output=True, text=True, timeout=30)
+    assert missing.returncode == 1 and "nobody is not alive" in missing.stderr
 
 
 def test_dependencies_start_first(stack):
