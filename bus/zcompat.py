@@ -1,4 +1,12 @@
-"""The one place that builds zenoh callback handlers (their `indirect` option is marked unstable upstream)."""
+"""The one place that builds zenoh callback handlers.
+
+zenoh-python runs a Callback handler on its own dedicated Python thread by default ("indirect"): zenoh's
+network threads hand samples over without taking the GIL, and that thread calls ours in order, with
+`on_done` after the last item. Measured with services/bench_bus.py (2 cores, through a router):
+round trips are the same as with `indirect=False` (callbacks on zenoh's network threads), and one-way
+throughput is about 3x higher (45-63k against 12-18k msgs/s), because the network threads never wait
+for the GIL. Every bus callback only calls `loop.call_soon_threadsafe` (never zenoh, never blocks).
+"""
 
 from __future__ import annotations
 
@@ -9,17 +17,5 @@ import zenoh
 
 
 def callback(on_item: Callable[[Any], Any], on_done: Callable[[], Any] | None = None) -> Any:
-    """A zenoh callback handler.
-
-    Without `on_done` (subscribers, queryables) it runs directly on zenoh's network thread
-    (`indirect=False`), saving a thread hop per message; that is safe because every bus callback only calls
-    `loop.call_soon_threadsafe` (never zenoh, never blocks). With `on_done` (gets) it keeps zenoh's default
-    dedicated callback thread, the only mode where `on_done` is guaranteed to run after the last item:
-    direct callbacks of one get may run on several threads, and `on_done` could overtake a reply.
-    """
-    if on_done is not None:
-        return zenoh.handlers.Callback(on_item, on_done)
-    try:
-        return zenoh.handlers.Callback(on_item, indirect=False)
-    except TypeError:
-        return zenoh.handlers.Callback(on_item)
+    """A zenoh callback handler calling `on_item` per item and `on_done` once after the last one."""
+    return zenoh.handlers.Callback(on_item, on_done)
