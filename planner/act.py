@@ -89,13 +89,25 @@ def _check_inputs(model: RobotModel, scenario: Scenario, start, grip, primitive,
     return q
 
 
-def plan_act(model: RobotModel, net: PostureNetwork, scenario: Scenario, start: np.ndarray, grip: str,
-             primitive: str, goal: str, bar: bool | None = None, budget: Budget = Budget()) -> PlanResult:
-    """Plan the act of moving the object from its start to target `goal` with `grip` and `primitive`
-    ("AT" | "BT" | "direct"); `bar` overrides whether the bar is there for the robot."""
-    t0 = time.perf_counter()
-    q0 = _check_inputs(model, scenario, start, grip, primitive, goal)
-    tele: dict = {"network_size": net.size, "grip": grip, "primitive": primitive, "goal": goal}
+@dataclass
+class Prepared:
+    """The IK phase of an act: per hand orientation, the approach and lift paths at X1 and the lowering
+    and retreat paths at the goal (or why there are none). `plans` rows are
+    (hold set, approach paths, lift paths, lowering paths, retreat paths), best first."""
+
+    ok: bool
+    reason: str
+    telemetry: dict
+    c_reach: Constraint
+    c_open: Constraint
+    carry: object  # hold -> the transport Constraint
+    plans: list
+
+
+def prepare_act(model: RobotModel, scenario: Scenario, grip: str, primitive: str, goal: str,
+                bar: bool | None = None) -> Prepared:
+    """Goal posture sets and the straight phases of an act (no network search)."""
+    tele: dict = {"grip": grip, "primitive": primitive, "goal": goal}
     s_free = scene_from(scenario, bar, object_at=None)
     s_reach = scene_from(scenario, bar, object_at="start")
     c_reach = Constraint(model, s_reach, "open", None)
@@ -106,6 +118,9 @@ def plan_act(model: RobotModel, net: PostureNetwork, scenario: Scenario, start: 
 
     def carry(h):
         return Constraint(model, s_free, "closed", h, primitive)
+
+    def no(reason: str) -> Prepared:
+        return Prepared(False, reason, tele, c_reach, c_open, carry, [])
 
     # --- grasp at X1 (P_G1) with its pre-grasp and lift neighbours
     grasps = posture_sets(model, grip, x1, holds, rots, carry)
@@ -126,11 +141,11 @@ def plan_act(model: RobotModel, net: PostureNetwork, scenario: Scenario, start: 
     tele["grasp_postures"] = int(sum(len(f[1]) for f in families))
     if not families:
         if sum(ps.solved for ps in grasps) == 0:
-            return _fail(f"the object at X1 is out of reach for {grip}", tele, t0)
+            return no(f"the object at X1 is out of reach for {grip}")
         if not any(len(ps.q) for ps in grasps):
             why = max(rejected, key=rejected.get) if rejected else "no inverse kinematics solution"
-            return _fail(f"no collision-free grasp posture for {grip} at the object: {why}", tele, t0)
-        return _fail(f"no collision-free approach or lift for {grip} at the object", tele, t0)
+            return no(f"no collision-free grasp posture for {grip} at the object: {why}")
+        return no(f"no collision-free approach or lift for {grip} at the object")
 
     # --- place at the goal (P_G2 / P_G3) with its pre-place and retreat neighbours
     target = layout.place_position(scenario, goal)
@@ -166,12 +181,26 @@ def plan_act(model: RobotModel, net: PostureNetwork, scenario: Scenario, start: 
     tele["place_postures"] = int(sum(len(p[3]) for p in plans))
     if not plans:
         if solved == 0:
-            return _fail(f"target {goal} is out of reach for {grip}", tele, t0)
+            return no(f"target {goal} is out of reach for {grip}")
         why = max(place_rejected, key=place_rejected.get) if place_rejected else "no valid pre-place or retreat"
-        return _fail(f"no collision-free place posture for {grip} at target {goal}: {why}", tele, t0)
+        return no(f"no collision-free place posture for {grip} at target {goal}: {why}")
 
     # --- transport on the posture network, then the reach to the chosen grasp
     plans.sort(key=lambda p: -len(p[3]))
+    return Prepared(True, "ok", tele, c_reach, c_open, carry, plans)
+
+
+def plan_act(model: RobotModel, net: PostureNetwork, scenario: Scenario, start: np.ndarray, grip: str,
+             primitive: str, goal: str, bar: bool | None = None, budget: Budget = Budget()) -> PlanResult:
+    """Plan the act of moving the object from its start to target `goal` with `grip` and `primitive`
+    ("AT" | "BT" | "direct"); `bar` overrides whether the bar is there for the robot."""
+    t0 = time.perf_counter()
+    q0 = _check_inputs(model, scenario, start, grip, primitive, goal)
+    prep = prepare_act(model, scenario, grip, primitive, goal, bar)
+    tele = dict(prep.telemetry, network_size=net.size)
+    if not prep.ok:
+        return _fail(prep.reason, tele, t0)
+    c_reach, c_open, carry, plans = prep.c_reach, prep.c_open, prep.carry, prep.plans
     last = ""
     for ps, approach_paths, lift_paths, lowers, retreats in plans[:MAX_FAMILIES]:
         c_carry = carry(ps.held)
