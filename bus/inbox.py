@@ -26,8 +26,18 @@ from bus.messages import Message, decode
 log = logging.getLogger("bus")
 M = TypeVar("M", bound=Message)
 
-# (raw item) -> (key, payload bytes, source name); the backend knows how to open its own items
-Extract = Callable[[Any], tuple[str, bytes, str]]
+# (raw item) -> (key, payload bytes, source); the backend knows how to open its own items. Key and source
+# may be backend objects (zenoh KeyExpr, ZBytes attachment): they are turned into text only when needed.
+Extract = Callable[[Any], tuple[Any, bytes, Any]]
+
+
+def source_name(source: Any) -> str:
+    """The sending service's name from a source as extracted (str, bytes-like with to_bytes(), or None)."""
+    if source is None:
+        return "unknown source"
+    if isinstance(source, str):
+        return source
+    return source.to_bytes().decode("utf-8", "replace")
 
 
 @dataclass(frozen=True)
@@ -135,9 +145,10 @@ class Inbox(Generic[M]):
         """Async iterator of (key, message): for wildcard subscriptions."""
         while True:
             try:
-                yield await self._next()
+                key, msg = await self._next()
             except StopAsyncIteration:
                 return
+            yield str(key), msg
 
     async def recv(self, timeout: float | None = None) -> M:
         """The next message; asyncio.TimeoutError after `timeout` s; StopAsyncIteration once closed."""
@@ -149,7 +160,7 @@ class Inbox(Generic[M]):
             return self._slots.pop(key)
         return self._items.popleft()
 
-    async def _next(self, timeout: float | None = None) -> tuple[str, Any]:
+    async def _next(self, timeout: float | None = None) -> tuple[Any, Any]:
         timer = None
         try:
             while True:
@@ -157,12 +168,12 @@ class Inbox(Generic[M]):
                     key, payload, source = self._extract(self._pop())
                     if self.msg_type is None:
                         self.stats.delivered += 1
-                        return key, (payload, source)
+                        return key, (payload, source_name(source))
                     try:
                         msg = decode(self.msg_type, payload)
                     except BadMessage as exc:
                         self.stats.bad += 1
-                        self._bad_log.record(key, source, exc)
+                        self._bad_log.record(str(key), source_name(source), exc)
                         continue
                     self.stats.delivered += 1
                     return key, msg

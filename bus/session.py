@@ -37,10 +37,9 @@ M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Message)
 
 
-def _extract(sample: zenoh.Sample) -> tuple[str, bytes, str]:
-    attachment = sample.attachment
-    source = attachment.to_bytes().decode("utf-8", "replace") if attachment is not None else "unknown source"
-    return str(sample.key_expr), sample.payload.to_bytes(), source
+def _extract(sample: zenoh.Sample) -> tuple[Any, bytes, Any]:
+    """Key expression, payload and the sender's attachment (its service name), opened lazily by Inbox."""
+    return sample.key_expr, sample.payload.to_bytes(), sample.attachment
 
 
 def _zenoh_refuses(what: str, key: str, exc: Exception) -> BusError:
