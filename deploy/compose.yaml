@@ -99,7 +99,7 @@ services:
     command: [mirrorfield, serve, camera]
     environment:
       <<: *bus-env
-      MF_CAMERA_SOURCE: ${MF_CAMERA_SOURCE:-twin}
+      MF_CAMERA_SOURCE: ${MF_CAMERA_SOURCE:-bus}  # relay the twin service's frames
       MF_CAMERA_FPS: ${MF_CAMERA_FPS:-10}
     healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, camera]}
     depends_on:

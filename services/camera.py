@@ -6,7 +6,10 @@ demonstration in sim time), `CaptureSource` (an OpenCV device index or a video f
 CameraInfo is nominal until calibrated). Every image goes out as a PNG Frame with its camera name and
 index on `camera/frame/<name>`; the infos on `camera/info/<name>`, again every second for late joiners.
 
-Environment: MF_CAMERA_SOURCE ("twin" (default), a device index such as "0", or a video path),
+Source "bus" relays the twin service's frames (twin/frame/<name>, rendered in its sim time) as this
+camera's: how the stack of deploy/compose.yaml runs (twin -> camera -> tracking).
+
+Environment: MF_CAMERA_SOURCE ("bus", "twin" (default), a device index such as "0", or a video path),
 MF_CAMERA_FPS (frames per second of sim or wall time, default 10), MF_SCENARIO (a scenario file).
 """
 
@@ -21,6 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from bus.inbox import Latest, Queue
 from bus.messages import CameraInfo, Frame
 
 
@@ -126,10 +130,31 @@ async def publish(bus, source, paced: bool = False) -> int:
     return n
 
 
+async def relay(bus) -> None:
+    """Source "bus": the twin service's rendered frames and true infos, republished as this camera's."""
+    keys = bus.keys
+
+    async def frames() -> None:
+        async for frame in bus.subscribe(keys.twin_frames, Frame, Queue(10000)):
+            await bus.publish(keys.camera_frame(frame.camera), frame, block=True)
+
+    async def infos() -> None:
+        async for info in bus.subscribe(keys.twin_infos, CameraInfo, Latest()):
+            await bus.publish(keys.camera_info(info.camera), info)
+
+    async with asyncio.TaskGroup() as tg:
+        tg.create_task(frames())
+        tg.create_task(infos())
+
+
 async def main() -> None:
     from bus.session import open_bus
 
     config = CameraConfig.from_env()
+    if config.source == "bus":
+        async with open_bus(service="camera") as bus:
+            await relay(bus)
+        return
     if config.source == "twin":
         from twin.scenario import default, load
 

@@ -7,7 +7,9 @@ timestamps (sim time; never the wall clock), so its decisions do not depend on m
 - Evidence: the model is stepped to the evidence's time, then grip / transport / placed goal / colour
   become field inputs (an item not visible removes its input; STS holds what it saw);
 - Reinforcement (planner): R(t) gates learning (Eq. 3); when R falls back to 0 the learned weights are
-  saved (MF_COGNITION_WEIGHTS), so a restart keeps them.
+  saved (MF_COGNITION_WEIGHTS), so a restart keeps them;
+- TrialStart (queryable cognition/trial, from services/trial.py): fields at rest, links naive, loaded from
+  the persisted file, or kept; `persist` says whether this trial's learning events are saved.
 It emits a Decision whenever the decision changes and a FieldSnapshot at most every snapshot period of sim
 time. A message the model refuses (an unknown label, a target height PFC cannot hold) is counted in
 `counters` and dropped; undecodable payloads are counted by the bus. Nothing stops the service.
@@ -31,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from bus.inbox import Queue
-from bus.messages import Decision, Evidence, FieldSnapshot, Message, Reinforcement, Scene
+from bus.messages import Ack, Decision, Evidence, FieldSnapshot, Message, Reinforcement, Scene, TrialStart
 from cognition.errors import CognitionError
 from cognition.layout import FIELDS
 from cognition.model import Goal, Model
@@ -66,6 +68,7 @@ class CognitionService:
         self.model = model or Model()
         self.counters: Counter[str] = Counter()
         self.trial = 0
+        self.persist = True  # save the links after each learning event (TrialStart sets it per trial)
         self._offset: float | None = None      # sim time - model time
         self._last_snapshot = -np.inf
         self._last_decision = None
@@ -116,6 +119,22 @@ class CognitionService:
         self._last_snapshot = -np.inf
         log.info("trial %d: new observation (%s)", self.trial, why)
 
+    def start_trial(self, req: TrialStart) -> None:
+        """A trial begins (services/trial.py): fields at rest; links naive, loaded from the persisted file
+        (CognitionError when there is none) or kept; whether this trial's learning is persisted."""
+        t = self.sim_time()
+        if req.weights == "naive":
+            self.model = Model(self.model.params)
+        elif req.weights == "links":
+            path = Path(self.config.weights_path)
+            if not path.exists():
+                raise CognitionError(f"no links persisted at {path}: run the train experiment first")
+            self.model.reset_activity()
+            self.model.load(path)
+        self.persist = req.persist
+        self._offset = None
+        self._new_observation(t, f"trial {req.trial} of {req.experiment}, links {req.weights}")
+
     # -- messages
     def handle(self, msg: Message) -> list[Message]:
         handler = {Scene: self._scene, Evidence: self._evidence, Reinforcement: self._reinforcement}.get(type(msg))
@@ -163,7 +182,7 @@ class CognitionService:
     def _reinforcement(self, msg: Reinforcement) -> None:
         was_learning = self.model.r > 0
         self.model.set_reinforcement(msg.r)
-        if was_learning and msg.r == 0:
+        if was_learning and msg.r == 0 and self.persist:
             path = self.model.save(self.config.weights_path)
             self.counters["saves"] += 1
             log.info("learning event over: weights saved to %s", path)
@@ -202,6 +221,11 @@ async def serve(bus, service: CognitionService) -> None:
             for out in service.handle(msg):
                 await bus.publish(out_keys[type(out)], out)
 
+    async def start_trial(req: TrialStart) -> Ack:
+        service.start_trial(req)
+        return Ack(t=service.sim_time(), note=f"trial {service.trial}")
+
+    bus.serve(keys.cognition_trial, TrialStart, start_trial)
     async with asyncio.TaskGroup() as tg:
         tg.create_task(pump(keys.tracking_scene, Scene))
         tg.create_task(pump(keys.tracking_evidence, Evidence))

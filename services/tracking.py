@@ -2,7 +2,9 @@
 
 `FrameTracker` is the logic (no bus): it decodes each Frame, pairs left and right by frame index, and
 runs services.vision's pipeline on each pair. The first good pair gives the scene (the object at rest,
-the markers in view); every later pair adds to the demonstration and yields an Evidence. Bad frames never
+the markers in view); every later pair adds to the demonstration and yields an Evidence. TrialStart
+(queryable tracking/trial) forgets scene and demonstration; a FrameAck per stereo index bounds an
+unpaced twin. Bad frames never
 stop it: each kind is counted in `counters` (dropped: a pair never completed because a newer index
 arrived; empty: zero bytes; wrong_size: not the camera's announced size; corrupt: not a decodable image).
 
@@ -23,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from bus.messages import CameraInfo, Evidence, Frame, Scene, SceneQuery
+from bus.messages import Ack, CameraInfo, Evidence, Frame, FrameAck, Scene, SceneQuery, TrialStart
 from services.vision.errors import VisionError
 from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
 from services.vision.scene import Apparatus, SceneEstimate
@@ -148,7 +150,12 @@ async def serve(bus, tracker: FrameTracker) -> None:
             raise VisionError("no scene estimated yet (no stereo pair with the markers in view)")
         return scene_message(tracker.scene, 0.0)
 
+    async def trial_start(req: TrialStart) -> Ack:
+        tracker.reset()  # the next good pair gives the new trial's scene
+        return Ack(note=f"trial {req.trial}: scene and demonstration forgotten")
+
     bus.serve(keys.tracking_scene_query, SceneQuery, scene_reply)
+    bus.serve(keys.tracking_trial, TrialStart, trial_start)
     infos: dict[str, CameraInfo] = {}
     # subscribe before the first await, so no frame published after serve() starts is missed
     info_inbox = bus.subscribe(keys.camera_infos, CameraInfo)
@@ -160,14 +167,17 @@ async def serve(bus, tracker: FrameTracker) -> None:
             tracker.set_infos(infos)
 
     async def track() -> None:
-        had_scene = False
+        published = None  # the scene last published (a new one after each TrialStart)
         async for frame in frame_inbox:
             evidence = tracker.push(frame)
-            if tracker.scene is not None and not had_scene:
-                had_scene = True
+            if tracker.scene is not None and tracker.scene is not published:
+                published = tracker.scene
                 await bus.publish(keys.tracking_scene, scene_message(tracker.scene, frame.t))
             if evidence is not None:
                 await bus.publish(keys.tracking_evidence, evidence)
+            if frame.camera == tracker.cameras[-1]:  # both of this index seen: an unpaced twin may go on
+                await bus.publish(keys.frame_ack("tracking"), FrameAck(t=frame.t, consumer="tracking",
+                                                                       index=frame.index))
 
     async with asyncio.TaskGroup() as tg:
         tg.create_task(watch_infos())
