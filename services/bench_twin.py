@@ -21,49 +21,40 @@ import time
 import numpy as np
 
 
-def _stereo_ms(width: int, height: int, repeats: int) -> float:
+def _staged(width: int, height: int):
+    """The full twin (workspace, robot, glove at the object: everything in view) with its stereo pair."""
     from twin.cameras import StereoRig
     from twin.scenario import default
     from twin.sim import TwinSim
 
     sim = TwinSim(default(), StereoRig(width=width, height=height))
     sim.demonstrator.start()
-    sim.demonstrator.update(sim.demonstrator.plan.grasp_time)  # the hand at the object, all in view
-    sim.capture()  # the first picture compiles shaders
+    sim.demonstrator.update(sim.demonstrator.plan.grasp_time)
+    return sim
+
+
+def _mean_ms(capture, repeats: int) -> float:
+    capture()  # the first picture compiles shaders
     t0 = time.perf_counter()
     for _ in range(repeats):
-        sim.capture()
+        capture()
     return (time.perf_counter() - t0) / repeats * 1e3
 
 
+def _stereo_ms(width: int, height: int, repeats: int) -> float:
+    return _mean_ms(_staged(width, height).capture, repeats)
+
+
 def _default_shader_ms(repeats: int) -> float:
-    import sapien
-
+    """The same scene and pair with SAPIEN's default shader, float read-back and 4x MSAA."""
     from twin import cameras
-    from twin.scenario import default
-    from twin.world import World
 
-    world = World(default())
-    previous = sapien.render.get_camera_shader_dir()
+    sim = _staged(320, 240)
     try:
-        rig = cameras.StereoRig()
-        cams = cameras.StereoCameras.__new__(cameras.StereoCameras)
-        sapien.render.set_camera_shader_dir("default")
-        cams.scene, cams.rig, cams.cameras = world.scene, rig, {}
-        for name, pose in cameras.camera_poses(rig).items():
-            cam = world.scene.add_camera(name, rig.width, rig.height, np.radians(rig.fovy_deg), rig.near, rig.far)
-            T = np.eye(4)
-            T[:3, :3] = pose[:3, :3] @ cameras._SAPIEN_FROM_CV.T
-            T[:3, 3] = pose[:3, 3]
-            cam.set_entity_pose(sapien.Pose(T))
-            cams.cameras[name] = cam
-        cams.capture()
-        t0 = time.perf_counter()
-        for _ in range(repeats):
-            cams.capture()
-        return (time.perf_counter() - t0) / repeats * 1e3
+        anchor = cameras.StereoCameras(sim.world.scene, sim.rig, shader="default", fast_readback=False)
+        return _mean_ms(anchor.capture, repeats)
     finally:
-        sapien.render.set_camera_shader_dir(previous)
+        cameras.StereoCameras(sim.world.scene, sim.rig)  # restore the twin's settings
 
 
 def _free_port() -> int:

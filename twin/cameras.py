@@ -119,13 +119,16 @@ class CameraParameters:
 class StereoCameras:
     """The two cameras of `rig` added to `scene`; `capture()` renders one synchronised pair."""
 
-    def __init__(self, scene: sapien.Scene, rig: StereoRig = StereoRig()):
+    def __init__(self, scene: sapien.Scene, rig: StereoRig = StereoRig(), *, shader: str = "minimal",
+                 fast_readback: bool = True):
         self.scene, self.rig = scene, rig
-        # Measured on lavapipe (320x240 pair): 8-bit colour read-back and no MSAA cost a quarter of
-        # float32 + 4x MSAA, and unblended edges keep glove/object chroma pure for segmentation.
-        sapien.render.set_camera_shader_dir("minimal")
-        sapien.render.set_msaa(1)
-        sapien.render.set_picture_format("Color", "r8g8b8a8unorm")
+        # SAPIEN's render settings are global and read when a camera is created. Measured on lavapipe
+        # (320x240 pair): 8-bit colour read-back and no MSAA cost about a quarter of float32 + 4x MSAA,
+        # and unblended edges keep glove/object chroma pure for segmentation. The other settings are
+        # SAPIEN's defaults (the bench's anchor).
+        sapien.render.set_camera_shader_dir(shader)
+        sapien.render.set_msaa(1 if fast_readback else 4)
+        sapien.render.set_picture_format("Color", "r8g8b8a8unorm" if fast_readback else "r32g32b32a32sfloat")
         _KEEPALIVE[0] = scene.render_system
         self.cameras: dict[str, sapien.render.RenderCameraComponent] = {}
         for name, pose in camera_poses(rig).items():

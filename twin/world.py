@@ -12,8 +12,6 @@ driven; `twin.demonstrator.DemonstrationError` and `twin.cameras.CameraError` de
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import sapien
 
