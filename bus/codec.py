@@ -11,6 +11,7 @@ Decoded arrays are read-only views on the received payload (no copy); `.copy()` 
 from __future__ import annotations
 
 import struct
+import threading
 from typing import Any
 
 import msgpack
@@ -75,10 +76,28 @@ def _ext_hook(code: int, data: bytes) -> Any:
     raise BadMessage(f"unknown msgpack extension type {code}")
 
 
+class _Packers(threading.local):
+    """One reusable msgpack.Packer per thread and `default` hook: reusing one saves about half the cost
+    of packing a small message (measured 4.0 -> 1.7 us for a 93-byte Ping); a Packer resets itself when
+    packing fails, and is never shared between threads."""
+
+    def __init__(self) -> None:
+        self.by_default: dict[Any, msgpack.Packer] = {}
+
+    def get(self, default: Any) -> msgpack.Packer:
+        packer = self.by_default.get(default)
+        if packer is None:
+            packer = self.by_default[default] = msgpack.Packer(default=default, use_bin_type=True)
+        return packer
+
+
+_PACKERS = _Packers()
+
+
 def pack(obj: Any, default: Any = None) -> bytes:
     """Encode maps, lists, scalars, bytes, str and numpy arrays (`default` handles further types)."""
     try:
-        return msgpack.packb(obj, default=default or _default, use_bin_type=True)
+        return _PACKERS.get(default or _default).pack(obj)
     except BadMessage:
         raise
     except (TypeError, ValueError, OverflowError) as exc:
