@@ -10,6 +10,12 @@ Grips (what vision reads from palm orientation, ARCHITECTURE.md section 5):
   FG: palm vertical against the object's +y face, facing it (z = -y_world), fingers towards the robot,
       thumb over the top: the robot-side cameras see the magenta palm beside the object.
 The hand starts and ends at a rest pose above the far (+x) end of the table, away from the robot.
+
+Transports: AT lifts the object over the bar (5 cm clear), BT slides it 12 mm above the table under the
+bar. `check_clearance` refuses what a hand cannot do (ClearanceError, a ValueError, naming the obstacle,
+phase and time): with the bar present for the human only PG + AT to the high target and FG + BT to the
+low one pass (the paper's two natural acts); without the bar the others pass too, except BT to the high
+target, whose platform stands in the way of a low slide.
 The same seed gives the same plan; the seed varies phase durations and via points a little, as a human
 would (at most 10 % and 3 mm).
 """
@@ -166,7 +172,7 @@ def rest_pose(scenario: Scenario) -> np.ndarray:
     return _pose(grasp_frame(scenario, "PG")[:3, :3], (far + 0.12, 0.10, 0.34))
 
 
-def object_waypoints(scenario: Scenario, transport: str, goal: str, bar: bool, jitter) -> list[np.ndarray]:
+def object_waypoints(scenario: Scenario, transport: str, goal: str, jitter) -> list[np.ndarray]:
     """Object centre via points from lift-off to set-down (m). AT flies over the bar; BT slides under it."""
     s = scenario
     hx, _, hz = (v / 2 for v in s.object.size)
@@ -225,7 +231,7 @@ def plan(scenario: Scenario) -> Plan:
     add("reach", pre, travel(high_pre, pre), False)
     add("reach", grasp, 0.5, False)
     add("grasp", grasp, 0.3, False)  # the fingers close (the glove is rigid: a pause)
-    wps = object_waypoints(scenario, d.transport, d.goal, d.bar, rng.uniform(-0.003, 0.003, 2))
+    wps = object_waypoints(scenario, d.transport, d.goal, rng.uniform(-0.003, 0.003, 2))
     for i, p in enumerate(wps[1:], start=1):
         phase = "lift" if i == 1 else ("place" if i == len(wps) - 1 else "transport")
         b = _pose(np.eye(3), p) @ G
