@@ -162,6 +162,7 @@ class Model:
             for w in self.weights.values():
                 w.end_window(self.params.learning)
             self._rewire()
+            self._update_inputs()
         self.r = r
 
     @staticmethod
@@ -184,6 +185,13 @@ class Model:
             for g in self.goals:
                 ext[lay.row("PFC")] += (ip.a_task * g.probability / p_max
                                         * gaussian(n, lay.height_to_site(g.height), ip.sigma))
+        if self.goals and ip.a_expect > 0:
+            # the task's expectation of means: each goal's learned chains, through a(x, y) from its site
+            a = self.weights["PFC-PF"].dense()
+            p_max = max(g.probability for g in self.goals) or 1.0
+            for g in self.goals:
+                site = gaussian(n, lay.height_to_site(g.height), ip.sigma)
+                ext[lay.row("PF")] += ip.a_expect * g.probability / p_max * (a @ (site / site.sum()))
         label, conf = self._placed
         if label is not None:
             height = next(g.height for g in self.goals if g.label == label)
@@ -253,3 +261,4 @@ class Model:
             raise InputError("cannot load weights during a learning window (R > 0)")
         load_weights(path, self.weights)
         self._rewire()
+        self._update_inputs()

@@ -59,12 +59,12 @@ class CouplingParams:
     w_pf_f5: 6.5, a PF chain peak gives its grip in F5_G and its transport in F5_T well above threshold: F5
         then holds one grip and one transport.
     sigma_map: 3 sites, the width of those maps (as wide as a peak).
-    gain_pfc_pf: 3.5 on a(x, y) from PFC to PF. A learned link (c ~ 1) gives its chain about +1 from the
-        preshaped goal (the robot's expectation of means): with one STS primitive that ignites the chain
-        (experiment 2), alone it does not; from a goal peak the chain gets +20 or more, so a seen goal
-        decides PF (experiment 3). Swept: 2.5-4.5 keep every experiment.
-    gain_pf_pfc: 1.0 on a^T from PF to PFC: a chain peak gives its goal about +5, igniting it from the
-        preshaped level (experiment 2: FG-BT, then the low goal). Swept: 0.5 works as well.
+    gain_pfc_pf: 3.5 on a(x, y) from PFC to PF: from a goal peak its learned chain gets +20 or more, so a
+        goal that is seen, or inferred, decides PF (experiment 3). Swept: 2.5-4.5 keep every experiment.
+    gain_pf_pfc: 0.5 on a^T from PF to PFC: a chain peak gives its goal about +2.5, igniting it from the
+        preshaped level (experiment 2: FG-BT, then the low goal), yet far less than the placed object seen
+        (a_goal), so a goal seen later still wins over one inferred. Swept: 0.3 as good; 0.8 keeps the
+        experiments but a late-seen goal then only ties with the inferred one.
     gain_cue_pfc: 0.03 on the cue weights: an associated colour lifts its goal by about 0.1-0.2 (a bias,
         never a decision), small enough that a colour paired with both goals cannot ignite PFC.
     """
@@ -73,7 +73,7 @@ class CouplingParams:
     w_pf_f5: float = 6.5
     sigma_map: float = 3.0
     gain_pfc_pf: float = 3.5
-    gain_pf_pfc: float = 1.0
+    gain_pf_pfc: float = 0.5
     gain_cue_pfc: float = 0.03
 
 
@@ -85,7 +85,7 @@ class LearningParams:
         (0.5 s, trials.TrialTiming) must be short against tau_s: a link learned in one trial keeps
         exp(-0.25) = 78 % while the next trial learns another.
     eta: 4.5, so one window gives eta (1 - exp(-0.25)) = 1.0: the learned c ~ 1 the gains are tuned for.
-        Swept: 3.5 keeps every experiment; 6 makes preshaped goals and their chains ignite each other.
+        Swept: 3.5 and 6 keep every experiment (at 6 a goal seen late only ties with the inferred one).
     refresh: 0.02 s (1 % of tau_s), the model-time interval at which the weights are updated from the
         exact solution of
         Eq. 3 while R > 0 (exact at each refresh, constant for the 10 steps in between).
@@ -105,18 +105,24 @@ class InputParams:
 
     a_vis: 4.5, STS evidence at confidence 1: ignites a peak that outlasts the evidence (the grasp stays
         represented while the transport is occluded).
-    a_goal: 5.0, the placed object seen at a target, into PFC at that goal's height: a fast, sure peak.
-    a_task: 2.3, the task input at the most probable goal; preshapes PFC to about -0.7, below u_TH (and
-        below the -0.4 that still does not ignite); other goals get a_task * p / p_max. Swept: 2.0 keeps
-        every experiment; 2.5 lets the preshaped goals and their learned chains ignite each other.
+    a_goal: 12.0, the placed object seen at a target, into PFC at that goal's height: strong enough that a
+        goal seen after another was inferred (and holds a peak) takes over (8 is not; 16 works too).
+    a_task: 1.7, the task input at the most probable goal; PFC (plain form) ignites above about +2.1, so the
+        goals are preshaped to about -1.3, below u_TH; other goals get a_task * p / p_max. Swept: 1.5
+        keeps every experiment; 1.9 lets preshaped goals and their chains ignite each other.
+    a_expect: 1.0, the task's expectation of means (paper: "the robot's expectation about possible goals
+        and means"): each task goal preshapes the PF chains learned for it, through a(x, y) from the goal's
+        PFC site (unit mass); a learned chain gets about +1. With one STS primitive (+1.6) that crosses PF's
+        threshold (experiment 2), alone it does not. Swept: 0.7-1.3 keep every experiment.
     a_cue: 4.0, the object colour into the CUE field (a peak while the object is seen).
     sigma: 3 sites, the width of every external input.
     """
 
     a_vis: float = 4.5
-    a_goal: float = 5.0
-    a_task: float = 2.3
+    a_goal: float = 12.0
+    a_task: float = 1.7
     a_cue: float = 4.0
+    a_expect: float = 1.0
     sigma: float = 3.0
 
 
@@ -131,12 +137,13 @@ class ModelParams:
     colours: the object colours the CUE field knows.
     noise: 0, standard deviation of additive white noise on du (per sqrt(s)); off for the experiments.
     seed: the noise generator's seed.
-    plain_fields: ("PF",), the layers integrated in the plain Amari form (no f1 gate; MODEL.md allows it).
-        With the gate, inhibition only reaches sites above threshold, so a chain whose input (evidence plus
-        expectation) is above threshold ignites whatever its competitors do: experiment 3 then ends with
-        FG-BT and PG-AT both active. Ungated, PF's global inhibition reaches chains still below threshold
-        and one chain wins; it also keeps the losers' f2 near 0, so Eq. 3 does not associate them. Every
-        other layer uses Eq. 1 as printed.
+    plain_fields: ("PF", "PFC"), the layers integrated in the plain Amari form (no f1 gate; MODEL.md allows
+        it). With the gate, inhibition only reaches sites above threshold, so an alternative whose input is
+        above threshold ignites whatever its competitors do: experiment 3 then ends with both chains and
+        both goals active. Ungated, a layer's global inhibition reaches alternatives still below threshold:
+        one chain and one goal win, a stronger new input (the placed object seen) can displace an inferred
+        goal, and the losers' f2 stays near 0, so Eq. 3 does not associate them. STS, F5 and CUE use Eq. 1
+        as printed.
     """
 
     n_sites: int = 64
@@ -145,7 +152,7 @@ class ModelParams:
     colours: tuple[str, ...] = ("red", "green", "blue", "yellow")
     noise: float = 0.0
     seed: int = 0
-    plain_fields: tuple[str, ...] = ("PF",)
+    plain_fields: tuple[str, ...] = ("PF", "PFC")
     fields: FieldParams = field(default_factory=FieldParams)
     couplings: CouplingParams = field(default_factory=CouplingParams)
     learning: LearningParams = field(default_factory=LearningParams)

@@ -7,9 +7,11 @@ One trial (model time from the trial's start, in s; TrialTiming):
     1.30  the object is seen placed at its goal until 1.80 (absent when occluded)
     2.20  covert planning reports R: R(t) = 1 for 0.50 s when the planned decision reaches the goal
 The evidence arrives in the order a demonstration shows it: grasp first, transport next, the placed object
-last. Experiment 3 (goal override) is the paper's race between goal and means: the placed object is seen
-while the grasp is still being processed (goal evidence from 0.30, `goal_with_grasp`), and the goal,
-processed faster because PFC is preshaped, biases PF through the learned links before STS wins.
+last. Experiment 3 (goal override) is staged as the paper's race between goal and means: the placed object
+is seen while the grasp is still being processed (goal evidence from 0.30, `goal_with_grasp`), and the goal,
+processed faster because PFC is preshaped, biases PF through the learned links before STS wins. Seen at
+its usual time (1.30) instead, the goal displaces the goal and chain already inferred from the grasp
+(tests/cognition/test_experiments.py), so the override also holds with evidence in demonstration order.
 """
 
 from __future__ import annotations

@@ -105,10 +105,10 @@ def plot_fig3(plt, path: Path) -> None:
         m = Model()
         m.set_task(goals if goals else [Goal("high", 0.12, 0.0)])
         m.step(0.5)
-        m.set_placed("high")
+        m.set_placed("high", 0.3)          # a moderate input (+3.6), as in the paper's Fig. 3B
         site = int(round(m.layout.height_to_site(0.12)))
         ts, us = [], []
-        for _ in range(100):
+        for _ in range(40):
             m.step(0.002)
             ts.append(m.t - 0.5)
             us.append(m.snapshot()["PFC"][site])

@@ -61,11 +61,12 @@ def test_rising_inhibition_suppresses_the_competing_grip():
 
 
 def test_preshaping_brings_the_suprathreshold_response_markedly_earlier():
+    # a moderately strong input (the placed object seen with confidence 0.3: +3.6, above threshold)
     def time_to_threshold(preshaped: bool) -> float:
         model = Model()
         model.set_task(GOALS if preshaped else [Goal("high", 0.12, 0.5)])
         model.step(0.5)
-        model.set_placed("high")
+        model.set_placed("high", 0.3)
         t0 = model.t
         while model.snapshot()["PFC"][int(model.layout.height_to_site(0.12))] <= U_TH:
             model.step(model.params.dt)
@@ -76,14 +77,14 @@ def test_preshaping_brings_the_suprathreshold_response_markedly_earlier():
     def from_rest() -> float:
         model = Model()
         model.set_task([Goal("high", 0.12, 0.0)])
-        model.set_placed("high")
+        model.set_placed("high", 0.3)
         t0 = model.t
         while model.snapshot()["PFC"].max() <= U_TH:
             model.step(model.params.dt)
         return model.t - t0
 
     with_pre, without = time_to_threshold(True), from_rest()
-    assert with_pre < 0.6 * without
+    assert with_pre < 0.5 * without
 
 
 def test_plain_amari_form_is_available_and_also_bistable():

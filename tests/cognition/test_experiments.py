@@ -98,14 +98,26 @@ def test_experiment3_the_goal_overrides_the_observed_grip(trained):
     assert sts[int(trained.layout.centre("STS_G", "FG"))] > U_TH
 
 
-def test_a_conflict_between_two_peaks_is_reported_not_decided(trained):
-    # The goal seen only after FG-BT has won (placed object at 1.3 s, not with the grasp): the learned
-    # links then hold both chains and both goals. The readout says so instead of picking one.
+def test_experiment3_the_goal_seen_late_still_overrides(trained):
+    # The placed object seen only at 1.3 s, after FG-BT and the low goal were inferred from the grasp:
+    # the outcome seen beats the inference, and F5 switches to the means learned for the high goal.
     result = run_trial(trained, Trial("FG", None, "high"))
     d = result.decision
-    assert not d.complete
-    assert set(d.ambiguous) == {"goal", "chain", "grip", "transport"}
-    assert d.goal is None and d.grip is None
+    assert (d.goal, d.grip, d.transport) == ("high", "PG", "AT")
+    assert d.t_goal > 1.3
+    assert _peaks(trained, result) == {"PF": ("PG-AT",), "F5_G": ("PG",), "F5_T": ("AT",), "PFC": ("high",)}
+
+
+def test_two_peaks_in_one_category_are_reported_as_ambiguous():
+    model = Model()
+    model.set_grip("PG")
+    model.step(0.4)
+    both = model.engine.u
+    both[model.layout.row("F5_G")] = np.where(np.arange(64) % 32 == 16, 5.0, -3.0)  # a PG and an FG peak
+    model.engine.set_u(both)
+    model.step(model.params.dt)
+    d = model.decision()
+    assert d.grip is None and "grip" in d.ambiguous
 
 
 def test_experiment3_needs_the_learned_links():
