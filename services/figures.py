@@ -8,6 +8,7 @@ matplotlib (Agg, no display). Files:
     exp1_copy_means.png              naive model observes PG + AT + high goal (Fig. 4)
     exp2_infer_goal.png              after training, only the FG grasp is seen (Fig. 5)
     exp3_goal_override.png           after training, FG seen with the object placed high (Fig. 6)
+    exp3_goal_seen_late.png          the same, the placed object seen only at 1.3 s: the inference is overridden
     train_demonstrations.png         the two learning trials (PG + AT -> high, FG + BT -> low)
     decision_times.png               when goal, chain, grip and transport became peaks, per experiment
 """
@@ -202,8 +203,10 @@ def render(outdir: Path) -> list[Path]:
     for name, title, fname in (("infer-goal", "Experiment 2, inferring the goal (only the FG grasp seen)",
                                 "exp2_infer_goal.png"),
                                ("goal-override", "Experiment 3, goal-directed imitation (FG seen, object "
-                                                 "placed high)", "exp3_goal_override.png")):
-        trial = EXPERIMENTS[name]
+                                                 "placed high)", "exp3_goal_override.png"),
+                               ("goal-seen-late", "Experiment 3, the placed object (high) seen only after the "
+                                                  "grasp", "exp3_goal_seen_late.png")):
+        trial = EXPERIMENTS.get(name) or Trial("FG", None, "high")
         results[name] = run_trial(trained, trial)
         plot_trial(plt, trained, results[name], trial, title, outdir / fname)
         written.append(outdir / fname)
