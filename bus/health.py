@@ -164,15 +164,3 @@ class Health:
             watch.close()
         for token in list(self._tokens):
             token.close()
-
-
-async def wait_alive(health_alive, services: set[str], timeout: float) -> set[str]:
-    """Poll `health_alive()` until every name in `services` is alive; returns those still missing."""
-    deadline = asyncio.get_running_loop().time() + timeout
-    while True:
-        missing = set(services) - await health_alive()
-        if not missing or asyncio.get_running_loop().time() >= deadline:
-            return missing
-        await asyncio.sleep(0.05)
-
-
