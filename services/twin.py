@@ -282,6 +282,7 @@ async def main() -> int:
 
     cfg = TwinConfig.from_env()
     sim = build_sim(cfg)
+    sim.cameras.capture()  # compile the shaders now (seconds on lavapipe), not during the first demonstration
     async with open_bus(service="twin", alive=False) as bus:
         service = TwinService(bus, sim, cfg)
         bus.declare_alive()
