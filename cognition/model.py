@@ -2,8 +2,9 @@
 
 Inputs (all held until changed): STS evidence for grip (PG/FG) and transport (AT/BT) with a confidence;
 the placed object seen at a goal (into PFC); the object colour (CUE); the task input (goals with heights and
-probabilities, preshaping PFC below u_TH); the reinforcement R(t) from covert planning, which opens a
-learning window of Eq. 3 while R > 0 (u_bar is frozen when R rises: the relaxed state).
+probabilities), which preshapes PFC below u_TH and, through the learned links, the PF chains that achieve
+each goal (the expectation of means); the reinforcement R(t) from covert planning, which opens a learning
+window of Eq. 3 while R > 0 (u_bar is frozen when R rises: the relaxed state).
 """
 
 from __future__ import annotations
@@ -61,7 +62,6 @@ class Model:
         self._cue: str | None = None
         self.r = 0.0
         self._learning = False
-        self._since_refresh = 0.0
         self.steps = 0
         self._residual = 0.0
         self._rewire()
@@ -224,7 +224,6 @@ class Model:
         for w in self.weights.values():
             w.begin_window(f2[row(w.x_field)], f2[row(w.y_field)])
         self._learning = True
-        self._since_refresh = 0.0
         self._rewire()
 
     def _advance_learning(self, duration: float) -> None:
