@@ -201,3 +201,16 @@ def test_the_same_seed_gives_the_same_frames_and_outcome():
     np.testing.assert_array_equal(p1, p2)
     for name in f1:
         np.testing.assert_array_equal(f1[name], f2[name])
+
+
+@pytest.mark.parametrize("kw", [dict(grip="PG", transport="AT", goal="high"), dict(grip="FG", transport="BT", goal="low")],
+                         ids=["PG-AT-high", "FG-BT-low"])
+def test_the_hand_stays_well_below_the_robot_waiting_at_home(kw):
+    from twin.sim import TwinSim
+
+    sim = TwinSim(demo(**kw))
+    forward = [link.entity_pose.p for link in sim.robot.articulation.get_links() if link.entity_pose.p[0] > 0.2]
+    robot_low = min(p[2] for p in forward)  # the robot's hand, reaching over the table at HOME
+    plan = P.plan(sim.scenario)
+    glove_high = max(P.glove_aabbs(plan.hand_pose(t))[:, 1, 2].max() for t in np.arange(0.0, plan.duration, 0.02))
+    assert robot_low - glove_high > 0.15
