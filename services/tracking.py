@@ -185,7 +185,6 @@ async def serve(bus, tracker: FrameTracker) -> None:
 
 
 async def main() -> None:
-    from bus.process import forever  # noqa: F401 - the service runner's conventions
     from bus.session import open_bus
 
     config = TrackingConfig.from_env()

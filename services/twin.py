@@ -131,11 +131,14 @@ class TwinService:
 
     async def demo(self, req: PlayDemo) -> DemoDone:
         async with self._lock:
+            self.sim.check_demonstration()  # DemonstrationError (e.g. through the bar) before anything moves
             first = self.index
             await self._play(lambda: None, req.lead_in)
-            duration = self.sim.start_demonstration()
-            await self._play(lambda: self.sim.activity().done)
-            self.sim.finish()
+            try:
+                duration = self.sim.start_demonstration()
+                await self._play(lambda: self.sim.activity().done)
+            finally:
+                self.sim.finish()  # also when cancelled: the twin is idle again for the next request
             await self._play(lambda: None, 0.3)  # the released object settles on camera
             return DemoDone(t=self.sim.t, duration=duration, placed_at=self.sim.placed_at(), frames=self.index - first)
 
@@ -146,8 +149,10 @@ class TwinService:
                                     close_s=req.close_s, open_s=req.open_s, interpolation=req.interpolation)
         async with self._lock:
             self.sim.start_execution(traj)  # ExecutionError names what is wrong
-            await self._play(lambda: self.sim.activity().done)
-            self.sim.finish()
+            try:
+                await self._play(lambda: self.sim.activity().done)
+            finally:
+                self.sim.finish()
             o = self.sim.last_outcome
             outcome = Outcome(t=self.sim.t, placed_at=o.placed_at, object_position=np.array(o.object_position),
                               upright=o.upright, collisions=o.collisions, contacts=list(o.contacts),

@@ -160,15 +160,18 @@ class Segmenter:
         """Per model name, its blobs of at least `min_area` pixels, largest first.
 
         Coarse to fine, because a full-frame connected-components pass per colour costs more than the
-        whole budget of a frame: the label table runs on every `stride`-th pixel (stride = width // 160,
-        so a region 4 px across at 640 x 480 is always sampled), each coarse region (dilated by one
+        whole budget of a frame: the label table runs on `stride` x `stride` block means (stride = width // 160,
+        so a region 4 px across at 640 x 480 fills at least part of a block), each coarse region (dilated by one
         sample, so fragments of one blob share a window) becomes a window, and the exact blob is
         segmented at full resolution inside that window only.
         """
         check_image(image)
         h, w = image.shape[:2]
         stride = max(1, w // 160)
-        coarse = np.ascontiguousarray(image[::stride, ::stride])
+        # block means, not samples: sensor noise averages out of the coarse grid (a noisy frame would
+        # otherwise open a window at every speckle), while a region's hue survives the averaging
+        coarse = cv2.resize(image, (w // stride, h // stride), interpolation=cv2.INTER_AREA) \
+            if stride > 1 else image
         labels, luma = self.labels(coarse) if min(coarse.shape[:2]) >= 8 else self.labels(image)
         if labels.shape[:2] == image.shape[:2]:
             stride = 1

@@ -89,7 +89,7 @@ class BlobTracker:
         return self.state(visible=True)
 
     def state(self, visible: bool) -> TrackState:
+        """The track now: the last measured position unless lost (a miss keeps it for max_missed frames)."""
         lost = self.lost
-        pos = None if lost or self._pos is None else (float(self._pos[0]), float(self._pos[1]))
-        return TrackState(self.name, visible, lost, pos if visible or not lost else None,
-                          self._area if visible else 0, self._missed)
+        pos = None if lost else (float(self._pos[0]), float(self._pos[1]))
+        return TrackState(self.name, visible, lost, pos, self._area if visible else 0, self._missed)

@@ -1,0 +1,158 @@
+"""`mirrorfield bench planner`: the Mel posture-network planner against OMPL RRTConnect and PRM.
+
+Scenes: seeded variations of the default bridge scene (object position, target positions, bar height;
+every one a valid scenario). Each scene poses the transport of one of the paper's successful acts
+(FG + BT to the low target, PG + AT to the high one, alternating): from the lift postures over X1 to the
+pre-place postures at the goal, holding the object. The inverse kinematics that yields those posture
+sets is shared and not timed. All three planners get the same start and goal sets, the same state
+validity (not in P_O and in P_F5, planner.constraint) and the same dense motion check (a Python
+MotionValidator calling planner.constraint.motion_valid), and their paths are smoothed (Mel:
+planner.trajectory.shortcut, OMPL: SimpleSetup.simplifySolution) inside the timed call. Mel's time
+includes the per-query P_O / P_F5 tests of all network nodes, the wavefront, lazy edge checks and
+refinement; the network is built once (network_build_s) and shared by all scenes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from planner import network, robot
+from planner.act import prepare_act
+from planner.constraint import Constraint, motion_valid
+from planner.search import Budget, connect
+from planner.trajectory import path_length, shortcut
+from twin import scenario as scn
+from twin.scenario import ScenarioError
+
+TASKS = (("FG", "BT", "low"), ("PG", "AT", "high"))
+
+
+def scenes(n: int, seed: int = 0) -> list:
+    """n valid, seeded variations of the default scene."""
+    rng = np.random.default_rng(seed)
+    base = scn.default()
+    out = []
+    while len(out) < n:
+        t = dict(base.targets)
+        t["low"] = dataclasses.replace(t["low"], position=(rng.uniform(0.54, 0.58), rng.uniform(-0.10, -0.05)))
+        t["high"] = dataclasses.replace(t["high"], position=(rng.uniform(0.68, 0.71), rng.uniform(0.03, 0.10)))
+        s = dataclasses.replace(
+            base, seed=len(out), targets=t,
+            object=dataclasses.replace(base.object, position=(rng.uniform(0.32, 0.40), rng.uniform(-0.06, 0.06))),
+            bridge=dataclasses.replace(base.bridge, bar_height=rng.uniform(0.15, 0.19)))
+        try:
+            out.append(scn.validate(s))
+        except ScenarioError:
+            continue
+    return out
+
+
+def _ompl(c: Constraint, starts: np.ndarray, goals: np.ndarray, planner: str, timeout: float):
+    from ompl import base as ob, geometric as og, util as ou
+
+    ou.setLogLevel(ou.LOG_ERROR)
+    dof = starts.shape[1]
+    space = ob.RealVectorStateSpace(dof)
+    bounds = ob.RealVectorBounds(dof)
+    for i in range(dof):
+        bounds.setLow(i, float(c.model.lower[i]))
+        bounds.setHigh(i, float(c.model.upper[i]))
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+
+    def arr(s) -> np.ndarray:
+        return np.array([s[i] for i in range(dof)])
+
+    si.setStateValidityChecker(lambda s: bool(c.valid(arr(s))[0]))
+
+    class Motion(ob.MotionValidator):
+        def checkMotion(self, s1, s2, *rest):  # the same dense check as the Mel planner's
+            return motion_valid(c, arr(s1), arr(s2))
+
+    mv = Motion(si)
+    si.setMotionValidator(mv)
+    si.setup()
+    ss = og.SimpleSetup(si)
+    keep = []
+    for q in starts:
+        st = si.allocState()
+        for i in range(dof):
+            st[i] = float(q[i])
+        ss.addStartState(st)
+        keep.append(st)
+    goal = ob.GoalStates(si)
+    for q in goals:
+        g = si.allocState()
+        for i in range(dof):
+            g[i] = float(q[i])
+        goal.addState(g)
+        keep.append(g)
+    ss.setGoal(goal)
+    ss.setPlanner(og.RRTConnect(si) if planner == "rrtconnect" else og.PRM(si))
+    t0 = time.perf_counter()
+    status = ss.solve(timeout)
+    ok = bool(status) and ss.haveExactSolutionPath()
+    length = float("nan")
+    if ok:
+        ss.simplifySolution()
+        p = ss.getSolutionPath()
+        length = path_length(np.array([arr(p.getState(i)) for i in range(p.getStateCount())]))
+    return ok, 1e3 * (time.perf_counter() - t0), length
+
+
+def _median(values) -> float:
+    v = [x for x in values if np.isfinite(x)]
+    return float(np.median(v)) if v else float("nan")
+
+
+def measure(quick: bool = False) -> dict:
+    model = robot.load_or_default()
+    t0 = time.perf_counter()
+    net = network.build(model)
+    build_s = time.perf_counter() - t0
+    n = 4 if quick else 50
+    timeout = 2.0 if quick else 10.0
+    rows = []
+    for i, sc in enumerate(scenes(n)):
+        grip, prim, goal = TASKS[i % 2]
+        prep = prepare_act(model, sc, grip, prim, goal)
+        row = {"scene": i, "task": f"{grip}+{prim}->{goal}", "prepared": prep.ok}
+        if prep.ok:
+            ps, _, lifts, lowers, _ = prep.plans[0]
+            c = prep.carry(ps.held)
+            starts, goals = lifts[:, -1], lowers[:, 0]
+            t = time.perf_counter()
+            mt = connect(net, c, starts, goals, Budget())
+            path = shortcut(mt.path, c) if mt.ok else None
+            row.update(mel_ok=mt.ok, mel_ms=1e3 * (time.perf_counter() - t),
+                       mel_len=path_length(path) if mt.ok else float("nan"))
+            row["rrt_ok"], row["rrt_ms"], row["rrt_len"] = _ompl(c, starts, goals, "rrtconnect", timeout)
+            row["prm_ok"], row["prm_ms"], row["prm_len"] = _ompl(c, starts, goals, "prm", timeout)
+        rows.append(row)
+    done = [r for r in rows if r["prepared"]]
+    mel_ms = [r["mel_ms"] for r in done if r["mel_ok"]]
+    rrt_ms = [r["rrt_ms"] for r in done if r["rrt_ok"]]
+    prm_ms = [r["prm_ms"] for r in done if r["prm_ok"]]
+    mel_p50 = float(np.percentile(mel_ms, 50)) if mel_ms else float("nan")
+    rrt_p50 = float(np.percentile(rrt_ms, 50)) if rrt_ms else float("nan")
+    return {
+        "scenes": len(rows),
+        "scenes_with_goal_sets": len(done),
+        "mel_success": sum(r["mel_ok"] for r in done),
+        "ompl_rrtconnect_success": sum(r["rrt_ok"] for r in done),
+        "ompl_prm_success": sum(r["prm_ok"] for r in done),
+        "mel_p50_ms": mel_p50,
+        "mel_p95_ms": float(np.percentile(mel_ms, 95)) if mel_ms else float("nan"),
+        "ompl_rrtconnect_p50_ms": rrt_p50,
+        "ompl_prm_p50_ms": float(np.percentile(prm_ms, 50)) if prm_ms else float("nan"),
+        "ratio_p50_vs_rrtconnect": mel_p50 / rrt_p50 if rrt_ms and mel_ms else float("nan"),
+        "mel_path_len": _median(r["mel_len"] for r in done),
+        "ompl_rrtconnect_path_len": _median(r["rrt_len"] for r in done),
+        "ompl_prm_path_len": _median(r["prm_len"] for r in done),
+        "network_build_s": build_s,
+        "network_nodes": net.size,
+        "ompl_timeout_s": timeout,
+    }

@@ -1,0 +1,44 @@
+"""Covert planning over the bus, as the trial and the via-point imitator ask for it (planner/plan).
+
+`plan(bus, scenario, start, goal, grip, transport, ...) -> PlanOutcome`: the planner's verdict (ok and a
+reason a person can read) and, on success, the twin's Trajectory message ready for twin/execute.
+`reinforce` says whether the planner may publish R(t) for this request (the goal-directed robot's covert
+planning does; the via-point imitator's copy must not teach cognition anything).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bus.errors import BusError, RemoteError
+from bus.messages import Trajectory
+from twin.scenario import Scenario, dumps
+
+
+class PlanUnavailable(RuntimeError):
+    """The planner could not be asked (not on the bus, timed out, or its request failed)."""
+
+
+@dataclass
+class PlanOutcome:
+    ok: bool
+    reason: str
+    trajectory: Trajectory | None = None
+    plan_ms: float | None = None
+    telemetry: dict = field(default_factory=dict)
+
+
+async def plan(bus, scenario: Scenario, start: np.ndarray, goal: str, grip: str, transport: str, *,
+               t: float = 0.0, timeout: float = 60.0, reinforce: bool = True) -> PlanOutcome:
+    from bus.messages import PlanReply, PlanRequest
+
+    req = PlanRequest(t=t, scenario=dumps(scenario), start=np.asarray(start, float), goal=goal, grip=grip,
+                      transport=transport, reinforce=reinforce)
+    try:
+        reply = await bus.request(bus.keys.planner_plan, req, PlanReply, timeout=timeout)
+    except (RemoteError, BusError) as exc:
+        raise PlanUnavailable(f"covert planning on {bus.keys.planner_plan}: {exc}") from exc
+    return PlanOutcome(reply.ok, reply.reason, reply.trajectory if reply.ok else None,
+                       reply.telemetry.get("plan_ms"), dict(reply.telemetry))
