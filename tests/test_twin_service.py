@@ -175,3 +175,14 @@ async def test_paced_time_does_not_run_ahead_of_the_wall_clock(sim):
         await service._play(lambda: False, 0.6)
         assert sim.t - t0 == pytest.approx(0.6, abs=sim.dt)
         assert time.perf_counter() - wall0 >= 0.6 - 0.02  # real-time factor at most 1
+
+
+@pytest.mark.asyncio
+async def test_an_impossible_demonstration_is_refused_and_the_twin_stays_usable(harness):
+    tester, keys = harness.tester, harness.tester.keys
+    toml = '[demonstration]\ngrip = "PG"\ntransport = "BT"\ngoal = "low"\n'
+    await tester.request(keys.twin_stage, Stage(scenario=toml), Ack, timeout=30.0)
+    with pytest.raises(RemoteError, match="hits bar"):
+        await tester.request(keys.twin_demo, PlayDemo(), DemoDone, timeout=30.0)
+    assert isinstance(await tester.request(keys.twin_stage, Stage(), Ack, timeout=30.0), Ack)
+    assert harness.service.sim.activity().kind == "idle"

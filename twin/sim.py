@@ -70,6 +70,16 @@ class TwinSim:
         self.robot.reset(HOME, hand.OPEN)
         self._activity, self._execution = "idle", None
 
+    def check_demonstration(self) -> None:
+        """Raise DemonstrationError now if the staged demonstration cannot be played (nothing moves)."""
+        from twin import demo_plan
+        from twin.demonstrator import DemonstrationError
+
+        try:
+            demo_plan.check_clearance(self.scenario, demo_plan.plan(self.scenario))
+        except demo_plan.ClearanceError as exc:
+            raise DemonstrationError(str(exc)) from exc
+
     def start_demonstration(self) -> float:
         """Begin the scenario's demonstration (DemonstrationError if impossible); returns its duration (s)."""
         self._require_idle("a demonstration")
