@@ -17,7 +17,7 @@ from bus.config import BusConfig
 from bus.errors import RemoteError
 from bus.messages import Ack, Clock, Ping
 from bus.session import Queue, open_bus
-from tests.bus.conftest import free_port
+from tests.bus.bus_testing import free_port
 
 pytestmark = [pytest.mark.asyncio, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[1]

@@ -2,11 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
-import socket
-from collections.abc import Callable
-from dataclasses import dataclass
-
 import pytest
 import pytest_asyncio
 import zenoh
@@ -14,12 +9,7 @@ import zenoh
 from bus.config import BusConfig
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.session import open_bus
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.bus.bus_testing import Pair, free_port
 
 
 @pytest.fixture(scope="module")
@@ -29,25 +19,6 @@ def router_endpoint():
     session = zenoh.open(BusConfig(mode="router", listen=(endpoint,)).to_zenoh())
     yield endpoint
     session.close()
-
-
-@dataclass
-class Pair:
-    a: object
-    b: object
-    backend: str
-
-    async def settle(self) -> None:
-        """Let declarations reach the other side (zenoh needs a moment; the fake none)."""
-        await asyncio.sleep(0.15 if self.backend == "zenoh" else 0)
-
-
-async def wait_until(predicate: Callable[[], bool], timeout: float = 3.0) -> None:
-    deadline = asyncio.get_running_loop().time() + timeout
-    while not predicate():
-        if asyncio.get_running_loop().time() > deadline:
-            raise AssertionError("condition not reached in time")
-        await asyncio.sleep(0.01)
 
 
 @pytest_asyncio.fixture(params=["fake", "zenoh"])
