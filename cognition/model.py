@@ -177,9 +177,14 @@ class Model:
         """The summed external input of every field, (fields, n)."""
         lay, ip, n = self.layout, self.params.inputs, self.layout.n
         ext = np.zeros((len(FIELDS), n))
+        floor = ip.evidence_floor
+
+        def strength(conf: float) -> float:
+            return floor + (1.0 - floor) * conf
+
         for field, (label, conf) in (("STS_G", self._grip), ("STS_T", self._transport)):
             if label is not None:
-                ext[lay.row(field)] += ip.a_vis * conf * gaussian(n, lay.centre(field, label), ip.sigma)
+                ext[lay.row(field)] += ip.a_vis * strength(conf) * gaussian(n, lay.centre(field, label), ip.sigma)
         if self.goals:
             p_max = max(g.probability for g in self.goals) or 1.0
             for g in self.goals:
@@ -195,7 +200,7 @@ class Model:
         label, conf = self._placed
         if label is not None:
             height = next(g.height for g in self.goals if g.label == label)
-            ext[lay.row("PFC")] += ip.a_goal * conf * gaussian(n, lay.height_to_site(height), ip.sigma)
+            ext[lay.row("PFC")] += ip.a_goal * strength(conf) * gaussian(n, lay.height_to_site(height), ip.sigma)
         if self._cue is not None:
             ext[lay.row("CUE")] += ip.a_cue * gaussian(n, lay.centre("CUE", self._cue), ip.sigma)
         return ext

@@ -116,6 +116,10 @@ class InputParams:
         threshold (experiment 2), alone it does not. Swept: 0.7-1.3 keep every experiment.
     a_cue: 4.0, the object colour into the CUE field (a peak while the object is seen).
     sigma: 3 sites, the width of every external input.
+    evidence_floor: 0.5, evidence seen with confidence c enters at a * (0.5 + 0.5 c): whatever vision
+        reports as seen drives its population at least half-way (vision calls verdicts under 0.5
+        "uncertain", and STS must still ignite for a verdict of 0.5: 4.5 * 0.75 = 3.4 > 2.8), while the
+        confidence still orders competing evidence.
     """
 
     a_vis: float = 4.5
@@ -124,6 +128,7 @@ class InputParams:
     a_cue: float = 4.0
     a_expect: float = 1.0
     sigma: float = 3.0
+    evidence_floor: float = 0.5
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from cognition.layout import gaussian
 from cognition.model import Goal, Model
@@ -29,6 +30,17 @@ def test_transient_input_leaves_a_self_sustained_peak():
     assert u.max() > 2.0
     assert abs(np.argmax(u) - model.layout.centre("STS_G", "PG")) <= 2
     assert model.decision().as_dict()["goal"] is None
+
+
+@pytest.mark.parametrize("confidence", [0.5, 1.0])
+def test_evidence_vision_reports_as_seen_ignites_sts(confidence):
+    model = Model()
+    model.set_grip("FG", confidence)
+    model.step(0.3)
+    model.set_grip(None)
+    model.step(0.3)
+    assert model.decision().as_dict()["grip"] is None  # F5 needs PF: one primitive alone decides nothing
+    assert model.readout.labels["seen_grip"] == "FG"
 
 
 def test_without_input_the_field_rests_at_h():
@@ -61,7 +73,7 @@ def test_rising_inhibition_suppresses_the_competing_grip():
 
 
 def test_preshaping_brings_the_suprathreshold_response_markedly_earlier():
-    # a moderately strong input (the placed object seen with confidence 0.3: +3.6, above threshold)
+    # a moderate input: the placed object seen with confidence 0.3 (12 * (0.5 + 0.5 * 0.3) = 7.8)
     def time_to_threshold(preshaped: bool) -> float:
         model = Model()
         model.set_task(GOALS if preshaped else [Goal("high", 0.12, 0.5)])

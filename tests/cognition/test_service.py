@@ -5,7 +5,8 @@ import asyncio
 import pytest
 
 from bus.fake import FakeNetwork, open_fake_bus
-from bus.messages import Decision, Evidence, FieldSnapshot, Reinforcement, Scene
+from bus.messages import Decision, Evidence, FieldSnapshot, Reinforcement, Scene, TrialStart
+from cognition.errors import CognitionError
 from services.cognition import CognitionConfig, CognitionService, serve
 
 FPS = 25.0
@@ -129,3 +130,26 @@ def test_config_from_env_reads_and_checks_numbers():
     assert cfg.weights_path == "/x/w.npz" and cfg.snapshot_period == pytest.approx(0.1)
     with pytest.raises(ValueError, match="SNAPSHOT_HZ"):
         CognitionConfig.from_env({"MF_COGNITION_SNAPSHOT_HZ": "fast"})
+
+
+def _learn_once(svc: CognitionService, t0: float) -> None:
+    run(svc, [scene(t0)] + demonstration(t0, "PG", "AT", "high")
+        + [Reinforcement(t=t0 + 2.2, r=1.0), Reinforcement(t=t0 + 2.7, r=0.0)])
+
+
+def test_trial_start_takes_naive_persisted_or_kept_links(tmp_path):
+    cfg = CognitionConfig(weights_path=str(tmp_path / "w.npz"))
+    svc = CognitionService(cfg)
+    with pytest.raises(CognitionError, match="no links persisted"):
+        svc.start_trial(TrialStart(trial=1, experiment="infer-goal", weights="links"))
+    svc.start_trial(TrialStart(trial=1, experiment="train", weights="naive", persist=True))
+    _learn_once(svc, 0.0)
+    assert (tmp_path / "w.npz").exists() and svc.model.weights["PFC-PF"].rank == 1
+    svc.start_trial(TrialStart(trial=2, experiment="copy-means", weights="naive"))
+    assert svc.model.weights["PFC-PF"].rank == 0
+    _learn_once(svc, 10.0)  # persist False: learns, but leaves the file alone
+    assert svc.counters["saves"] == 1
+    svc.start_trial(TrialStart(trial=3, experiment="infer-goal", weights="links"))
+    assert svc.model.weights["PFC-PF"].rank == 1
+    svc.start_trial(TrialStart(trial=4, experiment="goal-override", weights="keep"))
+    assert svc.model.weights["PFC-PF"].rank == 1 and svc.model.engine.max_u().max() < 0
