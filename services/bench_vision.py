@@ -19,7 +19,6 @@ import numpy as np
 
 def _frames(width: int, height: int) -> tuple[np.ndarray, np.ndarray, dict]:
     from twin.cameras import StereoCameras, StereoRig
-    from twin.demo_plan import plan
     from twin.demonstrator import Demonstrator
     from twin.scenario import default
     from twin.world import World
