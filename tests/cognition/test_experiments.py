@@ -98,14 +98,24 @@ def test_experiment3_the_goal_overrides_the_observed_grip(trained):
     assert sts[int(trained.layout.centre("STS_G", "FG"))] > U_TH
 
 
-def test_experiment3_the_goal_seen_late_still_overrides(trained):
-    # The placed object seen only at 1.3 s, after FG-BT and the low goal were inferred from the grasp:
-    # the outcome seen beats the inference, and F5 switches to the means learned for the high goal.
-    result = run_trial(trained, Trial("FG", None, "high"))
+@pytest.mark.parametrize("grip, transport, goal, means", [
+    ("FG", None, "high", ("PG", "AT")), ("FG", "AT", "high", ("PG", "AT")),
+    ("PG", None, "low", ("FG", "BT")), ("PG", "AT", "low", ("FG", "BT")),
+], ids=["FG-then-high", "FG+AT-then-high", "PG-then-low", "PG+AT-then-low"])
+def test_experiment3_a_goal_seen_late_still_overrides(trained, grip, transport, goal, means):
+    # The placed object seen only at 1.3 s, after a chain and a goal were inferred from the grasp: the
+    # outcome seen beats the inference, and F5 switches to the means learned for that goal.
+    result = run_trial(trained, Trial(grip, transport, goal))
     d = result.decision
-    assert (d.goal, d.grip, d.transport) == ("high", "PG", "AT")
+    assert (d.goal, d.grip, d.transport) == (goal, *means)
     assert d.t_goal > 1.3
-    assert _peaks(trained, result) == {"PF": ("PG-AT",), "F5_G": ("PG",), "F5_T": ("AT",), "PFC": ("high",)}
+    assert _peaks(trained, result) == {"PF": (f"{means[0]}-{means[1]}",), "F5_G": (means[0],),
+                                       "F5_T": (means[1],), "PFC": (goal,)}
+
+
+def test_experiment2_mirror_pg_alone_infers_the_high_goal(trained):
+    d = run_trial(trained, Trial("PG", None, None)).decision
+    assert (d.chain, d.goal, d.grip, d.transport) == ("PG-AT", "high", "PG", "AT")
 
 
 def test_two_peaks_in_one_category_are_reported_as_ambiguous():
