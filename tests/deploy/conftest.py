@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from launcher_helpers import isolated_env
+from tests.deploy.launcher_helpers import isolated_env
 
 
 @pytest.fixture

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from launcher_helpers import REPO, TEST_COMPOSE, read_state, running, stack_pids, wait_for
+from tests.deploy.launcher_helpers import REPO, TEST_COMPOSE, read_state, running, stack_pids, wait_for
 
 pytestmark = pytest.mark.slow
 

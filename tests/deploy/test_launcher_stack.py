@@ -16,7 +16,7 @@ import time
 import pytest
 
 from deploy.launcher_health import alive_now
-from launcher_helpers import (isolated_env, mf, read_state, running, stack_pids, state_file,
+from tests.deploy.launcher_helpers import (isolated_env, mf, read_state, running, stack_pids, state_file,
                                    wait_for)
 
 pytestmark = pytest.mark.slow
