@@ -5,9 +5,10 @@ Figures (lavapipe on the CPU, this machine, all in one run):
   stereo_ms_WxH        one rendered stereo pair of the full twin (workspace, robot, glove), minimal shader,
                        mean over repeated captures after the first (shader compilation excluded)
   stereo_pairs_per_s_320x240  1000 / stereo_ms_320x240 (target >= 30)
-  camera_fps_sustained stereo pairs per wall second that a subscriber on a real zenoh session receives,
-                       decodes (PNG) and acknowledges while the unpaced twin plays the demonstration
-                       (physics, rendering, encoding, transport and the ack round trip together)
+  camera_fps_sustained stereo pairs per wall second that a subscriber in another process, on a real
+                       zenoh session, receives, decodes (PNG) and acknowledges while the unpaced twin
+                       (max lag 2 pairs) plays the demonstration at 30 frames per sim second: physics,
+                       rendering, encoding, transport and the ack round trip together
   anchor_stereo_ms_320x240_default_shader  the same pair with SAPIEN's default shader (what PLATFORM.md's
                        11-13 ms per frame refers to), measured in a fresh scene in this run (not with --quick)
 """
@@ -63,11 +64,39 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-async def _sustained_fps(quick: bool) -> dict:
+async def _consume(endpoint: str, lead_in: float) -> dict:
+    """The subscriber (its own process): ask for the demonstration, decode and acknowledge every pair."""
     import cv2
 
     from bus.config import BusConfig
     from bus.messages import DemoDone, Frame, FrameAck, PlayDemo
+    from bus.session import open_bus
+
+    async with open_bus(BusConfig(mode="peer", connect=(endpoint,)), service="bench") as bus:
+        keys, arrivals = bus.keys, []
+
+        async def consume() -> None:
+            async for frame in bus.subscribe(keys.twin_frames, Frame):
+                cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
+                if frame.camera == "right":
+                    arrivals.append(time.perf_counter())
+                    await bus.publish(keys.frame_ack("bench"), FrameAck(t=frame.t, consumer="bench", index=frame.index))
+
+        consumer = asyncio.create_task(consume())
+        await asyncio.sleep(1.0)  # peer discovery
+        done = await bus.request(keys.twin_demo, PlayDemo(lead_in=lead_in), DemoDone, timeout=300.0)
+        await asyncio.sleep(0.2)
+        consumer.cancel()
+    span = arrivals[-1] - arrivals[0] if len(arrivals) > 1 else float("nan")
+    return {"pairs": len(arrivals), "span": span, "sim_s": done.duration}
+
+
+async def _sustained_fps(quick: bool) -> dict:
+    """The twin service in this process, the subscriber in another (as deployed), over real zenoh."""
+    import json
+    import sys
+
+    from bus.config import BusConfig
     from bus.session import open_bus
     from services.twin import TwinConfig, TwinService, build_sim
 
@@ -75,37 +104,28 @@ async def _sustained_fps(quick: bool) -> dict:
     sim = build_sim(cfg)
     sim.capture()  # shader compilation is not part of the stream
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    async with open_bus(BusConfig(mode="peer", listen=(endpoint,)), service="twin") as twin_bus, \
-            open_bus(BusConfig(mode="peer", connect=(endpoint,)), service="bench") as bench_bus:
-        service = TwinService(twin_bus, sim, cfg)
-        server = asyncio.create_task(service.run())
-        await asyncio.sleep(0.5)
-        keys = bench_bus.keys
-        arrivals: list[float] = []
-
-        async def consume() -> None:
-            async for frame in bench_bus.subscribe(keys.twin_frames, Frame):
-                cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
-                if frame.camera == "right":
-                    arrivals.append(time.perf_counter())
-                    await bench_bus.publish(keys.frame_ack("bench"), FrameAck(t=frame.t, consumer="bench", index=frame.index))
-
-        consumer = asyncio.create_task(consume())
-        await asyncio.sleep(0.2)
-        done = await bench_bus.request(keys.twin_demo, PlayDemo(lead_in=0.0 if quick else 1.0), DemoDone, timeout=300.0)
-        await asyncio.sleep(0.2)
-        consumer.cancel()
-        server.cancel()
-        for task in (consumer, server):
+    async with open_bus(BusConfig(mode="peer", listen=(endpoint,)), service="twin") as twin_bus:
+        server = asyncio.create_task(TwinService(twin_bus, sim, cfg).run())
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "services.bench_twin", "--consumer", endpoint, "0" if quick else "1",
+            stdout=asyncio.subprocess.PIPE)
+        try:
+            out, _ = await asyncio.wait_for(proc.communicate(), 400.0)
+        finally:
+            if proc.returncode is None:
+                proc.kill()
+            server.cancel()
             try:
-                await task
+                await server
             except asyncio.CancelledError:
                 pass
-    span = arrivals[-1] - arrivals[0] if len(arrivals) > 1 else float("nan")
-    return {"camera_fps_sustained": round((len(arrivals) - 1) / span, 1),
-            "camera_stream_pairs": len(arrivals), "camera_stream_sim_fps": cfg.fps,
-            "camera_stream_sim_s": round(done.duration, 2),
-            "camera_stream_rtf": round(len(arrivals) / cfg.fps / span, 2)}
+    if proc.returncode != 0:
+        raise RuntimeError(f"bench twin: the consumer process failed (exit {proc.returncode})")
+    r = json.loads(out.decode().strip().splitlines()[-1])
+    return {"camera_fps_sustained": round((r["pairs"] - 1) / r["span"], 1),
+            "camera_stream_pairs": r["pairs"], "camera_stream_sim_fps": cfg.fps,
+            "camera_stream_sim_s": round(r["sim_s"], 2),
+            "camera_stream_rtf": round(r["pairs"] / cfg.fps / r["span"], 2)}
 
 
 def measure(quick: bool) -> dict:
@@ -128,4 +148,10 @@ def measure(quick: bool) -> dict:
 
 
 if __name__ == "__main__":
-    print(measure(quick=True))
+    import json
+    import sys
+
+    if sys.argv[1:2] == ["--consumer"]:
+        print(json.dumps(asyncio.run(_consume(sys.argv[2], float(sys.argv[3])))))
+    else:
+        print(measure(quick=True))
