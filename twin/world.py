@@ -59,8 +59,9 @@ def _add_box(scene, cfg, box: layout.Box, rgb, *, kind: str, collision: bool = T
 def marker_boxes(scenario: Scenario) -> list[layout.Box]:
     """Yellow marker patches: one on the front (-x) face of each pillar near its top, one on each target.
 
-    Target markers sit at the front-left corner of the top surface, where a placed object leaves them
-    visible; the low target's marker faces the robot-side cameras through the bridge opening.
+    Target markers sit at a left corner of the top surface, where a placed object leaves them visible:
+    the low target's at the front, facing the robot-side cameras through the bridge opening; the high
+    target's at the back, above the line of sight over the deck.
     """
     h, t = MARKER_SIZE / 2, MARKER_THICKNESS / 2
     boxes = []
@@ -70,8 +71,10 @@ def marker_boxes(scenario: Scenario) -> list[layout.Box]:
         boxes.append(layout.Box(f"marker_{pillar.name}", "marker", (lo[0] - t, cy, cz), (t, h, h)))
     for target in layout.targets(scenario):
         lo, hi = target.lower, target.upper
-        boxes.append(layout.Box(f"marker_{target.name}", "marker",
-                                (lo[0] + h + 0.004, hi[1] - h - 0.004, hi[2] + t), (h, h, t)))
+        # the high target's front edge is under the cameras' line of sight over the deck: its marker sits
+        # at the back-left corner instead (services/vision/scene.py reads it from there)
+        x = hi[0] - h - 0.004 if target.name == "target_high" else lo[0] + h + 0.004
+        boxes.append(layout.Box(f"marker_{target.name}", "marker", (x, hi[1] - h - 0.004, hi[2] + t), (h, h, t)))
     return boxes
 
 

@@ -9,10 +9,8 @@ under the pillar top (= the top of the bar), and a patch on each target's top su
 its front (-x) and left (+y) edges. Identification: the two markers farthest apart in y are the pillars;
 of the other two the higher is the high target.
 
-Known limit (twin.world's marker layout, default rig): the high target's marker, at its front edge,
-sits 2.5 cm under the line of sight over the deck's back edge, so the robot-side cameras do not see it;
-a marker at the target's back edge (x + size / 2 - inset) would be in view. Until then the high target
-is reported missing.
+The high target's marker sits at its back-left corner instead (inset from the back edge): at the front
+edge it would be 2.5 cm under the robot-side cameras' line of sight over the deck's back edge.
 """
 
 from __future__ import annotations
@@ -36,7 +34,7 @@ class Apparatus:
     below_top: float = 0.03  # pillar marker centre under the pillar top
     pillar_width: float = 0.04
     target_size: tuple[float, float] = (0.10, 0.10)
-    inset: float = 0.014  # target marker centre from the front and left edges
+    inset: float = 0.014  # target marker centre from the left edge and the front (low) or back (high) edge
     marker_thickness: float = 0.001
     object_size: tuple[float, float, float] = (0.05, 0.05, 0.08)
 
@@ -130,8 +128,9 @@ def estimate_scene(markers: np.ndarray, apparatus: Apparatus, object_position: n
         if name not in m:
             continue  # not seen: the estimate says so by leaving it out
         p = m[name]
+        dx = ap.target_size[0] / 2 - ap.inset  # marker at the front edge (low) or the back edge (high)
         targets[name] = TargetEstimate(
-            (float(p[0] - ap.inset + ap.target_size[0] / 2), float(p[1] + ap.inset - ap.target_size[1] / 2)),
+            (float(p[0] + (dx if name == "low" else -dx)), float(p[1] + ap.inset - ap.target_size[1] / 2)),
             float(p[2] - ap.marker_thickness / 2))
     obj = None if object_position is None else tuple(float(v) for v in object_position)
     return SceneEstimate(
