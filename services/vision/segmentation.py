@@ -21,6 +21,9 @@ import numpy as np
 from services.vision.errors import BadImage, BadModel
 
 GREY = 128.0  # the chroma origin of 8-bit YUV
+# Below this image width blobs are not opened: a 2 cm marker at 320 x 240 is 3 to 4 px across and a
+# 3 x 3 opening would erase it or leave only its core (speckle is already averaged out on the coarse grid).
+OPEN_MIN_WIDTH = 480
 
 
 @dataclass(frozen=True)
@@ -188,11 +191,12 @@ class Segmenter:
                     x, y, bw, bh = cv2.boundingRect(contour)
                     x0, y0 = max(0, (x - 1) * stride), max(0, (y - 1) * stride)
                     x1, y1 = min(w, (x + bw + 1) * stride), min(h, (y + bh + 1) * stride)
-                    found += self._fine(image[y0:y1, x0:x1], k, m, x0, y0)
+                    found += self._fine(image[y0:y1, x0:x1], k, m, x0, y0, opening=w >= OPEN_MIN_WIDTH)
             out[m.name] = _unique(found)
         return out
 
-    def _fine(self, window: np.ndarray, k: int, m: ChromaModel, x0: int, y0: int) -> list[Blob]:
+    def _fine(self, window: np.ndarray, k: int, m: ChromaModel, x0: int, y0: int,
+              opening: bool = True) -> list[Blob]:
         if window.shape[0] < 2 or window.shape[1] < 2:
             return []
         yuv = cv2.cvtColor(np.ascontiguousarray(window), cv2.COLOR_RGB2YUV)
@@ -201,7 +205,8 @@ class Segmenter:
         mask = cv2.compare(self._lut.take(index), k, cv2.CMP_EQ)
         if m.min_luma > 0:
             mask &= cv2.compare(yuv[:, :, 0], m.min_luma, cv2.CMP_GE)
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
+        if opening:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
         return [Blob(b.name, (b.centroid[0] + x0, b.centroid[1] + y0), b.area,
                      (b.bbox[0] + x0, b.bbox[1] + y0, b.bbox[2], b.bbox[3]))
                 for b in blobs_of_mask(mask, m.name, self.min_area)]
