@@ -399,6 +399,33 @@ class FieldSnapshot(Message):
 
 
 @dataclass(frozen=True, kw_only=True)
+class PlanRequest(Message):
+    """Request on planner/plan (covert planning): move the object of `scenario` (TOML text, empty = the
+    embedded default) from its start to target `goal` with `grip` and `transport`, the arm starting at
+    `start` (A1..A6, rad); `t` is the sim time of the request. With `reinforce` the planner publishes R(t)
+    on planner/reinforcement: Reinforcement(r=1, t) when the plan reaches the goal posture, then r=0 at
+    t + its learning window (sim time), so cognition integrates learning over that window. Reply: PlanReply."""
+
+    start: Annotated[np.ndarray, Array("float64", (6,))]
+    scenario: str = ""
+    goal: str
+    grip: Literal["PG", "FG"]
+    transport: Literal["AT", "BT"]
+    reinforce: bool = True
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlanReply(Message):
+    """The planner's verdict: `ok` with the twin-ready trajectory, or a `reason` a person can read; its
+    figures (plan_ms, network_size, wavefront_reach, ...) in `telemetry`."""
+
+    ok: bool
+    reason: str
+    trajectory: Trajectory | None = None
+    telemetry: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@dataclass(frozen=True, kw_only=True)
 class Reinforcement(Message):
     """R(t) from covert planning (planner): 1 while planning toward the goal posture succeeds, else 0."""
 
