@@ -9,8 +9,9 @@ stop it: each kind is counted in `counters` (dropped: a pair never completed bec
 arrived; empty: zero bytes; wrong_size: not the camera's announced size; corrupt: not a decodable image).
 
 `main()` wires it to the bus: frames in (every message, queued), Evidence and Scene out, the scene as a
-queryable. Environment: MF_STEREO_CALIBRATION (an .npz written by services.vision.stereo.StereoRig.save;
-without it the cameras' announced CameraInfo is used), MF_CAMERAS ("left,right").
+queryable. The twin's activity comes from twin/state (latest only): frames of an execution are ignored.
+Environment: MF_STEREO_CALIBRATION (an .npz written by services.vision.stereo.StereoRig.save; without
+it the cameras' announced CameraInfo is used), MF_CAMERAS ("left,right").
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from bus.messages import Ack, CameraInfo, Evidence, Frame, FrameAck, Scene, SceneQuery, TrialStart
+from bus.inbox import Latest
+from bus.messages import Ack, CameraInfo, Evidence, Frame, FrameAck, RobotState, Scene, SceneQuery, TrialStart
 from services.vision.errors import VisionError
 from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
 from services.vision.scene import Apparatus, SceneEstimate
@@ -82,6 +84,12 @@ class FrameTracker:
         self.scene: SceneEstimate | None = None
         self.demo: DemonstrationTracker | None = None
         self._pending: dict[str, tuple[int, float, np.ndarray]] = {}
+        self.activity = "idle"
+
+    def set_activity(self, activity: str) -> None:
+        """The twin's activity (twin/state): frames of an execution are the robot's own act, not evidence
+        of the demonstrator's, and are ignored (counted in `ignored_execution`)."""
+        self.activity = activity
 
     def set_infos(self, infos: dict[str, CameraInfo]) -> None:
         if self.rig is None and all(c in infos for c in self.cameras):
@@ -90,6 +98,14 @@ class FrameTracker:
     def reset(self) -> None:
         """Forget the scene and the demonstration (a new trial)."""
         self.scene, self.demo, self._pending = None, None, {}
+
+    def _start(self, t: float, left: np.ndarray, right: np.ndarray) -> None:
+        try:
+            self.scene = scene_from_frame(self.rig, self.segmenter, left, right, self.apparatus, t)
+            self.demo = DemonstrationTracker(self.rig, self.segmenter, self.scene, self.apparatus)
+        except VisionError as exc:
+            self.counters["no_scene"] += 1
+            log.debug("no scene at t = %.2f: %s", t, exc)
 
     def push(self, frame: Frame) -> Evidence | None:
         self.counters["received"] += 1
@@ -119,17 +135,16 @@ class FrameTracker:
         if left.shape != right.shape:
             self.counters["wrong_size"] += 1
             return None
-        self.counters["pairs"] += 1
-        try:
-            if self.scene is None:
-                self.scene = scene_from_frame(self.rig, self.segmenter, left, right, self.apparatus, t)
-                self.demo = DemonstrationTracker(self.rig, self.segmenter, self.scene, self.apparatus)
-            obs = self.demo.add(t, left, right)
-            c = self.demo.classify()
-        except VisionError as exc:
-            self.counters["no_scene"] += 1
-            log.debug("frame %d: %s", index, exc)
+        if self.activity == "execution":
+            self.counters["ignored_execution"] += 1
             return None
+        self.counters["pairs"] += 1
+        if self.scene is None:
+            self._start(t, left, right)
+            if self.scene is None:
+                return None
+        obs = self.demo.add(t, left, right)
+        c = self.demo.classify()
         hand, obj = obs.hand(), obs.position("object")
         return Evidence(t=t, index=index,
                         grip=c.grip.label, grip_confidence=c.grip.confidence, grip_visible=c.grip.visible,
@@ -160,11 +175,16 @@ async def serve(bus, tracker: FrameTracker) -> None:
     # subscribe before the first await, so no frame published after serve() starts is missed
     info_inbox = bus.subscribe(keys.camera_infos, CameraInfo)
     frame_inbox = bus.subscribe(keys.camera_frames, Frame)  # every frame, queued: each one is evidence
+    state_inbox = bus.subscribe(keys.twin_state, RobotState, Latest())  # only the current activity matters
 
     async def watch_infos() -> None:
         async for info in info_inbox:
             infos[info.camera] = info
             tracker.set_infos(infos)
+
+    async def watch_activity() -> None:
+        async for state in state_inbox:
+            tracker.set_activity(state.activity)
 
     async def track() -> None:
         published = None  # the scene last published (a new one after each TrialStart)
@@ -181,6 +201,7 @@ async def serve(bus, tracker: FrameTracker) -> None:
 
     async with asyncio.TaskGroup() as tg:
         tg.create_task(watch_infos())
+        tg.create_task(watch_activity())
         tg.create_task(track())
 
 

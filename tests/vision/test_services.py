@@ -120,3 +120,14 @@ def test_an_unopenable_source_and_bad_settings_are_named(tmp_path, monkeypatch):
     monkeypatch.setenv("MF_CAMERAS", "left")
     with pytest.raises(ValueError, match="MF_CAMERAS"):
         tracking.TrackingConfig.from_env()
+
+
+def test_frames_of_the_robots_execution_are_not_evidence(rig, twin_frames):
+    tr = FrameTracker(rig, Apparatus.of(default()))
+    tr.set_activity("execution")
+    tr.push(camera.encode_frame("left", 0, 0.0, twin_frames["scene_left"]))
+    assert tr.push(camera.encode_frame("right", 0, 0.0, twin_frames["scene_right"])) is None
+    assert tr.counters["ignored_execution"] == 1 and tr.scene is None
+    tr.set_activity("idle")
+    tr.push(camera.encode_frame("left", 1, 0.1, twin_frames["scene_left"]))
+    assert isinstance(tr.push(camera.encode_frame("right", 1, 0.1, twin_frames["scene_right"])), Evidence)
