@@ -131,3 +131,15 @@ def test_frames_of_the_robots_execution_are_not_evidence(rig, twin_frames):
     tr.set_activity("idle")
     tr.push(camera.encode_frame("left", 1, 0.1, twin_frames["scene_left"]))
     assert isinstance(tr.push(camera.encode_frame("right", 1, 0.1, twin_frames["scene_right"])), Evidence)
+
+
+def test_the_twin_source_renders_the_stereo_pair_with_its_true_parameters(twin_frames):
+    source = camera.TwinSource(fps=2.0, width=320, height=240)
+    infos = source.infos()
+    assert set(infos) == {"left", "right"}
+    assert infos["left"].K.shape == (3, 3) and infos["left"].width == 320
+    frames = source.frames()
+    t0, first = next(frames)
+    t1, second = next(frames)
+    assert t1 - t0 == pytest.approx(0.5)
+    assert first["left"].shape == (240, 320, 3) and first["left"].dtype == np.uint8
