@@ -135,6 +135,14 @@ class FrameTracker:
         if left.shape != right.shape:
             self.counters["wrong_size"] += 1
             return None
+        h, w = left.shape[:2]
+        if (w, h) != (self.rig.left.width, self.rig.left.height):
+            try:  # frames at another resolution than the calibration: same cameras, binned
+                self.rig = self.rig.scaled(w, h)
+                self.reset()
+            except VisionError:
+                self.counters["wrong_size"] += 1
+                return None
         if self.activity == "execution":
             self.counters["ignored_execution"] += 1
             return None

@@ -65,6 +65,17 @@ class PinholeCamera:
             return px.reshape(-1, 2)
         return cv2.undistortPoints(px, self.K, self.distortion, P=self.K).reshape(-1, 2)
 
+    def scaled(self, width: int, height: int) -> "PinholeCamera":
+        """The same camera binned or upsampled to width x height (K scaled; the aspect must be kept)."""
+        sx, sy = width / self.width, height / self.height
+        if abs(sx - sy) > 1e-6:
+            raise BadModel(f"{self.name}: {width} x {height} does not keep the {self.width} x {self.height} aspect")
+        K = self.K.copy()
+        K[:2] *= sx
+        # pixel centres: OpenCV's pixel (0, 0) is the centre of the first pixel, so offsets scale about -0.5
+        K[:2, 2] += 0.5 * (sx - 1)
+        return PinholeCamera(self.name, K, self.distortion, self.world_from_cam, width, height)
+
     def depth(self, points: np.ndarray) -> np.ndarray:
         pts = np.asarray(points, float).reshape(-1, 3)
         cw = self.cam_from_world
@@ -79,6 +90,12 @@ class StereoRig:
     right: PinholeCamera
     rms_px: float = float("nan")
     meta: dict = field(default_factory=dict)
+
+    def scaled(self, width: int, height: int) -> "StereoRig":
+        """Both cameras at another resolution of the same aspect (a calibration at 640 x 480 used at 320 x 240)."""
+        if (width, height) == (self.left.width, self.left.height):
+            return self
+        return StereoRig(self.left.scaled(width, height), self.right.scaled(width, height), self.rms_px, self.meta)
 
     def triangulate(self, left_px: np.ndarray, right_px: np.ndarray) -> np.ndarray:
         """Matched N x 2 pixel arrays -> N x 3 world points (m), by cv2.triangulatePoints (DLT)."""

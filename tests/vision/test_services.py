@@ -143,3 +143,15 @@ def test_the_twin_source_renders_the_stereo_pair_with_its_true_parameters(twin_f
     t1, second = next(frames)
     assert t1 - t0 == pytest.approx(0.5)
     assert first["left"].shape == (240, 320, 3) and first["left"].dtype == np.uint8
+
+
+def test_frames_at_half_the_calibrated_resolution_use_the_binned_cameras(rig, twin_frames):
+    import cv2
+
+    tr = FrameTracker(rig, Apparatus.of(default()))
+    small = {c: cv2.resize(twin_frames[f"scene_{c}"], (320, 240), interpolation=cv2.INTER_AREA)
+             for c in ("left", "right")}
+    tr.push(camera.encode_frame("left", 0, 0.0, small["left"]))
+    assert isinstance(tr.push(camera.encode_frame("right", 0, 0.0, small["right"])), Evidence)
+    assert tr.rig.left.width == 320
+    assert np.linalg.norm(np.subtract(tr.scene.bridge_position, default().bridge.position)) < 0.01

@@ -74,3 +74,17 @@ def test_a_rig_round_trips_through_a_file(rig, tmp_path):
     assert (back.left.name, back.right.width) == ("left", 320)
     with pytest.raises(CalibrationError, match="cannot read"):
         StereoRig.load(tmp_path / "missing.npz")
+
+
+def test_a_rig_scaled_to_half_resolution_triangulates_the_same_points(rig):
+    X = np.array([[0.36, 0.0, 0.04], [0.69, 0.07, 0.12]])
+    half = rig.scaled(160, 120)
+    assert half.left.K[0, 0] == pytest.approx(rig.left.K[0, 0] / 2)
+    got = half.triangulate(half.left.project(X), half.right.project(X))
+    assert got == pytest.approx(X, abs=1e-9)
+    # a pixel centre of the full image maps to the matching position of the half image
+    full_px = rig.left.project(X)
+    assert half.left.project(X) == pytest.approx((full_px + 0.5) / 2 - 0.5)
+    from services.vision.errors import BadModel
+    with pytest.raises(BadModel, match="aspect"):
+        rig.scaled(160, 160)
