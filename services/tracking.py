@@ -198,6 +198,8 @@ async def serve(bus, tracker: FrameTracker) -> None:
         published = None  # the scene last published (a new one after each TrialStart)
         async for frame in frame_inbox:
             evidence = tracker.push(frame)
+            if tracker.counters["received"] % 100 == 0:
+                log.info("frames: %s", dict(tracker.counters))
             if tracker.scene is not None and tracker.scene is not published:
                 published = tracker.scene
                 await bus.publish(keys.tracking_scene, scene_message(tracker.scene, frame.t))

@@ -3,7 +3,7 @@
 Tracked targets (the demonstrator's glove, palm and back, and the object) keep a `BlobTracker` per
 camera; a target is seen in 3-D when both trackers see it and the triangulated point reprojects within
 `max_reprojection_px` in both views (else the two blobs are not the same thing). Markers are not tracked:
-every marker blob is matched across the views by the smallest reprojection error.
+every marker blob is matched across the views by the assignment of least total reprojection error.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from services.vision.segmentation import Blob, Segmenter
 from services.vision.stereo import StereoRig
@@ -95,7 +96,13 @@ class StereoObserver:
         return Seen(name, X[0], (sl.area, sr.area), err)
 
     def match(self, left: list[Blob], right: list[Blob]) -> np.ndarray:
-        """Greedy stereo matching of same-coloured blobs by reprojection error; M x 3 world points."""
+        """Stereo matching of same-coloured blobs: the assignment of least total reprojection error
+        (scipy's linear_sum_assignment) among pairs that triangulate in front of both cameras, above
+        the table (z > -0.05 m) and within `max_reprojection_px`; M x 3 world points.
+
+        Greedy nearest-first matching is not enough: markers at one height lie on one epipolar line of
+        a parallel pair, and a wrong pairing also reprojects exactly, to a point far off the table.
+        """
         if not left or not right:
             return np.zeros((0, 3))
         pl = np.array([b.centroid for b in left])
@@ -103,15 +110,9 @@ class StereoObserver:
         i, j = np.meshgrid(np.arange(len(pl)), np.arange(len(pr)), indexing="ij")
         X = self.rig.triangulate(pl[i.ravel()], pr[j.ravel()])
         err = self.rig.reprojection_px(X, pl[i.ravel()], pr[j.ravel()])
-        in_front = (self.rig.left.depth(X) > 0) & (self.rig.right.depth(X) > 0)
-        err = np.where(in_front, err, np.inf)
-        out, used_l, used_r = [], set(), set()
-        for k in np.argsort(err):
-            if err[k] > self.max_reprojection_px:
-                break
-            a, b = int(i.ravel()[k]), int(j.ravel()[k])
-            if a not in used_l and b not in used_r:
-                used_l.add(a)
-                used_r.add(b)
-                out.append(X[k])
-        return np.array(out).reshape(-1, 3)
+        valid = ((self.rig.left.depth(X) > 0) & (self.rig.right.depth(X) > 0) & (X[:, 2] > -0.05)
+                 & (err <= self.max_reprojection_px))
+        cost = np.where(valid, err, 1e6).reshape(len(pl), len(pr))
+        rows, cols = linear_sum_assignment(cost)
+        keep = [(r, c) for r, c in zip(rows, cols) if cost[r, c] < 1e6]
+        return np.array([X[r * len(pr) + c] for r, c in keep]).reshape(-1, 3)

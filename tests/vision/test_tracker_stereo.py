@@ -88,3 +88,29 @@ def test_a_rig_scaled_to_half_resolution_triangulates_the_same_points(rig):
     from services.vision.errors import BadModel
     with pytest.raises(BadModel, match="aspect"):
         rig.scaled(160, 160)
+
+
+def test_markers_on_one_epipolar_line_are_matched_consistently():
+    """Two markers on one row of a parallel pair: the crossed pairing reprojects as well (here better,
+    by 0.2 px of centroid noise) but puts one point under the table; the matching must not take it."""
+    from services.vision.observe import StereoObserver
+    from services.vision.pipeline import palette_segmenter
+
+    K = np.array([[280.0, 0, 160], [0, 280, 120], [0, 0, 1]])
+    base = look([0.05, -0.62, 0.80], [0.55, 0.0, 0.06])
+    cams = []
+    for name, side in (("left", -0.06), ("right", 0.06)):  # a parallel pair: rows are epipolar lines
+        T = base.copy()
+        T[:3, 3] += side * base[:3, 0]
+        cams.append(PinholeCamera(name, K, np.zeros(5), T, 320, 240))
+    parallel = StereoRig(*cams)
+    a = np.array([0.5, -0.2, 0.15])
+    X = np.array([a, a + 0.3 * base[:3, 0]])  # along the cameras' x axis: the same row in both views
+    pl, pr = parallel.left.project(X), parallel.right.project(X)
+    assert pl[0, 1] == pytest.approx(pl[1, 1]) and pr[0, 1] == pytest.approx(pl[0, 1])
+    pl[1, 1] += 0.2
+    pr[0, 1] += 0.2
+    got = StereoObserver(parallel, palette_segmenter(), {}).match([blob(*p) for p in pl], [blob(*p) for p in pr])
+    assert len(got) == 2
+    for x in X:
+        assert np.min(np.linalg.norm(got - x, axis=1)) < 0.01
