@@ -15,6 +15,7 @@ refinement; the network is built once (network_build_s) and shared by all scenes
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 
 import numpy as np
@@ -50,11 +51,11 @@ def scenes(n: int, seed: int = 0) -> list:
     return out
 
 
-def _ompl(c: Constraint, starts: np.ndarray, goals: np.ndarray, planner: str, timeout: float):
-    from ompl import base as ob, geometric as og, util as ou
+def _space(c: Constraint):
+    from ompl import base as ob, util as ou
 
     ou.setLogLevel(ou.LOG_ERROR)
-    dof = starts.shape[1]
+    dof = c.model.dof
     space = ob.RealVectorStateSpace(dof)
     bounds = ob.RealVectorBounds(dof)
     for i in range(dof):
@@ -75,32 +76,92 @@ def _ompl(c: Constraint, starts: np.ndarray, goals: np.ndarray, planner: str, ti
     mv = Motion(si)
     si.setMotionValidator(mv)
     si.setup()
+    return si, arr, mv
+
+
+def _state(si, q: np.ndarray):
+    st = si.allocState()
+    for i in range(len(q)):
+        st[i] = float(q[i])
+    return st
+
+
+def _rrtconnect(c: Constraint, starts: np.ndarray, goals: np.ndarray, timeout: float):
+    from ompl import base as ob, geometric as og
+
+    si, arr, _mv = _space(c)
     ss = og.SimpleSetup(si)
-    keep = []
-    for q in starts:
-        st = si.allocState()
-        for i in range(dof):
-            st[i] = float(q[i])
+    keep = [_state(si, q) for q in starts]
+    for st in keep:
         ss.addStartState(st)
-        keep.append(st)
     goal = ob.GoalStates(si)
     for q in goals:
-        g = si.allocState()
-        for i in range(dof):
-            g[i] = float(q[i])
-        goal.addState(g)
-        keep.append(g)
+        keep.append(_state(si, q))
+        goal.addState(keep[-1])
     ss.setGoal(goal)
-    ss.setPlanner(og.RRTConnect(si) if planner == "rrtconnect" else og.PRM(si))
+    ss.setPlanner(og.RRTConnect(si))
     t0 = time.perf_counter()
-    status = ss.solve(timeout)
-    ok = bool(status) and ss.haveExactSolutionPath()
+    ok = bool(ss.solve(timeout)) and ss.haveExactSolutionPath()
     length = float("nan")
     if ok:
         ss.simplifySolution()
         p = ss.getSolutionPath()
         length = path_length(np.array([arr(p.getState(i)) for i in range(p.getStateCount())]))
     return ok, 1e3 * (time.perf_counter() - t0), length
+
+
+def _prm(c: Constraint, starts: np.ndarray, goals: np.ndarray, timeout: float, k: int = 10):
+    """OMPL's PRM roadmap, grown in this thread (PRM.solve grows it in a second thread, which
+    deadlocks on the Python validity checker), then queried: starts and goals joined to their k
+    nearest milestones through the same motion check, shortest path by Dijkstra, the same shortcut
+    smoothing as the Mel planner's."""
+    from ompl import base as ob, geometric as og
+    import scipy.sparse as sp
+    from scipy.sparse import csgraph
+    from scipy.spatial import cKDTree
+
+    si, arr, _mv = _space(c)
+    prm = og.PRM(si)
+    prm.setProblemDefinition(ob.ProblemDefinition(si))
+    prm.setup()
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < timeout:
+        prm.growRoadmap(min(0.25, max(0.01, timeout - (time.perf_counter() - t0))))
+        data = ob.PlannerData(si)
+        prm.getPlannerData(data)
+        n = data.numVertices()
+        if n < 2:
+            continue
+        x = np.array([arr(data.getVertex(i).getState()) for i in range(n)])
+        rows, cols = [], []
+        for i in range(n):
+            for j in data.getEdges(i):
+                rows.append(i)
+                cols.append(j)
+        ends = np.concatenate([starts, goals])
+        m = n + len(ends)
+        allx = np.concatenate([x, ends])
+        _, idx = cKDTree(x).query(ends, k=min(k, n))
+        for e, near in enumerate(np.atleast_2d(idx)):
+            for j in near:
+                if motion_valid(c, ends[e], x[j]):
+                    rows.append(n + e)
+                    cols.append(int(j))
+        r, cl = np.array(rows), np.array(cols)
+        w = np.linalg.norm(allx[r] - allx[cl], axis=1) + 1e-12
+        g = sp.coo_matrix((w, (r, cl)), shape=(m, m)).tocsr()
+        dist, pred, _ = csgraph.dijkstra(g, directed=False, indices=np.arange(n, n + len(starts)),
+                                      min_only=True, return_predecessors=True)
+        gl = np.arange(n + len(starts), m)
+        if np.isfinite(dist[gl]).any():
+            node = int(gl[np.argmin(dist[gl])])
+            path = [node]
+            while pred[node] >= 0:
+                node = int(pred[node])
+                path.append(node)
+            smooth = shortcut(allx[path[::-1]], c)
+            return True, 1e3 * (time.perf_counter() - t0), path_length(smooth)
+    return False, 1e3 * (time.perf_counter() - t0), float("nan")
 
 
 def _median(values) -> float:
@@ -129,9 +190,10 @@ def measure(quick: bool = False) -> dict:
             path = shortcut(mt.path, c) if mt.ok else None
             row.update(mel_ok=mt.ok, mel_ms=1e3 * (time.perf_counter() - t),
                        mel_len=path_length(path) if mt.ok else float("nan"))
-            row["rrt_ok"], row["rrt_ms"], row["rrt_len"] = _ompl(c, starts, goals, "rrtconnect", timeout)
-            row["prm_ok"], row["prm_ms"], row["prm_len"] = _ompl(c, starts, goals, "prm", timeout)
+            row["rrt_ok"], row["rrt_ms"], row["rrt_len"] = _rrtconnect(c, starts, goals, timeout)
+            row["prm_ok"], row["prm_ms"], row["prm_len"] = _prm(c, starts, goals, timeout)
         rows.append(row)
+        print(row, file=sys.stderr, flush=True)
     done = [r for r in rows if r["prepared"]]
     mel_ms = [r["mel_ms"] for r in done if r["mel_ok"]]
     rrt_ms = [r["rrt_ms"] for r in done if r["rrt_ok"]]
