@@ -211,15 +211,22 @@ def _labels(d: Decision) -> tuple:
     return (d.goal, d.grip, d.transport, d.chain, d.complete, d.trial, d.ambiguous)
 
 
-async def serve(bus, service: CognitionService) -> None:
-    """Connect the service to the bus: every message queued (evidence order matters), outputs published."""
+async def serve(bus, service: CognitionService, telemetry=None) -> None:
+    """Connect the service to the bus: every message queued (evidence order matters), outputs published
+    (and logged to `telemetry`, services/recording.py, when given)."""
     keys = bus.keys
     out_keys = {Decision: keys.cognition_decision, FieldSnapshot: keys.cognition_fields}
+    if telemetry is not None:
+        from services import recording
+
+        log_out = {Decision: recording.log_decision, FieldSnapshot: recording.log_fields}
 
     async def pump(key: str, msg_type: type[Message]) -> None:
         async for msg in bus.subscribe(key, msg_type, Queue(10000)):
             for out in service.handle(msg):
                 await bus.publish(out_keys[type(out)], out)
+                if telemetry is not None:
+                    log_out[type(out)](telemetry, out)
 
     async def start_trial(req: TrialStart) -> Ack:
         service.start_trial(req)
@@ -235,9 +242,15 @@ async def serve(bus, service: CognitionService) -> None:
 async def main() -> None:
     from bus.session import open_bus
 
+    from services.telemetry import Telemetry, TelemetryConfig
+
     service = CognitionService(CognitionConfig.from_env())
+    telemetry = Telemetry(TelemetryConfig.from_env(), "cognition")
     async with open_bus(service="cognition") as bus:
-        await serve(bus, service)
+        try:
+            await serve(bus, service, telemetry)
+        finally:
+            telemetry.close()
 
 
 if __name__ == "__main__":

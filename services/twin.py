@@ -105,8 +105,9 @@ def encode_image(camera: str, index: int, t: float, rgb: np.ndarray, encoding: s
 class TwinService:
     """A TwinSim behind the twin's keys. `serve()` declares the queryables; `run()` serves until cancelled."""
 
-    def __init__(self, bus, sim, cfg: TwinConfig = TwinConfig()):
+    def __init__(self, bus, sim, cfg: TwinConfig = TwinConfig(), telemetry=None):
         self.bus, self.sim, self.cfg, self.keys = bus, sim, cfg, bus.keys
+        self.telemetry = telemetry  # services.telemetry.Telemetry: scene, robot model and joints (recording.py)
         self.index = 0  # next stereo frame index (never reused, across activities)
         self.acked: dict[str, int] = {}
         self._ack_changed = asyncio.Event()
@@ -121,6 +122,10 @@ class TwinService:
         async with self._lock:
             self.sim.stage(scenario)
             await self.publish_infos()
+            if self.telemetry is not None:
+                from services import recording
+
+                recording.log_scene(self.telemetry, scenario, self.sim.t)
         return Ack(t=self.sim.t, note=f"staged seed {scenario.seed}")
 
     async def reset(self, req: Reset) -> Ack:
@@ -235,9 +240,13 @@ class TwinService:
         sim = self.sim
         await self.bus.publish(self.keys.twin_clock, Clock(t=sim.t, step=sim.steps, dt=sim.dt))
         act = sim.activity()
-        await self.bus.publish(self.keys.twin_state, RobotState(
-            t=sim.t, q=np.asarray(sim.robot.q, float), qd=np.asarray(sim.robot.qd, float),
-            object_position=sim.world.object_position(), activity=act.kind))
+        state = RobotState(t=sim.t, q=np.asarray(sim.robot.q, float), qd=np.asarray(sim.robot.qd, float),
+                           object_position=sim.world.object_position(), activity=act.kind)
+        await self.bus.publish(self.keys.twin_state, state)
+        if self.telemetry is not None and progress:
+            from services import recording
+
+            recording.log_robot_state(self.telemetry, state)
         if progress and act.kind != "idle":
             await self.bus.publish(self.keys.twin_progress, Progress(
                 t=sim.t, activity=act.kind, progress=act.progress, phase=act.phase))
@@ -285,13 +294,22 @@ def build_sim(cfg: TwinConfig):
 async def main() -> int:
     from bus.session import open_bus
 
+    from services import recording
+    from services.telemetry import Telemetry, TelemetryConfig
+
     cfg = TwinConfig.from_env()
     sim = build_sim(cfg)
     sim.cameras.capture()  # compile the shaders now (seconds on lavapipe), not during the first demonstration
+    telemetry = Telemetry(TelemetryConfig.from_env(), "twin")
+    recording.log_robot_model(telemetry)
+    recording.log_scene(telemetry, sim.scenario)
     async with open_bus(service="twin", alive=False) as bus:
-        service = TwinService(bus, sim, cfg)
+        service = TwinService(bus, sim, cfg, telemetry)
         bus.declare_alive()
-        await service.run()
+        try:
+            await service.run()
+        finally:
+            telemetry.close()
     return 0
 
 

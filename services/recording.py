@@ -1,0 +1,165 @@
+"""What each service logs into the shared Rerun recording (services/telemetry.py decides where it goes).
+
+One function per kind of data, each a no-op when telemetry is off; entity paths are those of
+services/blueprint.py, which lays them out. Sim time is the timeline ("sim"):
+
+    twin       log_scene (static boxes), log_robot_model (URDF, static), log_robot_state (joint transforms,
+               object)
+    tracking   log_camera (each image with its blobs and tracks), log_verdicts (classification, 3-D hand)
+    cognition  log_fields (every field's activation: a bar chart per field and its peak over time),
+               log_decision
+    planner    log_reinforcement, log_plan (wavefront over the posture network, the chosen path)
+    trial      trial events (services/trial.py), the executed outcome
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+URDF = Path(__file__).resolve().parent.parent / "twin" / "assets" / "robot.urdf"
+COLOURS = {"table": (150, 130, 110), "pillar": (120, 120, 130), "bar": (90, 90, 100), "target": (60, 160, 90),
+           "object": (220, 40, 30), "marker": (230, 210, 20)}
+BLOB_COLOURS = {"palm": (255, 0, 255), "back": (0, 255, 255), "marker": (255, 255, 0), "red": (255, 60, 60),
+                "green": (60, 255, 60), "blue": (80, 120, 255)}
+
+
+def log_scene(tele, scenario, t: float = 0.0) -> None:
+    """The staged workspace as boxes (table, bridge with the robot's bar, targets, markers)."""
+    if not tele.enabled:
+        return
+    from twin import layout
+    from twin.world import marker_boxes
+
+    rr = tele.rr
+    boxes = [layout.table(scenario), *layout.bridge(scenario), *layout.targets(scenario), *marker_boxes(scenario)]
+    tele.log("world/scene", rr.Boxes3D(centers=[b.center for b in boxes], half_sizes=[b.half_size for b in boxes],
+                                       colors=[COLOURS.get(b.kind, (200, 200, 200)) for b in boxes],
+                                       labels=[b.name for b in boxes]), t=t)
+
+
+@lru_cache(maxsize=1)
+def _urdf_joints():
+    import rerun.urdf as ru
+
+    tree = ru.UrdfTree.from_file_path(str(URDF))
+    return {j.name: j for j in tree.joints() if j.joint_type == "revolute"}
+
+
+def log_robot_model(tele) -> None:
+    """The robot's URDF (twin/assets/robot.urdf) under world/robot, once (static)."""
+    if tele.enabled:
+        try:
+            tele._rec.log_file_from_path(URDF, entity_path_prefix="world/robot", static=True)
+        except Exception as exc:  # noqa: BLE001 - telemetry never stops a service
+            tele.event("telemetry", f"URDF not logged: {exc}", t=0.0)
+
+
+def log_robot_state(tele, state) -> None:
+    """Joint transforms of the 22 joints (RobotState order, twin.robot.JOINTS) and the object's position."""
+    if not tele.enabled:
+        return
+    from twin.robot import JOINTS
+
+    rr, joints = tele.rr, _urdf_joints()
+    for name, q in zip(JOINTS, state.q):
+        joint = joints.get(name)
+        if joint is not None:
+            tele.log(f"world/robot/joints/{name}", joint.compute_transform(float(q), clamp=False), t=state.t)
+    tele.log("world/object", rr.Points3D([state.object_position], radii=0.025, colors=[COLOURS["object"]]),
+             t=state.t)
+
+
+def log_camera(tele, frame, obs=None, side: int = 0) -> None:
+    """One camera image (its PNG/JPEG bytes as they came) with the blobs and tracks vision found in it."""
+    if not tele.enabled:
+        return
+    rr, base = tele.rr, f"camera/{frame.camera}"
+    media = "image/png" if frame.encoding == "png" else "image/jpeg"
+    tele.log(f"{base}/image", rr.EncodedImage(contents=frame.data, media_type=media), t=frame.t)
+    if obs is None:
+        return
+    blobs = obs.blobs_left if side == 0 else obs.blobs_right
+    items = [(name, b) for name, found in blobs.items() for b in found]
+    tele.log(f"{base}/image/blobs", rr.Boxes2D(
+        array=[b.bbox for _, b in items] or np.zeros((0, 4)), array_format=rr.Box2DFormat.XYWH,
+        colors=[BLOB_COLOURS.get(n, (255, 255, 255)) for n, _ in items], labels=[n for n, _ in items]), t=frame.t)
+    tracks = [(n, s[side].position) for n, s in obs.tracks.items() if s[side].position is not None]
+    tele.log(f"{base}/image/tracks", rr.Points2D([p for _, p in tracks] or np.zeros((0, 2)), radii=4.0,
+                                                 labels=[n for n, _ in tracks]), t=frame.t)
+
+
+def log_verdicts(tele, evidence) -> None:
+    """Vision's classification of the demonstration so far, and the hand / object seen in 3-D."""
+    if not tele.enabled:
+        return
+    rr, t = tele.rr, evidence.t
+    for what in ("grip", "transport", "goal"):
+        label, conf = getattr(evidence, what), getattr(evidence, f"{what}_confidence")
+        visible = getattr(evidence, f"{what}_visible")
+        tele.log(f"tracking/verdict/{what}", rr.TextLog(f"{what}: {label or ('not visible' if not visible else '?')}"
+                                                        f" ({conf:.2f})"), t=t)
+        tele.scalar(f"tracking/confidence/{what}", conf if label is not None else 0.0, t=t)
+    if evidence.hand is not None:
+        tele.log("world/vision/hand", rr.Points3D([evidence.hand], radii=0.02, colors=[(255, 0, 255)]), t=t)
+    if evidence.object is not None:
+        tele.log("world/vision/object", rr.Points3D([evidence.object], radii=0.02, colors=[(255, 120, 0)]), t=t)
+
+
+def log_fields(tele, snapshot) -> None:
+    """Every field's activation u over its sites (bar chart, scrubbable in time) and its peak over time."""
+    if not tele.enabled:
+        return
+    rr = tele.rr
+    for name, u in zip(snapshot.fields, snapshot.u):
+        tele.log(f"cognition/fields/{name}", rr.BarChart(np.asarray(u, np.float32)), t=snapshot.t)
+        tele.scalar(f"cognition/peak/{name}", float(np.max(u)), t=snapshot.t)
+
+
+def log_decision(tele, d) -> None:
+    if tele.enabled:
+        text = (f"decision: goal {d.goal}, grip {d.grip}, transport {d.transport}, chain {d.chain}"
+                + (" (complete)" if d.complete else ""))
+        tele.log("cognition/decision", tele.rr.TextLog(text, level="INFO" if d.complete else "DEBUG"), t=d.t)
+
+
+def log_reinforcement(tele, r) -> None:
+    if tele.enabled:
+        tele.scalar("planner/R", r.r, t=r.t)
+        tele.log("planner/reinforcement", tele.rr.TextLog(f"R = {r.r:g} for goal {r.goal}: {r.note}"), t=r.t)
+
+
+def log_plan(tele, t: float, path_xyz: np.ndarray | None = None, nodes_xyz: np.ndarray | None = None,
+             wave: np.ndarray | None = None) -> None:
+    """The wavefront over the posture network (node hand positions coloured by wavefront value; grey where
+    it never reached) and the chosen path of the hand."""
+    if not tele.enabled:
+        return
+    rr = tele.rr
+    if nodes_xyz is not None and len(nodes_xyz):
+        colours = np.full((len(nodes_xyz), 3), 90, np.uint8)
+        if wave is not None:
+            w = np.asarray(wave, float)
+            reached = w > 0
+            if reached.any():
+                level = np.log(w[reached]) - np.log(w[reached]).min()
+                level = level / max(float(level.max()), 1e-9)
+                colours[reached] = np.stack([255 * level, 80 + 100 * (1 - level), 255 * (1 - level)], 1)
+        tele.log("world/plan/wavefront", rr.Points3D(nodes_xyz, radii=0.004, colors=colours), t=t)
+    if path_xyz is not None and len(path_xyz):
+        tele.log("world/plan/path", rr.LineStrips3D([path_xyz], colors=[(255, 200, 0)], radii=0.004), t=t)
+
+
+def hand_path(q: np.ndarray) -> np.ndarray:
+    """The flange's positions (N x 3, m) along joint waypoints q (N x 6) by the planner's kinematics."""
+    from planner import kinematics, robot
+
+    frames = kinematics.flange(_model(robot), np.asarray(q, float))
+    return frames[:, :3, 3]
+
+
+@lru_cache(maxsize=1)
+def _model(robot):
+    return robot.load_or_default()
