@@ -426,6 +426,23 @@ class PlanReply(Message):
 
 
 @dataclass(frozen=True, kw_only=True)
+class PlanTelemetry(Message):
+    """On planner/telemetry after each covert plan: the request, the verdict, the posture network's size,
+    how many nodes the transport's wavefront reached, and the chosen transport path (P x 6, rad)."""
+
+    grip: str
+    transport: str
+    goal: str
+    ok: bool
+    reason: str
+    network_size: Annotated[int, Range(0, None)] = 0
+    wavefront_reach: Annotated[int, Range(0, None)] = 0
+    plan_ms: Annotated[float, Range(0.0, None)] = 0.0
+    path: Annotated[np.ndarray, Array("float64", (None, 6))] = dataclasses.field(
+        default_factory=lambda: np.zeros((0, 6)))
+
+
+@dataclass(frozen=True, kw_only=True)
 class Reinforcement(Message):
     """R(t) from covert planning (planner): 1 while planning toward the goal posture succeeds, else 0."""
 

@@ -1,0 +1,134 @@
+"""The planner service: covert planning on request (planner/plan), R(t) for cognition, plan telemetry.
+
+`PlannerService` is the logic (no bus): `plan(PlanRequest) -> Answer` runs planner.act.plan_act on the
+request's scenario and returns the PlanReply (the twin-ready Trajectory or a reason a person can read),
+the reinforcement to publish and the telemetry. R(t) (Reinforcement on planner/reinforcement, sim time):
+when a reinforced plan reaches the goal posture, r = 1 at the request's t and r = 0 at t + the learning
+window (cognition.trials.TrialTiming.learning, 0.5 s), so cognition learns over that window; a failed
+plan publishes r = 0 at t with the reason as its note. A malformed request (unknown goal, a start posture
+outside the joint limits, a scenario that does not parse) fails the request: the bus answers ErrorReply.
+
+The posture network is built once and cached (MF_PLANNER_CACHE, default var/planner); MF_PLANNER_NODES
+(default 3000) sets its size. Planning runs in a worker thread so the bus stays responsive.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bus.messages import PlanReply, PlanRequest, PlanTelemetry, Reinforcement, Trajectory
+from cognition.trials import TrialTiming
+from planner import network, robot
+from planner.act import PlanResult, plan_act
+from planner.errors import PlannerInputError
+from twin import scenario as scn
+from twin.scenario import ScenarioError
+
+log = logging.getLogger("services.planner")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    cache_dir: str = "var/planner"
+    nodes: int = 3000
+    learning_window: float = TrialTiming.learning  # s of sim time R stays 1 after a successful plan
+
+    @staticmethod
+    def from_env(env: Mapping[str, str] | None = None) -> "PlannerConfig":
+        env = os.environ if env is None else env
+        try:
+            nodes = int(env.get("MF_PLANNER_NODES", "3000"))
+        except ValueError:
+            raise ValueError(f"MF_PLANNER_NODES: expected an integer, got {env.get('MF_PLANNER_NODES')!r}") from None
+        return PlannerConfig(env.get("MF_PLANNER_CACHE", PlannerConfig.cache_dir), nodes)
+
+
+@dataclass
+class Answer:
+    reply: PlanReply
+    reinforcement: list[Reinforcement] = field(default_factory=list)
+    telemetry: PlanTelemetry | None = None
+
+
+def trajectory_message(result: PlanResult, t: float) -> Trajectory:
+    traj = result.trajectory
+    return Trajectory(t=t, times=traj.times, q=traj.q, grip=traj.grip, t_close=traj.close_at,
+                      t_open=traj.open_at, close_s=traj.close_s, open_s=traj.open_s, interpolation="min-jerk")
+
+
+class PlannerService:
+    def __init__(self, config: PlannerConfig = PlannerConfig(), net: network.PostureNetwork | None = None):
+        self.config = config
+        self.model = robot.load_or_default()
+        self.net = net or network.load_or_build(self.model, network.NetworkParams(nodes=config.nodes),
+                                                config.cache_dir)
+        self.plans = 0
+
+    def plan(self, req: PlanRequest) -> Answer:
+        try:
+            sc = scn.loads(req.scenario) if req.scenario.strip() else scn.default()
+        except ScenarioError as exc:
+            raise PlannerInputError(f"scenario: {exc}") from exc
+        result = plan_act(self.model, self.net, sc, np.asarray(req.start, float), req.grip, req.transport, req.goal)
+        self.plans += 1
+        tele = {k: v for k, v in result.telemetry.items() if isinstance(v, (int, float, str, bool))}
+        reply = PlanReply(t=req.t, ok=result.ok, reason=result.reason,
+                          trajectory=trajectory_message(result, req.t) if result.ok else None, telemetry=tele)
+        r: list[Reinforcement] = []
+        if req.reinforce:
+            if result.ok:
+                r = [Reinforcement(t=req.t, r=1.0, goal=req.goal, note="plan reaches the goal posture"),
+                     Reinforcement(t=req.t + self.config.learning_window, r=0.0, goal=req.goal, note="window over")]
+            else:
+                r = [Reinforcement(t=req.t, r=0.0, goal=req.goal, note=result.reason)]
+        path = result.phases["transport"][0] if result.ok else np.zeros((0, 6))
+        telemetry = PlanTelemetry(t=req.t, grip=req.grip, transport=req.transport, goal=req.goal, ok=result.ok,
+                                  reason=result.reason, network_size=int(result.telemetry.get("network_size", 0)),
+                                  wavefront_reach=int(result.telemetry.get("wavefront_reach", 0)),
+                                  plan_ms=float(result.telemetry.get("plan_ms", 0.0)), path=np.asarray(path, float))
+        return Answer(reply, r, telemetry)
+
+
+async def serve(bus, service: PlannerService) -> None:
+    """Answer planner/plan until cancelled; publish R(t) and telemetry after each plan."""
+    keys = bus.keys
+    lock = asyncio.Lock()  # one plan at a time: the network and the CPU are shared
+
+    async def handle(req: PlanRequest) -> PlanReply:
+        async with lock:
+            answer = await asyncio.to_thread(service.plan, req)
+        for msg in answer.reinforcement:
+            await bus.publish(keys.planner_reinforcement, msg)
+        if answer.telemetry is not None:
+            await bus.publish(keys.planner_telemetry, answer.telemetry)
+        log.info("plan %s+%s -> %s: %s (%.0f ms)", req.grip, req.transport, req.goal, answer.reply.reason,
+                 answer.reply.telemetry.get("plan_ms", float("nan")))
+        return answer.reply
+
+    server = bus.serve(keys.planner_plan, PlanRequest, handle)
+    try:
+        await asyncio.Event().wait()
+    finally:
+        server.close()
+
+
+async def main() -> None:
+    from bus.session import open_bus
+
+    service = PlannerService(PlannerConfig.from_env())
+    log.info("posture network: %d nodes", service.net.size)
+    async with open_bus(service="planner") as bus:
+        await serve(bus, service)
+
+
+if __name__ == "__main__":
+    from bus.process import run
+
+    sys.exit(run(main))

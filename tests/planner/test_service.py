@@ -1,0 +1,79 @@
+"""The planner service on the in-memory fake bus: plan replies, R(t) for cognition, telemetry."""
+
+import asyncio
+
+import numpy as np
+import pytest
+
+from bus.errors import RemoteError
+from bus.fake import FakeNetwork, open_fake_bus
+from bus.messages import PlanReply, PlanRequest, PlanTelemetry, Reinforcement
+from planner.robot import HOME
+from services.planner import PlannerConfig, PlannerService, serve
+
+
+@pytest.fixture(scope="module")
+def service(net, tmp_path_factory):
+    return PlannerService(PlannerConfig(cache_dir=str(tmp_path_factory.mktemp("cache"))), net=net)
+
+
+async def _exchange(service, req: PlanRequest):
+    network = FakeNetwork()
+    async with open_fake_bus(network, service="planner") as pbus, open_fake_bus(network, service="trial") as cbus:
+        r_in = cbus.subscribe(cbus.keys.planner_reinforcement, Reinforcement)
+        t_in = cbus.subscribe(cbus.keys.planner_telemetry, PlanTelemetry)
+        task = asyncio.create_task(serve(pbus, service))
+        try:
+            await asyncio.sleep(0)
+            reply = await cbus.request(cbus.keys.planner_plan, req, PlanReply, timeout=120)
+            tele = await t_in.recv(timeout=5)
+            rs = []
+            while True:
+                try:
+                    rs.append(await r_in.recv(timeout=0.2))
+                except Exception:
+                    break
+            return reply, rs, tele
+        finally:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+
+
+@pytest.mark.asyncio
+async def test_a_successful_plan_replies_with_a_trajectory_and_reinforces_over_the_window(service):
+    req = PlanRequest(t=3.0, start=HOME, goal="high", grip="PG", transport="AT")
+    reply, rs, tele = await _exchange(service, req)
+    assert reply.ok and reply.reason == "ok"
+    traj = reply.trajectory
+    assert traj.grip == "PG" and traj.interpolation == "min-jerk" and traj.q.shape[1] == 6
+    assert 0 < traj.t_close < traj.t_open < traj.times[-1]
+    assert [(r.t, r.r) for r in rs] == [(3.0, 1.0), (3.5, 0.0)]
+    assert tele.ok and tele.network_size >= 3000 and tele.wavefront_reach > 0 and tele.path.shape[1] == 6
+    assert reply.telemetry["plan_ms"] > 0
+
+
+@pytest.mark.asyncio
+async def test_a_failed_plan_is_a_reason_and_r_zero(service):
+    req = PlanRequest(t=1.0, start=HOME, goal="low", grip="PG", transport="BT")
+    reply, rs, tele = await _exchange(service, req)
+    assert not reply.ok and reply.trajectory is None
+    assert "no collision-free place posture for PG at target low" in reply.reason
+    assert [(r.t, r.r) for r in rs] == [(1.0, 0.0)] and "PG at target low" in rs[0].note
+    assert not tele.ok and tele.path.shape == (0, 6)
+
+
+@pytest.mark.asyncio
+async def test_no_reinforcement_when_not_asked(service):
+    req = PlanRequest(t=1.0, start=HOME, goal="low", grip="PG", transport="BT", reinforce=False)
+    _, rs, _ = await _exchange(service, req)
+    assert rs == []
+
+
+@pytest.mark.asyncio
+async def test_a_malformed_request_is_an_error_reply_naming_it(service):
+    req = PlanRequest(t=0.0, start=np.array([0, 2.0, 0, 0, 0, 0]), goal="high", grip="PG", transport="AT")
+    with pytest.raises(RemoteError, match="A2"):
+        await _exchange(service, req)
+    req = PlanRequest(t=0.0, start=HOME, scenario="seed = -1", goal="high", grip="PG", transport="AT")
+    with pytest.raises(RemoteError, match="seed"):
+        await _exchange(service, req)
