@@ -1,4 +1,5 @@
-"""Frames rendered by the twin, once per session, cached as .npz in pytest's cache (keyed by twin sources).
+"""Frames rendered by the twin, once per session, cached as .npz in pytest's cache (keyed by the twin's
+sources and this file).
 
 Rendering with lavapipe is slow (the first picture of a process costs seconds), so every vision test
 module shares one `twin_frames` set: calibration views, the staged scene, and the demonstrations.
@@ -30,7 +31,7 @@ DEMOS = {  # id -> demonstration; the default scene's feasible acts, two bar-les
 
 def _key() -> str:
     h = hashlib.sha1(repr((SIZE, CALIB_VIEWS, FPS, sorted(DEMOS.items()))).encode())
-    for p in sorted((ROOT / "twin").glob("*.py")):
+    for p in [Path(__file__), *sorted((ROOT / "twin").glob("*.py"))]:
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
 
@@ -95,9 +96,34 @@ def _render(path: Path) -> None:
             objects.append(world.object_position())
         out |= {f"demo_{demo_id}_left": np.array(frames_l), f"demo_{demo_id}_right": np.array(frames_r),
                 f"demo_{demo_id}_t": np.array(times), f"demo_{demo_id}_object": np.array(objects)}
+    out |= _render_sim(scenario)
     tmp = path.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, **out)
     tmp.replace(path)
+
+
+SIM_DEMO = dict(grip="PG", transport="AT", goal="high")
+
+
+def _render_sim(scenario) -> dict[str, np.ndarray]:
+    """The twin as its service runs it (twin.sim: robot in view, the default 320 x 240 rig, 10 fps)."""
+    from twin.sim import TwinSim
+
+    sim = TwinSim(scenario.with_demonstration(**SIM_DEMO))
+    im = sim.capture()
+    out = {"sim_scene_left": im["left"], "sim_scene_right": im["right"]}
+    duration = sim.start_demonstration()
+    lefts, rights, times = [], [], []
+    t = 0.0
+    while t <= duration + 0.3:
+        im = sim.capture()
+        lefts.append(im["left"])
+        rights.append(im["right"])
+        times.append(t)
+        sim.advance(0.1)
+        t += 0.1
+    sim.finish()
+    return out | {"demo_sim_left": np.array(lefts), "demo_sim_right": np.array(rights), "demo_sim_t": np.array(times)}
 
 
 @dataclass
