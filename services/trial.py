@@ -201,25 +201,30 @@ class Trial:
         watch = asyncio.create_task(self._watch(rec.observation))
         await asyncio.sleep(0.05)  # subscriptions declared before the first frame
         try:
-            wall = time.perf_counter()
-            await self.event(rec, "demonstration", "playing")
-            rec.demo = await self._request("playing the demonstration", k.twin_demo, PlayDemo(), DemoDone, to.demo)
-            self.sim_t = rec.demo.t
-            rec.decision = await self._settled(rec.observation)
-            rec.walls["demonstration"] = time.perf_counter() - wall
+            await self._observe_and_act(rec, execute)
         finally:
             watch.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await watch
+        return rec
+
+    async def _observe_and_act(self, rec: TrialRecord, execute: bool) -> None:
+        k, to = self.keys, self.timeouts
+        wall = time.perf_counter()
+        await self.event(rec, "demonstration", "playing")
+        rec.demo = await self._request("playing the demonstration", k.twin_demo, PlayDemo(), DemoDone, to.demo)
+        self.sim_t = rec.demo.t
+        rec.decision = await self._settled(rec.observation)
+        rec.walls["demonstration"] = time.perf_counter() - wall
         d = rec.decision
         label = "none" if d is None else f"{d.goal} {d.grip}+{d.transport}" + ("" if d.complete else " (incomplete)")
         await self.event(rec, "decision", label, observed=rec.observation.observed(),
                          observe_to_decision_ms=rec.observation.observe_to_decision_ms())
         if d is None or not d.complete:
-            return rec
+            return
         wall = time.perf_counter()
         try:
-            rec.plan = await plan_client.plan(self.bus, scenario, self.start_posture(), d.goal, d.grip,
+            rec.plan = await plan_client.plan(self.bus, rec.scenario, self.start_posture(), d.goal, d.grip,
                                               d.transport, t=self.sim_t, timeout=to.plan, reinforce=True)
         except plan_client.PlanUnavailable as exc:
             raise TrialError(str(exc)) from exc
@@ -227,13 +232,19 @@ class Trial:
         await self.event(rec, "planned", rec.plan.reason, ok=rec.plan.ok, plan_ms=rec.plan.plan_ms)
         if rec.plan.ok and execute:
             rec.outcome = await self.execute(rec, rec.plan)
+        await asyncio.sleep(0.1)  # R(t) published with the plan has arrived
+        for _, r in rec.observation.reinforcement:
+            await self.event(rec, "planned", f"R = {r.r:g} at t = {r.t:.2f} s ({r.note or r.goal})")
         await self.event(rec, "result", f"placed at {rec.outcome.placed_at if rec.outcome else None}",
                          **{k_: v for k_, v in rec.report().items() if k_ != "experiment"})
-        return rec
 
     async def execute(self, rec: TrialRecord, plan: "plan_client.PlanOutcome", step: str = "execute") -> Outcome:
         wall = time.perf_counter()
         await self._request("resetting the twin", self.keys.twin_reset, Reset(), Ack, self.timeouts.stage)
+        if self.tele is not None:
+            from services import recording
+
+            recording.log_plan(self.tele, self.sim_t, path_xyz=recording.hand_path(plan.trajectory.q))
         outcome = await self._request("executing on the twin", self.keys.twin_execute, plan.trajectory, Outcome,
                                       self.timeouts.execute)
         self.sim_t = outcome.t
