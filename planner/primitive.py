@@ -6,7 +6,8 @@
   bar's underside (the hand passes under the bar and never over it).
 - "direct": no constraint (every posture is compatible).
 The bar's height defines the primitive even when the bar itself is absent. Shapes are probed at sample
-points: 5 along each capsule (with its radius) and a 3x3x3 lattice on each box.
+points: 5 along each capsule (with its radius), and the 8 corners and the centre of each box (a box's
+highest and lowest points are corners).
 """
 
 from __future__ import annotations
@@ -18,13 +19,15 @@ from planner.errors import PlannerInputError
 
 PRIMITIVES = ("AT", "BT", "direct")
 _T = np.linspace(0.0, 1.0, 5)
-_LATTICE = np.stack(np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0], indexing="ij"), -1).reshape(-1, 3)
 
 
 def check_primitive(primitive: str) -> str:
     if primitive not in PRIMITIVES:
         raise PlannerInputError(f"primitive: expected one of {', '.join(PRIMITIVES)}, got {primitive!r}")
     return primitive
+
+
+_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)] + [[0, 0, 0]], float)
 
 
 def _probe_points(b: Bodies, arm: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -35,12 +38,11 @@ def _probe_points(b: Bodies, arm: bool) -> tuple[np.ndarray, np.ndarray]:
             seg = b.cap_p0[i][:, None, :] + _T[None, :, None] * (b.cap_p1[i] - b.cap_p0[i])[:, None, :]
             pts.append(seg)
             radii.append(np.full(_T.size, b.cap_r[i]))
-    for i in range(len(b.box_names)):
-        if not (arm or b.box_hand[i]):
-            continue
-        local = _LATTICE * b.box_half[i]  # (27, 3)
-        pts.append(np.swapaxes(b.box_rot[i] @ local.T, 1, 2) + b.box_c[i][:, None, :])
-        radii.append(np.zeros(len(local)))
+    use = np.nonzero(np.ones(len(b.box_names), bool) if arm else b.box_hand)[0]
+    local = _CORNERS[None] * b.box_half[use][:, None, :]  # (B, 9, 3)
+    world = np.swapaxes(b.box_rot[use] @ np.swapaxes(local, 1, 2)[:, None], -1, -2) + b.box_c[use][:, :, None, :]
+    pts.append(np.swapaxes(world, 0, 1).reshape(world.shape[1], -1, 3))  # (M, B * 9, 3)
+    radii.append(np.zeros(len(use) * len(_CORNERS)))
     return np.concatenate(pts, axis=1), np.concatenate(radii)
 
 

@@ -57,19 +57,16 @@ def _graph(x: np.ndarray, k: int, banned: set[tuple[int, int]], ids: np.ndarray)
     cols, d = idx[:, 1:].ravel(), dist[:, 1:].ravel()
     keep = np.isfinite(d) & (cols < n)
     rows, cols, d = rows[keep], cols[keep], d[keep]
+    if banned:
+        lookup = {int(g): i for i, g in enumerate(ids)}
+        bad = np.array([(lookup[a], lookup[b]) for a, b in banned if a in lookup and b in lookup], np.int64)
+        if len(bad):
+            codes = np.concatenate([bad[:, 0] * n + bad[:, 1], bad[:, 1] * n + bad[:, 0]])
+            drop = np.isin(rows.astype(np.int64) * n + cols, codes)
+            rows, cols, d = rows[~drop], cols[~drop], d[~drop]
     w = np.exp(-d)
     m = sp.coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
-    m = m.maximum(m.T).tocsr()  # symmetric: i ~ j when either is among the other's neighbours
-    if banned:
-        local = {int(g): i for i, g in enumerate(ids)}
-        pairs = np.array([(local[a], local[b]) for a, b in banned if a in local and b in local], int).reshape(-1, 2)
-        if len(pairs):
-            m = m.tolil()
-            m[pairs[:, 0], pairs[:, 1]] = 0.0
-            m[pairs[:, 1], pairs[:, 0]] = 0.0
-            m = m.tocsr()
-            m.eliminate_zeros()
-    return m
+    return m.maximum(m.T).tocsr()  # symmetric: i ~ j when either is among the other's neighbours
 
 
 def _edges_valid(c: Constraint, x: np.ndarray, pairs: list[tuple[int, int]]) -> np.ndarray:

@@ -175,7 +175,7 @@ def measure(quick: bool = False) -> dict:
     net = network.build(model)
     build_s = time.perf_counter() - t0
     n = 4 if quick else 50
-    timeout = 2.0 if quick else 10.0
+    timeout = 2.0 if quick else 5.0
     rows = []
     for i, sc in enumerate(scenes(n)):
         grip, prim, goal = TASKS[i % 2]
