@@ -96,10 +96,15 @@ class PlannerService:
         return Answer(reply, r, telemetry)
 
 
-async def serve(bus, service: PlannerService) -> None:
-    """Answer planner/plan until cancelled; publish R(t) and telemetry after each plan."""
+async def serve(bus, service: PlannerService, recording=None) -> None:
+    """Answer planner/plan until cancelled; publish R(t) and telemetry after each plan (and log them to
+    Rerun through services/recording.py when `recording` is a services.telemetry.Telemetry)."""
     keys = bus.keys
     lock = asyncio.Lock()  # one plan at a time: the network and the CPU are shared
+    if recording is not None:
+        from services import recording as rec
+
+        rec.log_plan(recording, 0.0, nodes_xyz=rec.hand_path(service.net.nodes), static=True)
 
     async def handle(req: PlanRequest) -> PlanReply:
         async with lock:
@@ -108,6 +113,11 @@ async def serve(bus, service: PlannerService) -> None:
             await bus.publish(keys.planner_reinforcement, msg)
         if answer.telemetry is not None:
             await bus.publish(keys.planner_telemetry, answer.telemetry)
+        if recording is not None:
+            for msg in answer.reinforcement:
+                rec.log_reinforcement(recording, msg)
+            if answer.telemetry is not None:
+                rec.log_plan_telemetry(recording, answer.telemetry)
         log.info("plan %s+%s -> %s: %s (%.0f ms)", req.grip, req.transport, req.goal, answer.reply.reason,
                  answer.reply.telemetry.get("plan_ms", float("nan")))
         return answer.reply
@@ -122,10 +132,16 @@ async def serve(bus, service: PlannerService) -> None:
 async def main() -> None:
     from bus.session import open_bus
 
+    from services.telemetry import Telemetry, TelemetryConfig
+
     service = PlannerService(PlannerConfig.from_env())
     log.info("posture network: %d nodes", service.net.size)
+    telemetry = Telemetry(TelemetryConfig.from_env(), "planner")
     async with open_bus(service="planner") as bus:
-        await serve(bus, service)
+        try:
+            await serve(bus, service, telemetry)
+        finally:
+            telemetry.close()
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ services/blueprint.py, which lays them out. Sim time is the timeline ("sim"):
     tracking   log_camera (each image with its blobs and tracks), log_verdicts (classification, 3-D hand)
     cognition  log_fields (every field's activation: a bar chart per field and its peak over time),
                log_decision
-    planner    log_reinforcement, log_plan (wavefront over the posture network, the chosen path)
+    planner    log_reinforcement, log_plan (the posture network), log_plan_telemetry (verdict, wavefront
+               reach, the chosen transport path)
     trial      trial events (services/trial.py), the executed outcome
 """
 
@@ -132,14 +133,14 @@ def log_reinforcement(tele, r) -> None:
 
 
 def log_plan(tele, t: float, path_xyz: np.ndarray | None = None, nodes_xyz: np.ndarray | None = None,
-             wave: np.ndarray | None = None) -> None:
-    """The wavefront over the posture network (node hand positions coloured by wavefront value; grey where
-    it never reached) and the chosen path of the hand."""
+             wave: np.ndarray | None = None, static: bool = False) -> None:
+    """The posture network's nodes (the flange of each stored posture, coloured by wavefront value where
+    one is given, grey where it never reached) and a chosen path of the hand."""
     if not tele.enabled:
         return
     rr = tele.rr
     if nodes_xyz is not None and len(nodes_xyz):
-        colours = np.full((len(nodes_xyz), 3), 90, np.uint8)
+        colours = np.full((len(nodes_xyz), 3), 110, np.uint8)
         if wave is not None:
             w = np.asarray(wave, float)
             reached = w > 0
@@ -147,9 +148,24 @@ def log_plan(tele, t: float, path_xyz: np.ndarray | None = None, nodes_xyz: np.n
                 level = np.log(w[reached]) - np.log(w[reached]).min()
                 level = level / max(float(level.max()), 1e-9)
                 colours[reached] = np.stack([255 * level, 80 + 100 * (1 - level), 255 * (1 - level)], 1)
-        tele.log("world/plan/wavefront", rr.Points3D(nodes_xyz, radii=0.004, colors=colours), t=t)
+        tele.log("world/plan/network" if wave is None else "world/plan/wavefront",
+                 rr.Points3D(nodes_xyz, radii=0.003, colors=colours), t=t, static=static)
     if path_xyz is not None and len(path_xyz):
         tele.log("world/plan/path", rr.LineStrips3D([path_xyz], colors=[(255, 200, 0)], radii=0.004), t=t)
+
+
+def log_plan_telemetry(tele, msg) -> None:
+    """The planner's PlanTelemetry: the verdict as an event, the wavefront's reach, the transport path."""
+    if not tele.enabled:
+        return
+    tele.log("planner/plan", tele.rr.TextLog(f"{msg.grip}+{msg.transport} -> {msg.goal}: {msg.reason} "
+                                             f"({msg.plan_ms:.0f} ms, wavefront reached {msg.wavefront_reach} "
+                                             f"of {msg.network_size} nodes)",
+                                             level="INFO" if msg.ok else "WARN"), t=msg.t)
+    tele.scalar("planner/wavefront_reach", msg.wavefront_reach, t=msg.t)
+    if len(msg.path):
+        tele.log("world/plan/transport", tele.rr.LineStrips3D([hand_path(msg.path)], colors=[(0, 200, 255)],
+                                                              radii=0.005), t=msg.t)
 
 
 def hand_path(q: np.ndarray) -> np.ndarray:

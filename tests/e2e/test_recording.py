@@ -3,7 +3,7 @@
 import numpy as np
 import rerun.chunk
 
-from bus.messages import Decision, Evidence, FieldSnapshot, Frame, Reinforcement, RobotState
+from bus.messages import Decision, Evidence, FieldSnapshot, Frame, PlanTelemetry, Reinforcement, RobotState
 from cognition.layout import FIELDS
 from services import blueprint, recording
 from services.telemetry import Telemetry, TelemetryConfig
@@ -36,11 +36,16 @@ def test_every_kind_of_telemetry_lands_under_its_entity(tmp_path):
                                          color_confidence=1.0, hand=[0.4, 0.0, 0.1], object=None))
     recording.log_plan(tel, 0.6, path_xyz=recording.hand_path(np.stack([HOME, HOME * 0.5])),
                        nodes_xyz=np.random.default_rng(0).random((20, 3)), wave=np.linspace(0, 1, 20))
+    recording.log_plan_telemetry(tel, PlanTelemetry(t=0.6, grip="PG", transport="AT", goal="high", ok=True,
+                                                    reason="ok", network_size=20, wavefront_reach=12,
+                                                    plan_ms=40.0, path=np.stack([HOME, HOME * 0.9])))
+    recording.log_plan(tel, 0.0, nodes_xyz=np.random.default_rng(1).random((30, 3)), static=True)
     tel.close()
     paths = _paths(path)
     expected = {"/world/scene", "/world/object", "/world/robot/joints/A1", "/world/robot/joints/thumb_j3",
                 "/cognition/decision", "/planner/R", "/camera/left/image", "/tracking/verdict/grip",
-                "/world/vision/hand", "/world/plan/path", "/world/plan/wavefront"}
+                "/world/vision/hand", "/world/plan/path", "/world/plan/wavefront",
+                "/world/plan/network", "/world/plan/transport", "/planner/plan"}
     expected |= {f"/cognition/fields/{f}" for f in FIELDS} | {f"/cognition/peak/{f}" for f in FIELDS}
     assert expected <= paths, sorted(expected - paths)
     assert any(p.startswith("/world/robot/") and "joints" not in p for p in paths), "the URDF's links"
