@@ -88,3 +88,21 @@ def test_the_viapoint_has_nothing_to_copy_when_the_act_is_occluded_after_the_gra
     copy = copy_demonstration(path, TARGETS)
     assert not copy.complete and copy.goal is None and copy.transport is None
     assert "no transport was seen" in copy.missing and "from the nearest target" in copy.missing
+
+
+def test_cognition_starts_a_trial_naive_or_from_the_persisted_links_and_says_when_there_are_none(tmp_path):
+    from bus.messages import TrialStart
+    from cognition.errors import CognitionError
+    from services.cognition import CognitionConfig, CognitionService
+
+    path = tmp_path / "links.npz"
+    svc = CognitionService(CognitionConfig(weights_path=str(path)))
+    with pytest.raises(CognitionError, match="run the train experiment first"):
+        svc.start_trial(TrialStart(trial=1, experiment="infer-goal", weights="links"))
+    svc.model.save(path)
+    trial = svc.trial
+    svc.start_trial(TrialStart(trial=2, experiment="infer-goal", weights="links"))
+    assert svc.trial == trial + 1 and not svc.persist
+    before = svc.model
+    svc.start_trial(TrialStart(trial=3, experiment="train", weights="naive", persist=True))
+    assert svc.model is not before and svc.persist

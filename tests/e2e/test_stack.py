@@ -1,0 +1,97 @@
+"""End to end: train and the paper's three experiments through the whole stack, one process per service.
+
+Decisions come from cognition's fields, feasibility from the planner's geometry, outcomes from the twin's
+physics; the test only reads what the bus and the recording say. The via-point imitator runs on the same
+observations (the paper's comparison) and must fail experiments 2 and 3 for its own reasons.
+"""
+
+import asyncio
+import json
+import subprocess
+import sys
+
+import pytest
+import rerun.chunk
+
+from bus.session import open_bus
+from services import demo
+from services.telemetry import Telemetry, TelemetryConfig
+from twin.scenario import default
+
+pytestmark = [pytest.mark.slow, pytest.mark.render, pytest.mark.timeout(1500)]
+SERVICES = {"twin", "camera", "tracking", "cognition", "planner"}
+
+
+@pytest.fixture(scope="module")
+def rows(stack):
+    tele = Telemetry(TelemetryConfig.from_env(), "trial")
+    try:
+        found = asyncio.run(demo.protocol(default(), telemetry=tele))
+    finally:
+        tele.close()
+    return {r["robot"]["experiment"]: r for r in found}
+
+
+@pytest.mark.asyncio
+async def test_every_service_is_alive_in_its_own_process(stack):
+    async with open_bus(service="e2e-probe", alive=False) as bus:
+        assert SERVICES <= await bus.alive(2.0)
+    state = json.loads(next((stack["run_dir"] / "launcher").glob("*.json")).read_text())
+    pids = [s["pid"] for s in state["services"].values()] if isinstance(state.get("services"), dict) else []
+    assert len(set(pids)) == len(pids)
+
+
+def test_train_learns_both_links_from_a_naive_model_and_persists_them(rows, stack):
+    trials = rows["train"]["records"]
+    seen = [(r.decision.goal, r.decision.grip, r.decision.transport) for r in trials]
+    assert seen == [("high", "PG", "AT"), ("low", "FG", "BT")]
+    assert all(r.success for r in trials)
+    assert (stack["run_dir"] / "cognition" / "links.npz").exists()
+
+
+def test_copy_means_copies_pg_at_to_the_high_target(rows):
+    r = rows["copy-means"]["robot"]
+    assert r["observed"] == {"grip": "PG", "transport": "AT", "goal": "high"}
+    assert (r["decision"]["goal"], r["decision"]["grip"], r["decision"]["transport"]) == ("high", "PG", "AT")
+    assert r["outcome"] == {"placed_at": "high", "collisions": 0, "success": True}
+
+
+def test_infer_goal_places_low_from_the_grasp_alone(rows):
+    r = rows["infer-goal"]["robot"]
+    assert r["observed"] == {"grip": "FG", "transport": None, "goal": None}
+    assert (r["decision"]["goal"], r["decision"]["grip"], r["decision"]["transport"]) == ("low", "FG", "BT")
+    assert r["outcome"] == {"placed_at": "low", "collisions": 0, "success": True}
+
+
+def test_goal_override_chooses_pg_at_for_the_goal_the_human_reached_with_fg(rows):
+    r = rows["goal-override"]["robot"]
+    assert r["observed"]["grip"] == "FG" and r["observed"]["goal"] == "high"
+    assert (r["decision"]["goal"], r["decision"]["grip"], r["decision"]["transport"]) == ("high", "PG", "AT")
+    assert r["outcome"] == {"placed_at": "high", "collisions": 0, "success": True}
+
+
+def test_the_viapoint_imitator_succeeds_only_where_there_is_something_feasible_to_copy(rows):
+    vp = {name: rows[name]["viapoint"] for name in ("copy-means", "infer-goal", "goal-override")}
+    assert vp["copy-means"]["outcome"]["success"]
+    assert not vp["infer-goal"]["outcome"]["success"] and vp["infer-goal"]["why"].startswith("nothing to copy")
+    assert vp["goal-override"]["copied"]["grip"] == "FG" and vp["goal-override"]["copied"]["goal"] == "high"
+    assert not vp["goal-override"]["outcome"]["success"]
+    assert vp["goal-override"]["why"].startswith(("infeasible copy", "collided"))
+
+
+def test_the_experiment_command_prints_the_contract_json(rows, stack):
+    proc = subprocess.run([sys.executable, "-m", "services.cli", "experiment", "infer-goal", "--json"],
+                          env=stack["env"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert set(report) == {"experiment", "observed", "decision", "outcome", "wall_s"}
+    assert report["decision"]["goal"] == "low" and report["outcome"]["success"]
+
+
+def test_the_saved_recording_holds_every_service_part(rows, stack):
+    demo.down(stack["env"])  # the hub writes the rest of run.rrd as it stops
+    paths = {chunk.entity_path for chunk in rerun.chunk.RrdReader(stack["run_dir"] / "run.rrd").stream()}
+    expected = {"/camera/left/image", "/camera/right/image", "/cognition/fields/PFC", "/cognition/fields/F5_G",
+                "/cognition/decision", "/planner/R", "/world/plan/transport", "/world/robot/joints/A1",
+                "/world/object", "/world/scene", "/trial/events"}
+    assert expected <= paths, sorted(expected - paths)
