@@ -498,3 +498,32 @@ class ExperimentReport(Message):
     t: float = 0.0
     report: dict[str, Any]
     trials: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+
+
+@dataclass(frozen=True, kw_only=True)
+class CalibrateStereo(Message):
+    """Request on tracking/calibration: the twin shows its checkerboard (twin/calibrate, `n` poses from
+    `seed`) and tracking calibrates the stereo pair from those frames. `reference_corners`: the first
+    pose's inner corners in the world (m, row-major from the top left as the cameras see them), the
+    operator's fixture; `approx_left_position`: where the left camera is mounted (m, to a few dm).
+    Reply: StereoCalibrated (or ErrorReply naming what failed)."""
+
+    t: float = 0.0
+    n: Annotated[int, Range(4, 100)] = 12
+    seed: Annotated[int, Range(0, None)] = 0
+    cols: Annotated[int, Range(2, 64)] = 7
+    rows: Annotated[int, Range(2, 64)] = 5
+    square: Annotated[float, Range(0.001, 1.0)] = 0.03
+    reference_corners: Annotated[np.ndarray, Array("float64", (None, 3))]
+    approx_left_position: Annotated[np.ndarray, Array("float64", (3,))]
+
+
+@dataclass(frozen=True, kw_only=True)
+class StereoCalibrated(Message):
+    """Reply to CalibrateStereo: the stereo reprojection error, views used and rejected, where it was stored."""
+
+    t: float = 0.0
+    rms_px: Annotated[float, Range(0.0, None)]
+    views_used: Annotated[int, Range(0, None)]
+    views_rejected: Annotated[int, Range(0, None)]
+    saved: str = ""

@@ -9,7 +9,8 @@ stop it: each kind is counted in `counters` (dropped: a pair never completed bec
 arrived; empty: zero bytes; wrong_size: not the camera's announced size; corrupt: not a decodable image).
 
 `main()` wires it to the bus: frames in (every message, queued), Evidence and Scene out, the scene as a
-queryable. The twin's activity comes from twin/state (latest only): frames of an execution are ignored.
+queryable, stereo calibration on request (tracking/calibration: the twin's checkerboard views, stored
+at MF_STEREO_CALIBRATION when set). The twin's activity comes from twin/state (latest only): frames of an execution are ignored.
 Environment: MF_STEREO_CALIBRATION (an .npz written by services.vision.stereo.StereoRig.save; without
 it the cameras' announced CameraInfo is used), MF_CAMERAS ("left,right").
 """
@@ -27,7 +28,8 @@ import cv2
 import numpy as np
 
 from bus.inbox import Latest
-from bus.messages import Ack, CameraInfo, Evidence, Frame, FrameAck, RobotState, Scene, SceneQuery, TrialStart
+from bus.messages import (Ack, CalibrateStereo, CameraInfo, Evidence, Frame, FrameAck, RobotState, Scene, SceneQuery,
+                          StereoCalibrated, TrialStart)
 from services.vision.errors import VisionError
 from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
 from services.vision.scene import Apparatus, SceneEstimate
@@ -85,6 +87,7 @@ class FrameTracker:
         self.demo: DemonstrationTracker | None = None
         self._pending: dict[str, tuple[int, float, np.ndarray]] = {}
         self.activity = "idle"
+        self.capture: dict[int, tuple[np.ndarray, np.ndarray]] | None = None  # pairs kept, not tracked
 
     def set_activity(self, activity: str) -> None:
         """The twin's activity (twin/state): frames of an execution are the robot's own act, not evidence
@@ -129,20 +132,24 @@ class FrameTracker:
         return self._pair(frame.index, frame.t, left, right)
 
     def _pair(self, index: int, t: float, left: np.ndarray, right: np.ndarray) -> Evidence | None:
-        if self.rig is None:
-            self.counters["uncalibrated"] += 1
-            return None
         if left.shape != right.shape:
             self.counters["wrong_size"] += 1
             return None
+        if self.capture is not None:  # calibration views: keep them, they are not a demonstration
+            self.capture[index] = (left, right)
+            self.counters["calibration_pairs"] += 1
+            return None
         h, w = left.shape[:2]
-        if (w, h) != (self.rig.left.width, self.rig.left.height):
+        if self.rig is not None and (w, h) != (self.rig.left.width, self.rig.left.height):
             try:  # frames at another resolution than the calibration: same cameras, binned
                 self.rig = self.rig.scaled(w, h)
                 self.reset()
             except VisionError:
                 self.counters["wrong_size"] += 1
                 return None
+        if self.rig is None:
+            self.counters["uncalibrated"] += 1
+            return None
         if self.activity == "execution":
             self.counters["ignored_execution"] += 1
             return None
@@ -164,8 +171,36 @@ class FrameTracker:
                         object=None if obj is None else [float(v) for v in obj])
 
 
-async def serve(bus, tracker: FrameTracker) -> None:
-    """Run `tracker` on a bus (real or fake) until cancelled."""
+async def calibrate_from_twin(bus, tracker: FrameTracker, req: CalibrateStereo, wait_s: float = 30.0):
+    """Ask the twin for its checkerboard views, keep those frames, calibrate; the tracker takes the rig."""
+    from bus.messages import Calibrate
+    from services.vision.calibration import Board, calibrate_stereo
+
+    tracker.capture = {}
+    try:
+        ack = await bus.request(bus.keys.twin_calibrate, Calibrate(n=req.n, seed=req.seed), Ack, timeout=wait_s * 4)
+        first = int(ack.note.rsplit(" ", 1)[-1].split("..")[0]) if ".." in ack.note else None
+        deadline = asyncio.get_running_loop().time() + wait_s
+        while len(tracker.capture) < req.n and asyncio.get_running_loop().time() < deadline:
+            await asyncio.sleep(0.05)  # the views may still be on their way through the camera relay
+        views = dict(tracker.capture)
+    finally:
+        tracker.capture = None
+    if first is None or first not in views:
+        raise VisionError(f"the reference view (frame {first}) of the twin's checkerboard never arrived")
+    order = sorted(views)
+    pairs = [views[i] for i in order]
+    report = await asyncio.to_thread(calibrate_stereo, pairs, Board((req.cols, req.rows), req.square),
+                                     order.index(first), req.reference_corners, req.approx_left_position,
+                                     tracker.cameras)
+    tracker.rig = report.rig
+    tracker.reset()
+    log.info("calibrated from %d views: %.3f px", report.views_used, report.rms_px)
+    return report
+
+
+async def serve(bus, tracker: FrameTracker, save_to: str | None = None) -> None:
+    """Run `tracker` on a bus (real or fake) until cancelled; a calibration is stored at `save_to`."""
     keys = bus.keys
 
     async def scene_reply(_: SceneQuery):
@@ -177,6 +212,16 @@ async def serve(bus, tracker: FrameTracker) -> None:
         tracker.reset()  # the next good pair gives the new trial's scene
         return Ack(note=f"trial {req.trial}: scene and demonstration forgotten")
 
+    async def calibrate(req: CalibrateStereo) -> StereoCalibrated:
+        report = await calibrate_from_twin(bus, tracker, req)
+        saved = ""
+        if save_to:
+            report.rig.save(save_to)
+            saved = save_to
+        return StereoCalibrated(rms_px=report.rms_px, views_used=report.views_used,
+                                views_rejected=report.views_rejected, saved=saved)
+
+    bus.serve(keys.tracking_calibration, CalibrateStereo, calibrate)
     bus.serve(keys.tracking_scene_query, SceneQuery, scene_reply)
     bus.serve(keys.tracking_trial, TrialStart, trial_start)
     infos: dict[str, CameraInfo] = {}
@@ -221,7 +266,7 @@ async def main() -> None:
     config = TrackingConfig.from_env()
     rig = StereoRig.load(config.calibration) if config.calibration else None
     async with open_bus(service="tracking") as bus:
-        await serve(bus, FrameTracker(rig, cameras=config.cameras))
+        await serve(bus, FrameTracker(rig, cameras=config.cameras), save_to=config.calibration)
 
 
 if __name__ == "__main__":

@@ -31,6 +31,19 @@ def calibrate_in(world_scene, cams, rig, views: int = 12) -> CalibrationReport:
                             names=rig.names)
 
 
+def twin_reference(rig, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """For a CalibrateStereo request to the twin: the first staged pose's inner corners in the world (m)
+    and where the pair is mounted (the rig's eye), as the operator of the twin knows them.
+
+    The corners follow twin.cameras.StagedCheckerboard.stage (the printed face 1 mm proud of the board).
+    """
+    from twin.cameras import Checkerboard, calibration_poses
+
+    pose = calibration_poses(rig, 1, seed)[0]
+    c = Checkerboard().corners() + [0.001, 0.0, 0.0]
+    return (pose @ np.c_[c, np.ones(len(c))].T)[:3].T, np.asarray(rig.eye, float)
+
+
 def main(argv: list[str]) -> int:
     from twin.cameras import StereoCameras, StereoRig
     from twin.scenario import default

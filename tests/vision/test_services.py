@@ -155,3 +155,34 @@ def test_frames_at_half_the_calibrated_resolution_use_the_binned_cameras(rig, tw
     assert isinstance(tr.push(camera.encode_frame("right", 0, 0.0, small["right"])), Evidence)
     assert tr.rig.left.width == 320
     assert np.linalg.norm(np.subtract(tr.scene.bridge_position, default().bridge.position)) < 0.01
+
+
+@pytest.mark.asyncio
+async def test_calibration_on_request_uses_the_twins_checkerboard_views(twin_frames, tmp_path):
+    from bus.messages import Ack, Calibrate, CalibrateStereo, StereoCalibrated
+    from services.vision.stereo import StereoRig
+    from services.vision.twin_calibration import twin_reference
+    from twin.cameras import StereoRig as TwinRig
+
+    net = FakeNetwork()
+    async with open_fake_bus(net, service="twin") as twin, open_fake_bus(net, service="tracking") as trk, \
+            open_fake_bus(net, service="trial") as trial:
+        async def show_board(req: Calibrate) -> Ack:  # what services/twin.py does, from the cached views
+            for k, (a, b) in enumerate(zip(twin_frames["calib_left"][:req.n], twin_frames["calib_right"][:req.n])):
+                await twin.publish(twin.keys.camera_frame("left"), camera.encode_frame("left", 100 + k, 0.0, a))
+                await twin.publish(twin.keys.camera_frame("right"), camera.encode_frame("right", 100 + k, 0.0, b))
+            return Ack(note=f"checkerboard frames 100..{100 + req.n - 1}")
+
+        twin.serve(twin.keys.twin_calibrate, Calibrate, show_board)
+        tr = FrameTracker(None, Apparatus.of(default()))
+        service = asyncio.create_task(tracking.serve(trk, tr, save_to=str(tmp_path / "stereo.npz")))
+        await asyncio.sleep(0)
+        corners, eye = twin_reference(TwinRig(width=640, height=480))
+        reply = await trial.request(trial.keys.tracking_calibration,
+                                    CalibrateStereo(n=12, reference_corners=corners, approx_left_position=eye),
+                                    StereoCalibrated, timeout=120)
+        service.cancel()
+    assert reply.rms_px < 1.0 and reply.views_used == 12
+    assert tr.rig is not None and tr.counters["calibration_pairs"] == 12 and tr.counters["pairs"] == 0
+    stored = StereoRig.load(reply.saved)
+    assert np.linalg.norm(stored.left.world_from_cam[:3, 3] - twin_frames["true_pose_left"][:3, 3]) < 0.01
