@@ -1,0 +1,107 @@
+"""`mirrorfield bench e2e --json`: the whole protocol through the stack (one process per service), timed.
+
+Keys:
+    protocol_wall_s          train + the three experiments, wall s (target < 180 on 2 cores)
+    trial_wall_s             median over the three experiments of one trial's wall s (stage .. outcome)
+    observe_to_decision_ms   infer-goal: wall ms from the frame in which the grasp became classifiable
+                             (its arrival from the twin) to the published complete decision; there the
+                             grasp alone decides (target <= 100). Per experiment in `observe_to_decision`.
+    anchor_trial_sim_s       the same trials' sim time (demonstration + execution): what real time (RTF 1,
+                             paced) would take, measured in the same run; `slowdown` = wall / sim
+    breakdown                per service, medians over every trial: twin render+publish per frame pair
+                             (frame_interval_ms), camera relay + tracking (frame_to_evidence_ms), cognition
+                             (evidence_to_decision_ms: the evidence that completed the decision to the
+                             decision), the fields' own time (decision_model_s: sim s from the classifiable
+                             grasp to the decision), planner (plan_ms), twin execution (execute_wall_s),
+                             staging (stage_wall_s)
+The stack is launched like `mirrorfield demo` does (unpaced twin bounded by tracking's acks); `quick`
+changes nothing but is accepted (the protocol is the benchmark).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import statistics
+import time
+from pathlib import Path
+
+
+def _median(values) -> float | None:
+    values = [v for v in values if v is not None]
+    return round(float(statistics.median(values)), 3) if values else None
+
+
+def _latencies(rec) -> dict:
+    obs = rec.observation
+    ev = obs.evidence
+    arrivals = sorted(obs.frames.items())
+    intervals = [1e3 * (b[1] - a[1]) for a, b in zip(arrivals, arrivals[1:]) if b[0] == a[0] + 1]
+    f2e = [1e3 * (w - obs.frames[e.index]) for w, e in ev if e.index in obs.frames]
+    done = next(((w, d) for w, d in obs.decisions if d.complete), None)
+    e2d = model_s = None
+    if done is not None:
+        before = [w for w, _ in ev if w <= done[0]]
+        e2d = 1e3 * (done[0] - before[-1]) if before else None
+        first = next((e for _, e in ev if e.grip_visible and e.grip is not None), None)
+        times = [t for t in (done[1].t_goal, done[1].t_grip, done[1].t_transport) if t is not None]
+        model_s = max(times) - first.t if first is not None and times else None
+    return {"frame_interval_ms": _median(intervals), "frame_to_evidence_ms": _median(f2e),
+            "evidence_to_decision_ms": e2d, "decision_model_s": model_s}
+
+
+async def _protocol(scenario):
+    from services import demo
+
+    return await demo.protocol(scenario, viapoint=False)
+
+
+def measure(quick: bool = False) -> dict:
+    from deploy.launcher import new_run_dir
+    from services import demo
+    from twin.scenario import default
+
+    run_dir = new_run_dir("bench-e2e")
+    env = demo.stack_env(run_dir, paced=False)
+    env["MF_RERUN"] = "off"  # the benchmark times the protocol, not the recording
+    saved = dict(os.environ)
+    os.environ.update(env)
+    try:
+        wall = time.perf_counter()
+        demo.up(run_dir, env)
+        up_s = time.perf_counter() - wall
+        wall = time.perf_counter()
+        rows = asyncio.run(_protocol(default()))
+        protocol_s = time.perf_counter() - wall
+    finally:
+        demo.down(env)
+        os.environ.clear()
+        os.environ.update(saved)
+    records = [rec for row in rows for rec in row["records"]]
+    experiments = [row["records"][-1] for row in rows if row["robot"]["experiment"] != "train"]
+    lat = [_latencies(r) for r in records]
+    o2d = {r.experiment: r.observation.observe_to_decision_ms() for r in experiments}
+    sims = [(r.demo.duration if r.demo else 0.0) + (r.outcome.duration if r.outcome else 0.0) for r in experiments]
+    trial_walls = [sum(r.walls.values()) for r in experiments]
+    return {
+        "protocol_wall_s": round(protocol_s, 1),
+        "trial_wall_s": _median(trial_walls),
+        "observe_to_decision_ms": None if o2d.get("infer-goal") is None else round(o2d["infer-goal"], 1),
+        "observe_to_decision": {k: None if v is None else round(v, 1) for k, v in o2d.items()},
+        "anchor_trial_sim_s": _median(sims),
+        "slowdown": None if not sims else round(statistics.median(trial_walls) / statistics.median(sims), 2),
+        "successes": {r.experiment: r.success for r in experiments},
+        "breakdown": {
+            "twin": {"frame_interval_ms": _median(x["frame_interval_ms"] for x in lat),
+                     "execute_wall_s": _median(r.walls.get("execute") for r in records),
+                     "stage_wall_s": _median(r.walls.get("stage") for r in records)},
+            "camera+tracking": {"frame_to_evidence_ms": _median(x["frame_to_evidence_ms"] for x in lat)},
+            "cognition": {"evidence_to_decision_ms": _median(x["evidence_to_decision_ms"] for x in lat),
+                          "decision_model_s": _median(x["decision_model_s"] for x in lat)},
+            "planner": {"plan_ms": _median(r.plan.plan_ms for r in records if r.plan is not None),
+                        "plan_wall_s": _median(r.walls.get("plan") for r in records)},
+        },
+        "stack_up_s": round(up_s, 1),
+        "cores": os.cpu_count(),
+        "run_dir": str(Path(run_dir)),
+    }
