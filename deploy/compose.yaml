@@ -132,9 +132,11 @@ services:
 
   planner:
     <<: *mf-service
-    profiles: [planned]
+    profiles: [stack]
     command: [mirrorfield, serve, planner]
-    environment: {<<: *bus-env}
+    environment:
+      <<: *bus-env
+      MF_PLANNER_CACHE: ${MF_PLANNER_CACHE:-../var/planner}   # the posture network, built once
     healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, planner]}
     depends_on:
       router: {condition: service_healthy}
@@ -143,7 +145,7 @@ services:
 
   trial:
     <<: *mf-service
-    profiles: [planned]
+    profiles: [stack]
     command: [mirrorfield, serve, trial]
     environment: {<<: *bus-env}
     healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, trial]}

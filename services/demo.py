@@ -71,7 +71,7 @@ def stack_env(run_dir: Path, paced: bool, base: dict | None = None) -> dict[str,
 def up(run_dir: Path, env: dict[str, str], only=STACK, timeout: float = 240.0) -> None:
     """Start the stack in the background (launcher `up -d`); RuntimeError with its last words if not."""
     argv = [sys.executable, "-m", "services.cli", "up", "-d", "--run-dir", str(run_dir), "--only", ",".join(only),
-            "--profile", "stack", "--profile", "planned", "--wait-timeout", str(timeout)]
+            "--wait-timeout", str(timeout)]
     proc = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout + 60)
     if proc.returncode != 0:
         raise RuntimeError(f"the stack did not come up: {(proc.stderr or proc.stdout).strip()[-800:]}")
@@ -88,8 +88,11 @@ async def protocol(scenario, *, viapoint: bool = True, say=None, telemetry=None)
     from services import viapoint as vp
     from services.trial import Trial
 
+    from bus.config import BusConfig
+    from services.topic import tool_config
+
     rows = []
-    async with open_bus(service="demo", alive=False) as bus:
+    async with open_bus(tool_config(BusConfig.from_env()), service="demo", alive=False) as bus:
         trial = Trial(bus, telemetry)
         await trial.ready(120.0)
         if telemetry is not None:

@@ -18,8 +18,10 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 from twin.scenario import Scenario, ScenarioError, default, load, loads
 
@@ -95,15 +97,35 @@ def format_report(r: dict) -> str:
             f"[{r['wall_s']} s]")
 
 
+def telemetry_env(env=os.environ) -> dict[str, str]:
+    """Where the trial's telemetry goes: the environment's choice, else the hub and recording of the stack
+    `mirrorfield up` started (its launcher state names the run directory, whose name is the run id)."""
+    if env.get("MF_RERUN") or env.get("MF_RERUN_URL"):
+        return dict(env)
+    from deploy import launcher_state
+
+    try:
+        state = launcher_state.read(launcher_state.state_path("mirrorfield"))
+    except Exception:  # noqa: BLE001 - an unreadable state only means no telemetry
+        state = None
+    if not state or not state.get("run_dir"):
+        return dict(env)
+    port = env.get("MF_RERUN_PORT", "9876")
+    return {**env, "MF_RERUN_URL": f"rerun+http://127.0.0.1:{port}/proxy",
+            "MF_RUN_ID": env.get("MF_RUN_ID") or Path(state["run_dir"]).name}
+
+
 async def _run(args: argparse.Namespace) -> dict:
+    from bus.config import BusConfig
     from bus.session import open_bus
     from services.telemetry import Telemetry, TelemetryConfig
+    from services.topic import tool_config
     from services.trial import Trial
 
     scenario = scenario_from(args.scenario, args.seed, is_path=True)
-    tele = Telemetry(TelemetryConfig.from_env(), "trial")
+    tele = Telemetry(TelemetryConfig.from_env(telemetry_env()), "trial")
     try:
-        async with open_bus(service="experiment", alive=False) as bus:
+        async with open_bus(tool_config(BusConfig.from_env()), service="experiment", alive=False) as bus:
             trial = Trial(bus, tele)
             await trial.ready(args.timeout)
             records = await run_experiment(trial, args.name, scenario)
