@@ -74,22 +74,42 @@ def log_robot_state(tele, state) -> None:
 
 
 def log_camera(tele, frame, obs=None, side: int = 0) -> None:
-    """One camera image (its PNG/JPEG bytes as they came) with the blobs and tracks vision found in it."""
+    """One camera image as it came (its PNG/JPEG bytes) with the blobs and tracks vision found in it."""
     if not tele.enabled:
         return
-    rr, base = tele.rr, f"camera/{frame.camera}"
     media = "image/png" if frame.encoding == "png" else "image/jpeg"
-    tele.log(f"{base}/image", rr.EncodedImage(contents=frame.data, media_type=media), t=frame.t)
+    tele.log(f"camera/{frame.camera}/image", tele.rr.EncodedImage(contents=frame.data, media_type=media), t=frame.t)
+    _overlay(tele, f"camera/{frame.camera}", frame.t, obs, side, 1.0)
+
+
+def log_camera_image(tele, camera: str, t: float, rgb: np.ndarray, obs=None, side: int = 0,
+                     scale: float = 0.5) -> None:
+    """A decoded camera image, shrunk by `scale` and sent as JPEG (a 640x480 pair as PNG would be ~1 MB a
+    frame in the recording; half size JPEG is ~30 kB and still shows the glove), with vision's overlay."""
+    if not tele.enabled:
+        return
+    import cv2
+
+    small = cv2.resize(rgb, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale != 1.0 else rgb
+    ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(small, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 80])
+    if ok:
+        tele.log(f"camera/{camera}/image", tele.rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"),
+                 t=t)
+        _overlay(tele, f"camera/{camera}", t, obs, side, scale)
+
+
+def _overlay(tele, base: str, t: float, obs, side: int, scale: float) -> None:
     if obs is None:
         return
+    rr = tele.rr
     blobs = obs.blobs_left if side == 0 else obs.blobs_right
     items = [(name, b) for name, found in blobs.items() for b in found]
     tele.log(f"{base}/image/blobs", rr.Boxes2D(
-        array=[b.bbox for _, b in items] or np.zeros((0, 4)), array_format=rr.Box2DFormat.XYWH,
-        colors=[BLOB_COLOURS.get(n, (255, 255, 255)) for n, _ in items], labels=[n for n, _ in items]), t=frame.t)
-    tracks = [(n, s[side].position) for n, s in obs.tracks.items() if s[side].position is not None]
-    tele.log(f"{base}/image/tracks", rr.Points2D([p for _, p in tracks] or np.zeros((0, 2)), radii=4.0,
-                                                 labels=[n for n, _ in tracks]), t=frame.t)
+        array=[np.multiply(b.bbox, scale) for _, b in items] or np.zeros((0, 4)), array_format=rr.Box2DFormat.XYWH,
+        colors=[BLOB_COLOURS.get(n, (255, 255, 255)) for n, _ in items], labels=[n for n, _ in items]), t=t)
+    tracks = [(n, np.multiply(s[side].position, scale)) for n, s in obs.tracks.items() if s[side].position is not None]
+    tele.log(f"{base}/image/tracks", rr.Points2D([p for _, p in tracks] or np.zeros((0, 2)), radii=3.0,
+                                                 labels=[n for n, _ in tracks]), t=t)
 
 
 def log_verdicts(tele, evidence) -> None:

@@ -88,6 +88,7 @@ class FrameTracker:
         self._pending: dict[str, tuple[int, float, np.ndarray]] = {}
         self.activity = "idle"
         self.capture: dict[int, tuple[np.ndarray, np.ndarray]] | None = None  # pairs kept, not tracked
+        self.last = None  # (observation, left, right) of the last tracked pair
 
     def set_activity(self, activity: str) -> None:
         """The twin's activity (twin/state): frames of an execution are the robot's own act, not evidence
@@ -160,6 +161,7 @@ class FrameTracker:
                 return None
         obs = self.demo.add(t, left, right)
         c = self.demo.classify()
+        self.last = (obs, left, right)  # for telemetry (services/recording.py)
         hand, obj = obs.hand(), obs.position("object")
         return Evidence(t=t, index=index,
                         grip=c.grip.label, grip_confidence=c.grip.confidence, grip_visible=c.grip.visible,
@@ -199,8 +201,9 @@ async def calibrate_from_twin(bus, tracker: FrameTracker, req: CalibrateStereo, 
     return report
 
 
-async def serve(bus, tracker: FrameTracker, save_to: str | None = None) -> None:
-    """Run `tracker` on a bus (real or fake) until cancelled; a calibration is stored at `save_to`."""
+async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetry=None) -> None:
+    """Run `tracker` on a bus (real or fake) until cancelled; a calibration is stored at `save_to`; each
+    tracked pair with its blobs and verdicts goes to `telemetry` (services/recording.py) when given."""
     keys = bus.keys
 
     async def scene_reply(_: SceneQuery):
@@ -250,6 +253,13 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None) -> None:
                 await bus.publish(keys.tracking_scene, scene_message(tracker.scene, frame.t))
             if evidence is not None:
                 await bus.publish(keys.tracking_evidence, evidence)
+                if telemetry is not None and tracker.last is not None:
+                    from services import recording
+
+                    obs, left, right = tracker.last
+                    for side, (name, rgb) in enumerate(zip(tracker.cameras, (left, right))):
+                        recording.log_camera_image(telemetry, name, evidence.t, rgb, obs, side)
+                    recording.log_verdicts(telemetry, evidence)
             if frame.camera == tracker.cameras[-1]:  # both of this index seen: an unpaced twin may go on
                 await bus.publish(keys.frame_ack("tracking"), FrameAck(t=frame.t, consumer="tracking",
                                                                        index=frame.index))
@@ -263,10 +273,22 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None) -> None:
 async def main() -> None:
     from bus.session import open_bus
 
+    from services.telemetry import Telemetry, TelemetryConfig
+
     config = TrackingConfig.from_env()
-    rig = StereoRig.load(config.calibration) if config.calibration else None
+    rig = None
+    if config.calibration and os.path.exists(config.calibration):
+        rig = StereoRig.load(config.calibration)  # CalibrationError (a bad file) stops the service: say so
+    elif config.calibration:
+        log.info("no calibration at %s yet: the cameras' CameraInfo until tracking/calibration stores one",
+                 config.calibration)
+    telemetry = Telemetry(TelemetryConfig.from_env(), "tracking")
     async with open_bus(service="tracking") as bus:
-        await serve(bus, FrameTracker(rig, cameras=config.cameras), save_to=config.calibration)
+        try:
+            await serve(bus, FrameTracker(rig, cameras=config.cameras), save_to=config.calibration,
+                        telemetry=telemetry)
+        finally:
+            telemetry.close()
 
 
 if __name__ == "__main__":

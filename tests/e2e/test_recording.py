@@ -57,3 +57,14 @@ def test_telemetry_off_logs_nothing_and_raises_nothing():
     recording.log_robot_model(tel)
     blueprint.send(tel)
     assert not tel.enabled
+
+
+def test_a_decoded_camera_image_goes_in_as_a_small_jpeg_with_its_overlay(tmp_path):
+    path = tmp_path / "cam.rrd"
+    tel = Telemetry(TelemetryConfig(mode="file", save_path=str(path), run_id="e2e"), "test")
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    rgb[100:140, 200:260] = (220, 30, 200)
+    recording.log_camera_image(tel, "right", 0.7, rgb)
+    tel.close()
+    assert "/camera/right/image" in _paths(path)
+    assert path.stat().st_size < 60_000
