@@ -58,10 +58,19 @@ def log_robot_model(tele) -> None:
             tele.event("telemetry", f"URDF not logged: {exc}", t=0.0)
 
 
-def log_robot_state(tele, state) -> None:
-    """Joint transforms of the 22 joints (RobotState order, twin.robot.JOINTS) and the object's position."""
+ROBOT_PERIOD = 0.1  # s of sim time between logged robot states: 10 Hz moves smoothly to the eye, and
+# 22 transforms a state at the twin's 25 Hz made most of a run's recording
+
+
+def log_robot_state(tele, state, period: float = ROBOT_PERIOD) -> None:
+    """Joint transforms of the 22 joints (RobotState order, twin.robot.JOINTS) and the object's position,
+    at most once per `period` of sim time (a state from the past, e.g. after a new scenario, always)."""
     if not tele.enabled:
         return
+    last = getattr(tele, "_robot_logged_t", None)
+    if last is not None and 0.0 <= state.t - last < period - 1e-9:
+        return
+    tele._robot_logged_t = state.t
     from twin.robot import JOINTS
 
     rr, joints = tele.rr, _urdf_joints()

@@ -68,3 +68,14 @@ def test_a_decoded_camera_image_goes_in_as_a_small_jpeg_with_its_overlay(tmp_pat
     tel.close()
     assert "/camera/right/image" in _paths(path)
     assert path.stat().st_size < 60_000
+
+
+def test_robot_states_are_logged_at_most_every_tenth_of_a_second_of_sim_time(tmp_path):
+    path = tmp_path / "robot.rrd"
+    tel = Telemetry(TelemetryConfig(mode="file", save_path=str(path), run_id="e2e"), "test")
+    for k in range(10):  # 0.4 s at the twin's 25 Hz
+        recording.log_robot_state(tel, RobotState(t=0.04 * k, q=np.r_[HOME, np.zeros(16)], qd=np.zeros(22),
+                                                  object_position=np.zeros(3), activity="execution"))
+    tel.close()
+    rows = sum(chunk.num_rows for chunk in rerun.chunk.RrdReader(path).stream() if chunk.entity_path == "/world/object")
+    assert rows == 4  # t = 0, 0.12, 0.24, 0.36
