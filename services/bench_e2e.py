@@ -6,6 +6,8 @@ Keys:
     observe_to_decision_ms   infer-goal: wall ms from the frame in which the grasp became classifiable
                              (its arrival from the twin) to the published complete decision; there the
                              grasp alone decides (target <= 100). Per experiment in `observe_to_decision`.
+    decisive_frame_to_decision_ms  median over all trials: the frame whose evidence completed the decision
+                             to the decision (the pipeline's own latency, without the fields' sim time)
     anchor_trial_sim_s       the same trials' sim time (demonstration + execution): what real time (RTF 1,
                              paced) would take, measured in the same run; `slowdown` = wall / sim
     breakdown                per service, medians over every trial: twin render+publish per frame pair
@@ -39,15 +41,17 @@ def _latencies(rec) -> dict:
     intervals = [1e3 * (b[1] - a[1]) for a, b in zip(arrivals, arrivals[1:]) if b[0] == a[0] + 1]
     f2e = [1e3 * (w - obs.frames[e.index]) for w, e in ev if e.index in obs.frames]
     done = next(((w, d) for w, d in obs.decisions if d.complete), None)
-    e2d = model_s = None
+    e2d = model_s = decisive = None
     if done is not None:
-        before = [w for w, _ in ev if w <= done[0]]
-        e2d = 1e3 * (done[0] - before[-1]) if before else None
+        before = [(w, e) for w, e in ev if w <= done[0]]
+        e2d = 1e3 * (done[0] - before[-1][0]) if before else None
+        if before and before[-1][1].index in obs.frames:
+            decisive = 1e3 * (done[0] - obs.frames[before[-1][1].index])
         first = next((e for _, e in ev if e.grip_visible and e.grip is not None), None)
         times = [t for t in (done[1].t_goal, done[1].t_grip, done[1].t_transport) if t is not None]
         model_s = max(times) - first.t if first is not None and times else None
     return {"frame_interval_ms": _median(intervals), "frame_to_evidence_ms": _median(f2e),
-            "evidence_to_decision_ms": e2d, "decision_model_s": model_s}
+            "evidence_to_decision_ms": e2d, "decision_model_s": model_s, "decisive_frame_to_decision_ms": decisive}
 
 
 async def _protocol(scenario):
@@ -88,6 +92,7 @@ def measure(quick: bool = False) -> dict:
         "trial_wall_s": _median(trial_walls),
         "observe_to_decision_ms": None if o2d.get("infer-goal") is None else round(o2d["infer-goal"], 1),
         "observe_to_decision": {k: None if v is None else round(v, 1) for k, v in o2d.items()},
+        "decisive_frame_to_decision_ms": _median(x["decisive_frame_to_decision_ms"] for x in lat),
         "anchor_trial_sim_s": _median(sims),
         "slowdown": None if not sims else round(statistics.median(trial_walls) / statistics.median(sims), 2),
         "successes": {r.experiment: r.success for r in experiments},
