@@ -134,7 +134,7 @@ def _shape_text(shape: tuple[int | None, ...]) -> str:
 def _check_literal(choices: tuple) -> Check:
     def check(value: Any, path: str) -> Any:
         for choice in choices:
-            if value == choice and type(value) is type(choice):
+            if type(value) is type(choice) and value == choice:  # type first: an array's == is elementwise
                 return choice
         raise _fail(path, "one of " + ", ".join(repr(c) for c in choices), value)
 

@@ -157,3 +157,16 @@ def test_random_bytes_are_bad_messages_never_other_errors():
             m.decode(m.Frame, payload)
         except BadMessage:
             pass
+
+
+def test_an_array_where_a_literal_is_expected_is_a_bad_message_not_a_crash():
+    """An array's == is elementwise: the Literal check must compare types first (was a ValueError that
+    escaped the subscriber's bad-input handling)."""
+    payload = msgpack.packb({"v": 1, "t": 0.0, "camera": "left", "index": 0, "encoding": [1, 2],
+                             "data": b"", "width": 1, "height": 1}, use_bin_type=True)
+    with pytest.raises(BadMessage, match="Frame.encoding: expected one of 'png', 'jpeg'"):
+        m.decode(m.Frame, payload)
+    array_payload = m.codec.pack({"v": 1, "t": 0.0, "camera": "left", "index": 0, "encoding": np.zeros(3),
+                                  "data": b"", "width": 1, "height": 1})
+    with pytest.raises(BadMessage, match="Frame.encoding: expected one of 'png', 'jpeg'"):
+        m.decode(m.Frame, array_payload)
