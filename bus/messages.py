@@ -31,6 +31,7 @@ import numpy as np
 
 from bus import codec
 from bus.errors import BadMessage
+from bus.fastcheck import FieldsCheck, compile_fields
 from bus.validate import AllowNaN, Array, Check, Range, compile_check
 
 __all__ = ["Message", "encode", "decode", "AllowNaN", "Array", "Range", "REGISTRY",
@@ -46,6 +47,7 @@ class _Schema:
     names: frozenset[str]
     required: frozenset[str]
     defaults: tuple[tuple[str, Any, Any], ...]  # (name, default, default_factory)
+    check_fields: FieldsCheck  # all of `fields` in one compiled function (bus.fastcheck)
 
 
 _SCHEMAS: dict[type, _Schema] = {}
@@ -64,13 +66,9 @@ class Message:
         REGISTRY[cls.__name__] = cls
 
     def __post_init__(self) -> None:
-        values = self.__dict__
         cls = type(self)
-        for field, path, check in (_SCHEMAS.get(cls) or _schema(cls)).fields:
-            value = values[field]
-            checked = check(value, path)
-            if checked is not value:
-                values[field] = checked  # frozen: set through __dict__ (conversion, not mutation)
+        # frozen: conversions are set through __dict__ (conversion, not mutation)
+        (_SCHEMAS.get(cls) or _schema(cls)).check_fields(self.__dict__)
 
 
 def _is_message(annotation: Any) -> bool:
@@ -84,10 +82,12 @@ def _schema(cls: type) -> _Schema:
         fields = dataclasses.fields(cls)
         checks = tuple((f.name, f"{cls.__name__}.{f.name}", compile_check(hints[f.name], _from_map, _is_message))
                        for f in fields)
+        check_fields = compile_fields([(name, path, hints[name], check) for name, path, check in checks])
         missing = dataclasses.MISSING
         required = frozenset(f.name for f in fields if f.default is missing and f.default_factory is missing)
         defaults = tuple((f.name, f.default, f.default_factory) for f in fields if f.name not in required)
-        schema = _SCHEMAS[cls] = _Schema(checks, frozenset(f.name for f in fields), required, defaults)
+        schema = _SCHEMAS[cls] = _Schema(checks, frozenset(f.name for f in fields), required, defaults,
+                                         check_fields)
     return schema
 
 
@@ -114,11 +114,7 @@ def _from_map(cls: type, data: Any, path: str) -> Any:
                 data[name] = default if factory is dataclasses.MISSING else factory()
     prefix = "" if path == cls.__name__ else f"{path}: "
     try:
-        for field, field_path, check in schema.fields:
-            value = data[field]
-            checked = check(value, field_path)
-            if checked is not value:
-                data[field] = checked
+        schema.check_fields(data)
     except BadMessage as exc:
         if prefix:
             raise BadMessage(f"{prefix}{exc}") from exc

@@ -1,0 +1,92 @@
+"""One straight-line field checker per message type, compiled once from its annotations (bus.messages).
+
+The checkers of bus.validate are the single source of truth: each field's value is passed to its checker,
+which converts it or raises BadMessage naming the field. Calling one checker per field costs a Python call
+each (about 0.15 us, more with cold caches between messages), which for small messages is most of the
+validation time. So where a plain test proves that the checker would return the value unchanged, that
+test is written inline and the call is skipped:
+
+    float            type(v) is float and isfinite(v)   (isfinite dropped with AllowNaN)
+    int              type(v) is int
+    Range(lo, hi)    ... and lo <= v and v <= hi        (added to the float or int test)
+    bool, str, bytes type(v) is T
+    Literal[str...]  type(v) is str and v in {choices}
+    X | None         v is None or (test of X)
+    Any              (nothing to check)
+
+Every other annotation (arrays, lists, maps, nested messages, unions) always goes through its checker; so
+does every value that fails its inline test (the checker then converts it or names what is wrong). The
+inline tests only ever accept, never reject: behaviour is exactly that of calling every checker.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+import typing
+from collections.abc import Callable
+from typing import Annotated, Any, Literal, Union
+
+from bus.validate import AllowNaN, Check, Range
+
+FieldsCheck = Callable[[dict], None]  # checks (and converts in place) every field of a message's map
+
+
+def accept_test(annotation: Any, consts: dict[str, Any], tag: str) -> str | None:
+    """A Python expression over `v`, true only for values the field's checker returns unchanged;
+    "True" when there is nothing to check; None when there is no such test (always call the checker).
+    Constants the expression needs are added to `consts` under names starting with `tag`."""
+    markers: tuple = ()
+    if typing.get_origin(annotation) is Annotated:
+        annotation, *extra = typing.get_args(annotation)
+        markers = tuple(extra)
+    if annotation is Any:
+        return "True"
+    if annotation in (bool, str, bytes):
+        consts[f"{tag}T"] = annotation
+        return f"type(v) is {tag}T"
+    if annotation is float or annotation is int:
+        parts = ["type(v) is float" if annotation is float else "type(v) is int"]
+        if annotation is float and not any(isinstance(m, AllowNaN) for m in markers):
+            parts.append("_isfinite(v)")
+        for i, bound in enumerate(m for m in markers if isinstance(m, Range)):
+            if bound.lo is not None:
+                consts[f"{tag}lo{i}"] = bound.lo
+                parts.append(f"{tag}lo{i} <= v")
+            if bound.hi is not None:
+                consts[f"{tag}hi{i}"] = bound.hi
+                parts.append(f"v <= {tag}hi{i}")
+        return " and ".join(parts)
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is Literal and args and all(type(a) is str for a in args):
+        consts[f"{tag}L"] = frozenset(args)
+        return f"(type(v) is str and v in {tag}L)"
+    if origin in (Union, types.UnionType) and type(None) in args:
+        rest = [a for a in args if a is not type(None)]
+        inner = accept_test(rest[0], consts, f"{tag}o") if len(rest) == 1 else None
+        return None if inner is None else f"(v is None or ({inner}))"
+    return None
+
+
+def compile_fields(fields: list[tuple[str, str, Any, Check]]) -> FieldsCheck:
+    """One function checking a map's fields in order: (name, path for errors, annotation, checker) each."""
+    consts: dict[str, Any] = {"_isfinite": math.isfinite}
+    lines = ["def check_fields(data):"]
+    for i, (name, path, annotation, check) in enumerate(fields):
+        if not name.isidentifier():
+            raise TypeError(f"field name {name!r} is not an identifier")
+        consts[f"_k{i}"], consts[f"_p{i}"] = check, path
+        test = accept_test(annotation, consts, f"_c{i}")
+        if test == "True":
+            continue
+        lines.append(f"    v = data[{name!r}]")
+        body = [f"w = _k{i}(v, _p{i})", "if w is not v:", f"    data[{name!r}] = w"]
+        if test is None:
+            lines += [f"    {line}" for line in body]
+        else:
+            lines.append(f"    if not ({test}):")
+            lines += [f"        {line}" for line in body]
+    lines.append("    return None")
+    namespace = dict(consts)
+    exec(compile("\n".join(lines), "<bus.fastcheck>", "exec"), namespace)  # noqa: S102 (our own source)
+    return namespace["check_fields"]
