@@ -29,6 +29,9 @@ M = TypeVar("M", bound=Message)
 # (raw item) -> (key, payload bytes, source); the backend knows how to open its own items. Key and source
 # may be backend objects (zenoh KeyExpr, ZBytes attachment): they are turned into text only when needed.
 Extract = Callable[[Any], tuple[Any, bytes, Any]]
+# (raw item) -> payload bytes: the hot path's accessor, when the backend can open the payload alone (the key
+# and source are then extracted only for a bad payload, items() or a raw subscription).
+PayloadOf = Callable[[Any], bytes]
 
 
 def source_name(source: Any) -> str:
@@ -94,7 +97,7 @@ class Inbox(Generic[M]):
     """The consumer side of one subscription: an async iterator of decoded messages (or raw payloads)."""
 
     def __init__(self, key: str, msg_type: type[M] | None, policy: Policy, extract: Extract,
-                 bad_log: BadInputLog, on_close: Callable[[], None]) -> None:
+                 bad_log: BadInputLog, on_close: Callable[[], None], payload_of: PayloadOf | None = None) -> None:
         if not isinstance(policy, (Latest, Queue)):
             raise BusError(f"policy must be Latest() or Queue(maxsize), got {policy!r}")
         self.key = key
@@ -102,6 +105,7 @@ class Inbox(Generic[M]):
         self.policy = policy
         self.stats = Stats()
         self._extract = extract
+        self._payload_of = payload_of if msg_type is not None else None
         self._bad_log = bad_log
         self._on_close = on_close
         self._latest = isinstance(policy, Latest)
@@ -135,23 +139,40 @@ class Inbox(Generic[M]):
             waiter.set_result(None)
 
     # -- consumer side
+    # The hot path: a message already waiting is taken without awaiting anything; otherwise the consumer
+    # parks on one future that the producer's push() resolves (no extra task, no timer unless asked).
     def __aiter__(self) -> Inbox[M]:
         return self
 
     async def __anext__(self) -> M:
-        return (await self._next())[1]
+        while True:
+            if self._slots or self._items:
+                taken = self._take()
+                if taken is not None:
+                    return taken[1]
+            if self._closed:
+                raise StopAsyncIteration
+            waiter = self._waiter = asyncio.get_running_loop().create_future()
+            try:
+                await waiter
+            finally:
+                self._waiter = None
 
     async def items(self):
         """Async iterator of (key, message): for wildcard subscriptions."""
         while True:
             try:
-                key, msg = await self._next()
+                item, msg = await self._next()
             except StopAsyncIteration:
                 return
-            yield str(key), msg
+            yield str(self._extract(item)[0]), msg
 
     async def recv(self, timeout: float | None = None) -> M:
         """The next message; asyncio.TimeoutError after `timeout` s; StopAsyncIteration once closed."""
+        if self._slots or self._items:
+            taken = self._take()
+            if taken is not None:
+                return taken[1]
         return (await self._next(timeout))[1]
 
     def _pop(self) -> Any:
@@ -160,23 +181,37 @@ class Inbox(Generic[M]):
             return self._slots.pop(key)
         return self._items.popleft()
 
+    def _take(self) -> tuple[Any, Any] | None:
+        """(raw item, message) of the first valid item waiting, or None when none is left (bad ones are
+        counted and dropped). The key and source are opened only where needed (bad input, items())."""
+        payload_of = self._payload_of
+        while self._slots or self._items:
+            item = self._pop()
+            if payload_of is None:
+                _, payload, source = self._extract(item)
+                if self.msg_type is None:
+                    self.stats.delivered += 1
+                    return item, (payload, source_name(source))
+            else:
+                payload = payload_of(item)
+            try:
+                msg = decode(self.msg_type, payload)
+            except BadMessage as exc:
+                self.stats.bad += 1
+                key, _, source = self._extract(item)
+                self._bad_log.record(str(key), source_name(source), exc)
+                continue
+            self.stats.delivered += 1
+            return item, msg
+        return None
+
     async def _next(self, timeout: float | None = None) -> tuple[Any, Any]:
         timer = None
         try:
             while True:
-                while self._slots or self._items:
-                    key, payload, source = self._extract(self._pop())
-                    if self.msg_type is None:
-                        self.stats.delivered += 1
-                        return key, (payload, source_name(source))
-                    try:
-                        msg = decode(self.msg_type, payload)
-                    except BadMessage as exc:
-                        self.stats.bad += 1
-                        self._bad_log.record(str(key), source_name(source), exc)
-                        continue
-                    self.stats.delivered += 1
-                    return key, msg
+                taken = self._take()
+                if taken is not None:
+                    return taken
                 if self._closed:
                     raise StopAsyncIteration
                 loop = asyncio.get_running_loop()

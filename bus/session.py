@@ -42,6 +42,11 @@ def _extract(sample: zenoh.Sample) -> tuple[Any, bytes, Any]:
     return sample.key_expr, sample.payload.to_bytes(), sample.attachment
 
 
+def _payload_of(sample: zenoh.Sample) -> bytes:
+    """The payload alone (the receive hot path; key and attachment cost about 0.2 us each to open)."""
+    return sample.payload.to_bytes()
+
+
 def _zenoh_refuses(what: str, key: str, exc: Exception) -> BusError:
     return BusError(f"zenoh refuses to {what} {key!r}: {str(exc).split(' at /')[0]}")
 
@@ -57,7 +62,8 @@ class Bus:
         self.bad_input = BadInputLog()
         self._session = session
         self._loop = loop
-        self._source = service.encode()
+        # the attachment every put and request carries, converted to zenoh's type once, not per put
+        self._source = zenoh.ZBytes(service.encode())
         self._publishers: dict[tuple[str, bool], zenoh.Publisher] = {}
         self._subs: set[Inbox] = set()
         self._servers: set[Server] = set()
@@ -133,7 +139,7 @@ class Bus:
             with contextlib.suppress(Exception):
                 zsub[0].undeclare()
 
-        inbox = Inbox(key, msg_type, policy, _extract, self.bad_input, on_close)
+        inbox = Inbox(key, msg_type, policy, _extract, self.bad_input, on_close, _payload_of)
         try:
             zsub.append(self._session.declare_subscriber(key, callback(on_sample)))
         except zenoh.ZError as exc:

@@ -67,6 +67,47 @@ async def test_a_waiting_consumer_wakes_on_push(policy):
     assert (await waiter).step == 7
 
 
+@pytest.mark.asyncio
+async def test_with_a_payload_accessor_key_and_source_are_opened_only_when_needed():
+    """The zenoh backend's hot path reads only the payload; a bad payload and items() still get the key
+    and source from the full extract."""
+    opened = []
+
+    def extract(item):
+        opened.append(item)
+        return item
+
+    log = BadInputLog()
+    inbox = Inbox("mf/c/twin/*", Clock, Queue(), extract, log, lambda: None, lambda item: item[1])
+    inbox.push(_item(1, "mf/c/twin/a"))
+    assert (await inbox.recv(0.1)).step == 1 and opened == []
+    inbox.push(("mf/c/twin/b", b"\xc1", "x"))
+    inbox.push(_item(2, "mf/c/twin/c"))
+    async for key, msg in inbox.items():
+        assert (key, msg.step) == ("mf/c/twin/c", 2)
+        break
+    assert log.counts == {"mf/c/twin/b": 1} and [item[0] for item in opened] == ["mf/c/twin/b", "mf/c/twin/c"]
+
+
+@pytest.mark.asyncio
+async def test_async_for_takes_waiting_messages_then_waits_for_more():
+    inbox = _inbox(Queue())
+    inbox.push(_item(1))
+    got = []
+
+    async def consume():
+        async for msg in inbox:
+            got.append(msg.step)
+
+    task = asyncio.create_task(consume())
+    await asyncio.sleep(0)
+    inbox.push(_item(2))
+    await asyncio.sleep(0)
+    inbox.close()
+    await asyncio.wait_for(task, 1.0)
+    assert got == [1, 2]
+
+
 def test_policies_are_validated():
     with pytest.raises(BusError, match="maxsize"):
         Queue(maxsize=0)
