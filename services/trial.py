@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from bus.errors import BusError, RemoteError
 from bus.inbox import Queue
 from bus.messages import (Ack, Decision, DemoDone, Evidence, Frame, Outcome, PlayDemo, Progress, Reinforcement,
-                          Reset, RobotState, Scene, Stage, TrialEvent, TrialStart)
+                          Reset, Scene, Stage, TrialEvent, TrialStart)
 from services import plan_client
 from twin.scenario import Scenario, dumps
 
@@ -145,7 +145,6 @@ class Trial:
         self.bus, self.keys, self.tele, self.timeouts = bus, bus.keys, telemetry, timeouts
         self.count = 0
         self.sim_t = 0.0
-        self.state: RobotState | None = None
 
     async def ready(self, timeout: float = 30.0, services=SERVICES) -> None:
         """Wait until every service the protocol needs is alive; StackNotReady names the missing ones."""
@@ -220,12 +219,17 @@ class Trial:
         label = "none" if d is None else f"{d.goal} {d.grip}+{d.transport}" + ("" if d.complete else " (incomplete)")
         await self.event(rec, "decision", label, observed=rec.observation.observed(),
                          observe_to_decision_ms=rec.observation.observe_to_decision_ms())
-        if d is None or not d.complete:
-            return
+        if d is not None and d.complete:
+            await self._plan_and_execute(rec, d, execute)
+        await self.event(rec, "result", f"placed at {rec.outcome.placed_at if rec.outcome else None}",
+                         **{k_: v for k_, v in rec.report().items() if k_ != "experiment"})
+
+    async def _plan_and_execute(self, rec: TrialRecord, d: Decision, execute: bool) -> None:
+        """Covert planning with the decision (the planner publishes R(t) for cognition), then execution."""
         wall = time.perf_counter()
         try:
             rec.plan = await plan_client.plan(self.bus, rec.scenario, self.start_posture(), d.goal, d.grip,
-                                              d.transport, t=self.sim_t, timeout=to.plan, reinforce=True)
+                                              d.transport, t=self.sim_t, timeout=self.timeouts.plan, reinforce=True)
         except plan_client.PlanUnavailable as exc:
             raise TrialError(str(exc)) from exc
         rec.walls["plan"] = time.perf_counter() - wall
@@ -235,8 +239,6 @@ class Trial:
         await asyncio.sleep(0.1)  # R(t) published with the plan has arrived
         for _, r in rec.observation.reinforcement:
             await self.event(rec, "planned", f"R = {r.r:g} at t = {r.t:.2f} s ({r.note or r.goal})")
-        await self.event(rec, "result", f"placed at {rec.outcome.placed_at if rec.outcome else None}",
-                         **{k_: v for k_, v in rec.report().items() if k_ != "experiment"})
 
     async def execute(self, rec: TrialRecord, plan: "plan_client.PlanOutcome", step: str = "execute") -> Outcome:
         wall = time.perf_counter()
@@ -253,10 +255,9 @@ class Trial:
                          contacts=list(outcome.contacts), duration=outcome.duration)
         return outcome
 
-    def start_posture(self):
-        """The arm's six joints where the twin last reported them (HOME right after a reset)."""
-        if self.state is not None:
-            return self.state.q[:6].copy()
+    @staticmethod
+    def start_posture():
+        """HOME: every execution starts from a twin reset, which puts the arm there (twin.sim.reset)."""
         from twin.robot import HOME
 
         return HOME.copy()
@@ -296,15 +297,11 @@ class Trial:
         def scene(w, s):
             obs.scene = s
 
-        def state(w, s):
-            self.state = s
-
         async with asyncio.TaskGroup() as tg:
             tg.create_task(pump(k.tracking_evidence, Evidence, evidence))
             tg.create_task(pump(k.cognition_decision, Decision, decision))
             tg.create_task(pump(k.twin_frames, Frame, frame))
             tg.create_task(pump(k.twin_progress, Progress, progress))
-            tg.create_task(pump(k.twin_state, RobotState, state))
             tg.create_task(pump(k.tracking_scene, Scene, scene))
             tg.create_task(pump(k.planner_reinforcement, Reinforcement,
                                 lambda w, r: obs.reinforcement.append((w, r))))
