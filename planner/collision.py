@@ -34,7 +34,7 @@ class Scene:
     bar: bool
     bar_height: float  # underside of the bar (m)
     bar_top: float
-    footprint: tuple[float, float, float, float]  # x0, x1, y0, y1 of the bridge incl. pillars (m)
+    footprint: tuple[float, float, float, float]  # x0, x1 of the deck; y0, y1 of the table (m)
 
     def without(self, kinds: tuple[str, ...] = (), names: tuple[str, ...] = ()) -> "Scene":
         keep = [i for i, (n, k) in enumerate(zip(self.names, self.kinds)) if k not in kinds and n not in names]
@@ -56,13 +56,13 @@ def scene_from(scenario: Scenario, bar: bool | None = None, object_at: str | Non
         boxes.append(layout.Box(o.name, o.kind, o.center, half))
     b = scenario.bridge
     bx, by = b.position
-    half = b.span / 2 + b.pillar_width
+    (ty0, ty1) = layout.TABLE_EXTENT[1]  # the primitives judge the whole crossing plane, pillars or not
     present = b.bar if bar is None else bar
     return Scene(
         names=tuple(x.name for x in boxes), kinds=tuple(x.kind for x in boxes),
         lo=np.array([x.lower for x in boxes]), hi=np.array([x.upper for x in boxes]),
         bar=present, bar_height=b.bar_height, bar_top=b.bar_height + b.thickness,
-        footprint=(bx - b.depth / 2, bx + b.depth / 2, by - half, by + half),
+        footprint=(bx - b.depth / 2, bx + b.depth / 2, ty0, ty1),
     )
 
 

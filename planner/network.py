@@ -37,7 +37,7 @@ FORMAT = 1
 @dataclass(frozen=True)
 class NetworkParams:
     nodes: int = 3000
-    k: int = 12  # neighbours per node
+    k: int = 8  # neighbours per node: fewer, shorter edges fail the lazy check less (bench: k 8 beat 10, 12)
     seed: int = 0
     work_share: float = 0.5  # part of the nodes with the flange in WORK_BOX
 

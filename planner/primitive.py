@@ -1,9 +1,11 @@
 """The F5 transport primitives as posture constraints: the compatible set P_F5 (MODEL.md section 5).
 
-- AT (above): while any part of the arm, hand or held object is over the bridge (its footprint, pillars
-  included), that part is above the bar's top. The paper: "all links of the arm in a high position".
-- BT (below): while any part of the hand or held object is over the bridge footprint, it is below the
-  bar's underside (the hand passes under the bar and never over it).
+"Over the bridge" is the band of the deck's depth (x0 <= x <= x1) across the whole table: a transport
+crosses that plane, and the primitive says how (going round the pillars low is not AT, nor high BT).
+- AT (above): while any part of the arm, hand or held object is in the band, it is above the bar's
+  top. The paper: "all links of the arm in a high position".
+- BT (below): while any part of the hand or held object is in the band, it is below the bar's
+  underside (the hand passes under the bar and never over it).
 - "direct": no constraint (every posture is compatible).
 The bar's height defines the primitive even when the bar itself is absent. Shapes are probed at sample
 points: 5 along each capsule (with its radius), and the 8 corners and the centre of each box (a box's

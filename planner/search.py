@@ -34,7 +34,7 @@ from planner.wavefront import backtrack, wavefront
 class Budget:
     rounds: int = 6  # refinement rounds after the first attempt
     per_round: int = 300  # candidate nodes drawn per round
-    lazy: int = 40  # edge removals per round before refining
+    lazy: int = 80  # wave runs with edge removals per round before refining
     sigma: float = 0.25  # rad: spread of candidates around a node
     seed: int = 0
 

@@ -1,7 +1,7 @@
 """Smoothing and time parameterisation of joint paths.
 
-- `shortcut`: seeded random shortcutting; a straight joint segment replaces a stretch of the path when
-  it passes the dense motion check of the phase's constraint.
+- `shortcut`: a greedy pass from the start jumps to the farthest waypoint a straight joint segment
+  reaches under the dense motion check of the phase's constraint (then optional seeded random tries).
 - `time_parameterise`: every segment is a rest-to-rest minimum-jerk move (s = 10t^3 - 15t^4 + 6t^5,
   peak speed 1.875 x the mean), each lasting long enough that no joint exceeds SPEED_SHARE of its rated
   speed (PLATFORM.md). Why a share: the twin's PD drives track a slower reference within the 5 mm
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.constraint import Constraint, motion_valid
+from planner.constraint import Constraint, interpolate, motion_valid
 
 SPEED_SHARE = 0.3
 PEAK = 1.875  # peak / mean speed of the minimum-jerk profile
@@ -24,22 +24,31 @@ def path_length(path: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
 
 
-def shortcut(path: np.ndarray, c: Constraint, tries: int = 60, seed: int = 0) -> np.ndarray:
+def _segments_valid(c: Constraint, a: np.ndarray, ends: list[np.ndarray]) -> np.ndarray:
+    """Dense validity of the straight segments from a to each of `ends`, in one vectorised call."""
+    chunks = [interpolate(a, b) for b in ends]
+    ok = c.valid(np.concatenate(chunks))
+    bounds = np.cumsum([len(ch) for ch in chunks])[:-1]
+    return np.array([part.all() for part in np.split(ok, bounds)])
+
+
+def shortcut(path: np.ndarray, c: Constraint, tries: int = 0, seed: int = 0) -> np.ndarray:
     path = np.asarray(path, float)
     if len(path) < 3:
         return path
     rng = np.random.default_rng(seed)
     pts = list(path)
-    # first a greedy pass from the start: jump to the farthest waypoint reachable in a straight line
+    # greedy from the start: jump to the farthest waypoint reachable in a straight line (all candidate
+    # segments from one waypoint are tested in one batch; the next waypoint always is reachable)
     out, i = [pts[0]], 0
     while i < len(pts) - 1:
-        j = len(pts) - 1
-        while j > i + 1 and not motion_valid(c, pts[i], pts[j]):
-            j -= 1
+        later = list(range(i + 2, len(pts)))
+        ok = _segments_valid(c, pts[i], [pts[j] for j in later]) if later else np.zeros(0, bool)
+        j = later[int(np.nonzero(ok)[0].max())] if ok.any() else i + 1
         out.append(pts[j])
         i = j
     pts = out
-    for _ in range(tries):
+    for _ in range(tries):  # then random shortcuts between points on the segments
         if len(pts) < 3:
             break
         i, j = sorted(rng.choice(len(pts), 2, replace=False))

@@ -195,6 +195,7 @@ def measure(quick: bool = False) -> dict:
         rows.append(row)
         print(row, file=sys.stderr, flush=True)
     done = [r for r in rows if r["prepared"]]
+    both = [r for r in done if r["mel_ok"] and r["rrt_ok"]]
     mel_ms = [r["mel_ms"] for r in done if r["mel_ok"]]
     rrt_ms = [r["rrt_ms"] for r in done if r["rrt_ok"]]
     prm_ms = [r["prm_ms"] for r in done if r["prm_ok"]]
@@ -214,6 +215,12 @@ def measure(quick: bool = False) -> dict:
         "mel_path_len": _median(r["mel_len"] for r in done),
         "ompl_rrtconnect_path_len": _median(r["rrt_len"] for r in done),
         "ompl_prm_path_len": _median(r["prm_len"] for r in done),
+        "ratio_p50_where_both_succeeded": (float(np.median([r["mel_ms"] for r in both]) / np.median([r["rrt_ms"] for r in both]))
+                                           if both else float("nan")),
+        "ompl_rrtconnect_p50_ms_failures_at_timeout": float(np.median([r["rrt_ms"] for r in done])) if done else float("nan"),
+        "bt_scenes": sum(r["task"].startswith("FG+BT") for r in done),
+        "mel_success_bt": sum(r["mel_ok"] for r in done if r["task"].startswith("FG+BT")),
+        "ompl_rrtconnect_success_bt": sum(r["rrt_ok"] for r in done if r["task"].startswith("FG+BT")),
         "network_build_s": build_s,
         "network_nodes": net.size,
         "ompl_timeout_s": timeout,
