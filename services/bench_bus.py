@@ -104,8 +104,9 @@ async def _echo_main() -> None:
         bus_count = _Counter()
 
         async def echo(topic: str, msg_type: type) -> None:
+            pong = keys.bench(f"bus-{topic}-pong")  # the key once, not per message
             async for msg in bus.subscribe(keys.bench(f"bus-{topic}-ping"), msg_type, Queue(100)):
-                await bus.publish(keys.bench(f"bus-{topic}-pong"), msg, block=True)
+                await bus.publish(pong, msg, block=True)
 
         async def flood() -> None:
             async for _ in bus.subscribe(keys.bench("bus-flood"), Ping, Queue(1_000_000)):
@@ -165,13 +166,16 @@ class _BusPinger:
         self.pong = bus.subscribe(keys.bench(f"bus-{topic}-pong"), type(msg), Queue(100))
 
     async def run(self, n: int) -> list[int]:
+        """The echo comes back through the subscription's async iterator, as services consume messages;
+        one deadline for the whole block (5 s + 50 ms per round trip) instead of a timer per message."""
         out = []
-        publish, recv, key, msg = self.bus.publish, self.pong.recv, self.key, self.msg
-        for _ in range(n):
-            start = time.perf_counter_ns()
-            await publish(key, msg, block=True)
-            await recv(5.0)
-            out.append(time.perf_counter_ns() - start)
+        publish, pong, key, msg = self.bus.publish, self.pong, self.key, self.msg
+        async with asyncio.timeout(5.0 + 0.05 * n):
+            for _ in range(n):
+                start = time.perf_counter_ns()
+                await publish(key, msg, block=True)
+                await anext(pong)
+                out.append(time.perf_counter_ns() - start)
         return out
 
     def close(self) -> None:
