@@ -86,7 +86,9 @@ services:
     <<: *mf-service
     profiles: [stack]
     command: [mirrorfield, serve, twin]
-    environment: {<<: *bus-env}
+    environment:
+      <<: *bus-env
+      MF_TWIN_SIZE: ${MF_TWIN_SIZE:-640x480}   # vision needs >= 480 px width to see the markers
     healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, twin]}
     depends_on:
       router: {condition: service_healthy}
@@ -123,7 +125,9 @@ services:
     <<: *mf-service
     profiles: [stack]
     command: [mirrorfield, serve, cognition]
-    environment: {<<: *bus-env}
+    environment:
+      <<: *bus-env
+      MF_COGNITION_WEIGHTS: ${MF_COGNITION_WEIGHTS:-../var/cognition/links.npz}  # the links train persisted
     healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, cognition]}
     depends_on:
       router: {condition: service_healthy}
