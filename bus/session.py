@@ -28,6 +28,7 @@ from bus.errors import BusClosed, BusError, BusTimeout
 from bus.health import Health
 from bus.inbox import BadInputLog, Inbox, Latest, Policy, Queue
 from bus.keys import Keys
+from bus.malloc import tune_for_large_payloads
 from bus.messages import Message, encode
 from bus.server import Server, reply_value
 from bus.zcompat import callback
@@ -247,6 +248,7 @@ async def open_bus(config: BusConfig | None = None, *, service: str, alive: bool
     """
     config = BusConfig.from_env() if config is None else config
     zconfig = config.to_zenoh()
+    tune_for_large_payloads()  # once per process (bus.malloc): no page faults per large message
     try:
         session = await asyncio.to_thread(zenoh.open, zconfig)
     except Exception as exc:
