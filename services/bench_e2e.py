@@ -96,6 +96,9 @@ def measure(quick: bool = False) -> dict:
         "anchor_trial_sim_s": _median(sims),
         "slowdown": None if not sims else round(statistics.median(trial_walls) / statistics.median(sims), 2),
         "successes": {r.experiment: r.success for r in experiments},
+        "outcomes": {r.experiment: r.report()["outcome"] | {"decision": r.report()["decision"],
+                                                           "contacts": list(r.outcome.contacts) if r.outcome else []}
+                     for r in experiments},
         "breakdown": {
             "twin": {"frame_interval_ms": _median(x["frame_interval_ms"] for x in lat),
                      "execute_wall_s": _median(r.walls.get("execute") for r in records),

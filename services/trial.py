@@ -161,6 +161,7 @@ class Trial:
     async def event(self, rec: TrialRecord, phase: str, text: str, **data) -> None:
         await self.bus.publish(self.keys.trial_events, TrialEvent(
             t=self.sim_t, trial=rec.trial, experiment=rec.experiment, phase=phase, text=text, data=data))
+        log.info("[%s #%d] %s: %s", rec.experiment, rec.trial, phase, text)
         if self.tele is not None:
             self.tele.event("trial/events", f"[{rec.experiment} #{rec.trial}] {phase}: {text}", t=self.sim_t)
 
