@@ -168,8 +168,8 @@ def prepare_act(model: RobotModel, scenario: Scenario, grip: str, primitive: str
             back, ok2 = offset_paths(model, s.q, -APPROACH * approach_direction(model, grip, s.rot_f))
             for i in np.nonzero(ok1 & ok2)[0]:
                 if not _path_ok(c_carry, up[i]):
-                    place_rejected[f"lowering onto the target: {_first_bad(c_carry, up[i])}"] = place_rejected.get(
-                        f"lowering onto the target: {_first_bad(c_carry, up[i])}", 0) + 1
+                    key = f"lowering onto the target: {_first_bad(c_carry, up[i])}"
+                    place_rejected[key] = place_rejected.get(key, 0) + 1
                 elif not _path_ok(c_open, back[i]):
                     key = f"retreat with the open hand: {_first_bad(c_open, back[i])}"
                     place_rejected[key] = place_rejected.get(key, 0) + 1

@@ -7,7 +7,7 @@ crosses that plane, and the primitive says how (going round the pillars low is n
 - BT (below): while any part of the hand or held object is in the band, it is below the bar's
   underside (the hand passes under the bar and never over it).
 - "direct": no constraint (every posture is compatible).
-The bar's height defines the primitive even when the bar itself is absent. Shapes are probed at sample
+With the bar removed there is nothing to pass above or below: every posture is compatible. Shapes are probed at sample
 points: 5 along each capsule (with its radius), and the 8 corners and the centre of each box (a box's
 highest and lowest points are corners).
 """
@@ -52,7 +52,7 @@ def compatible(scene: Scene, b: Bodies, primitive: str) -> np.ndarray:
     """(M,) True where the postures belong to P_F5 of `primitive`."""
     check_primitive(primitive)
     m = b.cap_p0.shape[1]
-    if primitive == "direct":
+    if primitive == "direct" or not scene.bar:
         return np.ones(m, dtype=bool)
     pts, r = _probe_points(b, arm=primitive == "AT")
     x0, x1, y0, y1 = scene.footprint

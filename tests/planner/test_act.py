@@ -21,8 +21,9 @@ CASES = {
     "FG+BT low": ("FG", "BT", "low", None),
     "PG+AT high": ("PG", "AT", "high", None),
     "PG+BT low": ("PG", "BT", "low", None),
-    "FG high, bar": ("FG", "direct", "high", True),
-    "FG high, no bar": ("FG", "direct", "high", False),
+    "FG high, bar": ("FG", "AT", "high", True),
+    "FG high, no bar": ("FG", "AT", "high", False),
+    "FG+BT high, bar": ("FG", "BT", "high", True),
 }
 
 
@@ -52,6 +53,7 @@ def test_pg_bt_to_low_fails_for_a_geometric_reason(plans):
 def test_fg_to_high_fails_with_the_bar_and_succeeds_without(plans):
     with_bar, without = plans("FG high, bar"), plans("FG high, no bar")
     assert not with_bar.ok and "FG at target high" in with_bar.reason and "bar" in with_bar.reason
+    assert not plans("FG+BT high, bar").ok  # neither primitive helps while the bar is there
     assert without.ok, without.reason
 
 
