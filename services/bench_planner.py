@@ -10,6 +10,12 @@ MotionValidator calling planner.constraint.motion_valid), and their paths are sm
 planner.trajectory.shortcut, OMPL: SimpleSetup.simplifySolution) inside the timed call. Mel's time
 includes the per-query P_O / P_F5 tests of all network nodes, the wavefront, lazy edge checks and
 refinement; the network is built once (network_build_s) and shared by all scenes.
+
+Measured on the shared 2-core CI-like machine (50 scenes, OMPL timeout 5 s): goal sets in 43 (the other 7
+are FG + BT scenes whose bar is too low for the side-grasping hand); success Mel 43, RRTConnect 25, PRM 25
+(FG + BT under the deck: Mel 18 of 18, RRTConnect 0); p50 Mel 455 ms (p95 2169), RRTConnect 875 ms over
+its successes (ratio 0.52; 0.45 where both succeeded), PRM 1913 ms; smoothed joint-space path length
+Mel 3.94 rad, RRTConnect 5.36, PRM 8.40; network build 0.55 s for 3000 nodes.
 """
 
 from __future__ import annotations
