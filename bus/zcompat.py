@@ -6,6 +6,10 @@ network threads hand samples over without taking the GIL, and that thread calls 
 round trips are the same as with `indirect=False` (callbacks on zenoh's network threads), and one-way
 throughput is about 3x higher (45-63k against 12-18k msgs/s), because the network threads never wait
 for the GIL. Every bus callback only calls `loop.call_soon_threadsafe` (never zenoh, never blocks).
+Re-measured later (bench bus --quick, 4 runs each, alternating, load about 5): with indirect=False the
+small round trip got slower (overhead_ratio_p50 median 2.0 against 1.84) and throughput fell to 14-24k
+from 50-84k msgs/s: the sample reaches Python sooner, but the loop then waits longer for the GIL. Express
+publishers (no batching) did not shorten round trips either and cut throughput to 9-15k msgs/s.
 """
 
 from __future__ import annotations
