@@ -139,9 +139,11 @@ class TwinFrames:
 
 
 @pytest.fixture(scope="session")
-def twin_frames(request) -> TwinFrames:
+def twin_frames(request, tmp_path_factory) -> TwinFrames:
     pytest.importorskip("sapien")
-    cache = Path(request.config.cache.mkdir("vision_frames"))
+    # pytest's cache keeps renders between runs; without it (-p no:cacheprovider) render once per session
+    store = getattr(request.config, "cache", None)
+    cache = Path(store.mkdir("vision_frames")) if store is not None else tmp_path_factory.mktemp("vision_frames")
     path = cache / f"frames_{_key()}.npz"
     if not path.exists():
         for old in cache.glob("frames_*.npz"):
