@@ -28,6 +28,8 @@ from pathlib import Path
 
 STACK = ("router", "rerun", "twin", "camera", "tracking", "cognition", "planner")
 FRAME_SIZE = "640x480"  # vision needs >= 480 px width to see the 1.6 cm markers (services/vision/scene.py)
+EXEC_FPS = "2"  # unpaced, the robot's own act is rendered at 2 frames per sim second: vision ignores those frames
+# (tracking watches the twin's activity) and rendering them was half of each trial's wall time
 
 
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
@@ -63,6 +65,8 @@ def stack_env(run_dir: Path, paced: bool, base: dict | None = None) -> dict[str,
                MF_COGNITION_WEIGHTS=str(run_dir / "cognition" / "links.npz"),
                MF_ZENOH_MODE="client", MF_ZENOH_CONNECT=f"tcp/127.0.0.1:{router}",
                MF_RERUN_URL=f"rerun+http://127.0.0.1:{rerun}/proxy")
+    if not paced:
+        env.setdefault("MF_TWIN_EXEC_FPS", EXEC_FPS)
     env.pop("MF_ZENOH_CONFIG", None)
     env.pop("MF_ZENOH_LISTEN", None)
     return env

@@ -19,7 +19,9 @@ activities sim time stands still; clock, state and infos are repeated once a wal
 
 Environment (read once, TwinConfig): MF_TWIN_FPS (10), MF_TWIN_STATE_HZ (25), MF_TWIN_SIZE (320x240),
 MF_TWIN_ENCODING (png|jpeg), MF_TWIN_PACED (1|0), MF_TWIN_ACK_FROM (comma-separated), MF_TWIN_MAX_LAG
-(2), MF_TWIN_ACK_TIMEOUT (10), MF_SCENARIO (a scenario file; default: the embedded one).
+(2), MF_TWIN_ACK_TIMEOUT (10), MF_TWIN_EXEC_FPS (frames per sim second while the robot executes;
+default MF_TWIN_FPS: vision needs the demonstration's frames, an execution's are for watching),
+MF_SCENARIO (a scenario file; default: the embedded one).
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ log = logging.getLogger("twin")
 @dataclass(frozen=True)
 class TwinConfig:
     fps: float = 10.0
+    execution_fps: float | None = None  # frame rate while the robot executes (None: fps)
     state_hz: float = 25.0
     width: int = 320
     height: int = 240
@@ -60,6 +63,8 @@ class TwinConfig:
             raise ValueError(f"MF_TWIN_FPS: {self.fps} is outside (0, 120]")
         if not 0 < self.state_hz <= 500:
             raise ValueError(f"MF_TWIN_STATE_HZ: {self.state_hz} is outside (0, 500]")
+        if self.execution_fps is not None and not 0 < self.execution_fps <= 120:
+            raise ValueError(f"MF_TWIN_EXEC_FPS: {self.execution_fps} is outside (0, 120]")
         if self.encoding not in ("png", "jpeg"):
             raise ValueError(f"MF_TWIN_ENCODING: expected png or jpeg, got {self.encoding!r}")
         if self.max_lag < 0:
@@ -82,7 +87,8 @@ class TwinConfig:
         if paced not in ("0", "1"):
             raise ValueError(f"MF_TWIN_PACED: expected 0 or 1, got {paced!r}")
         return TwinConfig(
-            fps=number("MF_TWIN_FPS", "10"), state_hz=number("MF_TWIN_STATE_HZ", "25"), width=width,
+            fps=number("MF_TWIN_FPS", "10"),
+            execution_fps=number("MF_TWIN_EXEC_FPS", "0") or None, state_hz=number("MF_TWIN_STATE_HZ", "25"), width=width,
             height=height, encoding=env.get("MF_TWIN_ENCODING", "png"), paced=paced == "1",
             ack_from=tuple(s for s in env.get("MF_TWIN_ACK_FROM", "").split(",") if s),
             max_lag=number("MF_TWIN_MAX_LAG", "2", int), ack_timeout=number("MF_TWIN_ACK_TIMEOUT", "10"),
@@ -155,7 +161,7 @@ class TwinService:
         async with self._lock:
             self.sim.start_execution(traj)  # ExecutionError names what is wrong
             try:
-                await self._play(lambda: self.sim.activity().done)
+                await self._play(lambda: self.sim.activity().done, fps=self.cfg.execution_fps)
             finally:
                 self.sim.finish()
             o = self.sim.last_outcome
@@ -175,12 +181,13 @@ class TwinService:
             return Ack(t=self.sim.t, note=f"checkerboard frames {first}..{self.index - 1}")
 
     # ------------------------------------------------------------ the sim-time loop
-    async def _play(self, done, seconds: float | None = None) -> None:
-        """Advance sim time (for `seconds`, or until `done()`), publishing frames and state on schedule."""
+    async def _play(self, done, seconds: float | None = None, fps: float | None = None) -> None:
+        """Advance sim time (for `seconds`, or until `done()`), publishing frames (at `fps`, default the
+        configured rate) and state on schedule."""
         sim, cfg = self.sim, self.cfg
         t0, wall0 = sim.t, time.perf_counter()
         end = None if seconds is None else t0 + seconds
-        frame_dt, state_dt = 1.0 / cfg.fps, 1.0 / cfg.state_hz
+        frame_dt, state_dt = 1.0 / (fps or cfg.fps), 1.0 / cfg.state_hz
         # one schedule across calls: consecutive phases of a request neither repeat nor skip a frame
         self._next_frame = max(self._next_frame, t0) if self._next_frame <= t0 + frame_dt else t0
         self._next_state = max(self._next_state, t0) if self._next_state <= t0 + state_dt else t0
