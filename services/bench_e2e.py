@@ -16,6 +16,10 @@ Keys:
                              decision), the fields' own time (decision_model_s: sim s from the classifiable
                              grasp to the decision), planner (plan_ms), twin execution (execute_wall_s),
                              staging (stage_wall_s)
+Measured (2 shared cores, load average ~5.5 from other work, 2026-12-13): protocol_wall_s 114,
+trial_wall_s 20.4, observe_to_decision_ms 437 (infer-goal; the fields need ~2 frames of sim time after
+the grasp and an unpaced frame costs ~195 ms), decisive_frame_to_decision_ms 80, frame_to_evidence_ms 49,
+evidence_to_decision_ms 10, plan_ms 2050, execute_wall_s 3.7 (executions rendered at 2 fps).
 The stack is launched like `mirrorfield demo` does (unpaced twin bounded by tracking's acks); `quick`
 changes nothing but is accepted (the protocol is the benchmark).
 """
