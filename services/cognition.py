@@ -242,15 +242,12 @@ async def serve(bus, service: CognitionService, telemetry=None) -> None:
 async def main() -> None:
     from bus.session import open_bus
 
-    from services.telemetry import Telemetry, TelemetryConfig
+    from services.telemetry import Telemetry
 
     service = CognitionService(CognitionConfig.from_env())
-    telemetry = Telemetry(TelemetryConfig.from_env(), "cognition")
-    async with open_bus(service="cognition") as bus:
-        try:
+    with Telemetry.from_env("cognition") as telemetry:
+        async with open_bus(service="cognition") as bus:
             await serve(bus, service, telemetry)
-        finally:
-            telemetry.close()
 
 
 if __name__ == "__main__":

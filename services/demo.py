@@ -142,7 +142,7 @@ def table(rows: list[dict]) -> str:
 def run(args: argparse.Namespace) -> int:
     from deploy.launcher import new_run_dir
     from services.experiment import scenario_from
-    from services.telemetry import Telemetry, TelemetryConfig
+    from services.telemetry import Telemetry
 
     try:
         scenario = scenario_from(args.scenario, args.seed, is_path=True)
@@ -163,11 +163,8 @@ def run(args: argparse.Namespace) -> int:
         up(run_dir, env)
         say(f"stack up in {time.perf_counter() - wall:.1f} s; running train and the three experiments")
         os.environ.update(env)
-        tele = Telemetry(TelemetryConfig.from_env(), "trial")
-        try:
+        with Telemetry.from_env("trial") as tele:
             rows = asyncio.run(protocol(scenario, viapoint=not args.no_viapoint, say=say, telemetry=tele))
-        finally:
-            tele.close()
     except Exception as exc:  # noqa: BLE001 - one line for the user, the logs have the rest
         print(f"mirrorfield demo: {type(exc).__name__}: {exc} (logs in {run_dir / 'logs'})", file=sys.stderr)
         if not args.keep_up:

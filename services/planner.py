@@ -132,16 +132,13 @@ async def serve(bus, service: PlannerService, recording=None) -> None:
 async def main() -> None:
     from bus.session import open_bus
 
-    from services.telemetry import Telemetry, TelemetryConfig
+    from services.telemetry import Telemetry
 
     service = PlannerService(PlannerConfig.from_env())
     log.info("posture network: %d nodes", service.net.size)
-    telemetry = Telemetry(TelemetryConfig.from_env(), "planner")
-    async with open_bus(service="planner") as bus:
-        try:
+    with Telemetry.from_env("planner") as telemetry:
+        async with open_bus(service="planner") as bus:
             await serve(bus, service, telemetry)
-        finally:
-            telemetry.close()
 
 
 if __name__ == "__main__":

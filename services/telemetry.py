@@ -65,6 +65,17 @@ class Telemetry:
             rec.save(config.save_path)
         self._rec = rec
 
+    @classmethod
+    def from_env(cls, service: str) -> "Telemetry":
+        """The telemetry of `service` as the environment configures it (what every service's main uses)."""
+        return cls(TelemetryConfig.from_env(), service)
+
+    def __enter__(self) -> "Telemetry":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
     @property
     def enabled(self) -> bool:
         return self._rec is not None

@@ -273,7 +273,7 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
 async def main() -> None:
     from bus.session import open_bus
 
-    from services.telemetry import Telemetry, TelemetryConfig
+    from services.telemetry import Telemetry
 
     config = TrackingConfig.from_env()
     rig = None
@@ -282,13 +282,10 @@ async def main() -> None:
     elif config.calibration:
         log.info("no calibration at %s yet: the cameras' CameraInfo until tracking/calibration stores one",
                  config.calibration)
-    telemetry = Telemetry(TelemetryConfig.from_env(), "tracking")
-    async with open_bus(service="tracking") as bus:
-        try:
+    with Telemetry.from_env("tracking") as telemetry:
+        async with open_bus(service="tracking") as bus:
             await serve(bus, FrameTracker(rig, cameras=config.cameras), save_to=config.calibration,
                         telemetry=telemetry)
-        finally:
-            telemetry.close()
 
 
 if __name__ == "__main__":

@@ -313,23 +313,20 @@ async def main() -> None:
     from bus.messages import ExperimentReport, RunExperiment
     from bus.session import open_bus
     from services import experiment
-    from services.telemetry import Telemetry, TelemetryConfig
+    from services.telemetry import Telemetry
 
-    tele = Telemetry(TelemetryConfig.from_env(), "trial")
-    async with open_bus(service="trial") as bus:
-        trial = Trial(bus, tele)
+    with Telemetry.from_env("trial") as tele:
+        async with open_bus(service="trial") as bus:
+            trial = Trial(bus, tele)
 
-        async def handle(req: RunExperiment) -> ExperimentReport:
-            scenario = experiment.scenario_from(req.scenario, req.seed)
-            records = await experiment.run_experiment(trial, req.experiment, scenario)
-            return ExperimentReport(t=trial.sim_t, report=records[-1].report(),
-                                    trials=[r.report() for r in records])
+            async def handle(req: RunExperiment) -> ExperimentReport:
+                scenario = experiment.scenario_from(req.scenario, req.seed)
+                records = await experiment.run_experiment(trial, req.experiment, scenario)
+                return ExperimentReport(t=trial.sim_t, report=records[-1].report(),
+                                        trials=[r.report() for r in records])
 
-        bus.serve(bus.keys.trial_run, RunExperiment, handle)
-        try:
+            bus.serve(bus.keys.trial_run, RunExperiment, handle)
             await asyncio.Event().wait()
-        finally:
-            tele.close()
 
 
 if __name__ == "__main__":

@@ -302,21 +302,18 @@ async def main() -> int:
     from bus.session import open_bus
 
     from services import recording
-    from services.telemetry import Telemetry, TelemetryConfig
+    from services.telemetry import Telemetry
 
     cfg = TwinConfig.from_env()
     sim = build_sim(cfg)
     sim.cameras.capture()  # compile the shaders now (seconds on lavapipe), not during the first demonstration
-    telemetry = Telemetry(TelemetryConfig.from_env(), "twin")
-    recording.log_robot_model(telemetry)
-    recording.log_scene(telemetry, sim.scenario)
-    async with open_bus(service="twin", alive=False) as bus:
-        service = TwinService(bus, sim, cfg, telemetry)
-        bus.declare_alive()
-        try:
+    with Telemetry.from_env("twin") as telemetry:
+        recording.log_robot_model(telemetry)
+        recording.log_scene(telemetry, sim.scenario)
+        async with open_bus(service="twin", alive=False) as bus:
+            service = TwinService(bus, sim, cfg, telemetry)
+            bus.declare_alive()
             await service.run()
-        finally:
-            telemetry.close()
     return 0
 
 

@@ -38,3 +38,14 @@ def test_file_recording_reads_back_with_the_logged_entities(tmp_path):
     tel.close()  # idempotent
     paths = {chunk.entity_path for chunk in rerun.chunk.RrdReader(path).stream()}
     assert {"/cognition/pfc/max", "/trial/events"} <= paths
+
+
+def test_from_env_is_a_context_manager_that_closes(tmp_path, monkeypatch):
+    path = tmp_path / "svc.rrd"
+    monkeypatch.setenv("MF_RERUN", "file")
+    monkeypatch.setenv("MF_RERUN_SAVE", str(path))
+    with Telemetry.from_env("svc") as tel:
+        assert tel.enabled and tel.service == "svc"
+        tel.scalar("svc/x", 1.0, t=0.0)
+    assert not tel.enabled  # closed on leaving the block
+    assert "/svc/x" in {chunk.entity_path for chunk in rerun.chunk.RrdReader(path).stream()}
