@@ -23,7 +23,7 @@ from typing import Any, Generic, TypeVar
 from bus.errors import BadMessage, BusError
 from bus.messages import Message, decode
 
-log = logging.getLogger("bus")
+log = logging.getLogger(__name__)
 M = TypeVar("M", bound=Message)
 
 # (raw item) -> (key, payload bytes, source); the backend knows how to open its own items. Key and source

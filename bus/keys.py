@@ -184,7 +184,7 @@ class Keys:
     def trial_run(self) -> str:  # queryable: run one experiment (RunExperiment -> ExperimentReport)
         return self.key("trial", "run")
 
-    # -- bench (services/bench_bus.py)
+    # -- bench (services/bench/bus.py)
     def bench(self, topic: str) -> str:
         return self.key("bench", topic)
 

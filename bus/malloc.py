@@ -20,7 +20,7 @@ import ctypes.util
 import logging
 import os
 
-log = logging.getLogger("bus")
+log = logging.getLogger(__name__)
 
 MMAP_THRESHOLD = 16 * 1024 * 1024  # above the largest message (DEFAULT_MAX_BYTES 8 MiB); glibc's max is 32 MiB
 TRIM_THRESHOLD = 64 * 1024 * 1024

@@ -320,7 +320,7 @@ class CameraInfo(Message):
 
 
 # ---------------------------------------------------------------------------------------------------
-# tracking (services/tracking.py; the algorithms are services/vision)
+# tracking (services/nodes/tracking.py; the algorithms are services/vision)
 
 @dataclass(frozen=True, kw_only=True)
 class Evidence(Message):
@@ -364,7 +364,7 @@ class SceneQuery(Message):
 
 
 # ---------------------------------------------------------------------------------------------------
-# cognition (services/cognition.py; the fields are cognition/)
+# cognition (services/nodes/cognition.py; the fields are cognition/)
 
 @dataclass(frozen=True, kw_only=True)
 class Decision(Message):
@@ -448,7 +448,7 @@ class Reinforcement(Message):
 
 
 # ---------------------------------------------------------------------------------------------------
-# trial (services/trial.py: the protocol of one trial over the bus)
+# trial (services/protocol/trial.py: the protocol of one trial over the bus)
 
 @dataclass(frozen=True, kw_only=True)
 class TrialStart(Message):

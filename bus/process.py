@@ -15,7 +15,7 @@ import signal
 from collections.abc import Awaitable, Callable
 from typing import Any
 
-log = logging.getLogger("bus")
+log = logging.getLogger(__name__)
 
 
 async def forever() -> None:

@@ -21,7 +21,7 @@ from bus.inbox import BadInputLog
 from bus.messages import ErrorReply, Message, decode, encode
 from bus.zcompat import callback
 
-log = logging.getLogger("bus")
+log = logging.getLogger(__name__)
 
 
 async def respond(server, payload: bytes, source: str) -> tuple[bytes, bool]:

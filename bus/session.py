@@ -33,7 +33,7 @@ from bus.messages import Message, encode
 from bus.server import Server, reply_value
 from bus.zcompat import callback
 
-log = logging.getLogger("bus")
+log = logging.getLogger(__name__)
 M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Message)
 

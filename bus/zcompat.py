@@ -2,7 +2,7 @@
 
 zenoh-python runs a Callback handler on its own dedicated Python thread by default ("indirect"): zenoh's
 network threads hand samples over without taking the GIL, and that thread calls ours in order, with
-`on_done` after the last item. Measured with services/bench_bus.py (2 cores, through a router):
+`on_done` after the last item. Measured with services/bench/bus.py (2 cores, through a router):
 round trips are the same as with `indirect=False` (callbacks on zenoh's network threads), and one-way
 throughput is about 3x higher (45-63k against 12-18k msgs/s), because the network threads never wait
 for the GIL. Every bus callback only calls `loop.call_soon_threadsafe` (never zenoh, never blocks).

@@ -66,5 +66,5 @@ class Reference:
                 interaction = f1[i] * lateral if fp.gated and i not in self.plain else lateral
                 self.u[i] = self.u[i] + self.dt / fp.tau * (-self.u[i] + fp.h + inputs[i] + interaction)
             if self.r > 0:
-                for name, (xf, yf, recip, a) in self.learned.items():
+                for name, (*_, a) in self.learned.items():
                     a += self.dt / self.lp.tau_s * self.r * (-a + self.targets[name])

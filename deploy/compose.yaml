@@ -1,18 +1,18 @@
 # The mirrorfield stack: one service per process. This one file is read by both
-#   mirrorfield up [-d] [--only router,rerun]       local processes (deploy/launcher.py; `down`, `status`)
+#   mirrorfield up [-d] [--only router,rerun]       local processes (deploy/launcher/stack.py; `down`, `status`)
 #   docker compose -f deploy/compose.yaml --profile stack up      containers of deploy/Dockerfile
 #
 # Convention for adding a service (copy an entry below):
 #   - the key is the service name; it is also the name of its health token mf/<cell>/health/<name>
 #     (open_bus(service="<name>")) and of its module: `command: [mirrorfield, serve, <name>]` runs
-#     services/<name>.py's `async def main()`.
+#     services/nodes/<name>.py's `async def main()`.
 #   - `<<: *mf-service` (image, build, host network) and `environment: {<<: *bus-env, ...}` (client of
 #     the router: MF_ZENOH_MODE, MF_ZENOH_CONNECT, MF_CELL, telemetry hub); add your own MF_* settings.
 #   - `healthcheck: *alive-check` plus `test: [CMD, python, -m, deploy.probe, alive, <name>]`: healthy
 #     while its token is alive. Processes without a bus presence probe a port (`deploy.probe tcp H:P`).
 #   - `depends_on` with `condition: service_healthy` for what must be up first (router, rerun, ...).
 #   - `restart`: "no" | on-failure[:N] | always (quote "no": YAML reads a bare no as false).
-#   - `profiles`: [stack] once services/<name>.py exists (started by default: x-mirrorfield.default_profiles);
+#   - `profiles`: [stack] once services/nodes/<name>.py exists (started by default: x-mirrorfield.default_profiles);
 #     [planned] while it does not (never started unless named: `mirrorfield up --only <name>`).
 #     router and rerun have no profile: they always start.
 #

@@ -13,7 +13,7 @@ import asyncio
 import os
 import sys
 
-from deploy.launcher_health import alive_now, tcp_open
+from deploy.launcher.health import alive_now, tcp_open
 
 
 def main(argv: list[str] | None = None) -> int:

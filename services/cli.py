@@ -12,17 +12,17 @@ import sys
 
 # command -> (module, one-line help).
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("services.demo", "launch the stack, run train and the three experiments, print a table"),
-    "up": ("deploy.launcher_cli", "start deploy/compose.yaml as local processes"),
-    "down": ("deploy.launcher_cli", "stop the running local stack"),
-    "status": ("deploy.launcher_cli", "show which services of the stack are alive"),
-    "experiment": ("services.experiment", "run one experiment (train, copy-means, infer-goal, goal-override)"),
-    "bench": ("services.bench", "run a benchmark (bus, cognition, planner, vision, twin, e2e)"),
-    "topic": ("services.topic", "inspect the bus: list | echo KEY | hz KEY"),
-    "scenario": ("services.scenario_cli", "show or check a scenario file"),
-    "viewer": ("services.viewer", "serve the Rerun web viewer on the live recording"),
-    "figures": ("services.figures", "render the field evolution of each experiment as PNG figures"),
-    "serve": ("services.serve", "run one service process (used by deploy/compose.yaml)"),
+    "demo": ("services.commands.demo", "launch the stack, run train and the three experiments, print a table"),
+    "up": ("deploy.launcher.cli", "start deploy/compose.yaml as local processes"),
+    "down": ("deploy.launcher.cli", "stop the running local stack"),
+    "status": ("deploy.launcher.cli", "show which services of the stack are alive"),
+    "experiment": ("services.commands.experiment", "run one experiment (train, copy-means, infer-goal, goal-override)"),
+    "bench": ("services.commands.bench", "run a benchmark (bus, cognition, planner, vision, twin, e2e)"),
+    "topic": ("services.commands.topic", "inspect the bus: list | echo KEY | hz KEY"),
+    "scenario": ("services.commands.scenario", "show or check a scenario file"),
+    "viewer": ("services.commands.viewer", "serve the Rerun web viewer on the live recording"),
+    "figures": ("services.commands.figures", "render the field evolution of each experiment as PNG figures"),
+    "serve": ("services.commands.serve", "run one service process (used by deploy/compose.yaml)"),
 }
 
 

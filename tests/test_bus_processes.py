@@ -50,7 +50,7 @@ async def stack():
     """Router + peer processes, and a client bus in this process, all in a fresh cell."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     cell = f"p{os.getpid()}x{free_port()}"
-    router = _spawn("services.router", {"MF_CELL": cell, "MF_ZENOH_LISTEN": endpoint})
+    router = _spawn("services.nodes.router", {"MF_CELL": cell, "MF_ZENOH_LISTEN": endpoint})
     peer = _spawn("tests.bus.peer_process", {"MF_CELL": cell, "MF_ZENOH_MODE": "client",
                                              "MF_ZENOH_CONNECT": endpoint})
     try:

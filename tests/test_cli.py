@@ -11,7 +11,7 @@ def test_every_command_names_a_module_and_help():
         "demo", "up", "down", "status", "experiment", "bench", "topic", "scenario", "viewer"
     }
     for module_name, help_text in cli.COMMANDS.values():
-        assert module_name.count(".") == 1 and help_text
+        assert module_name.startswith(("services.commands.", "deploy.launcher.")) and help_text
 
 
 def test_unknown_command_exits_2_with_usage():

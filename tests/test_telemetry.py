@@ -3,7 +3,7 @@
 import pytest
 import rerun.chunk
 
-from services.telemetry import Telemetry, TelemetryConfig
+from services.telemetry.sink import Telemetry, TelemetryConfig
 
 
 def test_config_from_env_defaults_to_off_and_to_hub_when_a_url_is_given():

@@ -11,7 +11,7 @@ from bus.errors import RemoteError
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import (Ack, Calibrate, CameraInfo, Clock, DemoDone, Frame, FrameAck, Outcome, PlayDemo, Progress, Reset, Stage,
                           Trajectory)
-from services.twin import TwinConfig, TwinService, build_sim
+from services.nodes.twin import TwinConfig, TwinService, build_sim
 
 pytestmark = [pytest.mark.render, pytest.mark.slow]
 

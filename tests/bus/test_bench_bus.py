@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from services import bench_bus
+from services.bench import bus as bench_bus
 
 REQUIRED = ["raw_p50_us", "bus_p50_us", "bus_p99_us", "overhead_ratio_p50", "bus_msgs_per_s",
             "raw_p50_us_300kb", "bus_p50_us_300kb", "raw_asyncio_p50_us", "raw_msgs_per_s"]

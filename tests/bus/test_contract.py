@@ -14,7 +14,7 @@ import pytest
 
 from bus.errors import BadMessage, BusClosed, BusTimeout, RemoteError
 from bus.inbox import Latest, Queue
-from bus.messages import Ack, CameraInfo, Clock, Message, Ping, encode
+from bus.messages import Ack, CameraInfo, Clock, Message, Ping
 from tests.bus.bus_testing import wait_until
 
 pytestmark = pytest.mark.asyncio

@@ -15,7 +15,7 @@ import pytest
 from bus.config import BusConfig
 from bus.messages import Frame, encode
 from bus.session import open_bus
-from services.topic import full_key, render, render_payload, tool_config
+from services.commands.topic import full_key, render, render_payload, tool_config
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -1,6 +1,6 @@
 """The cognition benchmark reports the agreed keys (figures are not asserted: timing is the bench's job)."""
 
-from services import bench_cognition
+from services.bench import cognition as bench_cognition
 
 
 def test_bench_reports_every_key_with_sane_values():

@@ -2,7 +2,7 @@
 
 import pytest
 
-from services import figures
+from services.commands import figures
 
 pytest.importorskip("matplotlib")
 

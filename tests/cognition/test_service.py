@@ -7,7 +7,7 @@ import pytest
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import Decision, Evidence, FieldSnapshot, Reinforcement, Scene, TrialStart
 from cognition.errors import CognitionError
-from services.cognition import CognitionConfig, CognitionService, serve
+from services.nodes.cognition import CognitionConfig, CognitionService, serve
 
 FPS = 25.0
 

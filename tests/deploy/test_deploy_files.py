@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from bus.config import BusConfig
-from deploy.launcher_compose import load
-from services.serve import load_main
+from deploy.launcher.compose import load
+from services.commands.serve import load_main
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 MF_SERVICES = ("twin", "camera", "tracking", "cognition", "planner", "trial")
@@ -48,7 +48,7 @@ def test_each_mirrorfield_service_follows_the_convention(compose, name):
     assert {d.service for d in svc.depends_on} & {"router", "twin"}
     assert svc.profiles in (("stack",), ("planned",))
     if svc.profiles == ("stack",):  # started by a plain `mirrorfield up`: the module must be there
-        assert importlib.util.find_spec(f"services.{name}") is not None, f"services/{name}.py is missing"
+        assert importlib.util.find_spec(f"services.nodes.{name}") is not None, f"services/nodes/{name}.py is missing"
 
 
 @pytest.mark.parametrize("name", ["router", "client"])
@@ -68,7 +68,7 @@ def test_serve_loads_a_service_main_and_rejects_what_is_not_one():
     assert load_main("router").__name__ == "main"
     with pytest.raises(ValueError, match="no service 'nosuch'"):
         load_main("nosuch")
-    with pytest.raises(ValueError, match="not a service name"):
+    with pytest.raises(ValueError, match="no service 'cli'"):  # the CLI is not under services/nodes/
         load_main("cli")
     with pytest.raises(ValueError, match="not a service name"):
         load_main("../x")

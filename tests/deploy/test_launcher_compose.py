@@ -6,10 +6,10 @@ import textwrap
 
 import pytest
 
-from deploy.launcher_compose import Backoff, RestartPolicy, from_data, load
-from deploy.launcher_errors import ComposeError
-from deploy.launcher_health import parse_healthcheck
-from deploy.launcher_values import interpolate, parse_duration
+from deploy.launcher.compose import Backoff, RestartPolicy, from_data, load
+from deploy.launcher.errors import ComposeError
+from deploy.launcher.health import parse_healthcheck
+from deploy.launcher.values import interpolate, parse_duration
 
 ENV = {"SET": "x", "EMPTY": ""}
 

@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-from deploy.launcher_health import alive_now
+from deploy.launcher.health import alive_now
 from tests.deploy.launcher_helpers import (isolated_env, mf, read_state, running, stack_pids, state_file,
                                    wait_for)
 

@@ -1,4 +1,4 @@
-"""The whole stack as separate processes (services/demo.py's launcher path), once for the e2e module.
+"""The whole stack as separate processes (services/commands/demo.py's launcher path), once for the e2e module.
 
 Unpaced twin bounded by tracking's frame acks, free local ports, a fresh run directory (logs, the Rerun
 recording, cognition's links) under pytest's tmp dir; the stack is taken down after the module.
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from services import demo
+from services.commands import demo
 
 
 @pytest.fixture(scope="module")

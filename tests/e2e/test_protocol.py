@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from bus.messages import Decision, Evidence, Outcome
-from services.experiment import EXPERIMENTS, PROTOCOL, format_report, scenario_from
-from services.trial import Observation, TrialRecord
-from services.viapoint import copy_demonstration
+from services.commands.experiment import format_report
+from services.protocol.experiments import EXPERIMENTS, PROTOCOL, scenario_from
+from services.protocol.trial import Observation, TrialRecord
+from services.protocol.viapoint import copy_demonstration
 from twin.scenario import ScenarioError, default, dumps
 
 TARGETS = {"high": [0.69, 0.07, 0.16], "low": [0.56, -0.08, 0.04]}  # place positions seen by vision
@@ -93,7 +94,7 @@ def test_the_viapoint_has_nothing_to_copy_when_the_act_is_occluded_after_the_gra
 def test_cognition_starts_a_trial_naive_or_from_the_persisted_links_and_says_when_there_are_none(tmp_path):
     from bus.messages import TrialStart
     from cognition.errors import CognitionError
-    from services.cognition import CognitionConfig, CognitionService
+    from services.nodes.cognition import CognitionConfig, CognitionService
 
     path = tmp_path / "links.npz"
     svc = CognitionService(CognitionConfig(weights_path=str(path)))

@@ -5,8 +5,8 @@ import rerun.chunk
 
 from bus.messages import Decision, Evidence, FieldSnapshot, Frame, PlanTelemetry, Reinforcement, RobotState
 from cognition.layout import FIELDS
-from services import blueprint, recording
-from services.telemetry import Telemetry, TelemetryConfig
+from services.telemetry import blueprint, recording
+from services.telemetry.sink import Telemetry, TelemetryConfig
 from twin.robot import HOME
 from twin.scenario import default
 

@@ -14,8 +14,8 @@ import pytest
 import rerun.chunk
 
 from bus.session import open_bus
-from services import demo
-from services.telemetry import Telemetry, TelemetryConfig
+from services.commands import demo
+from services.telemetry.sink import Telemetry, TelemetryConfig
 from twin.scenario import default
 
 pytestmark = [pytest.mark.slow, pytest.mark.render, pytest.mark.timeout(1500)]

@@ -1,7 +1,7 @@
 """The trial's protocol on the in-memory bus: the order of its requests, what it reads back, NoLinks.
 
 The services here are stand-ins that answer from what they are asked (never from the experiment), so
-the test pins down the protocol of services/trial.py, not the robot's behaviour (tests/e2e/test_stack.py).
+the test pins down the protocol of services/protocol/trial.py, not the robot's behaviour (tests/e2e/test_stack.py).
 """
 
 import asyncio
@@ -12,7 +12,7 @@ import pytest
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import (Ack, Decision, DemoDone, Evidence, Outcome, PlanReply, PlanRequest, PlayDemo, Reset,
                           Stage, Trajectory, TrialEvent, TrialStart)
-from services.trial import NoLinks, Trial, Timeouts
+from services.protocol.trial import NoLinks, Trial, Timeouts
 from twin.scenario import default
 
 FAST = Timeouts(quiet=0.1, settle_max=2.0)
@@ -100,7 +100,7 @@ async def test_links_that_cognition_does_not_have_raise_no_links():
 
 @pytest.mark.asyncio
 async def test_an_experiment_on_links_runs_train_first_when_there_are_none_and_says_so():
-    from services.experiment import run_experiment
+    from services.protocol.experiments import run_experiment
 
     net = FakeNetwork()
     said = []

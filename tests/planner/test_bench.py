@@ -6,7 +6,7 @@ import pytest
 from planner.collision import scene_from
 from planner.constraint import Constraint
 from planner.robot import HOME
-from services import bench_planner
+from services.bench import planner as bench_planner
 from twin import scenario
 
 pytest.importorskip("ompl")

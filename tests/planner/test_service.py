@@ -9,7 +9,7 @@ from bus.errors import RemoteError
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import PlanReply, PlanRequest, PlanTelemetry, Reinforcement
 from planner.robot import HOME
-from services.planner import PlannerConfig, PlannerService, serve
+from services.nodes.planner import PlannerConfig, PlannerService, serve
 
 
 @pytest.fixture(scope="module")

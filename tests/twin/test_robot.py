@@ -53,7 +53,7 @@ def test_arm_joints_follow_the_platform_table(urdf_tree, name):
 
 
 def test_masses_are_plausible(urdf_tree):
-    mass = {l.get("name"): float(l.find("inertial/mass").get("value")) for l in urdf_tree.iter("link")}
+    mass = {link.get("name"): float(link.find("inertial/mass").get("value")) for link in urdf_tree.iter("link")}
     arm = sum(mass[n] for n in ("base_link", "link_1", "link_2", "link_3", "link_4", "link_5", "link_6"))
     hand_mass = sum(m for n, m in mass.items() if n.split("_")[0] in ("palm", "index", "middle", "ring", "thumb"))
     assert 48 <= arm <= 56  # datasheet: about 52 kg

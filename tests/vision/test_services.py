@@ -7,8 +7,8 @@ import pytest
 
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import Evidence, Frame, Scene, SceneQuery
-from services import camera, tracking
-from services.tracking import FrameTracker
+from services.nodes import camera, tracking
+from services.nodes.tracking import FrameTracker
 from services.vision.scene import Apparatus
 from twin.scenario import default
 
@@ -81,7 +81,7 @@ async def test_tracking_publishes_evidence_and_serves_the_scene(rig, twin_frames
                 got.append(await asyncio.wait_for(evidence.__anext__(), 20))
             except TimeoutError:
                 raise AssertionError(f"{len(got)} of {sent} evidences; {tr.counters} {service.done()} "
-                                     f"{service.exception() if service.done() else ''}")
+                                     f"{service.exception() if service.done() else ''}") from None
         scene = await asyncio.wait_for(scenes.__anext__(), 5)
         reply = await cog.request(cog.keys.tracking_scene_query, SceneQuery(), Scene)
         service.cancel()
@@ -167,7 +167,7 @@ async def test_calibration_on_request_uses_the_twins_checkerboard_views(twin_fra
     net = FakeNetwork()
     async with open_fake_bus(net, service="twin") as twin, open_fake_bus(net, service="tracking") as trk, \
             open_fake_bus(net, service="trial") as trial:
-        async def show_board(req: Calibrate) -> Ack:  # what services/twin.py does, from the cached views
+        async def show_board(req: Calibrate) -> Ack:  # what services/nodes/twin.py does, from the cached views
             for k, (a, b) in enumerate(zip(twin_frames["calib_left"][:req.n], twin_frames["calib_right"][:req.n])):
                 await twin.publish(twin.keys.camera_frame("left"), camera.encode_frame("left", 100 + k, 0.0, a))
                 await twin.publish(twin.keys.camera_frame("right"), camera.encode_frame("right", 100 + k, 0.0, b))

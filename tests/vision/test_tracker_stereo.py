@@ -40,8 +40,11 @@ def test_tracker_ignores_blobs_under_min_area():
 
 def look(eye, at):
     f = np.subtract(at, eye) / np.linalg.norm(np.subtract(at, eye))
-    r = np.cross(f, [0, 0, 1.0]); r /= np.linalg.norm(r)
-    T = np.eye(4); T[:3, :3] = np.stack([r, np.cross(f, r), f], 1); T[:3, 3] = eye
+    r = np.cross(f, [0, 0, 1.0])
+    r /= np.linalg.norm(r)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([r, np.cross(f, r), f], 1)
+    T[:3, 3] = eye
     return T
 
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from bus.messages import Evidence
-from services import camera
-from services.tracking import FrameTracker
+from services.nodes import camera
+from services.nodes.tracking import FrameTracker
 from services.vision.scene import Apparatus
 from twin import layout
 from twin.scenario import default

@@ -60,7 +60,7 @@ def plot_trial(plt, model: Model, result: TrialResult, trial: Trial, title: str,
         ticks, labels = _yticks(model, field)
         ax.set_yticks(ticks, labels, fontsize=7)
         ax.set_ylabel(TITLES[field], fontsize=8)
-        for name, (a, b), label in windows:
+        for _name, (a, b), label in windows:
             if label is not None:
                 ax.axvspan(a, b, color="k", alpha=0.06)
         if marks.get(field) is not None:

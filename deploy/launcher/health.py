@@ -19,8 +19,8 @@ import signal
 from dataclasses import dataclass
 from typing import Any
 
-from deploy.launcher_errors import ComposeError
-from deploy.launcher_values import parse_duration
+from deploy.launcher.errors import ComposeError
+from deploy.launcher.values import parse_duration
 
 PROBE_MODULE = "deploy.probe"
 KINDS = ("tcp", "alive", "cmd")

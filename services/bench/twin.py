@@ -98,7 +98,7 @@ async def _sustained_fps(quick: bool) -> dict:
 
     from bus.config import BusConfig
     from bus.session import open_bus
-    from services.twin import TwinConfig, TwinService, build_sim
+    from services.nodes.twin import TwinConfig, TwinService, build_sim
 
     cfg = TwinConfig(fps=30.0, state_hz=30.0, paced=False, ack_from=("bench",), max_lag=2)
     sim = build_sim(cfg)
@@ -107,7 +107,7 @@ async def _sustained_fps(quick: bool) -> dict:
     async with open_bus(BusConfig(mode="peer", listen=(endpoint,)), service="twin") as twin_bus:
         server = asyncio.create_task(TwinService(twin_bus, sim, cfg).run())
         proc = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "services.bench_twin", "--consumer", endpoint, "0" if quick else "1",
+            sys.executable, "-m", "services.bench.twin", "--consumer", endpoint, "0" if quick else "1",
             stdout=asyncio.subprocess.PIPE)
         try:
             out, _ = await asyncio.wait_for(proc.communicate(), 400.0)

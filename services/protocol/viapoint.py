@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services import plan_client
+from services.protocol import plan_client
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import psutil
 
-from deploy.launcher_compose import Backoff, Service
-from deploy.launcher_health import AliveSet, check
-from deploy.launcher_logs import LogSink
+from deploy.launcher.compose import Backoff, Service
+from deploy.launcher.health import AliveSet, check
+from deploy.launcher.logs import LogSink
 
 
 def resolve_program(argv: tuple[str, ...]) -> list[str]:

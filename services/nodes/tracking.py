@@ -35,7 +35,7 @@ from services.vision.pipeline import DemonstrationTracker, palette_segmenter, sc
 from services.vision.scene import Apparatus, SceneEstimate
 from services.vision.stereo import PinholeCamera, StereoRig
 
-log = logging.getLogger("services.tracking")
+log = logging.getLogger(__name__)
 
 
 def decode_frame(frame: Frame) -> np.ndarray:
@@ -161,7 +161,7 @@ class FrameTracker:
                 return None
         obs = self.demo.add(t, left, right)
         c = self.demo.classify()
-        self.last = (obs, left, right)  # for telemetry (services/recording.py)
+        self.last = (obs, left, right)  # for telemetry (services/telemetry/recording.py)
         hand, obj = obs.hand(), obs.position("object")
         return Evidence(t=t, index=index,
                         grip=c.grip.label, grip_confidence=c.grip.confidence, grip_visible=c.grip.visible,
@@ -183,8 +183,9 @@ async def calibrate_from_twin(bus, tracker: FrameTracker, req: CalibrateStereo, 
         ack = await bus.request(bus.keys.twin_calibrate, Calibrate(n=req.n, seed=req.seed), Ack, timeout=wait_s * 4)
         first = int(ack.note.rsplit(" ", 1)[-1].split("..")[0]) if ".." in ack.note else None
         deadline = asyncio.get_running_loop().time() + wait_s
-        while len(tracker.capture) < req.n and asyncio.get_running_loop().time() < deadline:
-            await asyncio.sleep(0.05)  # the views may still be on their way through the camera relay
+        # The views may still be on their way (issue 10: wait on a condition, not a poll)...
+        while len(tracker.capture) < req.n and asyncio.get_running_loop().time() < deadline:  # noqa: ASYNC110
+            await asyncio.sleep(0.05)
         views = dict(tracker.capture)
     finally:
         tracker.capture = None
@@ -203,7 +204,7 @@ async def calibrate_from_twin(bus, tracker: FrameTracker, req: CalibrateStereo, 
 
 async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetry=None) -> None:
     """Run `tracker` on a bus (real or fake) until cancelled; a calibration is stored at `save_to`; each
-    tracked pair with its blobs and verdicts goes to `telemetry` (services/recording.py) when given."""
+    tracked pair with its blobs and verdicts goes to `telemetry` (services/telemetry/recording.py) when given."""
     keys = bus.keys
 
     async def scene_reply(_: SceneQuery):
@@ -254,7 +255,7 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
             if evidence is not None:
                 await bus.publish(keys.tracking_evidence, evidence)
                 if telemetry is not None and tracker.last is not None:
-                    from services import recording
+                    from services.telemetry import recording
 
                     obs, left, right = tracker.last
                     for side, (name, rgb) in enumerate(zip(tracker.cameras, (left, right))):
@@ -273,11 +274,11 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
 async def main() -> None:
     from bus.session import open_bus
 
-    from services.telemetry import Telemetry
+    from services.telemetry.sink import Telemetry
 
     config = TrackingConfig.from_env()
     rig = None
-    if config.calibration and os.path.exists(config.calibration):
+    if config.calibration and os.path.exists(config.calibration):  # noqa: ASYNC240 - once, at start
         rig = StereoRig.load(config.calibration)  # CalibrationError (a bad file) stops the service: say so
     elif config.calibration:
         log.info("no calibration at %s yet: the cameras' CameraInfo until tracking/calibration stores one",

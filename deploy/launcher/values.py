@@ -17,7 +17,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
-from deploy.launcher_errors import ComposeError
+from deploy.launcher.errors import ComposeError
 
 _NAME = r"[A-Za-z_][A-Za-z0-9_]*"
 _TOKEN_RE = re.compile(r"\$(?:(\$)|\{([^}]*)\}|(" + _NAME + r"))")

@@ -5,7 +5,7 @@ Frames: rendered by the twin once (the staged default scene with the demonstrato
 object) at 640 x 480, and that frame downscaled (INTER_AREA) to 320 x 240. Per frame: `Segmenter.blobs` for the six palette colours plus the
 three trackers. Anchor, same frame, same run: one `cv2.cvtColor` to YUV, one `cv2.inRange`, one
 `cv2.moments` (a single-colour centroid, the least any chroma tracker does). `stream_fps`: stereo pairs
-per second through services.tracking's FrameTracker fed PNG Frames over bus.fake (decode included).
+per second through services.nodes.tracking's FrameTracker fed PNG Frames over bus.fake (decode included).
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def _baseline(image: np.ndarray, reps: int) -> float:
 def _stream_fps(left: np.ndarray, right: np.ndarray, params: dict, pairs: int) -> float:
     from bus.fake import FakeNetwork, open_fake_bus
     from bus.messages import Evidence
-    from services import camera, tracking
+    from services.nodes import camera, tracking
     from services.vision.stereo import PinholeCamera, StereoRig
 
     cams = [PinholeCamera(n, p.K, p.distortion, p.pose, p.width, p.height) for n, p in params.items()]

@@ -21,13 +21,13 @@ import sys
 import time
 from pathlib import Path
 
-from deploy import launcher_state as st
-from deploy.launcher import Launcher, new_run_dir
-from deploy.launcher_compose import from_data, load
-from deploy.launcher_errors import LaunchError, StackError
-from deploy.launcher_health import alive_now, command_ok, tcp_open
+from deploy.launcher import state as st
+from deploy.launcher.stack import Launcher, new_run_dir
+from deploy.launcher.compose import from_data, load
+from deploy.launcher.errors import LaunchError, StackError
+from deploy.launcher.health import alive_now, command_ok, tcp_open
 
-DEFAULT_COMPOSE = Path(__file__).resolve().parent / "compose.yaml"
+DEFAULT_COMPOSE = Path(__file__).resolve().parents[1] / "compose.yaml"
 
 
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:

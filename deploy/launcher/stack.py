@@ -1,6 +1,6 @@
 """The local launcher: runs deploy/compose.yaml (or any compose file) as local processes, one per service.
 
-    compose = launcher_compose.load(path, env)          parse + interpolate + validate
+    compose = compose.load(path, env)          parse + interpolate + validate
     code = asyncio.run(Launcher(compose, names, run_dir, state_file).up())
 
 Start order follows depends_on (each service starts once its dependencies are started, healthy or
@@ -10,9 +10,9 @@ are honoured with exponential backoff; SIGINT, SIGTERM or SIGHUP stop every serv
 dependency order (stop signal to its process group, SIGKILL after stop_grace_period), so no process is
 left behind. The state file lets `down` and `status` work from another shell.
 
-Modules: launcher_compose (the file), launcher_values (interpolation, durations), launcher_health
-(probes, liveliness), launcher_proc (one supervised service), launcher_logs, launcher_state, launcher_cli.
-Exceptions (deploy.launcher_errors): LaunchError > ComposeError, StackError.
+Modules of deploy/launcher/: compose (the file), values (interpolation, durations), health
+(probes, liveliness), proc (one supervised service), logs, state, cli; stack (this module).
+Exceptions (deploy.launcher.errors): LaunchError > ComposeError, StackError.
 """
 
 from __future__ import annotations
@@ -28,11 +28,11 @@ from typing import IO
 
 import psutil
 
-from deploy import launcher_state
-from deploy.launcher_compose import Compose
-from deploy.launcher_health import AliveSet
-from deploy.launcher_logs import LogSink
-from deploy.launcher_proc import ServiceRunner
+from deploy.launcher import state as launcher_state
+from deploy.launcher.compose import Compose
+from deploy.launcher.health import AliveSet
+from deploy.launcher.logs import LogSink
+from deploy.launcher.proc import ServiceRunner
 
 
 class Launcher:

@@ -41,7 +41,7 @@ import numpy as np
 from bus.messages import (Ack, Calibrate, CameraInfo, Clock, DemoDone, Frame, FrameAck, Outcome, PlayDemo, Progress, Reset,
                           RobotState, Stage, Trajectory)
 
-log = logging.getLogger("twin")
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ class TwinService:
 
     def __init__(self, bus, sim, cfg: TwinConfig = TwinConfig(), telemetry=None):
         self.bus, self.sim, self.cfg, self.keys = bus, sim, cfg, bus.keys
-        self.telemetry = telemetry  # services.telemetry.Telemetry: scene, robot model and joints (recording.py)
+        self.telemetry = telemetry  # services.telemetry.sink.Telemetry: scene, robot model and joints (recording.py)
         self.index = 0  # next stereo frame index (never reused, across activities)
         self.acked: dict[str, int] = {}
         self._ack_changed = asyncio.Event()
@@ -129,7 +129,7 @@ class TwinService:
             self.sim.stage(scenario)
             await self.publish_infos()
             if self.telemetry is not None:
-                from services import recording
+                from services.telemetry import recording
 
                 recording.log_scene(self.telemetry, scenario, self.sim.t)
         return Ack(t=self.sim.t, note=f"staged seed {scenario.seed}")
@@ -251,7 +251,7 @@ class TwinService:
                            object_position=sim.world.object_position(), activity=act.kind)
         await self.bus.publish(self.keys.twin_state, state)
         if self.telemetry is not None and progress:
-            from services import recording
+            from services.telemetry import recording
 
             recording.log_robot_state(self.telemetry, state)
         if progress and act.kind != "idle":
@@ -301,8 +301,8 @@ def build_sim(cfg: TwinConfig):
 async def main() -> int:
     from bus.session import open_bus
 
-    from services import recording
-    from services.telemetry import Telemetry
+    from services.telemetry import recording
+    from services.telemetry.sink import Telemetry
 
     cfg = TwinConfig.from_env()
     sim = build_sim(cfg)

@@ -19,9 +19,9 @@ from typing import Any
 
 import yaml
 
-from deploy.launcher_errors import ComposeError
-from deploy.launcher_health import Healthcheck, parse_healthcheck
-from deploy.launcher_values import interpolate_tree, parse_duration
+from deploy.launcher.errors import ComposeError
+from deploy.launcher.health import Healthcheck, parse_healthcheck
+from deploy.launcher.values import interpolate_tree, parse_duration
 
 _LAUNCHER_KEYS = {"command", "entrypoint", "environment", "depends_on", "restart", "healthcheck",
                   "profiles", "working_dir", "stop_signal", "stop_grace_period"}

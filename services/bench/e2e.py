@@ -59,14 +59,14 @@ def _latencies(rec) -> dict:
 
 
 async def _protocol(scenario):
-    from services import demo
+    from services.commands import demo
 
     return await demo.protocol(scenario, viapoint=False)
 
 
 def measure(quick: bool = False) -> dict:
-    from deploy.launcher import new_run_dir
-    from services import demo
+    from deploy.launcher.stack import new_run_dir
+    from services.commands import demo
     from twin.scenario import default
 
     run_dir = new_run_dir("bench-e2e")

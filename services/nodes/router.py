@@ -2,7 +2,7 @@
 
 Every other process connects to it (peers do not relay for each other since zenoh 1.9, PLATFORM.md).
 It declares only its health token `mf/<cell>/health/router`, so the launcher can wait for it like any
-other service. `python -m services.router`; stops cleanly on SIGTERM/SIGINT.
+other service. `python -m services.nodes.router`; stops cleanly on SIGTERM/SIGINT.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from bus.config import DEFAULT_ROUTER_ENDPOINT, BusConfig
 from bus.process import forever, run
 from bus.session import open_bus
 
-log = logging.getLogger("services.router")
+log = logging.getLogger(__name__)
 
 
 def router_config(config: BusConfig) -> BusConfig:

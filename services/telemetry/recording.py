@@ -1,7 +1,7 @@
-"""What each service logs into the shared Rerun recording (services/telemetry.py decides where it goes).
+"""What each service logs into the shared Rerun recording (services/telemetry/sink.py decides where it goes).
 
 One function per kind of data, each a no-op when telemetry is off; entity paths are those of
-services/blueprint.py, which lays them out. Sim time is the timeline ("sim"):
+services/telemetry/blueprint.py, which lays them out. Sim time is the timeline ("sim"):
 
     twin       log_scene (static boxes), log_robot_model (URDF, static), log_robot_state (joint transforms,
                object)
@@ -10,7 +10,7 @@ services/blueprint.py, which lays them out. Sim time is the timeline ("sim"):
                log_decision
     planner    log_reinforcement, log_plan (the posture network), log_plan_telemetry (verdict, wavefront
                reach, the chosen transport path)
-    trial      trial events (services/trial.py), the executed outcome
+    trial      trial events (services/protocol/trial.py), the executed outcome
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-URDF = Path(__file__).resolve().parent.parent / "twin" / "assets" / "robot.urdf"
+URDF = Path(__file__).resolve().parents[2] / "twin" / "assets" / "robot.urdf"
 COLOURS = {"table": (150, 130, 110), "pillar": (120, 120, 130), "bar": (90, 90, 100), "target": (60, 160, 90),
            "object": (220, 40, 30), "marker": (230, 210, 20)}
 BLOB_COLOURS = {"palm": (255, 0, 255), "back": (0, 255, 255), "marker": (255, 255, 0), "red": (255, 60, 60),

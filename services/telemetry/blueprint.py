@@ -1,4 +1,4 @@
-"""The Rerun layout of a mirrorfield recording (entity paths: services/recording.py).
+"""The Rerun layout of a mirrorfield recording (entity paths: services/telemetry/recording.py).
 
 Left: the robot, the workspace and what the robot does in 3-D (URDF with live joint transforms, the object,
 vision's hand and object, the planner's wavefront and chosen path) over the protocol's event log. Right:

@@ -8,7 +8,7 @@ timestamps (sim time; never the wall clock), so its decisions do not depend on m
   become field inputs (an item not visible removes its input; STS holds what it saw);
 - Reinforcement (planner): R(t) gates learning (Eq. 3); when R falls back to 0 the learned weights are
   saved (MF_COGNITION_WEIGHTS), so a restart keeps them;
-- TrialStart (queryable cognition/trial, from services/trial.py): fields at rest, links naive, loaded from
+- TrialStart (queryable cognition/trial, from services/protocol/trial.py): fields at rest, links naive, loaded from
   the persisted file, or kept; `persist` says whether this trial's learning events are saved.
 It emits a Decision whenever the decision changes and a FieldSnapshot at most every snapshot period of sim
 time. A message the model refuses (an unknown label, a target height PFC cannot hold) is counted in
@@ -38,7 +38,7 @@ from cognition.errors import CognitionError
 from cognition.layout import FIELDS
 from cognition.model import Goal, Model
 
-log = logging.getLogger("services.cognition")
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -120,7 +120,7 @@ class CognitionService:
         log.info("trial %d: new observation (%s)", self.trial, why)
 
     def start_trial(self, req: TrialStart) -> None:
-        """A trial begins (services/trial.py): fields at rest; links naive, loaded from the persisted file
+        """A trial begins (services/protocol/trial.py): fields at rest; links naive, loaded from the persisted file
         (CognitionError when there is none) or kept; whether this trial's learning is persisted."""
         t = self.sim_time()
         if req.weights == "naive":
@@ -213,11 +213,11 @@ def _labels(d: Decision) -> tuple:
 
 async def serve(bus, service: CognitionService, telemetry=None) -> None:
     """Connect the service to the bus: every message queued (evidence order matters), outputs published
-    (and logged to `telemetry`, services/recording.py, when given)."""
+    (and logged to `telemetry`, services/telemetry/recording.py, when given)."""
     keys = bus.keys
     out_keys = {Decision: keys.cognition_decision, FieldSnapshot: keys.cognition_fields}
     if telemetry is not None:
-        from services import recording
+        from services.telemetry import recording
 
         log_out = {Decision: recording.log_decision, FieldSnapshot: recording.log_fields}
 
@@ -242,7 +242,7 @@ async def serve(bus, service: CognitionService, telemetry=None) -> None:
 async def main() -> None:
     from bus.session import open_bus
 
-    from services.telemetry import Telemetry
+    from services.telemetry.sink import Telemetry
 
     service = CognitionService(CognitionConfig.from_env())
     with Telemetry.from_env("cognition") as telemetry:

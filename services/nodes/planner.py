@@ -31,7 +31,7 @@ from planner.errors import PlannerInputError
 from twin import scenario as scn
 from twin.scenario import ScenarioError
 
-log = logging.getLogger("services.planner")
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -98,11 +98,11 @@ class PlannerService:
 
 async def serve(bus, service: PlannerService, recording=None) -> None:
     """Answer planner/plan until cancelled; publish R(t) and telemetry after each plan (and log them to
-    Rerun through services/recording.py when `recording` is a services.telemetry.Telemetry)."""
+    Rerun through services/telemetry/recording.py when `recording` is a services.telemetry.sink.Telemetry)."""
     keys = bus.keys
     lock = asyncio.Lock()  # one plan at a time: the network and the CPU are shared
     if recording is not None:
-        from services import recording as rec
+        from services.telemetry import recording as rec
 
         rec.log_plan(recording, 0.0, nodes_xyz=rec.hand_path(service.net.nodes), static=True)
 
@@ -132,7 +132,7 @@ async def serve(bus, service: PlannerService, recording=None) -> None:
 async def main() -> None:
     from bus.session import open_bus
 
-    from services.telemetry import Telemetry
+    from services.telemetry.sink import Telemetry
 
     service = PlannerService(PlannerConfig.from_env())
     log.info("posture network: %d nodes", service.net.size)

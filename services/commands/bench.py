@@ -1,4 +1,4 @@
-"""`mirrorfield bench NAME [--json]`: dispatch to services/bench_<NAME>.py.
+"""`mirrorfield bench NAME [--json]`: dispatch to services/bench/<NAME>.py.
 
 Each benchmark module exposes `measure() -> dict` (figures measured side by side with their anchor in the
 same run, ARCHITECTURE.md section 6) and optionally `add_options(parser)`.
@@ -22,9 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        module = importlib.import_module(f"services.bench_{args.name}")
+        module = importlib.import_module(f"services.bench.{args.name}")
     except ModuleNotFoundError as exc:
-        if exc.name != f"services.bench_{args.name}":
+        if exc.name != f"services.bench.{args.name}":
             raise
         print(f"mirrorfield bench {args.name}: not built yet", file=sys.stderr)
         return 2

@@ -9,7 +9,7 @@
     5. reset the twin (object at its start, robot at HOME), execute the trajectory, collect the Outcome;
        publish each step on trial/events.
 Nothing here decides anything: the decision is cognition's, feasibility the planner's geometry, the outcome
-the twin's physics. `Trial` (this module) runs one trial; services/experiment.py names the experiments and
+the twin's physics. `Trial` (this module) runs one trial; services/protocol/experiments.py names the experiments and
 runs them; `main()` serves trial/run (RunExperiment -> ExperimentReport) for remote callers.
 
 Errors (TrialError > NoLinks, StackNotReady): a step that cannot run names the step and the service.
@@ -20,7 +20,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -28,10 +27,10 @@ from bus.errors import BusError, RemoteError
 from bus.inbox import Queue
 from bus.messages import (Ack, Decision, DemoDone, Evidence, Frame, Outcome, PlayDemo, Progress, Reinforcement,
                           Reset, Scene, Stage, TrialEvent, TrialStart)
-from services import plan_client
+from services.protocol import plan_client
 from twin.scenario import Scenario, dumps
 
-log = logging.getLogger("services.trial")
+log = logging.getLogger(__name__)
 SERVICES = ("twin", "camera", "tracking", "cognition", "planner")
 
 
@@ -139,7 +138,7 @@ class TrialRecord:
 
 
 class Trial:
-    """Runs trials on `bus` (real or fake); `telemetry` (services.telemetry.Telemetry) logs the events."""
+    """Runs trials on `bus` (real or fake); `telemetry` (services.telemetry.sink.Telemetry) logs the events."""
 
     def __init__(self, bus, telemetry=None, timeouts: Timeouts = Timeouts()):
         self.bus, self.keys, self.tele, self.timeouts = bus, bus.keys, telemetry, timeouts
@@ -245,7 +244,7 @@ class Trial:
         wall = time.perf_counter()
         await self._request("resetting the twin", self.keys.twin_reset, Reset(), Ack, self.timeouts.stage)
         if self.tele is not None:
-            from services import recording
+            from services.telemetry import recording
 
             recording.log_plan(self.tele, self.sim_t, path_xyz=recording.hand_path(plan.trajectory.q))
         outcome = await self._request("executing on the twin", self.keys.twin_execute, plan.trajectory, Outcome,
@@ -306,30 +305,3 @@ class Trial:
             tg.create_task(pump(k.tracking_scene, Scene, scene))
             tg.create_task(pump(k.planner_reinforcement, Reinforcement,
                                 lambda w, r: obs.reinforcement.append((w, r))))
-
-
-async def main() -> None:
-    """Serve trial/run: RunExperiment -> ExperimentReport (the experiments of services/experiment.py)."""
-    from bus.messages import ExperimentReport, RunExperiment
-    from bus.session import open_bus
-    from services import experiment
-    from services.telemetry import Telemetry
-
-    with Telemetry.from_env("trial") as tele:
-        async with open_bus(service="trial") as bus:
-            trial = Trial(bus, tele)
-
-            async def handle(req: RunExperiment) -> ExperimentReport:
-                scenario = experiment.scenario_from(req.scenario, req.seed)
-                records = await experiment.run_experiment(trial, req.experiment, scenario)
-                return ExperimentReport(t=trial.sim_t, report=records[-1].report(),
-                                        trials=[r.report() for r in records])
-
-            bus.serve(bus.keys.trial_run, RunExperiment, handle)
-            await asyncio.Event().wait()
-
-
-if __name__ == "__main__":
-    from bus.process import run
-
-    sys.exit(run(main))

@@ -18,9 +18,9 @@ from typing import Any
 
 import psutil
 
-from deploy.launcher_errors import StackError
+from deploy.launcher.errors import StackError
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 DEFAULT_STATE_DIR = REPO / "var" / "launcher"
 DEFAULT_RUNS_DIR = REPO / "var" / "runs"
 

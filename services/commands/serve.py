@@ -1,4 +1,4 @@
-"""`mirrorfield serve NAME`: run the service process services/NAME.py (its `async def main()`).
+"""`mirrorfield serve NAME`: run the service process services/nodes/NAME.py (its `async def main()`).
 
 This is the command deploy/compose.yaml gives each mirrorfield service. SIGTERM and SIGINT cancel
 `main()` so its `async with open_bus(...)` unwinds and the health token is withdrawn (bus.process.run);
@@ -14,27 +14,26 @@ import re
 import sys
 
 _NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
-NOT_SERVICES = {"cli", "serve", "bench", "scenario_cli"}
 
 
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
-    parser.add_argument("name", help="service module under services/ (twin, camera, tracking, cognition, "
+    parser.add_argument("name", help="service module under services/nodes/ (twin, camera, tracking, cognition, "
                                      "planner, trial, router)")
 
 
 def load_main(name: str):
-    """services.NAME.main, checked to be a coroutine function; ValueError naming what is wrong."""
-    if not _NAME_RE.match(name) or name in NOT_SERVICES:
+    """services.nodes.NAME.main, checked to be a coroutine function; ValueError naming what is wrong."""
+    if not _NAME_RE.match(name):
         raise ValueError(f"{name!r} is not a service name")
     try:
-        module = importlib.import_module(f"services.{name}")
+        module = importlib.import_module(f"services.nodes.{name}")
     except ModuleNotFoundError as exc:
-        if exc.name == f"services.{name}":
-            raise ValueError(f"no service {name!r} (services/{name}.py does not exist)") from None
+        if exc.name == f"services.nodes.{name}":
+            raise ValueError(f"no service {name!r} (services/nodes/{name}.py does not exist)") from None
         raise
     main = getattr(module, "main", None)
     if not inspect.iscoroutinefunction(main):
-        raise ValueError(f"services/{name}.py has no `async def main()`")
+        raise ValueError(f"services/nodes/{name}.py has no `async def main()`")
     return main
 
 

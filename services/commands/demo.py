@@ -4,8 +4,8 @@
    each service (twin, camera, tracking, cognition, planner) in its own process, on free local ports and
    a fresh run directory (its own launcher state, so a stack you already have up is left alone);
 2. as a client of that router: `train` from a naive model, then `copy-means`, `infer-goal` and
-   `goal-override` (services/experiment.py), each followed by the via-point imitator on the same
-   observation (services/viapoint.py), the paper's comparison;
+   `goal-override` (services/protocol/experiments.py), each followed by the via-point imitator on the same
+   observation (services/protocol/viapoint.py), the paper's comparison;
 3. the table (observed, decided, outcome, success per experiment, beside the imitator's rows), where the
    recording was saved (<run dir>/run.rrd, one Rerun recording for every process) and how to view it;
 4. `mirrorfield down` (unless --keep-up).
@@ -88,12 +88,13 @@ def down(env: dict[str, str]) -> None:
 async def protocol(scenario, *, viapoint: bool = True, say=None, telemetry=None) -> list[dict]:
     """Train and the three experiments on the running stack; one row per experiment (viapoint beside)."""
     from bus.session import open_bus
-    from services import blueprint, experiment
-    from services import viapoint as vp
-    from services.trial import Trial
+    from services.protocol import experiments
+    from services.telemetry import blueprint
+    from services.protocol import viapoint as vp
+    from services.protocol.trial import Trial
 
     from bus.config import BusConfig
-    from services.topic import tool_config
+    from services.commands.topic import tool_config
 
     rows = []
     async with open_bus(tool_config(BusConfig.from_env()), service="demo", alive=False) as bus:
@@ -101,9 +102,9 @@ async def protocol(scenario, *, viapoint: bool = True, say=None, telemetry=None)
         await trial.ready(120.0)
         if telemetry is not None:
             blueprint.send(telemetry)
-        for name in experiment.PROTOCOL:
+        for name in experiments.PROTOCOL:
             wall = time.perf_counter()
-            records = await experiment.run_experiment(trial, name, scenario, say=say)
+            records = await experiments.run_experiment(trial, name, scenario, say=say)
             row = {"robot": records[-1].report(), "records": records}
             if viapoint and name != "train":
                 row["viapoint"] = (await vp.imitate(trial, records[-1])).row()
@@ -140,9 +141,9 @@ def table(rows: list[dict]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from deploy.launcher import new_run_dir
-    from services.experiment import scenario_from
-    from services.telemetry import Telemetry
+    from deploy.launcher.stack import new_run_dir
+    from services.protocol.experiments import scenario_from
+    from services.telemetry.sink import Telemetry
 
     try:
         scenario = scenario_from(args.scenario, args.seed, is_path=True)

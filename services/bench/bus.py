@@ -9,7 +9,7 @@ the same payloads, through the router:
     call_soon_threadsafe), which separates what asyncio's thread hand-off costs from what the bus adds;
   - one-way throughput in messages/s of the small message, counted at the receiver.
 Targets (issue 2): overhead_ratio_p50 (bus/raw, small) <= 1.25 and bus_p99_us <= 1000.
-`python -m services.bench_bus --echo` is the echo side.
+`python -m services.bench.bus --echo` is the echo side.
 """
 
 from __future__ import annotations
@@ -258,10 +258,11 @@ async def _measure(quick: bool) -> dict:
     cell = f"bench{os.getpid()}"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     env = {**os.environ, "MF_CELL": cell, "MF_LOG_LEVEL": "WARNING"}
-    repo = str(Path(__file__).resolve().parents[1])
-    router = subprocess.Popen([sys.executable, "-m", "services.router"], cwd=repo,
+    # Set-up before anything is timed: blocking calls in the coroutine are harmless here.
+    repo = str(Path(__file__).resolve().parents[2])  # noqa: ASYNC240
+    router = subprocess.Popen([sys.executable, "-m", "services.nodes.router"], cwd=repo,  # noqa: ASYNC220
                               env={**env, "MF_ZENOH_MODE": "router", "MF_ZENOH_LISTEN": endpoint})
-    echo = subprocess.Popen([sys.executable, "-m", "services.bench_bus", "--echo"], cwd=repo,
+    echo = subprocess.Popen([sys.executable, "-m", "services.bench.bus", "--echo"], cwd=repo,  # noqa: ASYNC220
                             env={**env, "MF_ZENOH_MODE": "client", "MF_ZENOH_CONNECT": endpoint})
     config = BusConfig(cell=cell, mode="client", connect=(endpoint,))
     keys = Keys(cell)

@@ -1,0 +1,74 @@
+"""The experiments of the paper as presets of one scenario's [demonstration], and how to run one.
+
+The experiments of the paper (section 4) as demonstrations of one scenario; each sets only the scenario's
+[demonstration] table and keeps the rest (positions, sizes, heights, colours, seed):
+
+    train          PG + AT to high, then FG + BT to low, full view; starts naive, persists the links
+    copy-means     PG + AT to high, full view; naive (how a link is first learned; not persisted)
+    infer-goal     FG + BT to low, occluded after the grasp; the links of the last `train`
+    goal-override  FG to high with the bar removed for the human (not for the robot); the links of `train`
+
+`infer-goal` and `goal-override` run `train` first (saying so on stderr) when cognition has no links
+persisted for this cell.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+from services.protocol.trial import NoLinks
+from twin.scenario import Scenario, default, load, loads
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    demonstrations: tuple[dict, ...]  # DemonstrationSpec changes, one trial each
+    weights: str  # the links cognition starts from: naive | links
+    persist: bool  # save the links learned (only train)
+    paper: str
+
+
+EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
+    Experiment("train", (dict(grip="PG", transport="AT", goal="high", bar=True, occlusion="none"),
+                         dict(grip="FG", transport="BT", goal="low", bar=True, occlusion="none")),
+               "naive", True, "the demonstrations that establish the learned links"),
+    Experiment("copy-means", (dict(grip="PG", transport="AT", goal="high", bar=True, occlusion="none"),),
+               "naive", False, "experiment 1: copying the means (Fig. 4)"),
+    Experiment("infer-goal", (dict(grip="FG", transport="BT", goal="low", bar=True, occlusion="after-grasp"),),
+               "links", False, "experiment 2: discerning motor intention (Fig. 5)"),
+    Experiment("goal-override", (dict(grip="FG", transport="AT", goal="high", bar=False, occlusion="none"),),
+               "links", False, "experiment 3: goal-directed imitation (Fig. 6)"),
+)}
+PROTOCOL = ("train", "copy-means", "infer-goal", "goal-override")
+
+
+def scenario_from(text_or_path: str | None, seed: int | None, *, is_path: bool = False) -> Scenario:
+    """The scenario of a file (or TOML text), else the embedded default; `seed` overrides its seed."""
+    from dataclasses import replace
+
+    if not text_or_path:
+        s = default()
+    else:
+        s = load(text_or_path) if is_path else loads(text_or_path)
+    return s if seed is None else replace(s, seed=int(seed))
+
+
+async def run_experiment(trial, name: str, scenario: Scenario, *, execute: bool = True, say=None) -> list:
+    """Run experiment `name` with `trial` (services.protocol.trial.Trial); the TrialRecords, the experiment's last."""
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; expected one of {', '.join(EXPERIMENTS)}")
+    say = say or (lambda text: print(text, file=sys.stderr))
+    exp = EXPERIMENTS[name]
+    records = []
+    for i, demo in enumerate(exp.demonstrations):
+        weights = exp.weights if i == 0 else "keep"
+        try:
+            rec = await trial.run(name, scenario.with_demonstration(**demo), weights, exp.persist, execute)
+        except NoLinks:
+            say(f"{name}: no links persisted by train for this cell; running train first")
+            await run_experiment(trial, "train", scenario, execute=execute, say=say)
+            rec = await trial.run(name, scenario.with_demonstration(**demo), weights, exp.persist, execute)
+        records.append(rec)
+    return records
