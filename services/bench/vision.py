@@ -6,6 +6,10 @@ object) at 640 x 480, and that frame downscaled (INTER_AREA) to 320 x 240. Per f
 three trackers. Anchor, same frame, same run: one `cv2.cvtColor` to YUV, one `cv2.inRange`, one
 `cv2.moments` (a single-colour centroid, the least any chroma tracker does). `stream_fps`: stereo pairs
 per second through services.nodes.tracking's FrameTracker fed PNG Frames over bus.fake (decode included).
+`vision_cost_ratio_1000_vs_10`: the tracker's whole per-frame work (segment both views, track, triangulate,
+classify the demonstration so far) at frame 1,000 of one stream over its cost at frame 10 (medians of 21
+frames around each); the anchor `batch_cost_ratio_1000_vs_10` re-classifies every frame so far each time,
+as the pipeline did before (issue 15: the target is <= 1.2 for the stream).
 """
 
 from __future__ import annotations
@@ -96,17 +100,47 @@ def _stream_fps(left: np.ndarray, right: np.ndarray, params: dict, pairs: int) -
     return asyncio.run(go())
 
 
+def _cost_ratios(left: np.ndarray, right: np.ndarray, params: dict, n: int = 1011) -> tuple[float, float]:
+    """(stream, batch): per-frame cost around frame n-11 over the cost around frame 10."""
+    from services.vision.classify import classify
+    from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
+    from services.vision.scene import Apparatus
+    from services.vision.stereo import PinholeCamera, StereoRig
+    from twin.scenario import default
+
+    rig = StereoRig(*[PinholeCamera(k, p.K, p.distortion, p.pose, p.width, p.height) for k, p in params.items()])
+    seg, apparatus = palette_segmenter(), Apparatus.of(default())
+    scene = scene_from_frame(rig, seg, left, right, apparatus)
+    tracker = DemonstrationTracker(rig, seg, scene, apparatus)
+    kept, stream, batch = [], [], []
+    for i in range(n):
+        t0 = time.perf_counter()
+        obs = tracker.add(i / 30, left, right)
+        tracker.classify()
+        t1 = time.perf_counter()
+        kept.append(obs)
+        classify(kept, scene, apparatus.object_size[2])
+        stream.append(t1 - t0)
+        batch.append(time.perf_counter() - t0)
+    early, late = slice(0, 21), slice(n - 21, n)
+    return (float(np.median(stream[late]) / np.median(stream[early])),
+            float(np.median(batch[late]) / np.median(batch[early])))
+
+
 def measure(quick: bool = False) -> dict:
     reps = 30 if quick else 200
     big_l, big_r, params = _frames(640, 480)
     small = cv2.resize(big_l, (320, 240), interpolation=cv2.INTER_AREA)
     ms_big = _per_frame(big_l, reps)
     base = _baseline(big_l, reps)
+    stream_ratio, batch_ratio = _cost_ratios(big_l, big_r, params, 211 if quick else 1011)
     return {
         "ms_per_frame_640x480": round(ms_big, 3),
         "ms_per_frame_320x240": round(_per_frame(small, reps), 3),
         "baseline_ms_640x480": round(base, 3),
         "ratio_vs_baseline": round(ms_big / base, 2),
         "stream_fps": round(_stream_fps(big_l, big_r, params, 20 if quick else 60), 1),
+        "vision_cost_ratio_1000_vs_10": round(stream_ratio, 3),
+        "batch_cost_ratio_1000_vs_10": round(batch_ratio, 3),
         "frame": "640x480 twin render (glove, object, markers in view); median of %d" % reps,
     }

@@ -23,6 +23,7 @@ about 0.02 m, which moves it towards the cameras and never towards the bridge); 
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass
 
@@ -133,16 +134,21 @@ def classify_goal(obs: list[StereoObservation], scene: SceneEstimate, start: np.
     last = [x for x in last if x is not None]
     if len(last) < p.min_samples or not obs[-1].seen.get("object") or not obs[-1].seen["object"].visible:
         return Verdict.unseen()
-    x = np.median(last, axis=0)
+    return _goal_verdict(np.median(last, axis=0), scene, object_height, len(last), p)
+
+
+def _goal_verdict(x: np.ndarray, scene: SceneEstimate, object_height: float, samples: int,
+                  p: ClassifierParams) -> Verdict:
+    """The target nearest the set-down object's centre `x` (m), if it is near enough to be its goal."""
     d = {g: float(np.linalg.norm(x - scene.place_position(g, object_height))) for g in scene.targets}
     if not d:
-        return Verdict(None, 0.0, True, len(last))
+        return Verdict(None, 0.0, True, samples)
     ranked = sorted(d, key=d.get)
     near = ranked[0]
     if d[near] > p.near / 4:  # put down elsewhere (or on a target the scene lacks): no goal
-        return Verdict(None, 0.0, True, len(last))
+        return Verdict(None, 0.0, True, samples)
     far = d[ranked[1]] if len(ranked) > 1 else p.near
-    return Verdict(near, float(np.clip(1.0 - d[near] / max(far, 1e-9), 0.0, 1.0)), True, len(last))
+    return Verdict(near, float(np.clip(1.0 - d[near] / max(far, 1e-9), 0.0, 1.0)), True, samples)
 
 
 def classify(obs: list[StereoObservation], scene: SceneEstimate, object_height: float,
@@ -165,3 +171,158 @@ def _color(scene: SceneEstimate) -> Verdict:
     if scene.object_color is None:
         return Verdict.unseen()
     return Verdict(scene.object_color, scene.object_color_confidence, True, 1)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The same rules one frame at a time: what the tracking service runs on a stream (constant cost per frame)
+
+
+@dataclass(frozen=True)
+class _Record:
+    """What the rules read of one frame: the object's and the hand's position (m), the palm share."""
+
+    object: np.ndarray | None
+    hand: np.ndarray | None
+    palm_share: float
+    object_visible: bool
+
+    @staticmethod
+    def of(o: StereoObservation) -> "_Record":
+        palm = sum(o.seen["palm"].area) if "palm" in o.seen else 0
+        back = sum(o.seen["back"].area) if "back" in o.seen else 0
+        seen = o.seen.get("object")
+        return _Record(o.position("object"), o.hand(), palm / max(palm + back, 1),
+                       bool(seen is not None and seen.visible))
+
+
+class _AfterStart:
+    """The rules of `classify` once the object's start is known, fed one record at a time in O(1).
+
+    The lift is the first of two consecutive moved frames, so a record reaches the grip rule one frame
+    late (`pending`: the frame that turns out to be the lift's first is no grasp frame). Grasp candidates
+    keep only frames within 0.015 m of the nearest so far: a farther one can never rejoin, since the
+    nearest only gets nearer. Transport keeps the running maximum over the bridge; the goal reads the last
+    five records.
+    """
+
+    def __init__(self, start: np.ndarray, scene: SceneEstimate, object_height: float, p: ClassifierParams):
+        self.start, self.scene, self.object_height, self.p = start, scene, object_height, p
+        towards = np.asarray(scene.bridge_position) - start[:2]
+        self.towards = towards / max(float(np.linalg.norm(towards)), 1e-9)
+        self.n = 0
+        self.run = 0
+        self.lift: int | None = None
+        self.pending: _Record | None = None
+        self.near_frames = 0  # frames before the lift with the hand within `near` of the start
+        self.nearest = math.inf
+        self.grasp: list[tuple[float, np.ndarray, float]] = []  # (distance, hand - start, palm share)
+        self.top = -math.inf  # the carried object's highest centre over the bridge (m)
+        self.over = 0
+        self.tail: collections.deque[tuple[int, _Record]] = collections.deque(maxlen=5)
+
+    def add(self, r: _Record) -> None:
+        i, self.n = self.n, self.n + 1
+        self.tail.append((i, r))
+        if self.lift is not None:
+            self._transport(r)
+            return
+        x = r.object
+        moved = x is not None and max(x[2] - self.start[2],
+                                      float((x - self.start)[:2] @ self.towards)) > self.p.moved
+        self.run = self.run + 1 if moved else 0
+        if self.run == 2:  # the previous frame was the lift: it and this one are transport frames
+            self.lift = i - 1
+            self._transport(self.pending)
+            self._transport(r)
+            self.pending = None
+            return
+        if self.pending is not None:
+            self.near_frames, self.nearest, self.grasp = self._grasp_with(self.pending)
+        self.pending = r
+
+    def _grasp_with(self, r: _Record):
+        if r.hand is None:
+            return self.near_frames, self.nearest, self.grasp
+        d = float(np.linalg.norm(r.hand - self.start))
+        if d > self.p.near:
+            return self.near_frames, self.nearest, self.grasp
+        nearest = min(self.nearest, d)
+        grasp = [g for g in self.grasp if g[0] <= nearest + 0.015] if d < self.nearest else list(self.grasp)
+        if d <= nearest + 0.015:
+            grasp.append((d, r.hand - self.start, r.palm_share))
+        return self.near_frames + 1, nearest, grasp
+
+    def _transport(self, r: _Record) -> None:
+        x0, x1 = self.scene.bridge_x
+        if r.object is not None and x0 - self.p.approach <= r.object[0] <= x1 + self.p.approach / 2:
+            self.top = max(self.top, float(r.object[2]))
+            self.over += 1
+
+    def grip(self) -> Verdict:
+        near_frames, grasp = self.near_frames, self.grasp
+        if self.lift is None and self.pending is not None:  # without a lift the last frame counts too
+            near_frames, _, grasp = self._grasp_with(self.pending)
+        if near_frames < self.p.min_samples:
+            return Verdict.unseen()
+        elev = float(np.median([math.degrees(math.atan2(r[2], math.hypot(r[0], r[1]))) for _, r, _ in grasp]))
+        share = float(np.median([s for _, _, s in grasp]))
+        score = (np.clip((share - self.p.palm_share) / 0.25, -1, 1) + np.clip((45.0 - elev) / 25.0, -1, 1)) / 2
+        return Verdict("FG" if score > 0 else "PG", float(abs(score)), True, len(grasp))
+
+    def transport(self) -> Verdict:
+        if self.lift is None or self.over < self.p.min_samples:
+            return Verdict.unseen()
+        s, z, half = self.scene, self.top, self.object_height / 2
+        if z > (s.bar_top + s.bar_height) / 2:
+            return Verdict("AT", _conf(max(0.0, z - half - s.bar_top), self.p.margin), True, self.over)
+        return Verdict("BT", _conf(max(0.0, s.bar_height - z - half), self.p.margin), True, self.over)
+
+    def goal(self) -> Verdict:
+        if self.lift is None:
+            return Verdict.unseen()
+        last = [r.object for i, r in self.tail if i >= self.lift and r.object is not None]
+        if len(last) < self.p.min_samples or not self.tail[-1][1].object_visible:
+            return Verdict.unseen()
+        return _goal_verdict(np.median(last, axis=0), self.scene, self.object_height, len(last), self.p)
+
+
+class StreamClassifier:
+    """`classify` over a growing demonstration, one observation at a time, at a constant cost per frame.
+
+    `classify(observations)` re-reads every frame on each call, so classifying after each new frame costs
+    O(n) per frame (issue 15). This keeps the rules' state instead and gives the same verdicts after each
+    `add` (tests check it against `classify` as the oracle). The only frames kept are those before the
+    object's start is fixed (its first five sightings); after that, memory and work per frame are constant.
+    """
+
+    def __init__(self, scene: SceneEstimate, object_height: float, p: ClassifierParams = ClassifierParams()):
+        self.scene, self.object_height, self.p = scene, object_height, p
+        self.records: list[_Record] = []  # until the start is fixed
+        self.sightings: list[np.ndarray] = []
+        self.rules: _AfterStart | None = None
+        self.fixed = False
+
+    def add(self, obs: StereoObservation) -> None:
+        r = _Record.of(obs)
+        if self.fixed:
+            self.rules.add(r)
+            return
+        self.records.append(r)
+        if r.object is not None:
+            self.sightings.append(r.object)
+        if not self.sightings:
+            return
+        # The start is the median of the first (up to five) sightings near the first: replay until it is fixed.
+        first = self.sightings[0]
+        start = np.median([x for x in self.sightings[:5] if np.linalg.norm(x - first) <= self.p.moved], axis=0)
+        self.rules = _AfterStart(start, self.scene, self.object_height, self.p)
+        for rec in self.records:
+            self.rules.add(rec)
+        if len(self.sightings) >= 5:
+            self.fixed, self.records = True, []
+
+    def result(self) -> Classification:
+        if self.rules is None:
+            u = Verdict.unseen()
+            return Classification(u, u, u, _color(self.scene))
+        return Classification(self.rules.grip(), self.rules.transport(), self.rules.goal(), _color(self.scene))

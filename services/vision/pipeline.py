@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.vision.classify import Classification, ClassifierParams, classify
+from services.vision.classify import Classification, ClassifierParams, StreamClassifier
 from services.vision.observe import StereoObservation, StereoObserver
 from services.vision.scene import Apparatus, SceneEstimate, estimate_scene, object_color
 from services.vision.segmentation import Segmenter, model_from_rgb
@@ -40,7 +40,8 @@ def scene_from_frame(rig: StereoRig, segmenter: Segmenter, left: np.ndarray, rig
 
 @dataclass
 class DemonstrationTracker:
-    """Feeds stereo frames of one demonstration and classifies it on demand."""
+    """Feeds stereo frames of one demonstration and classifies it on demand, at a constant cost per frame
+    (services.vision.classify.StreamClassifier keeps the rules' state, not the frames)."""
 
     rig: StereoRig
     segmenter: Segmenter
@@ -53,16 +54,16 @@ class DemonstrationTracker:
         if self.scene.object_color:
             targets["object"] = self.scene.object_color
         self.observer = StereoObserver(self.rig, self.segmenter, targets)
-        self.observations: list[StereoObservation] = []
+        self.reset()
 
     def reset(self) -> None:
         self.observer.reset()
-        self.observations = []
+        self.stream = StreamClassifier(self.scene, self.apparatus.object_size[2], self.params)
 
     def add(self, t: float, left: np.ndarray, right: np.ndarray) -> StereoObservation:
         obs = self.observer.observe(t, left, right)
-        self.observations.append(obs)
+        self.stream.add(obs)
         return obs
 
     def classify(self) -> Classification:
-        return classify(self.observations, self.scene, self.apparatus.object_size[2], self.params)
+        return self.stream.result()
