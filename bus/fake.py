@@ -18,11 +18,12 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any, TypeVar
 
 from bus.config import BusConfig
-from bus.errors import BusClosed, BusTimeout
+from bus.errors import BusClosed, BusTimeout, ErrorKind
 from bus.inbox import BadInputLog, Inbox, Latest, Policy, Queue
 from bus.keys import Keys, check_expr
 from bus.messages import Message, encode
-from bus.server import reply_value, respond
+from bus.ratelog import RateLimitedLog
+from bus.server import decode_request, error_reply, log as server_log, reply_value, run_handler
 
 M = TypeVar("M", bound=Message)
 
@@ -70,12 +71,20 @@ class FakeNetwork:
 
 
 class FakeServer:
-    """A fake queryable: the same request decoding and error replies as bus.server.Server."""
+    """A fake queryable: the same request decoding, limits (busy beyond concurrency + backlog) and error
+    replies as bus.server.Server; a caller's timeout cancels its handler (asyncio.wait_for)."""
 
-    def __init__(self, network: FakeNetwork, key: str, req_type: type, handler, bad_input: BadInputLog) -> None:
+    def __init__(self, network: FakeNetwork, key: str, req_type: type, handler, bad_input: BadInputLog,
+                 concurrency: int = 1, backlog: int = 8) -> None:
         self.key, self.req_type, self.handler, self.bad_input = key, req_type, handler, bad_input
         self.handled = 0
         self.failed = 0
+        self.busy = 0
+        self.abandoned = 0
+        self.in_flight = 0
+        self.capacity = concurrency + backlog
+        self.limiter = RateLimitedLog(server_log)
+        self.limit = asyncio.Semaphore(concurrency)
         self._network = network
         network.servers.append(self)
         self._closed = False
@@ -147,6 +156,10 @@ class FakeBus:
     def bad_counts(self) -> dict[str, int]:
         return dict(self.bad_input.counts)
 
+    @property
+    def drop_counts(self) -> dict[str, int]:
+        return dict(self.bad_input.drops)
+
     def _check_open(self) -> None:
         if self._closed:
             raise BusClosed(f"bus of {self.service} is closed")
@@ -179,10 +192,10 @@ class FakeBus:
         return inbox
 
     def serve(self, key: str, req_type: type[M], handler: Callable[[M], Awaitable[Message]], *,
-              concurrency: int = 1) -> FakeServer:
+              concurrency: int = 1, backlog: int = 8) -> FakeServer:
         self._check_open()
         check_expr(key)
-        server = FakeServer(self._network, key, req_type, handler, self.bad_input)
+        server = FakeServer(self._network, key, req_type, handler, self.bad_input, concurrency, backlog)
         self._owned.append(server)
         return server
 
@@ -194,9 +207,10 @@ class FakeBus:
         if server is None:
             raise BusTimeout(f"no reply on {key} within {timeout} s (no queryable answered)")
         try:
-            reply, ok = await asyncio.wait_for(respond(server, payload, self.service), timeout)
+            reply, ok = await asyncio.wait_for(_fake_respond(server, payload, self.service), timeout)
         except asyncio.TimeoutError:
-            raise BusTimeout(f"no reply on {key} within {timeout} s (no queryable answered)") from None
+            server.abandoned += 1
+            raise BusTimeout(f"no reply on {key} within {timeout} s (the queryable did not answer in time)") from None
         return reply_value(key, reply if ok else None, None if ok else reply, reply_type)
 
     def declare_alive(self, name: str | None = None) -> FakeToken:
@@ -226,6 +240,23 @@ class FakeBus:
     @property
     def closed(self) -> bool:
         return self._closed
+
+
+async def _fake_respond(server: FakeServer, payload: bytes, source: str) -> tuple[bytes, bool]:
+    """bus.server.Server's order: decode first (bad-request at once), busy beyond capacity, then run."""
+    request, refusal = decode_request(server, payload, source)
+    if refusal is not None:
+        return refusal, False
+    if server.in_flight >= server.capacity:
+        server.busy += 1
+        return error_reply(ErrorKind.BUSY, f"{server.key} has {server.in_flight} requests running or waiting "
+                           "(its limit); try again later"), False
+    server.in_flight += 1
+    try:
+        async with server.limit:
+            return await run_handler(server, request, source)
+    finally:
+        server.in_flight -= 1
 
 
 @contextlib.asynccontextmanager

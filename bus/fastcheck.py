@@ -9,12 +9,11 @@ test is written inline and the call is skipped:
     float            type(v) is float and isfinite(v)   (isfinite dropped with AllowNaN)
     int              type(v) is int
     Range(lo, hi)    ... and lo <= v and v <= hi        (added to the float or int test)
-    bool, str, bytes type(v) is T
+    bool, str, bytes type(v) is T                       (without KeyChunk / MaxLen markers)
     Literal[str...]  type(v) is str and v in {choices}
     X | None         v is None or (test of X)
-    Any              (nothing to check)
 
-Every other annotation (arrays, lists, maps, nested messages, unions) always goes through its checker; so
+Every other annotation (arrays, lists, maps, nested messages, unions, Any: its depth is checked) always goes through its checker; so
 does every value that fails its inline test (the checker then converts it or names what is wrong). The
 inline tests only ever accept, never reject: behaviour is exactly that of calling every checker.
 """
@@ -27,7 +26,7 @@ import typing
 from collections.abc import Callable
 from typing import Annotated, Any, Literal, Union
 
-from bus.validate import AllowNaN, Check, Range
+from bus.validate import AllowNaN, Check, KeyChunk, MaxLen, Range
 
 FieldsCheck = Callable[[dict], None]  # checks (and converts in place) every field of a message's map
 
@@ -40,9 +39,9 @@ def accept_test(annotation: Any, consts: dict[str, Any], tag: str) -> str | None
     if typing.get_origin(annotation) is Annotated:
         annotation, *extra = typing.get_args(annotation)
         markers = tuple(extra)
-    if annotation is Any:
-        return "True"
     if annotation in (bool, str, bytes):
+        if any(isinstance(m, (KeyChunk, MaxLen)) for m in markers):
+            return None
         consts[f"{tag}T"] = annotation
         return f"type(v) is {tag}T"
     if annotation is float or annotation is int:

@@ -4,11 +4,19 @@ Two visibly different policies (STYLE.md habit 5):
     Latest()        keep only the newest message per key; older undelivered ones are skipped and counted
                     in `stats.skipped` (camera frames, state streams: a slow consumer sees fresh data).
     Queue(maxsize)  every message, in order, in a bounded queue; if the consumer falls `maxsize` behind,
-                    the newest is dropped, counted in `stats.overflowed` and logged (events, decisions).
+                    the oldest is dropped, counted in `stats.overflowed` and logged (events, decisions).
+
+Both are bounded in bytes as well as in count (`max_bytes` of undelivered payloads; Latest also holds at
+most `max_keys` keys of a wildcard, a peer choosing the keys): beyond a bound the oldest undelivered
+message goes, counted in `stats.overflowed` and per key in the bus's `drop_counts`. The hand-off from
+zenoh's thread to the loop (`Staging`) has the same bounds, so a loop that is busy for a while holds at
+most twice them. When an inbox that held more than TRIM_AFTER_BYTES drains, freed memory goes back to
+the system (bus.malloc.trim), so a flood leaves no lasting footprint.
 
 Messages are decoded in the consumer's task when it takes them (a skipped frame is never decoded). A bad
-payload is counted (per subscription in `stats.bad`, per key in the bus's `bad_counts`), logged once per
-(key, source) and dropped; iteration continues with the next message.
+payload is counted (per subscription in `stats.bad`, per key in the bus's `bad_counts`), logged through a
+rate limit with bounded memory (bus.ratelog: the key and the source are the sender's choice) and dropped;
+iteration continues with the next message.
 """
 
 from __future__ import annotations
@@ -16,12 +24,15 @@ from __future__ import annotations
 import asyncio
 import collections
 import logging
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
+from bus import malloc
 from bus.errors import BadMessage, BusError
 from bus.messages import Message, decode
+from bus.ratelog import BoundedCounter, RateLimitedLog
 
 log = logging.getLogger(__name__)
 M = TypeVar("M", bound=Message)
@@ -32,6 +43,13 @@ Extract = Callable[[Any], tuple[Any, bytes, Any]]
 # (raw item) -> payload bytes: the hot path's accessor, when the backend can open the payload alone (the key
 # and source are then extracted only for a bad payload, items() or a raw subscription).
 PayloadOf = Callable[[Any], bytes]
+# (raw item) -> payload size in bytes, for the byte bounds
+SizeOf = Callable[[Any], int]
+
+DEFAULT_MAX_BYTES = 32 * 1024 * 1024  # undelivered payload bytes per subscription: about 100 stereo frames
+# of 640 x 480 PNG (5 s at 10 fps); an unpaced twin waits for acknowledgements, so only a flood fills it
+DEFAULT_MAX_KEYS = 1024  # keys a Latest() subscription keeps a newest message for (a wildcard's keys)
+TRIM_AFTER_BYTES = 8 * 1024 * 1024  # an inbox that held this much trims the heap once it is empty again
 
 
 def source_name(source: Any) -> str:
@@ -43,20 +61,35 @@ def source_name(source: Any) -> str:
     return source.to_bytes().decode("utf-8", "replace")
 
 
+def _positive(owner: str, name: str, value: Any) -> None:
+    if type(value) is not int or value < 1:
+        raise BusError(f"{owner}.{name} must be a positive int, got {value!r}")
+
+
 @dataclass(frozen=True)
 class Latest:
-    """Latest-wins per key: a slow consumer skips stale messages (counted as skipped)."""
+    """Latest-wins per key: a slow consumer skips stale messages (counted as skipped); at most `max_keys`
+    keys and `max_bytes` undelivered (the oldest key's message goes first, counted as overflowed)."""
+
+    max_keys: int = DEFAULT_MAX_KEYS
+    max_bytes: int = DEFAULT_MAX_BYTES
+
+    def __post_init__(self) -> None:
+        _positive("Latest", "max_keys", self.max_keys)
+        _positive("Latest", "max_bytes", self.max_bytes)
 
 
 @dataclass(frozen=True)
 class Queue:
-    """Lossless up to `maxsize` undelivered messages; beyond that the newest are dropped and counted."""
+    """Lossless up to `maxsize` undelivered messages and `max_bytes` of payload; beyond either the oldest
+    are dropped and counted."""
 
     maxsize: int = 1000
+    max_bytes: int = DEFAULT_MAX_BYTES
 
     def __post_init__(self) -> None:
-        if not isinstance(self.maxsize, int) or self.maxsize < 1:
-            raise BusError(f"Queue.maxsize must be a positive int, got {self.maxsize!r}")
+        _positive("Queue", "maxsize", self.maxsize)
+        _positive("Queue", "max_bytes", self.max_bytes)
 
 
 Policy = Latest | Queue
@@ -74,18 +107,56 @@ class Stats:
 
 
 class BadInputLog:
-    """Per-key counts of bad payloads, and the (key, source) pairs already logged (shared by a bus)."""
+    """What a bus dropped, per key: bad payloads (`counts`) and messages over an inbox's bounds (`drops`);
+    bad payloads are logged through a rate limit (each (key, source) at most once a minute, at most 10
+    lines at once and one per 5 s after). Memory is bounded: at most 1024 keys are counted by name."""
 
-    def __init__(self) -> None:
-        self.counts: collections.Counter[str] = collections.Counter()
-        self._logged: set[tuple[str, str]] = set()
+    def __init__(self, logger: logging.Logger | None = None) -> None:
+        self.counts = BoundedCounter()
+        self.drops = BoundedCounter()
+        self.limiter = RateLimitedLog(logger or log)
 
     def record(self, key: str, source: str, error: Exception) -> None:
-        self.counts[key] += 1
-        if (key, source) not in self._logged:
-            self._logged.add((key, source))
-            log.warning("dropped a bad message on %s from %s: %s (further bad messages from this source on "
-                        "this key are counted, not logged)", key, source, error)
+        self.counts.add(key)
+        self.limiter.warn((key, source), "dropped a bad message on %s from %s: %s (bad messages are counted "
+                          "per key; this warning is rate-limited)", key, source, error)
+
+    def dropped(self, key: str, n: int = 1) -> None:
+        self.drops.add(key, n)
+
+
+class Staging:
+    """The hand-off from zenoh's callback thread to the event loop, bounded like the inbox it feeds: at
+    most `max_items` and `max_bytes`; beyond them the oldest staged item goes (counted per key by the
+    inbox at the next drain). `put` runs in zenoh's thread, `take` in the loop's."""
+
+    def __init__(self, max_items: int, max_bytes: int, key_of: Callable[[Any], str]) -> None:
+        self.max_items, self.max_bytes = max_items, max_bytes
+        self._key_of = key_of
+        self._lock = threading.Lock()
+        self._items: collections.deque[tuple[Any, int]] = collections.deque()
+        self._bytes = 0
+        self._dropped = BoundedCounter(64)
+
+    def put(self, item: Any, size: int) -> bool:
+        """Stage one item; True when the stage was empty (the caller schedules a drain)."""
+        with self._lock:
+            was_empty = not self._items
+            self._items.append((item, size))
+            self._bytes += size
+            while self._items and (len(self._items) > self.max_items or self._bytes > self.max_bytes):
+                old, old_size = self._items.popleft()
+                self._bytes -= old_size
+                self._dropped.add(self._key_of(old))
+            return was_empty
+
+    def take(self) -> tuple[list[tuple[Any, int]], dict[str, int]]:
+        """Everything staged, and the drops (per key) since the last take."""
+        with self._lock:
+            items, self._items, self._bytes = list(self._items), collections.deque(), 0
+            dropped = dict(self._dropped) if self._dropped else {}
+            self._dropped.clear()
+            return items, dropped
 
 
 def _expire(waiter: asyncio.Future) -> None:
@@ -97,7 +168,8 @@ class Inbox(Generic[M]):
     """The consumer side of one subscription: an async iterator of decoded messages (or raw payloads)."""
 
     def __init__(self, key: str, msg_type: type[M] | None, policy: Policy, extract: Extract,
-                 bad_log: BadInputLog, on_close: Callable[[], None], payload_of: PayloadOf | None = None) -> None:
+                 bad_log: BadInputLog, on_close: Callable[[], None], payload_of: PayloadOf | None = None,
+                 size_of: SizeOf | None = None) -> None:
         if not isinstance(policy, (Latest, Queue)):
             raise BusError(f"policy must be Latest() or Queue(maxsize), got {policy!r}")
         self.key = key
@@ -108,35 +180,74 @@ class Inbox(Generic[M]):
         self._payload_of = payload_of if msg_type is not None else None
         self._bad_log = bad_log
         self._on_close = on_close
+        if size_of is None:
+            size_of = ((lambda item: len(payload_of(item))) if payload_of is not None
+                       else (lambda item: len(extract(item)[1])))
+        self._size_of = size_of
         self._latest = isinstance(policy, Latest)
-        self._maxsize = 0 if self._latest else policy.maxsize
-        self._items: collections.deque[Any] = collections.deque()
-        self._slots: dict[str, Any] = {}  # Latest: key -> newest item
+        self._maxsize = policy.max_keys if self._latest else policy.maxsize
+        self.max_bytes = policy.max_bytes
+        self._items: collections.deque[tuple[Any, int]] = collections.deque()
+        self._slots: dict[str, tuple[Any, int]] = {}  # Latest: key -> (newest item, its size)
+        self._bytes = 0  # payload bytes waiting
+        self._held = 0  # most bytes waiting since the inbox was last empty
         self._waiter: asyncio.Future[None] | None = None
         self._closed = False
 
     # -- producer side, called in the event loop's thread only
-    def push(self, item: Any, key: str | None = None) -> None:
-        """Add one raw item (Latest needs its concrete key)."""
+    def push(self, item: Any, key: str | None = None, size: int | None = None) -> None:
+        """Add one raw item (Latest needs its concrete key; `size` its payload bytes, measured if None)."""
         if self._closed:
             return
         self.stats.received += 1
+        size = self._size_of(item) if size is None else size
         if self._latest:
-            if key in self._slots:
-                self.stats.skipped += 1
-                del self._slots[key]  # re-insert: delivery order follows arrival of the newest
-            self._slots[key] = item
-        elif len(self._items) >= self._maxsize:
-            self.stats.overflowed += 1
-            if self.stats.overflowed & (self.stats.overflowed - 1) == 0:  # 1st, 2nd, 4th, 8th, ...
-                log.warning("subscription %s: consumer is %d messages behind; dropped %d so far "
-                            "(Queue(maxsize=%d))", self.key, self._maxsize, self.stats.overflowed, self._maxsize)
-            return
+            old = self._slots.pop(key, None)
+            if old is not None:
+                self.stats.skipped += 1  # re-inserted below: delivery order follows arrival of the newest
+                self._bytes -= old[1]
+            self._slots[key] = (item, size)
         else:
-            self._items.append(item)
+            self._items.append((item, size))
+        self._bytes += size
+        if self._bytes > self.max_bytes or len(self._slots or self._items) > self._maxsize:
+            self._shed()
+        if self._bytes > self._held:
+            self._held = self._bytes
         waiter = self._waiter
         if waiter is not None and not waiter.done():
             waiter.set_result(None)
+
+    def dropped(self, counts: dict[str, int]) -> None:
+        """Items dropped before they reached this inbox (by its Staging), per key."""
+        for key, n in counts.items():
+            self.stats.received += n
+            self._count_drop(key, n)
+
+    def _shed(self) -> None:
+        """Drop the oldest undelivered items until both bounds hold (the newest item always stays unless it
+        alone exceeds max_bytes)."""
+        store = self._slots if self._latest else None
+        while self._bytes > self.max_bytes or len(store if store is not None else self._items) > self._maxsize:
+            if store is not None:
+                if not store:
+                    break
+                oldest = next(iter(store))
+                item, size = store.pop(oldest)
+            else:
+                if not self._items:
+                    break
+                item, size = self._items.popleft()
+            self._bytes -= size
+            self._count_drop(str(self._extract(item)[0]))
+
+    def _count_drop(self, key: str, n: int = 1) -> None:
+        before = self.stats.overflowed
+        self.stats.overflowed += n
+        self._bad_log.dropped(key, n)
+        if before.bit_length() != self.stats.overflowed.bit_length():  # the 1st, 2nd, 4th, 8th, ... drop
+            log.warning("subscription %s: consumer is behind (at most %d messages, %d B waiting); dropped %d "
+                        "oldest so far", self.key, self._maxsize, self.max_bytes, self.stats.overflowed)
 
     # -- consumer side
     # The hot path: a message already waiting is taken without awaiting anything; otherwise the consumer
@@ -177,9 +288,14 @@ class Inbox(Generic[M]):
 
     def _pop(self) -> Any:
         if self._latest:
-            key = next(iter(self._slots))
-            return self._slots.pop(key)
-        return self._items.popleft()
+            item, size = self._slots.pop(next(iter(self._slots)))
+        else:
+            item, size = self._items.popleft()
+        self._bytes -= size
+        if not self._bytes and self._held >= TRIM_AFTER_BYTES and not (self._slots or self._items):
+            self._held = 0
+            malloc.trim_soon()  # the flood is over: give its memory back
+        return item
 
     def _take(self) -> tuple[Any, Any] | None:
         """(raw item, message) of the first valid item waiting, or None when none is left (bad ones are

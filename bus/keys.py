@@ -17,11 +17,11 @@ from bus.errors import BusConfigError, BusError
 
 ROOT = "mf"
 HEALTH = "health"
-_CHUNK_RE = re.compile(r"^[A-Za-z0-9_\-.]+$")
+CHUNK_RE = re.compile(r"[A-Za-z0-9_\-.]+")  # use fullmatch ("$" would accept a trailing newline)
 
 
 def _chunk(name: str, what: str) -> str:
-    if not isinstance(name, str) or not _CHUNK_RE.match(name):
+    if not isinstance(name, str) or not CHUNK_RE.fullmatch(name):
         raise BusConfigError(f"{what}: {name!r} is not a key chunk (letters, digits, '_', '-', '.')")
     return name
 

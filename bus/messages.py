@@ -16,8 +16,18 @@ How to add a message type (one dataclass, in this module, next to its service's 
         error_m: Annotated[float, AllowNaN()] = math.nan   # fields with defaults may be left out on the wire
 
 Field types: float (finite unless AllowNaN), int, bool, str, bytes, Literal[...], X | None, list[X],
-tuple[X, ...], dict[str, X], np.ndarray (with Array(dtype, shape)), other Message types (nested), Any.
+tuple[X, ...], dict[str, X], np.ndarray (with Array(dtype, shape)), other Message types (nested), Any
+(plain data, at most bus.validate.MAX_DEPTH deep). Markers (bus.validate): Range, AllowNaN, Array,
+KeyChunk (a name that forms a key: camera names), MaxLen (a str, bytes, list or map of at most n items).
 `t` (sim time, s) is inherited. MAX_BYTES caps the encoded size (default 8 MiB).
+
+Checks across fields, or of what a field means (an image header against the Frame's size, a camera
+matrix, a trajectory's duration), go in the type's `validate(self)`, which raises BadMessage naming the
+field; it runs after the field checks, on construction and on decode, so every receiver shares it. Caps a
+receiver must honour are ClassVars of the type (e.g. Trajectory.MAX_DURATION_S and MAX_SAMPLES).
+
+Decoding never raises anything but BadMessage: the version is compared type-first, error texts come from
+bus.validate.describe (bounded), and any other exception while decoding is turned into a BadMessage.
 """
 
 from __future__ import annotations
@@ -29,15 +39,20 @@ from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 
-from bus import codec
-from bus.errors import BadMessage
+from bus import codec, semantic
+from bus.errors import BadMessage, ErrorKind
 from bus.fastcheck import FieldsCheck, compile_fields
-from bus.validate import AllowNaN, Array, Check, Range, compile_check
+from bus.validate import AllowNaN, Array, Check, KeyChunk, MaxLen, Range, bounded_repr, compile_check
 
-__all__ = ["Message", "encode", "decode", "AllowNaN", "Array", "Range", "REGISTRY",
+__all__ = ["Message", "encode", "decode", "AllowNaN", "Array", "Range", "KeyChunk", "MaxLen", "REGISTRY",
            "Clock", "Frame", "CameraInfo", "Ack", "ErrorReply", "Ping"]
 
 DEFAULT_MAX_BYTES = 8 * 1024 * 1024
+# a scenario's TOML text (Stage, PlanRequest, RunExperiment): the embedded default is about 1 KiB; twin and
+# planner parse it in their loop, so it is capped far below MAX_BYTES
+SCENARIO_MAX_CHARS = 64 * 1024
+NAME_MAX_CHARS = 64  # labels a peer chooses (experiment names, target names)
+MAX_TARGETS = 8  # targets of a Scene: the bridge paradigm has two; PFC holds a few goals at most
 REGISTRY: dict[str, type[Message]] = {}  # class name -> type, every message type defined anywhere
 
 
@@ -48,6 +63,7 @@ class _Schema:
     required: frozenset[str]
     defaults: tuple[tuple[str, Any, Any], ...]  # (name, default, default_factory)
     check_fields: FieldsCheck  # all of `fields` in one compiled function (bus.fastcheck)
+    validates: bool  # the type defines validate() (checks across fields or of meaning)
 
 
 _SCHEMAS: dict[type, _Schema] = {}
@@ -68,7 +84,13 @@ class Message:
     def __post_init__(self) -> None:
         cls = type(self)
         # frozen: conversions are set through __dict__ (conversion, not mutation)
-        (_SCHEMAS.get(cls) or _schema(cls)).check_fields(self.__dict__)
+        schema = _SCHEMAS.get(cls) or _schema(cls)
+        schema.check_fields(self.__dict__)
+        if schema.validates:
+            self.validate()
+
+    def validate(self) -> None:
+        """Checks across fields or of what a field means (override; raise BadMessage naming the field)."""
 
 
 def _is_message(annotation: Any) -> bool:
@@ -87,7 +109,7 @@ def _schema(cls: type) -> _Schema:
         required = frozenset(f.name for f in fields if f.default is missing and f.default_factory is missing)
         defaults = tuple((f.name, f.default, f.default_factory) for f in fields if f.name not in required)
         schema = _SCHEMAS[cls] = _Schema(checks, frozenset(f.name for f in fields), required, defaults,
-                                         check_fields)
+                                         check_fields, cls.validate is not Message.validate)
     return schema
 
 
@@ -96,15 +118,16 @@ def _from_map(cls: type, data: Any, path: str) -> Any:
 
     Bypasses __init__ so each field is checked exactly once (this is the receive hot path).
     """
-    if not isinstance(data, dict):
+    if type(data) is not dict:
         raise BadMessage(f"{path}: expected a map, got {type(data).__name__}")
     schema = _SCHEMAS.get(cls) or _schema(cls)
     version = data.pop("v", None)
-    if version != cls.VERSION:
-        raise BadMessage(f"{path}: schema version {version!r} is not {cls.VERSION} ({cls.__name__})")
+    if type(version) is not int or version != cls.VERSION:  # type first: an array's != is elementwise
+        raise BadMessage(f"{path}: schema version {bounded_repr(version)} is not {cls.VERSION} ({cls.__name__})")
     if not schema.names.issuperset(data):
-        unknown = sorted(map(str, data.keys() - schema.names))
-        raise BadMessage(f"{path}: unknown field(s) {', '.join(unknown)} for {cls.__name__}")
+        unknown = [k[:40] if type(k) is str else bounded_repr(k) for k in data if k not in schema.names]
+        more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+        raise BadMessage(f"{path}: unknown field(s) {', '.join(sorted(unknown[:5]))}{more} for {cls.__name__}")
     if len(data) != len(schema.names):  # encoders send every field: this is the rare path
         if not schema.required.issubset(data):
             missing = sorted(schema.required - data.keys())
@@ -121,6 +144,13 @@ def _from_map(cls: type, data: Any, path: str) -> Any:
         raise
     msg = object.__new__(cls)
     msg.__dict__.update(data)
+    if schema.validates:
+        try:
+            msg.validate()
+        except BadMessage as exc:
+            if prefix:
+                raise BadMessage(f"{prefix}{exc}") from exc
+            raise
     return msg
 
 
@@ -151,7 +181,13 @@ def decode(cls: type[Message], payload: bytes | bytearray | memoryview) -> Messa
     """Decode and validate one `cls` from wire bytes; BadMessage naming the field on any problem."""
     if len(payload) > cls.MAX_BYTES:
         raise BadMessage(f"{cls.__name__}: payload of {len(payload)} B exceeds the cap of {cls.MAX_BYTES} B")
-    return _from_map(cls, codec.unpack(payload), cls.__name__)
+    try:
+        return _from_map(cls, codec.unpack(payload), cls.__name__)
+    except BadMessage:
+        raise
+    except Exception as exc:  # a check that failed in an unforeseen way: still only a bad message
+        raise BadMessage(f"{cls.__name__}: payload failed validation: {type(exc).__name__}: "
+                         f"{bounded_repr(str(exc))}") from exc
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -167,11 +203,20 @@ class Ack(Message):
 
 @dataclass(frozen=True, kw_only=True)
 class ErrorReply(Message):
-    """What a request gets when its handler failed: the exception class name and its text."""
+    """What a request gets when it was not answered with its reply type: `kind` is one of the closed set
+    bus.errors.ErrorKind (what the caller can act on), `message` says what was wrong, `error` names the
+    exception class on the serving side (for people; callers act on `kind`)."""
 
+    VERSION: ClassVar[int] = 2  # 2: kind is an ErrorKind (it was the exception class name)
     t: float = 0.0
-    kind: str
-    message: str
+    kind: Annotated[str, MaxLen(NAME_MAX_CHARS)]
+    message: Annotated[str, MaxLen(4000)]
+    error: Annotated[str, MaxLen(NAME_MAX_CHARS)] = ""
+
+    def validate(self) -> None:
+        if self.kind not in ErrorKind._value2member_map_:
+            raise BadMessage(f"ErrorReply.kind: {bounded_repr(self.kind)} is not an ErrorKind "
+                             f"({', '.join(k.value for k in ErrorKind)})")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -199,7 +244,7 @@ class Stage(Message):
     """Request on twin/stage: build this scenario (TOML text; empty = the embedded default). Reply: Ack."""
 
     t: float = 0.0
-    scenario: str = ""
+    scenario: Annotated[str, MaxLen(SCENARIO_MAX_CHARS)] = ""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -239,17 +284,36 @@ class DemoDone(Message):
 @dataclass(frozen=True, kw_only=True)
 class Trajectory(Message):
     """Request on twin/execute: arm waypoints q (N x 6, rad) at times (N, s) and the hand's events
-    (twin.execution.Trajectory). Reply: Outcome once the object has come to rest."""
+    (twin.execution.Trajectory). Reply: Outcome once the object has come to rest.
 
+    Caps every receiver shares: at most MAX_SAMPLES waypoints spanning at most MAX_DURATION_S. The
+    planner's acts take about 5 s in 20-60 waypoints; 60 s and 2048 leave ten times that and keep what a
+    receiver precomputes (the twin: a reference per 2 ms physics step) to about 30k steps."""
+
+    MAX_SAMPLES: ClassVar[int] = 2048
+    MAX_DURATION_S: ClassVar[float] = 60.0
+    MAX_HAND_S: ClassVar[float] = 10.0  # close_s, open_s
     t: float = 0.0
     times: Annotated[np.ndarray, Array("float64", (None,))]
     q: Annotated[np.ndarray, Array("float64", (None, 6))]
     grip: Literal["PG", "FG"] | None = None
     t_close: float | None = None
     t_open: float | None = None
-    close_s: Annotated[float, Range(0.0, None)] = 0.8
-    open_s: Annotated[float, Range(0.0, None)] = 0.4
+    close_s: Annotated[float, Range(0.0, 10.0)] = 0.8
+    open_s: Annotated[float, Range(0.0, 10.0)] = 0.4
     interpolation: Literal["pchip", "min-jerk"] = "pchip"
+
+    def validate(self) -> None:
+        n = max(self.times.shape[0], self.q.shape[0])
+        if n > self.MAX_SAMPLES:
+            raise BadMessage(f"Trajectory.times: {n} samples exceed the cap of {self.MAX_SAMPLES}")
+        span = float(np.abs(self.times).max(initial=0.0))
+        if span > self.MAX_DURATION_S:
+            raise BadMessage(f"Trajectory.times: {span:.6g} s exceeds the cap of {self.MAX_DURATION_S} s")
+        for name in ("t_close", "t_open"):
+            value = getattr(self, name)
+            if value is not None and abs(value) > self.MAX_DURATION_S:
+                raise BadMessage(f"Trajectory.{name}: {value:.6g} s exceeds the cap of {self.MAX_DURATION_S} s")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -288,7 +352,7 @@ class Outcome(Message):
 class FrameAck(Message):
     """On <consumer>/frame_ack: `consumer` has processed stereo frame `index` (an unpaced twin waits)."""
 
-    consumer: str
+    consumer: Annotated[str, KeyChunk()]
     index: Annotated[int, Range(0, None)]
 
 
@@ -297,26 +361,37 @@ class FrameAck(Message):
 
 @dataclass(frozen=True, kw_only=True)
 class Frame(Message):
-    """One encoded camera image (PNG or JPEG bytes) with its camera name and frame index."""
+    """One encoded camera image (PNG or JPEG bytes) with its camera name (a key chunk: camera/frame/<name>)
+    and frame index; `width` x `height` at most MAX_PIXELS (a 12 MP camera). A decoder compares the
+    image's header with them before decoding (bus.semantic.image_size)."""
 
-    camera: str
+    MAX_PIXELS: ClassVar[int] = 4096 * 3072
+    camera: Annotated[str, KeyChunk()]
     index: Annotated[int, Range(0, None)]
     encoding: Literal["png", "jpeg"]
     data: bytes
     width: Annotated[int, Range(1, 16384)]
     height: Annotated[int, Range(1, 16384)]
 
+    def validate(self) -> None:
+        semantic.check_frame(self.width, self.height, self.MAX_PIXELS)
+
 
 @dataclass(frozen=True, kw_only=True)
 class CameraInfo(Message):
-    """A camera's intrinsics K (pixels), distortion coefficients (OpenCV order) and world-from-camera pose."""
+    """A camera's intrinsics K (pixels), distortion coefficients (OpenCV order: 4, 5, 8, 12 or 14) and
+    world-from-camera pose (a rigid transform)."""
 
-    camera: str
+    camera: Annotated[str, KeyChunk()]
     width: Annotated[int, Range(1, 16384)]
     height: Annotated[int, Range(1, 16384)]
     K: Annotated[np.ndarray, Array("float64", (3, 3))]
     distortion: Annotated[np.ndarray, Array("float64", (None,))]
     pose: Annotated[np.ndarray, Array("float64", (4, 4))]
+
+    def validate(self) -> None:
+        semantic.check_intrinsics(self.K, self.distortion)
+        semantic.check_rigid(self.pose, "CameraInfo.pose")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -342,6 +417,12 @@ class Evidence(Message):
     hand: list[float] | None  # world position (m) this frame, None when not seen
     object: list[float] | None
 
+    def validate(self) -> None:
+        for name in ("hand", "object"):
+            value = getattr(self, name)
+            if value is not None and len(value) != 3:
+                raise BadMessage(f"Evidence.{name}: expected [x, y, z], got {len(value)} values")
+
 
 @dataclass(frozen=True, kw_only=True)
 class Scene(Message):
@@ -350,10 +431,19 @@ class Scene(Message):
     bridge_position: list[float]  # centre of the bar, x, y
     bar_height: float  # underside above the table
     bar_top: float
-    targets: dict[str, list[float]]  # "high" | "low" -> [x, y, surface height]
+    targets: Annotated[dict[Annotated[str, KeyChunk()], list[float]], MaxLen(MAX_TARGETS)]  # "high" -> [x, y, h]
     object_position: list[float] | None
-    object_color: str | None
+    object_color: Annotated[str, MaxLen(NAME_MAX_CHARS)] | None
     markers_seen: Annotated[int, Range(0, None)]
+
+    def validate(self) -> None:
+        if len(self.bridge_position) != 2:
+            raise BadMessage(f"Scene.bridge_position: expected [x, y], got {len(self.bridge_position)} values")
+        if self.object_position is not None and len(self.object_position) != 3:
+            raise BadMessage(f"Scene.object_position: expected [x, y, z], got {len(self.object_position)} values")
+        for name, value in self.targets.items():
+            if len(value) != 3:
+                raise BadMessage(f"Scene.targets[{name!r}]: expected [x, y, height], got {len(value)} values")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -393,6 +483,10 @@ class FieldSnapshot(Message):
     u: Annotated[np.ndarray, Array("float32", (None, None))]
     pfc_heights: list[float]  # the target heights (m) PFC's first and last site stand for
 
+    def validate(self) -> None:
+        if self.u.shape[0] != len(self.fields):
+            raise BadMessage(f"FieldSnapshot.u: {self.u.shape[0]} rows for {len(self.fields)} fields")
+
 
 @dataclass(frozen=True, kw_only=True)
 class PlanRequest(Message):
@@ -403,8 +497,8 @@ class PlanRequest(Message):
     t + its learning window (sim time), so cognition integrates learning over that window. Reply: PlanReply."""
 
     start: Annotated[np.ndarray, Array("float64", (6,))]
-    scenario: str = ""
-    goal: str
+    scenario: Annotated[str, MaxLen(SCENARIO_MAX_CHARS)] = ""
+    goal: Annotated[str, MaxLen(NAME_MAX_CHARS)]
     grip: Literal["PG", "FG"]
     transport: Literal["AT", "BT"]
     reinforce: bool = True
@@ -459,7 +553,7 @@ class TrialStart(Message):
 
     t: float = 0.0
     trial: Annotated[int, Range(0, None)]
-    experiment: str
+    experiment: Annotated[str, MaxLen(NAME_MAX_CHARS)]
     weights: Literal["naive", "links", "keep"] = "keep"
     persist: bool = False
 
@@ -483,7 +577,7 @@ class RunExperiment(Message):
 
     t: float = 0.0
     experiment: Literal["train", "copy-means", "infer-goal", "goal-override"]
-    scenario: str = ""
+    scenario: Annotated[str, MaxLen(SCENARIO_MAX_CHARS)] = ""
     seed: int | None = None
 
 

@@ -6,16 +6,17 @@
     reply = await bus.request(key, req, ReplyType, timeout=2.0)   BusTimeout / RemoteError / BadMessage
     await bus.alive(); bus.watch_alive(); bus.declare_alive(name)  health (bus.health)
 
-Zenoh rules (PLATFORM.md): zenoh callbacks only hand their item to the event loop with
-`loop.call_soon_threadsafe`; decoding, handlers and replies run in the loop; blocking zenoh calls (open,
-close) run in `asyncio.to_thread`; each query is dropped after its reply. Never fork after opening a bus
-(start processes with subprocess or multiprocessing "spawn").
+Zenoh rules (PLATFORM.md): zenoh callbacks only hand their item to the event loop (a bounded
+bus.inbox.Staging, drained by one `loop.call_soon_threadsafe` per burst); decoding, handlers and replies
+run in the loop; blocking zenoh calls (open, close) run in `asyncio.to_thread`; each query is dropped
+after its reply. A request carries its timeout (selector parameter `mf_timeout`, seconds), so the
+server cancels a handler whose caller has given up (bus.server). Never fork after opening a bus (start
+processes with subprocess or multiprocessing "spawn").
 """
 
 from __future__ import annotations
 
 import asyncio
-import collections
 import contextlib
 import logging
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -26,11 +27,11 @@ import zenoh
 from bus.config import BusConfig
 from bus.errors import BusClosed, BusError, BusTimeout
 from bus.health import Health
-from bus.inbox import BadInputLog, Inbox, Latest, Policy, Queue
+from bus.inbox import BadInputLog, Inbox, Latest, Policy, Queue, Staging
 from bus.keys import Keys
 from bus.malloc import tune_for_large_payloads
 from bus.messages import Message, encode
-from bus.server import Server, reply_value
+from bus.server import TIMEOUT_PARAMETER, Server, reply_value
 from bus.zcompat import callback
 
 log = logging.getLogger(__name__)
@@ -46,6 +47,14 @@ def _extract(sample: zenoh.Sample) -> tuple[Any, bytes, Any]:
 def _payload_of(sample: zenoh.Sample) -> bytes:
     """The payload alone (the receive hot path; key and attachment cost about 0.2 us each to open)."""
     return sample.payload.to_bytes()
+
+
+def _size_of(sample: zenoh.Sample) -> int:
+    return len(sample.payload)
+
+
+def _key_of(sample: zenoh.Sample) -> str:
+    return str(sample.key_expr)
 
 
 def _zenoh_refuses(what: str, key: str, exc: Exception) -> BusError:
@@ -75,6 +84,11 @@ class Bus:
     def bad_counts(self) -> dict[str, int]:
         """Bad payloads dropped so far, per key."""
         return dict(self.bad_input.counts)
+
+    @property
+    def drop_counts(self) -> dict[str, int]:
+        """Messages dropped so far because a subscription's bounds were full, per key."""
+        return dict(self.bad_input.drops)
 
     def _check_open(self) -> None:
         if self._closed:
@@ -115,32 +129,30 @@ class Bus:
         inbox: Inbox[M]
         zsub: list[Any] = []
         latest = isinstance(policy, Latest)
-        pending: collections.deque[zenoh.Sample] = collections.deque()
-        scheduled = [False]
+        staging = Staging(policy.max_keys if latest else policy.maxsize, policy.max_bytes, _key_of)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            # zenoh thread: hand over, nothing else. One wake-up per burst: while a drain is already
-            # scheduled, further samples only join the deque (saves a syscall and a loop pass each).
-            pending.append(sample)
-            if not scheduled[0]:
-                scheduled[0] = True
+            # zenoh thread: hand over, nothing else. One wake-up per burst: while a drain is pending,
+            # further samples only join the stage (saves a syscall and a loop pass each).
+            if staging.put(sample, len(sample.payload)):
                 try:
                     loop.call_soon_threadsafe(drain)
                 except RuntimeError:  # loop closed during shutdown
                     pass
 
         def drain() -> None:  # event loop thread
-            scheduled[0] = False  # first: a sample appended from now on schedules another drain
-            while pending:
-                sample = pending.popleft()
-                inbox.push(sample, str(sample.key_expr) if latest else None)
+            items, dropped = staging.take()  # from now on a new sample schedules another drain
+            if dropped:
+                inbox.dropped(dropped)
+            for sample, size in items:
+                inbox.push(sample, str(sample.key_expr) if latest else None, size)
 
         def on_close() -> None:
             self._subs.discard(inbox)
             with contextlib.suppress(Exception):
                 zsub[0].undeclare()
 
-        inbox = Inbox(key, msg_type, policy, _extract, self.bad_input, on_close, _payload_of)
+        inbox = Inbox(key, msg_type, policy, _extract, self.bad_input, on_close, _payload_of, _size_of)
         try:
             zsub.append(self._session.declare_subscriber(key, callback(on_sample)))
         except zenoh.ZError as exc:
@@ -150,11 +162,12 @@ class Bus:
 
     # -- request/reply
     def serve(self, key: str, req_type: type[M], handler: Callable[[M], Awaitable[Message]], *,
-              concurrency: int = 1) -> Server:
-        """Answer requests on `key` with `await handler(request)`; handler errors become ErrorReply."""
+              concurrency: int = 1, backlog: int = 8) -> Server:
+        """Answer requests on `key` with `await handler(request)`, at most `concurrency` at once and
+        `backlog` waiting (more are answered ErrorKind.BUSY); handler errors become ErrorReply."""
         self._check_open()
         server = Server(self._session, self._loop, key, req_type, handler, concurrency,
-                        self.bad_input, lambda: self._servers.discard(server))
+                        self.bad_input, lambda: self._servers.discard(server), backlog=backlog)
         self._servers.add(server)
         return server
 
@@ -181,7 +194,8 @@ class Bus:
                 loop.call_soon_threadsafe(settle, None)
 
         try:
-            self._session.get(key, callback(on_reply, on_done), payload=encode(req), timeout=timeout,
+            selector = zenoh.Selector(key, {TIMEOUT_PARAMETER: f"{timeout:.6g}"})
+            self._session.get(selector, callback(on_reply, on_done), payload=encode(req), timeout=timeout,
                               attachment=self._source)
         except zenoh.ZError as exc:
             raise _zenoh_refuses("send a request to", key, exc) from exc

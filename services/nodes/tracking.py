@@ -27,9 +27,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from bus.errors import BadMessage
 from bus.inbox import Latest
 from bus.messages import (Ack, CalibrateStereo, CameraInfo, Evidence, Frame, FrameAck, RobotState, Scene, SceneQuery,
                           StereoCalibrated, TrialStart)
+from bus.semantic import image_size
 from services.vision.errors import VisionError
 from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
 from services.vision.scene import Apparatus, SceneEstimate
@@ -39,9 +41,16 @@ log = logging.getLogger(__name__)
 
 
 def decode_frame(frame: Frame) -> np.ndarray:
-    """Frame -> uint8 RGB; ValueError naming the problem (empty, corrupt, wrong size)."""
+    """Frame -> uint8 RGB; ValueError naming the problem (empty, corrupt, wrong size). The header is read
+    first: an image of another size than the Frame's is never decoded (no decompression bombs)."""
     if not frame.data:
         raise ValueError("empty")
+    try:
+        size = image_size(frame.encoding, frame.data)
+    except BadMessage:
+        raise ValueError("corrupt") from None
+    if size != (frame.width, frame.height):
+        raise ValueError("wrong_size")
     img = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
     if img is None:
         raise ValueError("corrupt")

@@ -53,9 +53,21 @@ def example_value(annotation: Any, depth: int = 0) -> Any:
     raise TypeError(f"no example for {annotation!r}")
 
 
+def _overrides() -> dict[str, dict[str, Any]]:
+    """Values for fields whose meaning a type's validate() checks (the generic example would not do)."""
+    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
+    return {"CameraInfo": {"K": K, "distortion": np.zeros(5), "pose": np.eye(4)},
+            "ErrorReply": {"kind": "bad-request"},
+            "Evidence": {"hand": [0.5, 0.1, 0.2], "object": [0.55, -0.25, 0.04]},
+            "Scene": {"bridge_position": [0.55, 0.0], "object_position": [0.55, -0.25, 0.04],
+                      "targets": {"high": [0.55, 0.22, 0.12], "low": [0.62, 0.22, 0.0]}},
+            "FieldSnapshot": {"fields": ["PFC", "F5"]}}
+
+
 def example(cls: type[Message], depth: int = 0) -> Message:
     hints = typing.get_type_hints(cls, include_extras=True)
     values = {f.name: example_value(hints[f.name], depth) for f in dataclasses.fields(cls)}
+    values.update({k: v for k, v in _overrides().get(cls.__name__, {}).items() if k in values})
     return cls(**values)
 
 

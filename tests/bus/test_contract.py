@@ -12,7 +12,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from bus.errors import BadMessage, BusClosed, BusTimeout, RemoteError
+from bus.errors import BadMessage, BusClosed, BusTimeout, ErrorKind, RemoteError
 from bus.inbox import Latest, Queue
 from bus.messages import Ack, CameraInfo, Clock, Message, Ping
 from tests.bus.bus_testing import wait_until
@@ -89,7 +89,7 @@ async def test_latest_is_per_key_on_a_wildcard(pair):
     assert got == {2} and sub.stats.skipped == 4
 
 
-async def test_queue_overflow_drops_the_newest_and_says_so(pair, caplog):
+async def test_queue_overflow_drops_the_oldest_counts_them_per_key_and_says_so(pair, caplog):
     key = pair.a.keys.trial_events
     sub = pair.b.subscribe(key, Clock, Queue(maxsize=3))
     await pair.settle()
@@ -97,8 +97,8 @@ async def test_queue_overflow_drops_the_newest_and_says_so(pair, caplog):
         for step in range(6):
             await pair.a.publish(key, clock(step))
         await wait_until(lambda: sub.stats.received == 6)
-    assert [(await sub.recv(1.0)).step for _ in range(3)] == [0, 1, 2]
-    assert sub.stats.overflowed == 3
+    assert [(await sub.recv(1.0)).step for _ in range(3)] == [3, 4, 5]
+    assert sub.stats.overflowed == 3 and pair.b.drop_counts == {key: 3}
     assert "behind" in caplog.text and key in caplog.text
 
 
@@ -149,7 +149,8 @@ async def test_handler_errors_become_remote_errors_and_the_server_keeps_serving(
     await pair.settle()
     with pytest.raises(RemoteError, match="ValueError: no plan for 13") as info:
         await pair.a.request(pair.a.keys.planner_plan, Ping(t=0.0, seq=13, sent_ns=0), Ack, timeout=3.0)
-    assert info.value.kind == "ValueError" and info.value.key == pair.a.keys.planner_plan
+    assert info.value.kind == ErrorKind.INTERNAL and info.value.error == "ValueError"
+    assert info.value.key == pair.a.keys.planner_plan
     assert (await pair.a.request(pair.a.keys.planner_plan, Ping(t=0.0, seq=1, sent_ns=0), Ack)).note == "ok"
     assert server.failed == 1 and server.handled == 1
 
@@ -160,9 +161,9 @@ async def test_a_request_of_the_wrong_type_is_a_remote_bad_message(pair):
 
     pair.b.serve(pair.b.keys.twin_stage, Clock, handler)
     await pair.settle()
-    with pytest.raises(RemoteError, match="BadMessage.*Clock") as info:
+    with pytest.raises(RemoteError, match="bad-request.*Clock") as info:
         await pair.a.request(pair.a.keys.twin_stage, Ping(t=0.0, seq=1, sent_ns=0), Ack, timeout=3.0)
-    assert info.value.kind == "BadMessage"
+    assert info.value.kind == ErrorKind.BAD_REQUEST
 
 
 async def test_a_reply_of_the_wrong_type_is_bad_message(pair):

@@ -58,7 +58,7 @@ def test_inline_tests_exist_for_plain_scalars_and_not_for_containers():
     assert accept_test(Annotated[int, Range(0, 10)], consts, "_a") == "type(v) is int and _alo0 <= v and v <= _ahi0"
     assert "_isfinite" in accept_test(float, consts, "_b")
     assert "_isfinite" not in accept_test(Annotated[float, AllowNaN()], consts, "_c")
-    assert accept_test(Any, consts, "_d") == "True"
+    assert accept_test(Any, consts, "_d") is None  # Any is checked for its depth
     assert accept_test(list[float], consts, "_e") is None
     assert accept_test(Literal[1, 2], consts, "_f") is None
 

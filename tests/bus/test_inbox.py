@@ -18,12 +18,14 @@ def _item(step, key="mf/c/twin/clock"):
 
 
 @pytest.mark.asyncio
-async def test_queue_delivers_everything_in_order_up_to_maxsize():
-    inbox = _inbox(Queue(maxsize=4))
+async def test_queue_delivers_everything_in_order_up_to_maxsize_then_drops_the_oldest():
+    log = BadInputLog()
+    inbox = _inbox(Queue(maxsize=4), log)
     for step in range(6):
         inbox.push(_item(step))
-    assert [(await inbox.recv(0.1)).step for _ in range(4)] == [0, 1, 2, 3]
+    assert [(await inbox.recv(0.1)).step for _ in range(4)] == [2, 3, 4, 5]
     assert inbox.stats.overflowed == 2 and inbox.stats.received == 6
+    assert log.drops == {"mf/c/twin/clock": 2}
 
 
 @pytest.mark.asyncio
