@@ -200,9 +200,12 @@ class FakeBus:
         return server
 
     async def request(self, key: str, req: Message, reply_type: type[M], *, timeout: float = 2.0) -> M:
+        ok, reply = await self.request_raw(key, encode(req), timeout=timeout)
+        return reply_value(key, reply if ok else None, None if ok else reply, reply_type)
+
+    async def request_raw(self, key: str, payload: bytes, *, timeout: float = 2.0) -> tuple[bool, bytes]:
         self._check_open()
         check_expr(key)
-        payload = encode(req)
         server = next((s for s in self._network.servers if matches(s.key, key)), None)
         if server is None:
             raise BusTimeout(f"no reply on {key} within {timeout} s (no queryable answered)")
@@ -211,7 +214,7 @@ class FakeBus:
         except asyncio.TimeoutError:
             server.abandoned += 1
             raise BusTimeout(f"no reply on {key} within {timeout} s (the queryable did not answer in time)") from None
-        return reply_value(key, reply if ok else None, None if ok else reply, reply_type)
+        return ok, reply
 
     def declare_alive(self, name: str | None = None) -> FakeToken:
         self._check_open()

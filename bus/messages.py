@@ -439,8 +439,9 @@ class Scene(Message):
     def validate(self) -> None:
         if len(self.bridge_position) != 2:
             raise BadMessage(f"Scene.bridge_position: expected [x, y], got {len(self.bridge_position)} values")
-        if self.object_position is not None and len(self.object_position) != 3:
-            raise BadMessage(f"Scene.object_position: expected [x, y, z], got {len(self.object_position)} values")
+        if self.object_position is not None and len(self.object_position) not in (2, 3):
+            raise BadMessage(f"Scene.object_position: expected [x, y] or [x, y, z], got {len(self.object_position)} "
+                             "values")
         for name, value in self.targets.items():
             if len(value) != 3:
                 raise BadMessage(f"Scene.targets[{name!r}]: expected [x, y, height], got {len(value)} values")

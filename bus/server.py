@@ -4,8 +4,8 @@ Each query is handed from zenoh's thread to the event loop and decoded at once: 
 decode or validate is answered ErrorKind.BAD_REQUEST without waiting behind running handlers. A valid one
 runs in its own task, at most `concurrency` at a time in arrival order, with at most `backlog` more
 waiting; beyond that it is answered ErrorKind.BUSY at once (never left to time out). A request carries
-its caller's timeout (selector parameter `mf_timeout`): when it has passed, the caller has given up and
-its handler is cancelled (answered CANCELLED, counted in `abandoned`). A failing handler is answered with
+its caller's timeout (selector parameter `mf_timeout`): when it has passed (plus `give_up_grace`), the
+caller has given up and its handler is cancelled (answered CANCELLED, counted in `abandoned`). A failing handler is answered with
 `kind_of(exc)` (bus.errors: INTERNAL unless the exception declares its kind), logged through a rate limit,
 and the server keeps serving; nothing a handler raises reaches the service's task group. Each query is
 dropped right after its answer so the caller never waits for its timeout.
@@ -109,6 +109,12 @@ def caller_timeout(query: zenoh.Query) -> float | None:
     return value if 0 < value < 1e6 else None
 
 
+def give_up_grace(timeout: float) -> float:
+    """How long after a caller's timeout its handler is cancelled (0.5 s + 10%): the caller's own timer,
+    started before the query reached the server, has fired by then."""
+    return 0.5 + 0.1 * timeout
+
+
 class Server:
     """Serves one key; `close()` (idempotent) undeclares the queryable and cancels running handlers."""
 
@@ -176,8 +182,8 @@ class Server:
             self._tasks.add(task)
             task.add_done_callback(self._tasks.discard)
             timeout = caller_timeout(query)
-            if timeout is not None:
-                expire = self._loop.call_later(timeout, self._give_up, task, timeout)
+            if timeout is not None:  # a grace beyond it: the caller's own timer fires first
+                expire = self._loop.call_later(timeout + give_up_grace(timeout), self._give_up, task, timeout)
                 task.add_done_callback(lambda _: expire.cancel())
         except Exception as exc:  # noqa: BLE001 - a query never takes the loop down
             log.exception("server %s: could not take a query: %s", self.key, exc)

@@ -25,7 +25,7 @@ from typing import Any, TypeVar
 import zenoh
 
 from bus.config import BusConfig
-from bus.errors import BusClosed, BusError, BusTimeout
+from bus.errors import BusClosed, BusError, BusTimeout, ErrorKind, RemoteError
 from bus.health import Health
 from bus.inbox import BadInputLog, Inbox, Latest, Policy, Queue, Staging
 from bus.keys import Keys
@@ -177,6 +177,26 @@ class Bus:
         Raises BusTimeout (nobody answered within `timeout` s), RemoteError (the handler failed),
         BadMessage (the reply does not validate as `reply_type`).
         """
+        sent = self._loop.time()
+        reply = await self._get(key, encode(req), timeout)
+        try:
+            return _reply_value(key, reply, reply_type, timeout)
+        except RemoteError as exc:
+            if exc.kind == ErrorKind.CANCELLED and self._loop.time() - sent >= timeout:
+                # the server gave up on us after our timeout: to the caller that is a timeout
+                raise BusTimeout(f"no reply on {key} within {timeout} s (the handler ran past it)") from exc
+            raise
+
+    async def request_raw(self, key: str, payload: bytes, *, timeout: float = 2.0) -> tuple[bool, bytes]:
+        """Send raw bytes as a request (tools and tests): (True, reply bytes) or (False, error bytes);
+        BusTimeout when nobody answered."""
+        reply = await self._get(key, bytes(payload), timeout)
+        ok, err = reply.ok, reply.err
+        if ok is None and err is not None and err.payload.to_bytes() == b"Timeout":
+            raise BusTimeout(f"no reply on {key} within {timeout} s (the queryable did not answer in time)")
+        return (True, ok.payload.to_bytes()) if ok is not None else (False, err.payload.to_bytes())
+
+    async def _get(self, key: str, payload: bytes, timeout: float) -> zenoh.Reply:
         self._check_open()
         loop = self._loop
         future: asyncio.Future[Any] = loop.create_future()
@@ -195,7 +215,7 @@ class Bus:
 
         try:
             selector = zenoh.Selector(key, {TIMEOUT_PARAMETER: f"{timeout:.6g}"})
-            self._session.get(selector, callback(on_reply, on_done), payload=encode(req), timeout=timeout,
+            self._session.get(selector, callback(on_reply, on_done), payload=payload, timeout=timeout,
                               attachment=self._source)
         except zenoh.ZError as exc:
             raise _zenoh_refuses("send a request to", key, exc) from exc
@@ -205,7 +225,7 @@ class Bus:
             reply = None
         if reply is None:
             raise BusTimeout(f"no reply on {key} within {timeout} s (no queryable answered)")
-        return _reply_value(key, reply, reply_type, timeout)
+        return reply
 
     # -- health
     def declare_alive(self, name: str | None = None):
