@@ -13,8 +13,16 @@
     A service module ends with `sys.exit(bus.process.run(main))` (SIGTERM/SIGINT -> clean shutdown).
 
 Subscriptions choose Latest() (newest per key, stale ones skipped and counted) or Queue(maxsize) (every
-message in order; overflow dropped, counted and logged); the default is Queue(1000).
+message in order; beyond its bounds the oldest dropped, counted per key and logged); the default is
+Queue(1000). Both are bounded in bytes too (16 MiB), and so is the hand-off from zenoh's thread.
 
-Modules: config, keys, codec, validate, messages, inbox, session, server, health, process, fake, errors.
-Exceptions (bus.errors): BusError > BusConfigError, BadMessage, BusTimeout, RemoteError, BusClosed.
+Nothing a peer sends can end a service: decoding raises only BadMessage (counted, rate-limited log);
+every request is answered, with its reply or an ErrorReply whose `kind` is a bus.errors.ErrorKind
+(bad-request, internal, busy, cancelled, ...); at most `concurrency` handlers run and `backlog` wait per
+queryable (more are answered busy); a handler whose caller's timeout has passed is cancelled.
+
+Modules: config, keys, registry (which type each key carries), codec, validate, semantic (what fields
+mean), messages, inbox, ratelog, session, server, health, process, fake, malloc, errors.
+Exceptions (bus.errors): BusError > BusConfigError, BadMessage, BusTimeout, RemoteError, RequestRefused,
+BusClosed.
 """

@@ -10,7 +10,7 @@ Both are bounded in bytes as well as in count (`max_bytes` of undelivered payloa
 most `max_keys` keys of a wildcard, a peer choosing the keys): beyond a bound the oldest undelivered
 message goes, counted in `stats.overflowed` and per key in the bus's `drop_counts`. The hand-off from
 zenoh's thread to the loop (`Staging`) has the same bounds, so a loop that is busy for a while holds at
-most twice them. When an inbox that held more than TRIM_AFTER_BYTES drains, freed memory goes back to
+most twice them. When an inbox that held more than TRIM_AFTER_BYTES or TRIM_AFTER_ITEMS drains, freed memory goes back to
 the system (bus.malloc.trim), so a flood leaves no lasting footprint.
 
 Messages are decoded in the consumer's task when it takes them (a skipped frame is never decoded). A bad
@@ -46,10 +46,12 @@ PayloadOf = Callable[[Any], bytes]
 # (raw item) -> payload size in bytes, for the byte bounds
 SizeOf = Callable[[Any], int]
 
-DEFAULT_MAX_BYTES = 32 * 1024 * 1024  # undelivered payload bytes per subscription: about 100 stereo frames
-# of 640 x 480 PNG (5 s at 10 fps); an unpaced twin waits for acknowledgements, so only a flood fills it
+DEFAULT_MAX_BYTES = 16 * 1024 * 1024  # undelivered payload bytes per subscription: about 50 frames
+# of 640 x 480 PNG (2.5 s of stereo at 10 fps); an unpaced twin waits for acknowledgements (2 frames ahead), so
+# only a flood fills it
 DEFAULT_MAX_KEYS = 1024  # keys a Latest() subscription keeps a newest message for (a wildcard's keys)
 TRIM_AFTER_BYTES = 8 * 1024 * 1024  # an inbox that held this much trims the heap once it is empty again
+TRIM_AFTER_ITEMS = 1000  # ... or this many messages (a consumer that keeps up holds a few)
 
 
 def source_name(source: Any) -> str:
@@ -214,6 +216,8 @@ class Inbox(Generic[M]):
             self._shed()
         if self._bytes > self._held:
             self._held = self._bytes
+        if len(self._slots or self._items) >= TRIM_AFTER_ITEMS:
+            self._held = max(self._held, TRIM_AFTER_BYTES)  # a backlog of many small messages is a flood too
         waiter = self._waiter
         if waiter is not None and not waiter.done():
             waiter.set_result(None)
@@ -246,7 +250,7 @@ class Inbox(Generic[M]):
         self.stats.overflowed += n
         self._bad_log.dropped(key, n)
         if before.bit_length() != self.stats.overflowed.bit_length():  # the 1st, 2nd, 4th, 8th, ... drop
-            log.warning("subscription %s: consumer is behind (at most %d messages, %d B waiting); dropped %d "
+            log.warning("subscription %s: consumer is behind (bounds: %d messages, %d B waiting); dropped %d "
                         "oldest so far", self.key, self._maxsize, self.max_bytes, self.stats.overflowed)
 
     # -- consumer side

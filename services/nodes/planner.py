@@ -15,6 +15,7 @@ The posture network is built once and cached (MF_PLANNER_CACHE, default var/plan
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import os
 import sys
@@ -108,7 +109,13 @@ async def serve(bus, service: PlannerService, recording=None) -> None:
 
     async def handle(req: PlanRequest) -> PlanReply:
         async with lock:
-            answer = await asyncio.to_thread(service.plan, req)
+            work = asyncio.ensure_future(asyncio.to_thread(service.plan, req))
+            try:
+                answer = await asyncio.shield(work)
+            except asyncio.CancelledError:  # the caller gave up (bus.server): a thread cannot be stopped,
+                with contextlib.suppress(Exception):  # so the lock is held until it has finished
+                    await work
+                raise
         for msg in answer.reinforcement:
             await bus.publish(keys.planner_reinforcement, msg)
         if answer.telemetry is not None:

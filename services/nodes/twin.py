@@ -231,6 +231,8 @@ class TwinService:
 
     async def _collect_acks(self) -> None:
         async for ack in self.bus.subscribe(self.keys.frame_acks, FrameAck):
+            if ack.consumer not in self.cfg.ack_from:
+                continue  # only the consumers it waits for: a peer's invented names never grow `acked`
             if ack.index > self.acked.get(ack.consumer, -1):
                 self.acked[ack.consumer] = ack.index
                 self._ack_changed.set()

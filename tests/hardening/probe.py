@@ -74,5 +74,31 @@ def pids(run_dir: Path) -> dict[str, int]:
     return {name: s["pid"] for name, s in state["services"].items() if s.get("pid")}
 
 
+def memory_mib(pid: int) -> dict[str, float]:
+    """RSS and its parts (/proc/<pid>/status, MiB): `own` = RssAnon + RssFile, what the process holds
+    itself; `shmem` = pages of shared memory it has mapped (zenoh's shared-memory transport maps each
+    sender's pool: those pages are the sender's, counted in every reader's RSS)."""
+    fields = {}
+    with open(f"/proc/{pid}/status") as status:
+        for line in status:
+            name, _, value = line.partition(":")
+            if name in ("VmRSS", "RssAnon", "RssFile", "RssShmem"):
+                fields[name] = int(value.split()[0]) / 1024
+    return {"rss": fields["VmRSS"], "own": fields["RssAnon"] + fields["RssFile"], "shmem": fields["RssShmem"]}
+
+
 def rss_mib(pid: int) -> float:
     return psutil.Process(pid).memory_info().rss / 2**20
+
+
+def largest_mappings(pid: int, n: int = 5) -> list[tuple[int, str]]:
+    """The `n` mappings holding most RSS (KiB, name): where a service's memory is, when a bound fails."""
+    found, current = [], "?"
+    with open(f"/proc/{pid}/smaps") as smaps:
+        for line in smaps:
+            parts = line.split()
+            if "-" in parts[0] and len(parts) >= 5 and ":" in parts[3]:
+                current = parts[5] if len(parts) > 5 else f"anon {parts[0]}"
+            elif parts[0] == "Rss:":
+                found.append((int(parts[1]), current))
+    return sorted(found, reverse=True)[:n]

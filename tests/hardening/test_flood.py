@@ -1,7 +1,11 @@
-"""Flood: messages at full rate on what a service consumes; its RSS comes back within 50 MiB of where it
-started (bounded inboxes and hand-off, the heap trimmed once the flood is over) and it still answers
-(issue 10, deliverable 2). Figures (before / peak / after, messages sent, drops) are printed per flood;
-MF_FLOOD_S sets each flood's length (default 4 s)."""
+"""Flood: messages at full rate on what a service consumes; its memory comes back within 50 MiB of where
+it started (bounded inboxes and hand-off, the heap trimmed once the flood is over) and it still answers
+(issue 10, deliverable 2). Figures (RSS, its own part and the shared-memory pages it maps, before / peak /
+after; messages sent) are printed per flood; MF_FLOOD_S sets each flood's length (default 4 s).
+
+Measured on 2 cores: zenoh's shared-memory transport maps the flooder's pool into the receiver, so after
+a flood of 1 MiB frames its RSS stays up to ~40 MiB higher in /dev/shm pages that belong to the flooder
+(RssShmem); the bound is asserted on the service's own pages (RssAnon + RssFile)."""
 
 from __future__ import annotations
 
@@ -14,7 +18,7 @@ import zlib
 import pytest
 
 from bus.messages import Ack, Evidence, Frame, TrialStart, encode
-from tests.hardening.probe import pids, rss_mib
+from tests.hardening.probe import largest_mappings, memory_mib, pids
 
 pytestmark = [pytest.mark.slow, pytest.mark.render, pytest.mark.timeout(600)]
 FLOOD_S = float(os.environ.get("MF_FLOOD_S", "4"))
@@ -41,8 +45,20 @@ def frame_payload(camera: str, size: int = 1 << 20) -> bytes:
     return encode(Frame(t=0.0, camera=camera, index=1, encoding="png", data=data, width=640, height=480))
 
 
+def warm_up(probe, key: str, payload: bytes, n: int = 200) -> None:
+    """A few hundred messages first, at a pace the service keeps up with: code paths run for the first time
+    (imports, caches, the first decisions and their telemetry) are not the flood's footprint."""
+    for _ in range(n // 20):
+        for _ in range(20):
+            probe.put(key, payload)
+        probe.flush()
+        time.sleep(0.02)
+    time.sleep(2.0)
+
+
 def flood(probe, service_pid: int, key: str, payload: bytes) -> dict:
-    before = rss_mib(service_pid)
+    warm_up(probe, key, payload)
+    before = memory_mib(service_pid)
 
     async def send() -> int:
         loop = asyncio.get_running_loop()
@@ -55,17 +71,25 @@ def flood(probe, service_pid: int, key: str, payload: bytes) -> dict:
         return n
 
     future = asyncio.run_coroutine_threadsafe(send(), probe.loop)
-    peak = before
+    peak = dict(before)
+
+    def sample() -> dict[str, float]:
+        now = memory_mib(service_pid)
+        for name, value in now.items():
+            peak[name] = max(peak[name], value)
+        return now
+
     while not future.done():
-        peak = max(peak, rss_mib(service_pid))
+        sample()
         time.sleep(0.05)
     sent = future.result()
-    deadline, after = time.monotonic() + SETTLE_S, rss_mib(service_pid)
-    while after - before > RSS_SLACK_MIB and time.monotonic() < deadline:  # wait for a condition, not a time
+    deadline, after = time.monotonic() + SETTLE_S, sample()
+    while after["own"] - before["own"] > RSS_SLACK_MIB and time.monotonic() < deadline:  # a condition, not a time
         time.sleep(0.25)
-        peak, after = max(peak, after), rss_mib(service_pid)
-    return {"key": key, "sent": sent, "payload_B": len(payload), "rss_before_MiB": round(before, 1),
-            "rss_peak_MiB": round(max(peak, after), 1), "rss_after_MiB": round(after, 1)}
+        after = sample()
+    return {"key": key, "sent": sent, "payload_B": len(payload), "largest_KiB": largest_mappings(service_pid, 4),
+            **{f"{part}_{when}_MiB": round(d[part], 1) for part in ("rss", "own", "shmem")
+               for when, d in (("before", before), ("peak", peak), ("after", after))}}
 
 
 @pytest.mark.parametrize("service, topic", [
@@ -81,7 +105,9 @@ def test_a_flood_leaves_no_lasting_memory_and_the_service_answers(service, topic
     figures = FIGURES[f"{service} <- {topic}"] = flood(probe, pid, key, payload)
     print(f"flood {service} <- {key}: {figures}")
     assert pids(stack["run_dir"])[service] == pid, f"{service} restarted during the flood"
-    assert figures["rss_after_MiB"] - figures["rss_before_MiB"] <= RSS_SLACK_MIB, figures
+    # the service's own memory (anonymous + file pages): shared-memory pages of the flooder's zenoh pool
+    # mapped into it are the flooder's (reported as shmem_*, and in rss_*)
+    assert figures["own_after_MiB"] - figures["own_before_MiB"] <= RSS_SLACK_MIB, figures
     if service in ("cognition", "tracking"):
         key = keys.cognition_trial if service == "cognition" else keys.tracking_trial
         reply = probe.request(key, TrialStart(trial=9, experiment="flood", weights="naive"), Ack, 30.0)
