@@ -247,7 +247,7 @@ async def open_bus(config: BusConfig | None = None, *, service: str, alive: bool
     alive=False and call `bus.declare_alive()` when the service is ready, if readiness takes a while.
     """
     config = BusConfig.from_env() if config is None else config
-    zconfig = config.to_zenoh()
+    zconfig = config.to_zenoh(service)  # the service name is its identity where credentials are in use
     tune_for_large_payloads()  # once per process (bus.malloc): no page faults per large message
     try:
         session = await asyncio.to_thread(zenoh.open, zconfig)

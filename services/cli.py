@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "scenario": ("services.commands.scenario", "show or check a scenario file"),
     "viewer": ("services.commands.viewer", "serve the Rerun web viewer on the live recording"),
     "figures": ("services.commands.figures", "render the field evolution of each experiment as PNG figures"),
+    "certs": ("services.commands.certs", "make the development CA, certificates and credentials of a deployment"),
     "serve": ("services.commands.serve", "run one service process (used by deploy/compose.yaml)"),
 }
 

@@ -66,8 +66,12 @@ class Backoff:
 
 @dataclass(frozen=True)
 class Dependency:
+    """compose `depends_on` entry; `required: false` = used when selected, never dragged in by `--only`
+    (a host whose router or hub runs elsewhere)."""
+
     service: str
     condition: str = "service_started"
+    required: bool = True
 
 
 @dataclass(frozen=True)
@@ -129,7 +133,7 @@ class Compose:
         todo = list(chosen)
         while todo:
             for dep in self.services[todo.pop()].depends_on:
-                if dep.service not in chosen:
+                if dep.service not in chosen and dep.required:
                     chosen.add(dep.service)
                     todo.append(dep.service)
         return tuple(n for n in self.start_order() if n in chosen)
@@ -258,7 +262,10 @@ def _depends_on(value: Any, where: str) -> tuple[Dependency, ...]:
         if condition not in _CONDITIONS:
             raise ComposeError(f"{where}.depends_on.{dep}.condition: {condition!r} is not one of "
                                f"{', '.join(_CONDITIONS)}")
-        deps.append(Dependency(str(dep), condition))
+        required = opts.get("required", True) if isinstance(opts, dict) else True
+        if not isinstance(required, bool):
+            raise ComposeError(f"{where}.depends_on.{dep}.required: {required!r} is not true or false")
+        deps.append(Dependency(str(dep), condition, required))
     return tuple(deps)
 
 

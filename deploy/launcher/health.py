@@ -140,7 +140,7 @@ async def alive_now(bus_env: dict[str, str], timeout: float = 1.0) -> set[str]:
     from bus.config import BusConfig
     from bus.session import open_bus
 
-    config = BusConfig.from_env(bus_env)
+    config = BusConfig.from_env(bus_env).client_of_router("observer")  # read-only identity with credentials
     config = config.replace(connect_timeout_s=min(config.connect_timeout_s, timeout))
     async with open_bus(config, service="status", alive=False) as bus:
         return await bus.alive(timeout)

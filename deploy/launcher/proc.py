@@ -114,7 +114,9 @@ class ServiceRunner:
     # -- the supervision loop
     async def run(self, deps: dict[str, ServiceRunner]) -> None:
         for dep in self.service.depends_on:
-            runner = deps[dep.service]
+            runner = deps.get(dep.service)
+            if runner is None and not dep.required:  # not selected: it runs elsewhere (compose `required: false`)
+                continue
             event = {"service_started": runner.started, "service_healthy": runner.became_healthy,
                      "service_completed_successfully": runner.completed}[dep.condition]
             if not await self._until(event.wait()):

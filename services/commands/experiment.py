@@ -47,8 +47,8 @@ def telemetry_env(env=os.environ) -> dict[str, str]:
         state = None
     if not state or not state.get("run_dir"):
         return dict(env)
-    port = env.get("MF_RERUN_PORT", "9876")
-    return {**env, "MF_RERUN_URL": f"rerun+http://127.0.0.1:{port}/proxy",
+    host, port = env.get("MF_RERUN_HOST") or "127.0.0.1", env.get("MF_RERUN_PORT", "9876")
+    return {**env, "MF_RERUN_URL": f"rerun+http://{host}:{port}/proxy",
             "MF_RUN_ID": env.get("MF_RUN_ID") or Path(state["run_dir"]).name}
 
 

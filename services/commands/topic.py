@@ -2,7 +2,8 @@
 
 KEY is a full key (`mf/cell0/twin/clock`) or one relative to the cell (`twin/clock`); wildcards allowed
 (`camera/frame/*`, `**`). Connects like any service (MF_* variables); with no endpoint configured it
-connects as a client to the local router at tcp/127.0.0.1:7447.
+connects as a client to this host's router, MF_BUS_PROTO/MF_ROUTER_HOST:MF_ROUTER_PORT (default
+tcp/127.0.0.1:7447), as the services do; with credentials (MF_BUS_CERTS) it logs in as "observer".
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from bus import codec
-from bus.config import DEFAULT_ROUTER_ENDPOINT, BusConfig
+from bus.config import BusConfig
 from bus.errors import BadMessage, BusError
 from bus.inbox import Queue
 from bus.session import open_bus
@@ -40,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        config = tool_config(BusConfig.from_env())
+        config = tool_config(BusConfig.from_env(), user="observer")
         action = {"list": _list, "echo": _echo, "hz": _hz}[args.action]
         return asyncio.run(action(config, args))
     except BusError as exc:
@@ -48,11 +49,11 @@ def run(args: argparse.Namespace) -> int:
         return 1
 
 
-def tool_config(config: BusConfig) -> BusConfig:
-    """Without endpoints, a tool connects to the local router as a client."""
-    if config.connect or config.config_file is not None or config.mode == "router":
-        return config
-    return config.replace(mode=config.mode or "client", connect=(DEFAULT_ROUTER_ENDPOINT,))
+def tool_config(config: BusConfig, user: str = "trial") -> BusConfig:
+    """Without endpoints, a tool connects as a client to this host's router (bus.config's
+    `client_of_router`); `user`: its identity where credentials are in use, unless MF_BUS_USER names one
+    ("trial" runs the protocol, "observer" only reads)."""
+    return config.client_of_router(user)
 
 
 def full_key(key: str, cell: str) -> str:
