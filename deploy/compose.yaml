@@ -48,6 +48,7 @@ x-bus-env: &bus-env
 x-mf-service: &mf-service
   image: mirrorfield:latest   # one image for every service, built once (deploy/Dockerfile), never pulled
   pull_policy: never
+  user: "${MF_DOCKER_USER:-10001}"   # not root (deploy/Dockerfile); the owner of the mounted var/ directories
   network_mode: host          # loopback addresses mean the same in a container as on the host
   volumes:                    # what outlives `down`: recordings, learned links, posture network, calibration
     - ../var/runs:/app/var/runs
