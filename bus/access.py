@@ -12,7 +12,8 @@ Ingress (what a process may send into its router), per identity S:
                                             only tracking asks the twin to calibrate
     declare_subscriber, liveliness queries  on mf/**          reading is not restricted
 Egress (what a router delivers) is allowed on mf/**: a message that got in was allowed by its sender's
-rules. Routers (identities "router*") may do everything: each router checks its own clients. Identities
+rules. Routers (identities "router*", by login or by certificate) may do everything: each router checks
+its own clients. Identities
 that are no service (e.g. "observer", for `topic` and the launcher's health) can only read. Tools that run
 the protocol (`experiment`, `demo`) log in as "trial".
 """
@@ -56,8 +57,11 @@ def policy(identities: Iterable[str]) -> dict:
     subjects = [{"id": "everyone", "usernames": names}]
     policies = [{"id": "everyone", "rules": ["deliver", "read"], "subjects": ["everyone"]}]
     if routers:
+        # a router knows the routers that log in to it by their login, and those it connects to by the
+        # certificate they show (mutual TLS): the router it dialled does not log in to it
         subjects.append({"id": "routers", "usernames": routers})
-        policies.append({"id": "routers", "rules": ["route"], "subjects": ["routers"]})
+        subjects.append({"id": "router certificates", "cert_common_names": routers})
+        policies.append({"id": "routers", "rules": ["route"], "subjects": ["routers", "router certificates"]})
     for name in names:
         if is_router(name):
             continue

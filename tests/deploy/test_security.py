@@ -228,3 +228,31 @@ def test_injected_reinforcement_teaches_cognition_nothing(router, certs, cell, t
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+# ------------------------------------------------------------------------------ a mesh of secured routers
+
+@pytest.mark.asyncio
+async def test_secured_routers_in_a_mesh_carry_health_commands_and_reinforcement_both_ways(tmp_path):
+    """Router b dials router a: each knows the other (by login, by certificate) and relays for its clients."""
+    certs = tmp_path / "mesh"
+    certs_cmd.make(certs, {"router-a": ("127.0.0.1",), "router-b": ("127.0.0.1",)})
+    a, b = f"tls/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
+    ra = zenoh.open(BusConfig(mode="router", listen=(a,), certs=certs, user="router-a").to_zenoh())
+    rb = zenoh.open(BusConfig(mode="router", listen=(b,), connect=(a,), certs=certs, user="router-b").to_zenoh())
+    cell = f"mesh{free_port()}"
+    try:
+        async with client(a, certs, cell, "twin") as twin, client(b, certs, cell, "trial") as trial, \
+                client(b, certs, cell, "planner") as planner, client(a, certs, cell, "cognition") as cognition:
+            twin.serve(twin.keys.twin_reset, Reset, lambda req: asyncio.sleep(0, Ack(note="reset")))
+            deadline = time.monotonic() + 20
+            while not {"twin", "cognition"} <= await trial.alive(1.0):
+                assert time.monotonic() < deadline, "health did not cross the router link"
+            assert (await trial.request(trial.keys.twin_reset, Reset(), Ack, timeout=5.0)).note == "reset"
+            sub = cognition.subscribe(cognition.keys.planner_reinforcement, Reinforcement)
+            await asyncio.sleep(0.2)
+            await planner.publish(planner.keys.planner_reinforcement, Reinforcement(t=0.0, r=1.0))
+            assert await _arrives(sub, 5.0)
+    finally:
+        rb.close()
+        ra.close()
