@@ -128,14 +128,22 @@ async def _echo(config: BusConfig, args: argparse.Namespace) -> int:
         deadline = time.monotonic() + args.duration if args.duration > 0 else math.inf
         shown = 0
         items = sub.items()
-        while time.monotonic() < deadline and (args.count <= 0 or shown < args.count):
-            try:
-                got_key, (payload, source) = await asyncio.wait_for(
-                    items.__anext__(), min(1.0, max(0.01, deadline - time.monotonic())))
-            except asyncio.TimeoutError:
-                continue
-            print(f"{got_key} [{source}] {render_payload(payload)}", flush=True)
-            shown += 1
+        # one pending __anext__ kept across quiet seconds: cancelling it (wait_for's timeout) would close
+        # the iterator, and the next call would end the echo with StopAsyncIteration
+        pending: asyncio.Future | None = None
+        try:
+            while time.monotonic() < deadline and (args.count <= 0 or shown < args.count):
+                pending = pending or asyncio.ensure_future(items.__anext__())
+                done, _ = await asyncio.wait({pending}, timeout=min(1.0, max(0.01, deadline - time.monotonic())))
+                if not done:
+                    continue
+                got_key, (payload, source) = pending.result()
+                pending = None
+                print(f"{got_key} [{source}] {render_payload(payload)}", flush=True)
+                shown += 1
+        finally:
+            if pending is not None:
+                pending.cancel()
     return 0
 
 

@@ -71,3 +71,40 @@ async def test_echo_prints_messages_from_the_bus(router_endpoint):
     assert len(lines) == 2
     assert lines[0].startswith(f"mf/{cell}/camera/frame/left [camera] {{v: 1, t: 0, camera: 'left', index: ")
     assert "data: <50 bytes>" in lines[0]
+
+
+@pytest.mark.asyncio
+@pytest.mark.slow
+async def test_echo_keeps_listening_through_quiet_seconds(router_endpoint):
+    """A quiet spell longer than echo's 1 s poll between two messages must not end the echo."""
+    cell = f"quiet{os.getpid()}"
+    env = {**os.environ, "MF_CELL": cell, "MF_ZENOH_MODE": "client", "MF_ZENOH_CONNECT": router_endpoint}
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "services.cli", "topic", "echo", "camera/frame/*", "--count", "2",
+        "--duration", "60", cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    config = BusConfig(cell=cell, mode="client", connect=(router_endpoint,))
+    frame = Frame(t=0.0, camera="left", index=0, encoding="png", data=b"p", width=8, height=8)
+    async with open_bus(config, service="camera") as bus:
+        try:
+            first = asyncio.ensure_future(proc.stdout.readline())
+            for _ in range(300):  # until the echo printed its first message
+                await bus.publish(bus.keys.camera_frame("left"), frame)
+                done, _ = await asyncio.wait({first}, timeout=0.1)
+                if done:
+                    break
+            assert first.done() and first.result().startswith(f"mf/{cell}/camera/frame/left".encode())
+            await asyncio.sleep(2.5)  # the scenario: two of echo's 1 s polls time out
+            for _ in range(100):
+                await bus.publish(bus.keys.camera_frame("left"), frame)
+                try:
+                    await asyncio.wait_for(proc.wait(), 0.2)
+                    break
+                except asyncio.TimeoutError:
+                    continue
+        finally:
+            if proc.returncode is None:
+                proc.kill()
+                await proc.wait()
+    out, err = await proc.stdout.read(), await proc.stderr.read()
+    assert proc.returncode == 0, err.decode()
+    assert out.decode().startswith(f"mf/{cell}/camera/frame/left [camera]")
