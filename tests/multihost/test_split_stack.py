@@ -63,11 +63,11 @@ def host_env(hosts: Hosts, host: str, tmp: Path, run_id: str, certs: Path) -> di
 
 
 class Events:
-    """`mirrorfield topic echo trial/events` on host c (as the observer), lines with their wall arrival."""
+    """`mirrorfield topic echo KEY` on host c (as the observer), lines with their wall arrival."""
 
-    def __init__(self, hosts: Hosts, env: dict[str, str]) -> None:
+    def __init__(self, hosts: Hosts, env: dict[str, str], key: str) -> None:
         self.lines: queue.Queue[tuple[float, str]] = queue.Queue()
-        self.proc = hosts.popen("c", mf("topic", "echo", "trial/events"), env, cwd=REPO, text=True,
+        self.proc = hosts.popen("c", mf("topic", "echo", key), env, cwd=REPO, text=True,
                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         threading.Thread(target=self._pump, daemon=True).start()
 
@@ -85,6 +85,10 @@ class Events:
             if all(w in line for w in words):
                 return at
         raise AssertionError(f"no trial event with {words} within {timeout} s")
+
+    def drain(self) -> None:
+        while not self.lines.empty():
+            self.lines.get_nowait()
 
     def close(self) -> None:
         self.proc.terminate()
@@ -110,7 +114,8 @@ def split(tmp_path_factory):
             result = {"hosts": hosts, "envs": envs, "tmp": tmp, "up_s": time.monotonic() - started,
                       "reports": {}, "walls": {}}
             client = {**envs["c"], "MF_RERUN_URL": f"rerun+http://{hosts.address('a', 'c')}:9876/proxy"}
-            events = Events(hosts, {**client, "MF_BUS_USER": "observer"})
+            observer = {**client, "MF_BUS_USER": "observer"}
+            events, progress = Events(hosts, observer, "trial/events"), Events(hosts, observer, "twin/progress")
             try:
                 for name in EXPECTED:
                     began = time.monotonic()
@@ -118,17 +123,21 @@ def split(tmp_path_factory):
                                        text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
                     if name == "infer-goal":
                         events.wait("infer-goal", "phase: 'demonstration'")
+                        progress.wait("activity: 'demonstration'")  # the twin's progress crosses the a-c link
                         hosts.link_down("a", "c")
                         time.sleep(DROP_S)  # the scenario: a link gone for a few seconds
+                        progress.drain()  # what arrived before the link went down
                         hosts.link_up("a", "c")
                         back = time.monotonic()
-                        result["recovered_s"] = events.wait("infer-goal", "phase: 'decision'") - back
+                        result["recovered_s"] = progress.wait("twin/progress") - back
+                        result["decision_after_s"] = events.wait("infer-goal", "phase: 'decision'") - back
                     out, err = proc.communicate(timeout=600)
                     assert proc.returncode == 0, f"{name} on the split stack failed: {err.strip()[-1500:]}"
                     result["reports"][name] = json.loads(out.strip().splitlines()[-1])
                     result["walls"][name] = time.monotonic() - began
             finally:
                 events.close()
+                progress.close()
             yield result
         finally:
             for h in "cba":
@@ -146,10 +155,11 @@ def test_every_experiment_succeeds_on_the_split_stack(split):
 
 
 def test_the_protocol_recovers_from_a_dropped_link(split):
-    print(f"\na-c link down for {DROP_S:g} s during infer-goal's demonstration: the decision followed "
-          f"{split['recovered_s']:.2f} s after the link came back")
+    print(f"\na-c link down for {DROP_S:g} s during infer-goal's demonstration: the twin's progress reached "
+          f"host c again {split['recovered_s']:.2f} s after the link came back, the trial's decision "
+          f"{split['decision_after_s']:.2f} s after")
     assert split["reports"]["infer-goal"]["outcome"]["success"]
-    assert split["recovered_s"] < 30.0
+    assert split["recovered_s"] < 15.0  # well before anything gives up (zenoh's lease is 10 s)
 
 
 def test_telemetry_from_all_three_hosts_is_in_the_one_recording(split):
