@@ -1,6 +1,7 @@
 """The stack split across three hosts (network namespaces joined by veth links), one router per host in a
 mesh over mutual TLS with logins and access control, the experiments end to end, telemetry from every
-host in the one recording, and a link between two hosts dropped for a few seconds mid-protocol.
+host in the one recording, and a link between two hosts dropped for a few seconds mid-protocol
+(train, infer-goal, goal-override: copy-means runs in test_cells.py).
 
     host a  router-a, rerun hub, twin, camera, tracking     (the robot cell's machine)
     host b  router-b, cognition, planner                    (the thinking machine)
@@ -38,8 +39,9 @@ pytestmark = [pytest.mark.slow, pytest.mark.render, pytest.mark.timeout(900),
               pytest.mark.skipif(WHY is not None, reason=f"multi-host tests: {WHY}")]
 DROP_S = 3.0
 PLACEMENT = {"a": "router,rerun,twin,camera,tracking", "b": "router,cognition,planner", "c": "router"}
-EXPECTED = {"train": ("low", "FG", "BT"), "copy-means": ("high", "PG", "AT"), "infer-goal": ("low", "FG", "BT"),
-            "goal-override": ("high", "PG", "AT")}
+# copy-means is train's first trial on the same naive model, and runs in tests/multihost/test_cells.py: left
+# out here to keep this test near 2 minutes of CI
+EXPECTED = {"train": ("low", "FG", "BT"), "infer-goal": ("low", "FG", "BT"), "goal-override": ("high", "PG", "AT")}
 
 
 def mf(*args: str) -> list[str]:
@@ -162,6 +164,7 @@ def test_the_protocol_recovers_from_a_dropped_link(split):
     assert split["recovered_s"] < 15.0  # well before anything gives up (zenoh's lease is 10 s)
 
 
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # a hub's file is streamed while it is written
 def test_telemetry_from_all_three_hosts_is_in_the_one_recording(split):
     rrd = split["tmp"] / "a" / "run" / "run.rrd"
     deadline = time.monotonic() + 30
