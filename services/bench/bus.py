@@ -33,6 +33,7 @@ from bus.messages import Frame, Message, Ping, encode
 from bus.process import loop_factory, run
 from bus.session import Queue, open_bus
 from bus.zcompat import callback
+from deploy.launcher.health import tcp_open
 
 ECHO = "bench-echo"
 # every round-trip publisher blocks rather than drops under congestion: a lost ping would stall the run
@@ -267,7 +268,12 @@ async def _measure(quick: bool) -> dict:
     config = BusConfig(cell=cell, mode="client", connect=(endpoint,))
     keys = Keys(cell)
     try:
-        await asyncio.sleep(0.5)  # the router listens
+        # Wait for the condition, not a time: the router listens (a loaded machine starts it slowly).
+        port, deadline = int(endpoint.rsplit(":", 1)[1]), time.monotonic() + 30
+        while not await tcp_open("127.0.0.1", port, 0.5):
+            if time.monotonic() > deadline or router.poll() is not None:
+                raise RuntimeError(f"the bench's router never listened on {endpoint}")
+            await asyncio.sleep(0.05)
         raw = await asyncio.to_thread(zenoh.open, config.to_zenoh())
         async with open_bus(config, service="bench", alive=False) as bus:
             deadline = time.monotonic() + 20
