@@ -1,13 +1,19 @@
-"""`mirrorfield up | down | status`: the compose stack as local processes (ARCHITECTURE.md section 6).
+"""`mirrorfield up | down | ps | stop | start | restart`: the compose stack as local processes (ARCHITECTURE.md 6).
 
-    mirrorfield up [-d] [-f FILE] [--only a,b] [--profile P] [--run-dir DIR] [--wait-timeout S]
+    mirrorfield up [-d] [-f FILE] [--only a,b | SERVICE...] [--no-deps] [--profile P] [--run-dir DIR]
     mirrorfield down [-f FILE] [--timeout S]
-    mirrorfield status [-f FILE] [--json]
+    mirrorfield ps [-f FILE] [--json]              (`status` is the same command)
+    mirrorfield stop | start | restart SERVICE... [-f FILE] [--no-wait]
 
 `up` runs in the foreground until Ctrl-C; `up -d` starts the same supervisor in the background, waits
-until the stack is healthy and returns. The compose file defaults to $MF_COMPOSE_FILE or
-deploy/compose.yaml; the state file to <state dir>/<project>.json ($MF_STATE_DIR or var/launcher).
-`status` exits 1 when a selected service is not running or not healthy.
+until the stack is healthy and returns. With the stack already up, `up SERVICE...` starts those services
+(and, unless --no-deps, what they depend on) in it. `stop`, `start`, `restart` and `up SERVICE` on a running
+stack ask its supervising launcher over its control socket (deploy/launcher/control.py), which changes the
+services and rewrites the state file before it answers; `start`/`restart`/`up` then wait until the
+services are healthy (--no-wait: return once started). The compose file defaults to $MF_COMPOSE_FILE or
+deploy/compose.yaml; the state file to <state dir>/<project>.json ($MF_STATE_DIR or var/launcher), the one
+source of truth every verb reads. `ps` exits 1 when a selected service is not running or not healthy (a
+service stopped on request counts as fine: it is where it was asked to be).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import sys
 import time
 from pathlib import Path
 
+from deploy.launcher import control
 from deploy.launcher import state as st
 from deploy.launcher.stack import Launcher, new_run_dir
 from deploy.launcher.compose import from_data, load
@@ -36,8 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
                         help="compose file (default: $MF_COMPOSE_FILE or deploy/compose.yaml)")
     parser.add_argument("--state-dir", help="where the state file lives (default: $MF_STATE_DIR or var/launcher)")
     if command == "up":
+        parser.add_argument("services", nargs="*", metavar="SERVICE", help="services to start (as --only)")
         parser.add_argument("-d", "--detach", action="store_true", help="run in the background")
         parser.add_argument("--only", default="", help="comma-separated services (their dependencies come too)")
+        parser.add_argument("--no-deps", action="store_true", help="start only the named services, not what "
+                            "they depend on")
         parser.add_argument("--profile", action="append", default=None,
                             help="activate a compose profile (repeatable; default: x-mirrorfield.default_profiles)")
         parser.add_argument("--run-dir", type=Path, help="logs and recordings (default: var/runs/<project>-<time>)")
@@ -47,22 +57,46 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     elif command == "down":
         parser.add_argument("--timeout", type=float, default=60.0,
                             help="seconds for the supervisor to stop everything before SIGKILL (default 60)")
-    elif command == "status":
+    elif command in ("status", "ps"):
         parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    elif command in ("stop", "start", "restart"):
+        parser.add_argument("services", nargs="+", metavar="SERVICE")
+        parser.add_argument("--timeout", type=float, default=120.0,
+                            help="seconds to wait for the launcher's answer (default 120)")
+        if command != "stop":
+            parser.add_argument("--no-wait", action="store_true", help="return once started, before healthy")
+            parser.add_argument("--wait-timeout", type=float, default=120.0,
+                                help="seconds to become healthy (default 120)")
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        return {"up": _up, "down": _down, "status": _status}[args.command](args)
+        return {"up": _up, "down": _down, "status": _status, "ps": _status, "stop": _control,
+                "start": _control, "restart": _control}[args.command](args)
+    except control.ControlError as exc:
+        print(f"mirrorfield {args.command}: {exc.kind}: {exc}", file=sys.stderr)
+        return 1
     except LaunchError as exc:
         print(f"mirrorfield {args.command}: {exc}", file=sys.stderr)
         return 1
 
 
+def _only(args: argparse.Namespace) -> list[str]:
+    return [n for n in args.only.split(",") + list(args.services) if n]
+
+
 def _up(args: argparse.Namespace) -> int:
     compose = load(args.file, os.environ)
-    compose.select(args.only.split(","), args.profile)  # a bad name fails before anything is created
+    only = _only(args)
+    if args.no_deps and not only:
+        raise StackError("--no-deps needs the services to start (SERVICE... or --only)")
+    compose.select(only, args.profile, deps=not args.no_deps)  # a bad name fails before anything is created
     path = st.state_path(compose.name, args.state_dir)
+    state = st.read(path)
+    sup = (state or {}).get("supervisor", {})
+    if only and state is not None and st.is_running(sup.get("pid"), sup.get("create_time")):
+        return _control(argparse.Namespace(**{**vars(args), "command": "up", "services": only, "timeout": 120.0,
+                                              "no_wait": False}))
     _refuse_if_up(path)
     run_dir = (args.run_dir or new_run_dir(compose.name)).resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -71,7 +105,7 @@ def _up(args: argparse.Namespace) -> int:
     compose = load(args.file, os.environ)
     for name in sorted(compose.missing_variables):
         print(f"mirrorfield up: warning: {name} is not set, using an empty string", file=sys.stderr)
-    names = compose.select(args.only.split(","), args.profile)
+    names = compose.select(only, args.profile, deps=not args.no_deps)
     if args.detach:
         return _detach(args, path, run_dir)
     launcher = Launcher(compose, names, run_dir, path, colour=False if args.no_color else None,
@@ -98,8 +132,10 @@ def _detach(args: argparse.Namespace, path: Path, run_dir: Path) -> int:
             "--run-dir", str(run_dir), "--wait-timeout", str(args.wait_timeout), "--no-color"]
     if args.state_dir:
         argv += ["--state-dir", str(Path(args.state_dir).resolve())]
-    if args.only:
-        argv += ["--only", args.only]
+    if _only(args):
+        argv += ["--only", ",".join(_only(args))]
+    if args.no_deps:
+        argv.append("--no-deps")
     for profile in args.profile or ():
         argv += ["--profile", profile]
     log_path = run_dir / "console.log"  # what the foreground console would show
@@ -122,6 +158,48 @@ def _detach(args: argparse.Namespace, path: Path, run_dir: Path) -> int:
     st.stop_stack(path, timeout=30.0)
     print("mirrorfield up: the launcher neither came up nor gave up in time; stopped it", file=sys.stderr)
     return 1
+
+
+def _control(args: argparse.Namespace) -> int:
+    """stop | start | restart | up SERVICE... on the running stack: ask its launcher, then (start, restart,
+    up) wait until the state file shows those services running and healthy."""
+    compose = load(args.file, os.environ)
+    path = st.state_path(compose.name, args.state_dir)
+    state = st.read(path)
+    sup = (state or {}).get("supervisor", {})
+    if state is None or not st.is_running(sup.get("pid"), sup.get("create_time")):
+        raise StackError(f"{compose.name} is not up (`mirrorfield up -d` first)")
+    done = control.request(state, args.command, list(args.services), no_deps=getattr(args, "no_deps", False),
+                           timeout=args.timeout)
+    for name, what in done.items():
+        print(f"{name}: {what}")
+    if args.command == "stop" or args.no_wait:
+        return 0
+    started = [n for n, what in done.items() if what in ("started", "restarted")]
+    return _wait_healthy(path, started, getattr(args, "wait_timeout", 120.0))
+
+
+def _wait_healthy(path: Path, names: list[str], timeout: float) -> int:
+    deadline = time.monotonic() + timeout
+    waiting = list(names)
+    while waiting:
+        state = st.read(path)
+        if state is None:
+            raise StackError("the stack went down while waiting for its services")
+        services = state.get("services", {})
+        failed = [n for n in waiting if services.get(n, {}).get("state") == "exited"]
+        if failed:
+            raise StackError(f"{', '.join(failed)} exited instead of becoming healthy "
+                             f"(`mirrorfield logs {' '.join(failed)}`)")
+        waiting = [n for n in waiting if not (services.get(n, {}).get("state") == "running"
+                                              and services[n].get("healthy") is not False)]
+        if waiting and time.monotonic() > deadline:
+            raise StackError(f"not healthy within {timeout:g} s: {', '.join(waiting)}")
+        if waiting:
+            time.sleep(0.1)
+    for name in names:
+        print(f"{name}: healthy")
+    return 0
 
 
 def _down(args: argparse.Namespace) -> int:
@@ -182,10 +260,11 @@ async def _report(state: dict) -> dict[str, dict]:
         hc = checks[name]
         healthy = None if hc is None or not running else await _check_now(hc, alive, compose.services[name])
         completed = not running and svc.get("state") == "exited" and svc.get("exit_code") == 0
+        on_request = not running and svc.get("state") == "stopped"  # `mirrorfield stop`: as asked
         report[name] = {"process": process, "pid": svc.get("pid") if running else None,
                         "restarts": svc.get("restarts", 0), "check": hc.describe if hc else "",
                         "health": "-" if hc is None else ("alive" if healthy else "down"),
-                        "ok": completed or (running and healthy is not False)}
+                        "ok": completed or on_request or (running and healthy is not False)}
     return report
 
 

@@ -119,9 +119,11 @@ class Compose:
             env["MF_ZENOH_CONFIG"] = str(self.project_dir / env["MF_ZENOH_CONFIG"])
         return env
 
-    def select(self, only: Iterable[str] = (), profiles: Iterable[str] | None = None) -> tuple[str, ...]:
+    def select(self, only: Iterable[str] = (), profiles: Iterable[str] | None = None,
+               deps: bool = True) -> tuple[str, ...]:
         """The services `up` starts, in start order: `only` (names) or those whose profiles are active
-        (no profiles = always), plus everything they depend on (as `docker compose up NAME` does)."""
+        (no profiles = always), plus everything they depend on (as `docker compose up NAME` does) unless
+        `deps` is False (`up --no-deps NAME`: exactly the named services)."""
         only = [n for n in only if n]
         for name in only:
             if name not in self.services:
@@ -130,7 +132,7 @@ class Compose:
         active = set(self.settings.default_profiles if profiles is None else profiles)
         chosen = set(only) if only else {n for n, s in self.services.items()
                                          if not s.profiles or active & set(s.profiles)}
-        todo = list(chosen)
+        todo = list(chosen) if deps or not only else []
         while todo:
             for dep in self.services[todo.pop()].depends_on:
                 if dep.service not in chosen and dep.required:

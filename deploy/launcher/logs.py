@@ -1,18 +1,52 @@
 """Service logs: one file per service in the run directory, and the console with a `name | ` prefix.
 
 The launcher's own events (started, healthy, exited, restarting) go to both as `name | [launcher] ...`
-lines, so a service's file tells its whole story, restarts included.
+lines, so a service's file tells its whole story, restarts included. Each line of a file starts with
+the UTC time it was read from the service (`2026-12-15T07:27:41.123Z `, see `stamp`/`parse_line`), which
+`mirrorfield logs --since` and the interleaving of several services' logs go by.
 """
 
 from __future__ import annotations
 
 import asyncio
+import datetime as _dt
 import sys
 import time
 from pathlib import Path
 from typing import IO
 
 _COLOURS = (36, 33, 32, 35, 34, 31, 96, 93, 92, 95, 94, 91)
+STAMP_BYTES = len("2026-12-15T07:27:41.123Z ")
+
+
+def stamp(t: float) -> bytes:
+    """The time prefix of a log file line: UTC, milliseconds, then one space."""
+    ms = int(round(t * 1000.0))
+    when = _dt.datetime.fromtimestamp(ms // 1000, _dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S")
+    return f"{when}.{ms % 1000:03d}Z ".encode()
+
+
+def parse_line(line: bytes) -> tuple[float | None, bytes]:
+    """(UNIX time, text) of one log file line; time None for a line without the prefix."""
+    head = line[:STAMP_BYTES]
+    if len(head) == STAMP_BYTES and head.endswith(b"Z ") and head[10:11] == b"T":
+        try:
+            when = _dt.datetime.strptime(head[:19].decode(), "%Y-%m-%dT%H:%M:%S")
+            millis = int(head[20:23])
+        except ValueError:
+            return None, line
+        return when.replace(tzinfo=_dt.timezone.utc).timestamp() + millis / 1000.0, line[STAMP_BYTES:]
+    return None, line
+
+
+def colour_prefixes(names: list[str], colour: bool, width: int | None = None) -> dict[str, str]:
+    """`name | ` per service, padded to one width, each in its own colour when `colour`."""
+    width = width or max([len(n) for n in names] + [8])
+    out = {}
+    for i, name in enumerate(names):
+        text = f"{name:<{width}} | "
+        out[name] = f"\x1b[{_COLOURS[i % len(_COLOURS)]}m{text}\x1b[0m" if colour else text
+    return out
 
 
 class LogSink:
@@ -25,10 +59,7 @@ class LogSink:
         self.console = console
         self.width = max([len(n) for n in names] + [8])
         colour = bool(console is not None and console.isatty()) if colour is None else colour
-        self._prefix = {}
-        for i, name in enumerate(names):
-            text = f"{name:<{self.width}} | "
-            self._prefix[name] = f"\x1b[{_COLOURS[i % len(_COLOURS)]}m{text}\x1b[0m" if colour else text
+        self._prefix = colour_prefixes(names, colour, self.width)
         self._files: dict[str, IO[bytes]] = {}
 
     def path(self, name: str) -> Path:
@@ -41,7 +72,8 @@ class LogSink:
 
     def _emit(self, name: str, lines: list[bytes]) -> None:
         out = self._file(name)
-        out.write(b"".join(line + b"\n" for line in lines))
+        now = stamp(time.time())
+        out.write(b"".join(now + line + b"\n" for line in lines))
         out.flush()
         if self.console is not None:
             prefix = self._prefix.get(name, f"{name:<{self.width}} | ")

@@ -115,7 +115,7 @@ class ServiceRunner:
     async def run(self, deps: dict[str, ServiceRunner]) -> None:
         for dep in self.service.depends_on:
             runner = deps.get(dep.service)
-            if runner is None and not dep.required:  # not selected: it runs elsewhere (compose `required: false`)
+            if runner is None:  # not selected: it runs elsewhere (compose `required: false`, or `up --no-deps`)
                 continue
             event = {"service_started": runner.started, "service_healthy": runner.became_healthy,
                      "service_completed_successfully": runner.completed}[dep.condition]

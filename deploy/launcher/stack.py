@@ -8,10 +8,12 @@ completed, per `condition`); health is the service's liveliness token or its hea
 `<run dir>/logs/<service>.log` and to the console prefixed; restart policies (no, always, on-failure[:N])
 are honoured with exponential backoff; SIGINT, SIGTERM or SIGHUP stop every service in reverse
 dependency order (stop signal to its process group, SIGKILL after stop_grace_period), so no process is
-left behind. The state file lets `down` and `status` work from another shell.
+left behind. The state file lets `down` and `status` work from another shell; the control socket
+(deploy/launcher/control.py, named in the state file) lets `stop`, `start`, `restart` and `up SERVICE`
+change single services of the running stack.
 
 Modules of deploy/launcher/: compose (the file), values (interpolation, durations), health
-(probes, liveliness), proc (one supervised service), logs, state, cli; stack (this module).
+(probes, liveliness), proc (one supervised service), logs, state, control, cli; stack (this module).
 Exceptions (deploy.launcher.errors): LaunchError > ComposeError, StackError.
 """
 
@@ -30,6 +32,7 @@ import psutil
 
 from deploy.launcher import state as launcher_state
 from deploy.launcher.compose import Compose
+from deploy.launcher.control import ControlError, ControlServer, socket_path
 from deploy.launcher.health import AliveSet
 from deploy.launcher.logs import LogSink
 from deploy.launcher.proc import ServiceRunner
@@ -50,7 +53,11 @@ class Launcher:
         self.phase = "starting"
         self.started_at = time.time()
         self._stop = asyncio.Event()
+        self._changed = asyncio.Event()  # a control request started or stopped something
         self.runners: dict[str, ServiceRunner] = {}
+        self.tasks: dict[str, asyncio.Task] = {}
+        self.stopped_on_request: set[str] = set()
+        self.control_server = ControlServer(socket_path(self.state_file), self.control)
 
     # -- state file
     def _state(self) -> dict:
@@ -59,6 +66,7 @@ class Launcher:
                 "run_dir": str(self.run_dir), "project_dir": str(self.compose.project_dir),
                 "supervisor": {"pid": me.pid, "create_time": me.create_time()},
                 "selected": list(self.names), "compose": self.compose.data,
+                "control": str(self.control_server.path),
                 "services": {n: r.snapshot() for n, r in self.runners.items()}}
 
     def _save(self) -> None:
@@ -82,13 +90,12 @@ class Launcher:
         loop = asyncio.get_running_loop()
         for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             loop.add_signal_handler(signum, self.request_stop)
-        alive = AliveSet(self.compose.bus_env())
-        backoff = self.compose.settings.backoff
+        alive = self.alive = AliveSet(self.compose.bus_env())
         for name in self.names:
-            self.runners[name] = ServiceRunner(self.compose.services[name], self.logs, alive, backoff, self._save)
+            self._start_runner(name)
+        tasks = self.tasks
+        await self.control_server.start()
         self._save()
-        tasks = {name: loop.create_task(r.run(self.runners), name=f"service {name}")
-                 for name, r in self.runners.items()}
         code = 0
         try:
             code = await self._until_healthy(alive)
@@ -101,6 +108,7 @@ class Launcher:
                     code = 0 if all(r.exit_code == 0 for r in self.runners.values()) else 1
         finally:
             self._set_phase("stopping")
+            await self.control_server.close()
             await self._stop_all(tasks)
             await alive.aclose()
             self.logs.event("launcher", f"{self.compose.name}: stopped")
@@ -131,11 +139,81 @@ class Launcher:
         return 130
 
     async def _until_stop_or_all_done(self, tasks: dict[str, asyncio.Task]) -> None:
-        stop = asyncio.ensure_future(self._stop.wait())
-        everything = asyncio.ensure_future(asyncio.wait(set(tasks.values())))
-        await asyncio.wait({stop, everything}, return_when=asyncio.FIRST_COMPLETED)
-        for fut in (stop, everything):
-            fut.cancel()
+        """Until a stop signal, or until every service has ended by itself (one stopped on request keeps
+        the stack up: `start` may bring it back, as with docker compose)."""
+        while not self._stop.is_set():
+            if all(t.done() for t in tasks.values()) and not self.stopped_on_request:
+                return
+            self._changed.clear()
+            waits = {asyncio.ensure_future(self._stop.wait()), asyncio.ensure_future(self._changed.wait())}
+            pending = [t for t in tasks.values() if not t.done()]
+            if pending:
+                waits.add(asyncio.ensure_future(asyncio.wait(pending)))
+            done, rest = await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+            for fut in rest:
+                fut.cancel()
+
+    # -- control requests (deploy/launcher/control.py)
+    def _start_runner(self, name: str, restarts: int = 0) -> None:
+        runner = ServiceRunner(self.compose.services[name], self.logs, self.alive, self.compose.settings.backoff,
+                               self._save)
+        runner.restarts = restarts
+        self.runners[name] = runner
+        self.tasks[name] = asyncio.get_running_loop().create_task(runner.run(self.runners), name=f"service {name}")
+        self.stopped_on_request.discard(name)
+        self._changed.set()
+
+    def _running(self, name: str) -> bool:
+        task = self.tasks.get(name)
+        return task is not None and not task.done()
+
+    async def _stop_one(self, name: str) -> None:
+        self.stopped_on_request.add(name)
+        await self.runners[name].stop()
+        with contextlib.suppress(Exception, asyncio.CancelledError):
+            await self.tasks[name]
+        self.logs.event(name, "stopped on request")
+        self._changed.set()
+        self._save()
+
+    async def control(self, op: str, services: list[str], no_deps: bool) -> dict[str, str]:
+        """One control request: stop / start / restart services of the stack, or `up` services (with
+        their dependencies unless `no_deps`) into it. Returns what happened to each service."""
+        if self.phase == "stopping" or self._stop.is_set():
+            raise ControlError("Failed", f"{self.compose.name} is stopping")
+        unknown = [n for n in services if n not in self.compose.services]
+        if unknown:
+            raise ControlError("UnknownService", f"no service {', '.join(map(repr, unknown))} in "
+                               f"{self.compose.name} (services: {', '.join(self.compose.services)})")
+        if op == "up":
+            wanted = set(services) if no_deps else set(self.compose.select(services))
+            names = [n for n in self.compose.start_order() if n in wanted]
+            self.names = tuple(n for n in self.compose.start_order() if n in set(self.names) | wanted)
+        else:
+            outside = [n for n in services if n not in self.names]
+            if outside:
+                raise ControlError("NotInStack", f"{', '.join(outside)} not part of the running stack "
+                                   f"(running: {', '.join(self.names)}); `mirrorfield up --no-deps "
+                                   f"{' '.join(outside)}` adds it")
+            names = [n for n in self.names if n in set(services)]
+        done: dict[str, str] = {}
+        if op in ("stop", "restart"):
+            for name in reversed(names):  # dependents first
+                if self._running(name):
+                    await self._stop_one(name)
+                    done[name] = "stopped"
+                else:
+                    done[name] = "was not running"
+        if op in ("start", "restart", "up"):
+            for name in names:
+                if self._running(name):
+                    done[name] = "already running"
+                    continue
+                previous = self.runners.get(name)
+                self._start_runner(name, previous.restarts if previous else 0)
+                done[name] = "restarted" if op == "restart" else "started"
+            self._save()
+        return done
 
     async def _stop_all(self, tasks: dict[str, asyncio.Task]) -> None:
         """Stop dependents before what they depend on (reverse start order, one layer at a time)."""
