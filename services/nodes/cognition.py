@@ -32,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bus.errors import BadMessage
 from bus.inbox import Queue
-from bus.messages import Ack, Decision, Evidence, FieldSnapshot, Message, Reinforcement, Scene, TrialStart
+from bus.messages import Ack, Decision, Evidence, FieldSnapshot, Message, Reinforcement, Scene, TrialStart, decode
 from cognition.errors import CognitionError
 from cognition.layout import FIELDS
 from cognition.model import Goal, Model
@@ -221,12 +222,33 @@ async def serve(bus, service: CognitionService, telemetry=None) -> None:
 
         log_out = {Decision: recording.log_decision, FieldSnapshot: recording.log_fields}
 
+    async def take(msg: Message) -> None:
+        for out in service.handle(msg):
+            await bus.publish(out_keys[type(out)], out)
+            if telemetry is not None:
+                log_out[type(out)](telemetry, out)
+
     async def pump(key: str, msg_type: type[Message]) -> None:
         async for msg in bus.subscribe(key, msg_type, Queue(10000)):
-            for out in service.handle(msg):
-                await bus.publish(out_keys[type(out)], out)
-                if telemetry is not None:
-                    log_out[type(out)](telemetry, out)
+            await take(msg)
+
+    async def pump_tracking() -> None:
+        """Scene and Evidence through one subscription, so in the order tracking published them (a trial's
+        scene, then its evidence): with one subscription each, which of a scene and the evidence of the same
+        frame was handled first depended on task scheduling, and so did the decisions (seen replaying a
+        recorded demonstration, `mirrorfield replay`)."""
+        types = {keys.tracking_scene: Scene, keys.tracking_evidence: Evidence}
+        every_tracking_key = keys.tracking_scene.rsplit("/", 1)[0] + "/*"  # mf/<cell>/tracking/*
+        async for key, (payload, source) in bus.subscribe(every_tracking_key, None, Queue(10000)).items():
+            msg_type = types.get(key)
+            if msg_type is None:  # tracking's other keys (frame acks)
+                continue
+            try:
+                msg = decode(msg_type, payload)
+            except BadMessage as exc:
+                bus.bad_input.record(key, source, exc)
+                continue
+            await take(msg)
 
     async def start_trial(req: TrialStart) -> Ack:
         service.start_trial(req)
@@ -234,8 +256,7 @@ async def serve(bus, service: CognitionService, telemetry=None) -> None:
 
     bus.serve(keys.cognition_trial, TrialStart, start_trial)
     async with asyncio.TaskGroup() as tg:
-        tg.create_task(pump(keys.tracking_scene, Scene))
-        tg.create_task(pump(keys.tracking_evidence, Evidence))
+        tg.create_task(pump_tracking())
         tg.create_task(pump(keys.planner_reinforcement, Reinforcement))
 
 

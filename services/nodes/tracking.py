@@ -30,7 +30,7 @@ import numpy as np
 from bus.errors import BadMessage
 from bus.inbox import Latest
 from bus.messages import (Ack, CalibrateStereo, CameraInfo, Evidence, Frame, FrameAck, RobotState, Scene, SceneQuery,
-                          StereoCalibrated, TrialStart)
+                          StereoCalibrated, TrialStart, decode)
 from bus.semantic import image_size
 from services.vision.errors import VisionError
 from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
@@ -238,15 +238,23 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
     bus.serve(keys.tracking_scene_query, SceneQuery, scene_reply)
     bus.serve(keys.tracking_trial, TrialStart, trial_start)
     infos: dict[str, CameraInfo] = {}
-    # subscribe before the first await, so no frame published after serve() starts is missed
-    info_inbox = bus.subscribe(keys.camera_infos, CameraInfo)
-    frame_inbox = bus.subscribe(keys.camera_frames, Frame)  # every frame, queued: each one is evidence
+    # subscribe before the first await, so no frame published after serve() starts is missed. Infos and
+    # frames through one subscription (every message, queued: each frame is evidence), so in the order the
+    # camera sent them: with one each, a frame right behind its camera's first info could be taken first
+    # and dropped as uncalibrated (seen replaying a recording, `mirrorfield replay`).
+    camera_inbox = bus.subscribe(keys.camera_frames.rsplit("/", 2)[0] + "/*/*", None)  # mf/<cell>/camera/*/*
+    types = {keys.camera_frames.rsplit("/", 1)[0]: Frame, keys.camera_infos.rsplit("/", 1)[0]: CameraInfo}
     state_inbox = bus.subscribe(keys.twin_state, RobotState, Latest())  # only the current activity matters
 
-    async def watch_infos() -> None:
-        async for info in info_inbox:
-            infos[info.camera] = info
-            tracker.set_infos(infos)
+    async def camera_messages():
+        async for key, (payload, source) in camera_inbox.items():
+            msg_type = types.get(key.rsplit("/", 1)[0])
+            if msg_type is None:
+                continue
+            try:
+                yield decode(msg_type, payload)
+            except BadMessage as exc:
+                bus.bad_input.record(key, source, exc)
 
     async def watch_activity() -> None:
         async for state in state_inbox:
@@ -254,7 +262,11 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
 
     async def track() -> None:
         published = None  # the scene last published (a new one after each TrialStart)
-        async for frame in frame_inbox:
+        async for frame in camera_messages():
+            if isinstance(frame, CameraInfo):
+                infos[frame.camera] = frame
+                tracker.set_infos(infos)
+                continue
             evidence = tracker.push(frame)
             if tracker.counters["received"] % 100 == 0:
                 log.info("frames: %s", dict(tracker.counters))
@@ -275,7 +287,6 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
                                                                        index=frame.index))
 
     async with asyncio.TaskGroup() as tg:
-        tg.create_task(watch_infos())
         tg.create_task(watch_activity())
         tg.create_task(track())
 

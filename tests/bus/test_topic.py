@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import os
 import subprocess
@@ -15,7 +16,7 @@ import pytest
 from bus.config import BusConfig
 from bus.messages import Frame, encode
 from bus.session import open_bus
-from services.commands.topic import full_key, render, render_payload, tool_config
+from services.commands.topic import full_key, render, render_payload, show_message, tool_config
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -32,6 +33,19 @@ def test_render_payload_of_a_frame_and_of_garbage():
     assert render_payload(encode(frame)) == ("{v: 1, t: 1, camera: 'left', index: 3, encoding: 'jpeg', "
                                              "data: <10 bytes>, width: 4, height: 2}")
     assert render_payload(b"\xc1").startswith("<1 bytes, not a bus message")
+
+
+def test_echo_decodes_by_the_key_type_and_says_why_a_payload_is_not_one():
+    frame = encode(Frame(t=1.0, camera="left", index=3, encoding="jpeg", data=b"\xff" * 10, width=4, height=2))
+    key = "mf/c1/camera/frame/left"
+    assert show_message(key, "camera", frame, False).startswith(f"{key} [camera] Frame {{t: 1, camera: 'left'")
+    wrong = show_message("mf/c1/twin/clock", "twin", frame, False)  # a Frame where a Clock belongs
+    assert wrong.startswith("mf/c1/twin/clock [twin] <not a valid Clock: Clock: unknown field(s)")
+    unknown = show_message("mf/c1/nobody/knows", "x", frame, False)  # no type registered: shown undecoded
+    assert unknown == "mf/c1/nobody/knows [x] " + render_payload(frame)
+    as_json = json.loads(show_message(key, "camera", frame, True))
+    assert as_json["type"] == "Frame" and as_json["message"]["data"] == "/////////////w=="
+    assert json.loads(show_message("mf/c1/twin/clock", "twin", b"\xc1", True))["error"]["kind"] == "BadMessage"
 
 
 def test_keys_may_be_relative_to_the_cell():
@@ -69,7 +83,7 @@ async def test_echo_prints_messages_from_the_bus(router_endpoint):
     assert proc.returncode == 0, err.decode()
     lines = out.decode().splitlines()
     assert len(lines) == 2
-    assert lines[0].startswith(f"mf/{cell}/camera/frame/left [camera] {{v: 1, t: 0, camera: 'left', index: ")
+    assert lines[0].startswith(f"mf/{cell}/camera/frame/left [camera] Frame {{t: 0, camera: 'left', index: ")
     assert "data: <50 bytes>" in lines[0]
 
 
