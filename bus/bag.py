@@ -19,6 +19,7 @@ Errors: BagError (a BusError) names the file and what is wrong with it.
 from __future__ import annotations
 
 import json
+import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -151,7 +152,9 @@ def read(path: str | Path, keys=None) -> tuple[dict[str, str], list[Record]]:
                                       message.publish_time / 1e9, message.log_time))
     except FileNotFoundError:
         raise BagError(f"{path}: no such file") from None
-    except (McapError, ValueError, KeyError, OSError) as exc:
+    except BagError:
+        raise
+    except (McapError, ValueError, KeyError, OSError, struct.error, EOFError) as exc:
         raise BagError(f"{path}: not a readable MCAP recording ({type(exc).__name__}: {exc})") from exc
     records.sort(key=lambda r: (r.sim_time, r.log_time_ns))
     return meta, records
