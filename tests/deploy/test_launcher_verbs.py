@@ -219,7 +219,12 @@ def test_down_after_the_verbs_leaves_nothing_behind(stack):
     env = stack["env"]
     pids = stack_pids(read_state(env))
     control = read_state(env)["control"]
+    follower = subprocess.Popen([sys.executable, "-m", "services.cli", "logs", "--file", str(TEST_COMPOSE), "-f",
+                                 "--tail", "0"], env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
     assert mf(env, "down").returncode == 0
+    followed, _ = follower.communicate(timeout=20)  # `logs -f` ends by itself once the stack is down
+    assert follower.returncode == 0 and "stopped" in followed
     assert not [pid for pid in pids if running(pid)]
     assert not Path(control).exists()
     assert mf(env, "stop", "steady").returncode == 1  # nothing to ask any more
