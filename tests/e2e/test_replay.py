@@ -12,6 +12,7 @@ as fresh as the recording did). `call`, `topic pub`, `topic echo` and `record` a
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import json
 import os
@@ -25,10 +26,12 @@ import pytest
 
 from bus.bag import read
 from bus.config import BusConfig
+from bus.errors import BadMessage, BusConfigError
 from bus.inbox import Queue
 from bus.messages import Decision, Evidence, decode
 from bus.session import open_bus
 from services.commands import demo
+from services.commands.topic import pub_message
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 REPO = Path(__file__).resolve().parents[2]
@@ -67,17 +70,18 @@ def recorded(key_end: str, cls):
 async def replay_and_collect(env, *replay_args: str) -> tuple[subprocess.CompletedProcess, list, list]:
     """Replay the fixture with the CLI while this process collects the live decisions and evidence."""
     config = BusConfig.from_env(env)
-    want_decisions, want_evidence = len(recorded("cognition/decision", Decision)), len(recorded("evidence", Evidence))
+    want_evidence = len(recorded("evidence", Evidence))  # one per stereo pair of the demonstration
     async with open_bus(config, service="replay-test", alive=False) as bus:
         decisions = bus.subscribe(bus.keys.cognition_decision, Decision, Queue(10_000))
         evidence = bus.subscribe(bus.keys.tracking_evidence, Evidence, Queue(10_000))
         proc = await asyncio.to_thread(mf, env, "replay", str(FIXTURE), *replay_args)
         got_d, got_e = [], []
         # the replay returns once tracking has acked the last frame; the rest is on its way: wait for it
-        while len(got_e) < want_evidence:
-            got_e.append(await evidence.recv(timeout=30))
-        while len(got_d) < want_decisions:
-            got_d.append(await decisions.recv(timeout=30))
+        with contextlib.suppress(asyncio.TimeoutError):  # (a shortfall shows in the comparisons)
+            while len(got_e) < want_evidence:
+                got_e.append(await evidence.recv(timeout=30))
+            while not (got_d and got_d[-1].complete):  # the decisions end with the complete one
+                got_d.append(await decisions.recv(timeout=30))
     return proc, got_d, got_e
 
 
@@ -92,14 +96,21 @@ def test_the_fixture_is_one_small_demonstration():
     assert (final.goal, final.grip, final.transport, final.complete) == ("high", "PG", "AT", True)
 
 
+REGENERATE = ("if tracking or cognition changed on purpose, regenerate the fixture: "
+              "`.venv/bin/python -m tests.e2e.make_replay_fixture` (about a minute)")
+
+
 def test_replaying_into_tracking_and_cognition_gives_the_recorded_decisions(stack):
     proc, decisions, evidence = asyncio.run(replay_and_collect(stack["env"], "--speed", "0", "--trial-start",
                                                                "naive"))
     assert proc.returncode == 0, proc.stderr
     assert "not replaying the recorded keys of cognition, tracking" in proc.stderr
     assert "paced by the acks of tracking" in proc.stderr
-    assert evidence == recorded("evidence", Evidence)
-    assert decisions == recorded("cognition/decision", Decision)
+    stack["first"] = (decisions, evidence)
+    final = decisions[-1] if decisions else None
+    assert final is not None and (final.goal, final.grip, final.transport, final.complete) == ("high", "PG", "AT", True)
+    assert decisions == recorded("cognition/decision", Decision), "decisions differ from the recording; " + REGENERATE
+    assert evidence == recorded("evidence", Evidence), "evidence differs from the recording; " + REGENERATE
 
 
 def without_trial_number(decisions: list[Decision]) -> list[Decision]:
@@ -112,8 +123,9 @@ def test_a_second_replay_paced_in_sim_time_decides_the_same_again(stack):
     proc, decisions, evidence = asyncio.run(replay_and_collect(stack["env"], "--speed", "8", "--trial-start",
                                                                "naive"))
     assert proc.returncode == 0, proc.stderr
-    assert without_trial_number(decisions) == without_trial_number(recorded("cognition/decision", Decision))
-    assert evidence == recorded("evidence", Evidence)
+    first_decisions, first_evidence = stack["first"]
+    assert evidence == first_evidence
+    assert without_trial_number(decisions) == without_trial_number(first_decisions)
 
 
 def test_record_writes_what_the_live_services_publish(stack, tmp_path):
@@ -133,11 +145,10 @@ def test_record_writes_what_the_live_services_publish(stack, tmp_path):
     _, records = read(out)
     keys = {r.key.split("/", 2)[2] for r in records}
     assert keys == {"tracking/evidence", "cognition/decision"}
-    assert [decode(Evidence, r.payload) for r in records if r.key.endswith("evidence")] == recorded("evidence",
-                                                                                                   Evidence)
+    assert [decode(Evidence, r.payload) for r in records if r.key.endswith("evidence")] == stack["first"][1]
     assert {r.type for r in records} == {"Evidence", "Decision"}
     assert [decode(Decision, r.payload) for r in records if r.key.endswith("decision")] == decisions
-    assert without_trial_number(decisions) == without_trial_number(recorded("cognition/decision", Decision))
+    assert without_trial_number(decisions) == without_trial_number(stack["first"][0])
 
 
 def test_call_prints_the_reply_of_a_queryable(stack):
@@ -187,16 +198,24 @@ def test_topic_pub_reaches_cognition_and_echo_decodes_by_the_key_type(stack):
     assert line["message"]["t"] == pytest.approx(100.0) and line["message"]["goal"] is None
 
 
-@pytest.mark.parametrize("args, says", [
-    (["tracking/scene", "--json", '{"bar_height": 0.1}'], "missing field(s)"),
-    (["tracking/scene", "--json", '{"bar_height": "high", "t": 0, "bridge_position": [0, 0], "bar_top": 0, '
-                                  '"targets": {}, "object_position": null, "object_color": null, "markers_seen": 0}'],
+@pytest.mark.parametrize("key, data, says", [
+    ("tracking/scene", '{"bar_height": 0.1}', "missing field(s)"),
+    ("tracking/scene", '{"bar_height": "high", "t": 0, "bridge_position": [0, 0], "bar_top": 0, "targets": {}, '
+                       '"object_position": null, "object_color": null, "markers_seen": 0}',
      "Scene.bar_height: expected a float"),
-    (["twin/stage", "--json", "{}"], "use `mirrorfield call"),
-    (["no/such/key", "--json", "{}"], "no message type is registered"),
-], ids=["missing-field", "wrong-type", "a-queryable", "unknown-key"])
-def test_topic_pub_validates_before_sending(args, says):
+    ("tracking/scene", "{not json", "not JSON"),
+    ("twin/stage", "{}", "use `mirrorfield call"),
+    ("no/such/key", "{}", "no message type is registered"),
+    ("camera/frame/*", "{}", "not a wildcard"),
+], ids=["missing-field", "wrong-type", "not-json", "a-queryable", "unknown-key", "wildcard"])
+def test_topic_pub_validates_before_sending(key, data, says):
+    with pytest.raises((BadMessage, BusConfigError)) as info:
+        pub_message(key, "c0", data, None)
+    assert says in str(info.value)
+
+
+def test_topic_pub_of_an_invalid_message_exits_2_without_connecting():
     env = {k: v for k, v in os.environ.items() if not k.startswith("MF_")}
     env["MF_ZENOH_CONNECT"] = "tcp/127.0.0.1:1"  # nothing listens: an invalid message never gets that far
-    out = mf(env, "topic", "pub", *args, timeout=60)
-    assert out.returncode == 2 and says in out.stderr, out.stderr
+    out = mf(env, "topic", "pub", "tracking/scene", "--json", '{"bar_height": 0.1}', timeout=60)
+    assert out.returncode == 2 and "invalid" in out.stderr and "missing field(s)" in out.stderr, out.stderr
