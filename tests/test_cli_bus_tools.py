@@ -56,3 +56,11 @@ def test_msg_show_of_an_unknown_type_names_it():
 def test_replay_refuses_bad_input(args, says):
     out = mf(*args)
     assert out.returncode == 1 and says in out.stderr, out.stderr
+
+
+def test_record_subscribes_once_to_overlapping_expressions():
+    from services.commands.record import distinct
+
+    assert distinct(["mf/c/camera/**", "mf/c/camera/frame/*", "mf/c/twin/state", "mf/c/twin/state"]) == [
+        "mf/c/camera/**", "mf/c/twin/state"]
+    assert distinct(["mf/c/twin/*", "mf/c/camera/*"]) == ["mf/c/twin/*", "mf/c/camera/*"]

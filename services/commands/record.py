@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+import zenoh
+
 from bus.bag import BagWriter
 from bus.config import BusConfig
 from bus.errors import BusError
@@ -38,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         config = tool_config(BusConfig.from_env())
-        exprs = [full_key(k, config.cell) for k in args.keys] or [f"mf/{config.cell}/**"]
+        exprs = distinct([full_key(k, config.cell) for k in args.keys] or [f"mf/{config.cell}/**"])
         output = args.output or DEFAULT_DIR / f"{config.cell}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}.mcap"
         output.parent.mkdir(parents=True, exist_ok=True)
         count, size = asyncio.run(record(config, exprs, output, args.duration))
@@ -47,6 +49,15 @@ def run(args: argparse.Namespace) -> int:
         return 1
     print(f"recorded {count} messages ({size / 1e6:.1f} MB of payload) to {output}", file=sys.stderr)
     return 0
+
+
+def distinct(exprs: list[str]) -> list[str]:
+    """The expressions less those another one includes (`camera/**` and `camera/frame/*`: one subscription,
+    else each message on both would be recorded twice)."""
+    keyed = [(e, zenoh.KeyExpr(e)) for e in dict.fromkeys(exprs)]
+    return [e for i, (e, k) in enumerate(keyed)
+            if not any(j != i and other.includes(k) and (not k.includes(other) or j < i)
+                       for j, (_, other) in enumerate(keyed))]
 
 
 async def record(config: BusConfig, exprs: list[str], output: Path, duration: float = 0.0,

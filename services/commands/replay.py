@@ -8,7 +8,8 @@ cell0 replays into any cell). Which keys:
   publisher, bus/keys.py): with tracking and cognition running, their recorded outputs (evidence, scene,
   decisions, frame acks) are not replayed, because the live services make them anew from the replayed
   inputs. That is how a demonstration is re-run offline with no twin: the camera's frames, the twin's
-  state go out; tracking and cognition answer.
+  state go out; tracking and cognition answer. (With the camera relay running but no twin, name the keys:
+  `--keys 'camera/**' twin/state`, since the camera is alive yet has nothing to relay.)
 Time: `--speed X` paces sim time at X times wall time (default 1); `--speed 0` goes as fast as the
 consumers allow. Either way a stereo frame is held, as the unpaced twin holds it, until every consumer
 that acknowledged frames in the recording (its `<service>/frame_ack` key) and is alive now has
