@@ -27,8 +27,8 @@ def test_the_new_verbs_are_registered():
 def test_msg_list_shows_every_type_with_its_version_and_keys():
     out = mf("msg", "list")
     assert out.returncode == 0, out.stderr
-    for name in REGISTRY:
-        if name.startswith("_"):  # test-only types defined by other test modules are not in a fresh process
+    for name, cls in REGISTRY.items():
+        if cls.__module__ != "bus.messages":  # test-only types of other test modules are not in a fresh process
             continue
         assert f"\n{name} " in "\n" + out.stdout, name
     assert "mf/cell0/camera/frame/* (stream)" in out.stdout and "mf/cell0/twin/stage (request)" in out.stdout
