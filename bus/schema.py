@@ -25,7 +25,7 @@ import numpy as np
 
 from bus.errors import BadMessage
 from bus.messages import Message
-from bus.validate import AllowNaN, Array, Range
+from bus.validate import AllowNaN, Array, KeyChunk, MaxLen, Range
 
 # type name -> field -> unit. "1" marks a dimensionless fraction or confidence in [0, 1].
 UNITS: dict[str, dict[str, str]] = {
@@ -104,7 +104,7 @@ def type_text(annotation: Any) -> str:
         return f"{spec.dtype or 'numeric'} array{shape}"
     if bare in (float, int, bool, str, bytes):
         nan = " (NaN allowed)" if any(isinstance(m, AllowNaN) for m in markers) else ""
-        return bare.__name__ + bounds + nan
+        return bare.__name__ + bounds + nan + _limit_text(markers)
     if bare is Any:
         return "any"
     if origin is Literal:
@@ -112,18 +112,38 @@ def type_text(annotation: Any) -> str:
     if origin in (Union, types.UnionType):
         return " | ".join("None" if a is type(None) else type_text(a) for a in args)
     if origin is list:
-        return f"list[{type_text(args[0])}]"
+        return f"list[{type_text(args[0])}]" + _limit_text(markers)
     if origin is tuple:
         return f"tuple[{type_text(args[0])}, ...]" if len(args) == 2 and args[1] is Ellipsis else \
             "tuple[" + ", ".join(type_text(a) for a in args) + "]"
     if origin is dict:
-        return f"dict[{type_text(args[0])}, {type_text(args[1])}]"
+        return f"dict[{type_text(args[0])}, {type_text(args[1])}]" + _limit_text(markers)
     if _is_message(bare):
         return bare.__name__
     return str(bare)
 
 
+def _limit_text(markers: tuple) -> str:
+    limit = next((m for m in markers if isinstance(m, MaxLen)), None)
+    chunk = next((m for m in markers if isinstance(m, KeyChunk)), None)
+    return (f" (at most {limit.n})" if limit else "") + (f" (a key chunk, at most {chunk.max_len} chars)"
+                                                         if chunk else "")
+
+
 def _schema_of(annotation: Any, defs: dict[str, Any]) -> dict[str, Any]:
+    out = _bare_schema(annotation, defs)
+    _, markers, _, _ = _split(annotation)
+    for m in markers:
+        if isinstance(m, MaxLen):
+            word = {"string": "maxLength", "array": "maxItems", "object": "maxProperties"}.get(out.get("type"))
+            if word:
+                out[word] = m.n
+        elif isinstance(m, KeyChunk):
+            out.update(maxLength=m.max_len, pattern="^[A-Za-z0-9_.-]+$")
+    return out
+
+
+def _bare_schema(annotation: Any, defs: dict[str, Any]) -> dict[str, Any]:
     bare, markers, origin, args = _split(annotation)
     rng = next((m for m in markers if isinstance(m, Range)), None)
     if bare in (float, int):

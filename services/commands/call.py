@@ -2,13 +2,18 @@
 
 The request type and the reply type come from bus/registry.py (the key must be a queryable; `topic pub` is
 for streams). The request is built from `--json` (bus.schema.from_json: arrays as lists, bytes as base64,
-fields with defaults may be left out) and validated before anything is sent. Exit status and the typed
-error on stderr (and, with --out-json, as `{"error": {"kind", "message", "key"}}` on stdout):
+fields with defaults may be left out) and validated before anything is sent. On failure stderr says
+`KEY: KIND (ERROR): message` and, with --out-json, stdout's last line is `{"error": {"kind", "error",
+"message", "key"}}`: `kind` is the bus's ErrorKind (bad-request, internal, busy, cancelled, transport) or,
+on this side, `timeout`; `error` the exception class that failed (remote, e.g. CognitionError, or local).
 
     0  the reply, validated as the registered reply type
-    1  RemoteError (the handler failed: kind is its exception class, e.g. ScenarioError), BusTimeout (no
-       queryable answered in time), BadMessage (the reply does not validate)
-    2  the request is invalid (BadRequest: unknown key, not JSON, a field that does not validate)
+    1  the handler failed (internal, busy, cancelled), nobody answered in time (timeout), or the reply does
+       not validate (transport)
+    2  the request is invalid (bad-request: here, or as the serving side judged it)
+
+With credentials (MF_BUS_CERTS) it logs in as the first service the registry names as the key's user
+(usually "trial"), the identity an access-controlled router lets ask that queryable; MF_BUS_USER overrides.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import sys
 
 from bus import registry
 from bus.config import BusConfig
-from bus.errors import BadMessage, BusConfigError, BusError, BusTimeout, RemoteError
+from bus.errors import BadMessage, BusConfigError, BusError, BusTimeout, ErrorKind, RemoteError
 from bus.keys import Keys
 from bus.messages import Message
 from bus.schema import from_json, to_json
@@ -58,19 +63,21 @@ def request_for(key: str, cell: str, text: str) -> tuple[str, Message, registry.
 
 
 def run(args: argparse.Namespace) -> int:
-    config = tool_config(BusConfig.from_env())
     key = args.key
     try:
-        key, req, topic = request_for(args.key, config.cell, args.data)
+        key, req, topic = request_for(args.key, BusConfig.from_env().cell, args.data)
+        config = tool_config(BusConfig.from_env(), user=topic.users[0] if topic.users else "trial")
         reply = asyncio.run(_call(config, key, req, topic, args.timeout))
     except BadRequest as exc:
-        return _fail(args, key, "BadRequest", str(exc), 2)
+        return _fail(args, key, ErrorKind.BAD_REQUEST, "BadRequest", str(exc))
     except RemoteError as exc:
-        return _fail(args, key, exc.kind, exc.message, 1)
+        return _fail(args, key, exc.kind, exc.error, exc.message)
     except BusTimeout as exc:
-        return _fail(args, key, "BusTimeout", str(exc), 1)
+        return _fail(args, key, "timeout", "BusTimeout", str(exc))
+    except BadMessage as exc:
+        return _fail(args, key, ErrorKind.TRANSPORT, "BadMessage", str(exc))
     except BusError as exc:
-        return _fail(args, key, type(exc).__name__, str(exc), 1)
+        return _fail(args, key, ErrorKind.TRANSPORT, type(exc).__name__, str(exc))
     if args.out_json:
         print(json.dumps({"key": key, "type": type(reply).__name__, "reply": to_json(reply)}))
     else:
@@ -83,8 +90,9 @@ async def _call(config: BusConfig, key: str, req: Message, topic: registry.Topic
         return await bus.request(key, req, topic.reply, timeout=timeout)
 
 
-def _fail(args: argparse.Namespace, key: str, kind: str, message: str, code: int) -> int:
-    print(f"mirrorfield call: {key}: {kind}: {message}", file=sys.stderr)
+def _fail(args: argparse.Namespace, key: str, kind: str, error: str, message: str) -> int:
+    kind = str(kind)
+    print(f"mirrorfield call: {key}: {kind}" + (f" ({error})" if error else "") + f": {message}", file=sys.stderr)
     if args.out_json:
-        print(json.dumps({"error": {"kind": kind, "message": message, "key": key}}))
-    return code
+        print(json.dumps({"error": {"kind": kind, "error": error, "message": message, "key": key}}))
+    return 2 if kind == ErrorKind.BAD_REQUEST else 1

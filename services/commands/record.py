@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        config = tool_config(BusConfig.from_env())
+        config = tool_config(BusConfig.from_env(), user="observer")  # a recorder only reads
         exprs = distinct([full_key(k, config.cell) for k in args.keys] or [f"mf/{config.cell}/**"])
         output = args.output or DEFAULT_DIR / f"{config.cell}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}.mcap"
         output.parent.mkdir(parents=True, exist_ok=True)
@@ -71,7 +71,7 @@ async def record(config: BusConfig, exprs: list[str], output: Path, duration: fl
             loop.add_signal_handler(signum, stop.set)
     async with open_bus(config, service="record", alive=False) as bus:
         # every message, queued: a recorder that skipped messages would make a replay lie
-        subs = [bus.subscribe(expr, None, Queue(1_000_000)) for expr in exprs]
+        subs = [bus.subscribe(expr, None, Queue(1_000_000, max_bytes=1 << 30)) for expr in exprs]
         with BagWriter(output, {"cell": config.cell, "keys": " ".join(exprs),
                                 "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}) as bag:
 

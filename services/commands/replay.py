@@ -18,7 +18,9 @@ waited for); so no frame overflows a consumer's queue and the replay gives the s
 decisions, on a loaded machine or an idle one. At the end it waits for the last frame's acks too.
 Requests are not in a recording (a queryable answers one caller, it cannot be overheard): `--trial-start
 naive|links|keep` sends the TrialStart the trial protocol sends before a demonstration to tracking and
-cognition first (fields at rest and the links chosen, as in the recorded trial).
+cognition first (fields at rest and the links chosen, as in the recorded trial). On a bus with access
+control (MF_BUS_CERTS) only a key's publisher may publish it: replay with an identity allowed to publish
+the replayed keys (MF_BUS_USER; by default it logs in as "trial").
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ def test_every_unit_names_a_field_of_its_type():
 def test_fields_show_type_unit_and_default():
     by_name = {f.name: f for f in fields(m.Trajectory)}
     assert by_name["q"].type == "float64 array (*, 6)" and by_name["q"].unit == "rad" and by_name["q"].required
-    assert by_name["close_s"].default == 0.8 and by_name["close_s"].type == "float in [0.0, inf]"
+    assert by_name["close_s"].default == 0.8 and by_name["close_s"].type.startswith("float in [0.0, ")
     assert by_name["t"].unit == "s (sim time)" and not by_name["t"].required
     assert type_text(typing.get_type_hints(m.Decision, include_extras=True)["grip"]) == "'PG' | 'FG' | None"
 

@@ -158,18 +158,19 @@ def test_call_prints_the_reply_of_a_queryable(stack):
     assert reply["type"] == "Scene" and set(reply["reply"]["targets"]) == {"high", "low"}
 
 
-@pytest.mark.parametrize("args, code, kind", [
-    (["cognition/trial", "--json", '{"trial": 9, "experiment": "x", "weights": "links"}'], 1, "CognitionError"),
-    (["twin/reset"], 1, "BusTimeout"),  # no twin: nobody answers
-    (["cognition/trial", "--json", '{"trial": -1, "experiment": "x"}'], 2, "BadRequest"),
-    (["cognition/trial", "--json", "[1]"], 2, "BadRequest"),
-    (["cognition/decision"], 2, "BadRequest"),
+@pytest.mark.parametrize("args, code, kind, error", [
+    (["cognition/trial", "--json", '{"trial": 9, "experiment": "x", "weights": "links"}'], 1, "internal",
+     "CognitionError"),
+    (["twin/reset"], 1, "timeout", "BusTimeout"),  # no twin: nobody answers
+    (["cognition/trial", "--json", '{"trial": -1, "experiment": "x"}'], 2, "bad-request", "BadRequest"),
+    (["cognition/trial", "--json", "[1]"], 2, "bad-request", "BadRequest"),
+    (["cognition/decision"], 2, "bad-request", "BadRequest"),
 ], ids=["remote-error", "no-queryable", "invalid-field", "not-an-object", "a-stream"])
-def test_call_fails_with_a_typed_error(stack, args, code, kind):
+def test_call_fails_with_a_typed_error(stack, args, code, kind, error):
     out = mf(stack["env"], "call", *args, "--out-json", "--timeout", "3")
     assert out.returncode == code, out.stdout + out.stderr
-    error = json.loads(out.stdout.splitlines()[-1])["error"]
-    assert error["kind"] == kind and kind in out.stderr
+    got = json.loads(out.stdout.splitlines()[-1])["error"]
+    assert (got["kind"], got["error"]) == (kind, error) and f"{kind} ({error})" in out.stderr
 
 
 def test_topic_pub_reaches_cognition_and_echo_decodes_by_the_key_type(stack):
