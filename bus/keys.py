@@ -83,6 +83,10 @@ class Keys:
         return self.key("twin", "execute")
 
     @property
+    def twin_stop(self) -> str:  # queryable: end the running activity now (Stop -> Ack)
+        return self.key("twin", "stop")
+
+    @property
     def twin_calibrate(self) -> str:  # queryable: checkerboard frames for stereo calibration
         return self.key("twin", "calibrate")
 

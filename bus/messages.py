@@ -346,6 +346,25 @@ class Outcome(Message):
     contacts: list[str]  # "robot link/obstacle" pairs that touched
     duration: Annotated[float, Range(0.0, None)]  # sim seconds until the object rested
     max_tracking_error: Annotated[float, Range(0.0, None)]  # rad
+    preempted: bool = False  # a reset, stage or stop ended the execution early: the rest is where it stopped
+    preempted_by: str = ""  # the request that preempted it ("reset", "stage", "stop")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Stop(Message):
+    """Request on twin/stop: end the running activity now (an execution replies with a preempted Outcome);
+    the robot holds where it is. Reply: Ack."""
+
+    t: float = 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class CheckerboardShown(Message):
+    """Reply to Calibrate on twin/calibrate: the stereo frames `first`..`last` (inclusive) show the
+    checkerboard, `first` in the reference pose (services/vision/twin_calibration.py)."""
+
+    first: Annotated[int, Range(0, None)]
+    last: Annotated[int, Range(0, None)]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -474,6 +493,7 @@ class Decision(Message):
     complete: bool
     trial: Annotated[int, Range(0, None)] = 0
     ambiguous: tuple[str, ...] = ()  # categories holding two peaks at once (then their label is None)
+    incarnation: str = ""  # the deciding cognition's bus session (TrialStarted.incarnation)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -547,16 +567,30 @@ class Reinforcement(Message):
 
 @dataclass(frozen=True, kw_only=True)
 class TrialStart(Message):
-    """Request on cognition/trial and tracking/trial: trial `trial` of `experiment` begins (reply: Ack).
-    Tracking forgets its scene and demonstration; cognition clears its fields and takes its learned links
-    from `weights`: "naive" (none), "links" (the file `train` persisted; ErrorReply when there is none) or
-    "keep" (what it holds now). `persist`: save the links after each learning event (only `train` does)."""
+    """Request on cognition/trial (reply: TrialStarted) and tracking/trial (reply: Ack): trial `trial` of
+    `experiment` begins. Tracking forgets its scene and demonstration; cognition clears its fields and takes
+    its learned links from `weights`: "naive" (none), "links" (the file `train` persisted; error kind
+    NoLinks when there is none, UnreadableLinks when it cannot be read) or "keep" (what it holds now).
+    `persist`: save the links after each learning event (only `train` does)."""
 
     t: float = 0.0
     trial: Annotated[int, Range(0, None)]
     experiment: Annotated[str, MaxLen(NAME_MAX_CHARS)]
     weights: Literal["naive", "links", "keep"] = "keep"
     persist: bool = False
+    overwrite: bool = False  # persist even over a links file that cannot be read (else kind UnreadableLinks)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrialStarted(Message):
+    """Cognition's reply to TrialStart: which trial it counts, where its links came from ("naive",
+    "links": the persisted file, "kept") and its `incarnation` (the bus session's id: a restarted
+    cognition has another, and says so in every Decision)."""
+
+    t: float = 0.0
+    trial: Annotated[int, Range(0, None)]
+    links: Literal["naive", "links", "kept"]
+    incarnation: str
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -17,3 +17,17 @@ class InputError(CognitionError, ValueError):
 
 class WeightsFileError(CognitionError):
     """A learned-weights file cannot be read, has the wrong format version, or does not fit the model."""
+
+
+class NoLinks(CognitionError):
+    """No learned links are persisted where they were asked for (run the `train` experiment first).
+
+    Its class name is the error kind that crosses the bus (ErrorReply.kind "NoLinks"): callers act on it
+    (the `infer-goal` and `goal-override` experiments run `train` first)."""
+
+
+class UnreadableLinks(WeightsFileError):
+    """A links file exists but cannot be used (truncated, empty, another format or model).
+
+    Kind "UnreadableLinks" on the bus: never answered by retraining over the file, which is kept for
+    inspection until a trial explicitly asks to overwrite it (TrialStart.overwrite)."""

@@ -2,7 +2,7 @@
 
 Format (numpy .npz, version 1): `format_version`, `n_sites`, `names` (the connections), and for each name
 `<name>/fields` (x_field, y_field), `<name>/p`, `<name>/q`, `<name>/c` (the outer-product terms, rows x
-and y). Written to a temporary file and renamed, so a crash never leaves half a file.
+and y). Written through bus.files (temporary file, fsync, rename), so a crash never leaves half a file.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bus.files import save_npz
 from cognition.couplings import LearnedWeights
 from cognition.errors import WeightsFileError
 
@@ -33,12 +34,7 @@ def save_weights(path: str | os.PathLike, weights: Mapping[str, LearnedWeights])
     for name, w in weights.items():
         arrays[f"{name}/fields"] = np.array([w.x_field, w.y_field])
         arrays[f"{name}/p"], arrays[f"{name}/q"], arrays[f"{name}/c"] = w.p, w.q, w.c
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
-    os.replace(tmp, path)
-    return path
+    return save_npz(path, **arrays)  # OSError (disk full, permission) is the caller's to report and retry
 
 
 def load_weights(path: str | os.PathLike, weights: Mapping[str, LearnedWeights]) -> None:
@@ -71,7 +67,7 @@ def load_weights(path: str | os.PathLike, weights: Mapping[str, LearnedWeights])
                 loaded[name] = (p, q, c)
     except WeightsFileError:
         raise
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as exc:  # EOFError: an empty file
         raise WeightsFileError(f"{path}: cannot read weights ({exc})") from exc
     for name, (p, q, c) in loaded.items():
         weights[name].set_terms(p, q, c)

@@ -9,8 +9,8 @@ import pytest_asyncio
 
 from bus.errors import RemoteError
 from bus.fake import FakeNetwork, open_fake_bus
-from bus.messages import (Ack, Calibrate, CameraInfo, Clock, DemoDone, Frame, FrameAck, Outcome, PlayDemo, Progress, Reset, Stage,
-                          Trajectory)
+from bus.messages import (Ack, Calibrate, CameraInfo, CheckerboardShown, Clock, DemoDone, Frame, FrameAck, Outcome,
+                          PlayDemo, Progress, Reset, Stage, Stop, Trajectory)
 from services.nodes.twin import TwinConfig, TwinService, build_sim
 
 pytestmark = [pytest.mark.render, pytest.mark.slow]
@@ -153,11 +153,12 @@ async def test_calibration_shows_a_findable_checkerboard_in_each_frame(harness):
     await asyncio.sleep(0)
     t_before = harness.service.sim.t
     await tester.publish(keys.frame_ack("tester"), FrameAck(t=0.0, consumer="tester", index=10**6))
-    reply = await tester.request(keys.twin_calibrate, Calibrate(n=3, seed=1), Ack, timeout=60.0)
+    reply = await tester.request(keys.twin_calibrate, Calibrate(n=3, seed=1), CheckerboardShown, timeout=60.0)
     await asyncio.sleep(0.05)
     task.cancel()
-    assert "checkerboard frames" in reply.note and harness.service.sim.t == t_before  # sim time stood still
+    assert harness.service.sim.t == t_before  # sim time stood still
     assert len(frames) == 6
+    assert sorted({f.index for f in frames}) == list(range(reply.first, reply.last + 1))  # typed, not a note
     for frame in frames:
         gray = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_GRAYSCALE)
         found, _ = cv2.findChessboardCorners(gray, (7, 5))
@@ -185,4 +186,74 @@ async def test_an_impossible_demonstration_is_refused_and_the_twin_stays_usable(
     with pytest.raises(RemoteError, match="hits bar"):
         await tester.request(keys.twin_demo, PlayDemo(), DemoDone, timeout=30.0)
     assert isinstance(await tester.request(keys.twin_stage, Stage(), Ack, timeout=30.0), Ack)
+    assert harness.service.sim.activity().kind == "idle"
+
+
+async def _execute_held_posture(harness, seconds: float):
+    """Start executing HOME held for `seconds` (s); return the request task once the execution moves."""
+    from twin.robot import HOME
+
+    tester, keys = harness.tester, harness.tester.keys
+    await tester.publish(keys.frame_ack("tester"), FrameAck(t=0.0, consumer="tester", index=10**6))
+    progress = tester.subscribe(keys.twin_progress, Progress)
+    await asyncio.sleep(0)
+    traj = Trajectory(times=np.array([0.0, seconds]), q=np.stack([HOME, HOME]))
+    task = asyncio.create_task(tester.request(keys.twin_execute, traj, Outcome, timeout=120.0))
+    async for p in progress:  # a condition, not a sleep: the execution has begun
+        if p.activity == "execution":
+            break
+    progress.close()
+    return task
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("command", ["reset", "stop", "stage"])
+async def test_a_reset_stop_or_stage_preempts_a_running_execution_and_is_answered_at_once(harness, command):
+    import time
+
+    tester, keys = harness.tester, harness.tester.keys
+    execution = await _execute_held_posture(harness, 20.0)
+    request = {"reset": (keys.twin_reset, Reset()), "stop": (keys.twin_stop, Stop()),
+               "stage": (keys.twin_stage, Stage())}[command]
+    wall = time.perf_counter()
+    await tester.request(*request, Ack, timeout=30.0)
+    answered = time.perf_counter() - wall
+    outcome = await asyncio.wait_for(execution, 5.0)
+    assert outcome.preempted and outcome.preempted_by == command
+    assert outcome.duration < 20.0  # it ended early, where the physics was
+    assert answered < 2.0, f"{command} took {answered:.3f} s"  # not the 20 s of the trajectory
+    assert harness.service.sim.activity().kind == "idle"
+
+
+@pytest.mark.asyncio
+async def test_an_execution_queued_before_a_reset_is_preempted_before_it_begins(harness):
+    from twin.robot import HOME
+
+    tester, keys = harness.tester, harness.tester.keys
+    running = await _execute_held_posture(harness, 20.0)
+    queued = asyncio.create_task(tester.request(
+        keys.twin_execute, Trajectory(times=np.array([0.0, 20.0]), q=np.stack([HOME, HOME])), Outcome, timeout=60.0))
+    await asyncio.sleep(0.05)  # let the second request reach the twin's queue before the reset
+    await tester.request(keys.twin_reset, Reset(), Ack, timeout=30.0)
+    assert (await asyncio.wait_for(running, 5.0)).preempted_by == "reset"
+    with pytest.raises(RemoteError, match="Preempted.*before it began"):
+        await asyncio.wait_for(queued, 5.0)
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("times, match", [([0.0, 1e6], "lasts 1e\\+06 s, at most 120 s"),
+                                          (np.linspace(0.0, 100.0, 20_001), "20001 samples, at most 10000")],
+                         ids=["duration", "samples"])
+async def test_an_oversized_trajectory_is_refused_at_once_naming_the_cap(harness, times, match):
+    import time
+
+    from twin.robot import HOME
+
+    tester = harness.tester
+    times = np.asarray(times, float)
+    traj = Trajectory(times=times, q=np.repeat(HOME[None], len(times), axis=0))
+    wall = time.perf_counter()
+    with pytest.raises(RemoteError, match=match):
+        await tester.request(tester.keys.twin_execute, traj, Outcome, timeout=10.0)
+    assert time.perf_counter() - wall < 1.0  # refused before any physics or memory is spent
     assert harness.service.sim.activity().kind == "idle"

@@ -14,6 +14,11 @@ The scene is found by name: the obstacles are the entities named after the layou
 ("pillar_left", "pillar_right", "bar", "target_high", "target_low"), as twin/world.py and twin/rig.py
 name them. A bar parked away from the workspace simply never touches anything.
 
+Bounds: a trajectory lasts at most MAX_DURATION_S and has at most MAX_SAMPLES waypoints (ExecutionError
+beyond); the PD reference is evaluated in blocks of REFERENCE_BLOCK physics steps as the execution goes,
+so memory stays a few hundred kB whatever the duration. `Execution.outcome(preempted_by=...)` reports an
+execution ended early (a reset, stage or stop): the object where it is then, `preempted` set.
+
 Errors: `ExecutionError` (a ValueError) for a malformed trajectory, naming the field.
 """
 
@@ -32,6 +37,14 @@ from twin.scenario import Scenario
 
 INTERPOLATIONS = ("pchip", "min-jerk")
 MIN_JERK_PEAK = 1.875  # peak / mean speed of a minimum-jerk segment
+# The paper gives no bound. The planner's trajectories last 5-15 s of sim time (trial.Timeouts.execute
+# allows 240 wall s for one at RTF >= 2); 120 s is 8x the longest, yet caps one request at 60k physics
+# steps (about 15 wall s of PhysX with the hand in contact) instead of letting `times=[0, 1e6]` hold the
+# twin for days. 10k waypoints is 100x what the planner sends (tens of via postures) and bounds the
+# interpolator's set-up to milliseconds.
+MAX_DURATION_S = 120.0
+MAX_SAMPLES = 10_000
+REFERENCE_BLOCK = 500  # physics steps of reference evaluated at once (1 s at dt 1/500: 48 kB)
 
 
 class ExecutionError(ValueError):
@@ -68,12 +81,17 @@ def validate(traj: Trajectory, robot: Robot, speed_margin: float = 1.05) -> Traj
     q = np.asarray(traj.q, dtype=float)
     if times.ndim != 1 or len(times) < 2:
         raise ExecutionError(f"times: expected at least 2 sample times, got shape {times.shape}")
+    if len(times) > MAX_SAMPLES:
+        raise ExecutionError(f"times: {len(times)} samples, at most {MAX_SAMPLES} are accepted")
     if q.shape != (len(times), 6):
         raise ExecutionError(f"q: expected shape ({len(times)}, 6), got {q.shape}")
     if not (np.isfinite(times).all() and np.isfinite(q).all()):
         raise ExecutionError("times, q: values must be finite")
     if abs(times[0]) > 1e-9 or np.any(np.diff(times) <= 0):
         raise ExecutionError("times: must start at 0 and increase strictly")
+    if times[-1] > MAX_DURATION_S:
+        raise ExecutionError(f"times: the trajectory lasts {times[-1]:.6g} s, at most {MAX_DURATION_S:g} s "
+                             "are accepted")
     lo, hi = robot.lower[:6] - 1e-6, robot.upper[:6] + 1e-6
     bad = np.argwhere((q < lo) | (q > hi))
     if len(bad):
@@ -150,6 +168,11 @@ class Outcome:
     contacts: tuple[str, ...]  # those pairs, "link/obstacle", sorted
     duration: float  # simulated seconds from the first waypoint until the object rested
     max_tracking_error: float  # worst |q - q_ref| of an arm joint along the trajectory (rad)
+    preempted_by: str | None = None  # the request that ended it early ("reset", "stage", "stop"), or None
+
+    @property
+    def preempted(self) -> bool:
+        return self.preempted_by is not None
 
 
 def hand_target(traj: Trajectory, t: float, released_from=None) -> np.ndarray | None:
@@ -203,11 +226,9 @@ class Execution:
         self.traj = validate(self.traj, self.robot)
         self.dt = self.scene.get_timestep()
         self.t = 0.0
-        reference = (min_jerk if self.traj.interpolation == "min-jerk" else pchip)(self.traj.times, self.traj.q)
-        # The reference at every step, computed once (per-step interpolation calls cost more than PhysX).
-        steps = np.arange(int(np.ceil(self.traj.duration / self.dt)) + 1) * self.dt
-        self._q_ref, self._qd_ref = reference(np.minimum(steps, self.traj.duration))
-        self._qd_ref[steps >= self.traj.duration] = 0.0
+        self._reference = (min_jerk if self.traj.interpolation == "min-jerk" else pchip)(self.traj.times, self.traj.q)
+        self._last_step = int(np.ceil(self.traj.duration / self.dt))  # the reference holds the end from here
+        self._block = -1  # index of the block of reference steps in _q_ref / _qd_ref
         self._k = 0
         self._hand_set: np.ndarray | None = None
         self._robot_entities = self.robot.entities
@@ -233,10 +254,21 @@ class Execution:
             self._one_step()
         return self.done
 
+    def _reference_at(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(q_ref, qd_ref) at physics step k, evaluated REFERENCE_BLOCK steps at a time (one interpolation
+        call per block: per-step calls cost more than PhysX; a whole-trajectory table could be GBs)."""
+        k = min(k, self._last_step)
+        block, i = divmod(k, REFERENCE_BLOCK)
+        if block != self._block:
+            steps = (block * REFERENCE_BLOCK + np.arange(REFERENCE_BLOCK)) * self.dt
+            self._q_ref, self._qd_ref = self._reference(np.minimum(steps, self.traj.duration))
+            self._qd_ref[steps >= self.traj.duration] = 0.0
+            self._block = block
+        return self._q_ref[i], self._qd_ref[i]
+
     def _one_step(self) -> None:
         traj, t = self.traj, self.t
-        k = min(self._k, len(self._q_ref) - 1)
-        q_ref, qd_ref = self._q_ref[k], self._qd_ref[k]
+        q_ref, qd_ref = self._reference_at(self._k)
         if t < traj.duration:
             self._max_error = max(self._max_error, float(np.abs(self.robot.arm_q - q_ref).max()))
         self.robot.track(q_ref, qd_ref)
@@ -273,7 +305,8 @@ class Execution:
         if rested or self.t >= self.traj.duration + self.cfg.settle_s:
             self.done = True
 
-    def outcome(self) -> Outcome:
+    def outcome(self, preempted_by: str | None = None) -> Outcome:
+        """What the physics says now; `preempted_by` names the request that ended the execution early."""
         pose = self.obj.get_pose()
         z_axis = pose.to_transformation_matrix()[:3, 2]
         return Outcome(
@@ -284,6 +317,7 @@ class Execution:
             contacts=tuple(sorted(self._pairs)),
             duration=round(self.t, 9),
             max_tracking_error=self._max_error,
+            preempted_by=preempted_by,
         )
 
 

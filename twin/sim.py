@@ -128,11 +128,13 @@ class TwinSim:
             self.t = self.steps * self.dt
         return self.activity()
 
-    def finish(self) -> Activity:
-        """Close the finished activity (the execution's outcome lands in `last_outcome`); now idle."""
+    def finish(self, preempted_by: str | None = None) -> Activity:
+        """Close the activity (an execution's outcome lands in `last_outcome`: the final one when it is done,
+        else what the physics says now, marked preempted by `preempted_by`); now idle."""
         act = self.activity()
-        if act.kind == "execution" and act.done:
-            self.last_outcome = self._execution.outcome()
+        if act.kind == "execution":
+            self.last_outcome = (self._execution.outcome() if act.done
+                                 else self._execution.outcome(preempted_by=preempted_by or "stop"))
         self._activity, self._execution = "idle", None
         return act
 

@@ -3,9 +3,17 @@
 Requests (queryables; one at a time, in arrival order):
     twin/stage    Stage -> Ack          build a scenario (TOML text, empty = default); bad key -> RemoteError
     twin/reset    Reset -> Ack          object at its start, robot at HOME
+    twin/stop     Stop -> Ack           end the running activity; the robot holds where it is
     twin/demo     PlayDemo -> DemoDone  lead-in of still scene, the demonstration, settle; placed_at
     twin/execute  Trajectory -> Outcome execute with the PD drives until the object rests
-    twin/calibrate Calibrate -> Ack     the checkerboard in n poses, one stereo frame each (sim time still)
+    twin/calibrate Calibrate -> CheckerboardShown   the checkerboard in n poses, one stereo frame each
+                                        (sim time still); the reply names the first and last frame index
+Preemption: a stage, reset or stop preempts the activity running when it arrives, and every activity
+requested before it (a newer command supersedes older ones): the sim-time loop checks between physics
+chunks (at most 1/MF_TWIN_STATE_HZ of sim time, a few ms of wall time) and ends the activity there. A
+preempted execution replies with an Outcome marked `preempted` (where the object is then); a preempted
+demonstration, or an activity preempted before it began, fails with error kind "Preempted". So a reset
+is answered within one physics chunk (plus one frame's rendering), not after the whole trajectory.
 Streams: twin/clock (Clock), twin/state (RobotState), twin/progress (Progress), twin/outcome (Outcome),
 twin/frame/<camera> (Frame: PNG or JPEG, stereo index shared by both cameras), twin/info/<camera>
 (CameraInfo, the true parameters; again every second for late joiners).
@@ -38,10 +46,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from bus.messages import (Ack, Calibrate, CameraInfo, Clock, DemoDone, Frame, FrameAck, Outcome, PlayDemo, Progress, Reset,
-                          RobotState, Stage, Trajectory)
+from bus.messages import (Ack, Calibrate, CameraInfo, CheckerboardShown, Clock, DemoDone, Frame, FrameAck, Outcome,
+                          PlayDemo, Progress, Reset, RobotState, Stage, Stop, Trajectory)
 
 log = logging.getLogger(__name__)
+
+
+class Preempted(RuntimeError):
+    """An activity ended (or never began) because a stage, reset or stop arrived; crosses the bus as
+    error kind "Preempted"."""
 
 
 @dataclass(frozen=True)
@@ -119,12 +132,28 @@ class TwinService:
         self._ack_changed = asyncio.Event()
         self._lock = asyncio.Lock()
         self._next_frame = self._next_state = 0.0  # sim times of the next frame and state publication
+        self._epoch = 0  # bumped by every preempting request when it arrives (stage, reset, stop)
+        self._preempted_by = ""  # what bumped it last
+        self._kick = asyncio.Event()  # set (and replaced) on preemption: wakes paced sleeps and ack waits
+
+    # ------------------------------------------------------------ preemption
+    def _preempt(self, by: str) -> None:
+        """A newer command arrived: the running activity, and any queued before now, stop at the next check."""
+        self._epoch += 1
+        self._preempted_by = by
+        self._kick.set()
+        self._kick = asyncio.Event()
+        self._ack_changed.set()
+
+    def _preempted(self, epoch: int) -> bool:
+        return self._epoch != epoch
 
     # ------------------------------------------------------------ requests
     async def stage(self, req: Stage) -> Ack:
         from twin.scenario import default, loads
 
         scenario = loads(req.scenario) if req.scenario.strip() else default()  # ScenarioError names the key
+        self._preempt("stage")  # only a scenario that builds supersedes what runs
         async with self._lock:
             self.sim.stage(scenario)
             await self.publish_infos()
@@ -135,55 +164,82 @@ class TwinService:
         return Ack(t=self.sim.t, note=f"staged seed {scenario.seed}")
 
     async def reset(self, req: Reset) -> Ack:
+        self._preempt("reset")
         async with self._lock:
             self.sim.reset()
             await self.publish_state()
         return Ack(t=self.sim.t)
 
+    async def stop(self, req: Stop) -> Ack:
+        self._preempt("stop")
+        async with self._lock:  # the preempted activity has ended (its reply is on its way) once we hold it
+            await self.publish_state()
+        return Ack(t=self.sim.t)
+
+    def _check_not_preempted(self, epoch: int, what: str) -> None:
+        if self._preempted(epoch):
+            raise Preempted(f"{what} preempted by a {self._preempted_by} before it began")
+
     async def demo(self, req: PlayDemo) -> DemoDone:
+        epoch = self._epoch
         async with self._lock:
+            self._check_not_preempted(epoch, "the demonstration")
             self.sim.check_demonstration()  # DemonstrationError (e.g. through the bar) before anything moves
             first = self.index
-            await self._play(lambda: None, req.lead_in)
-            try:
-                duration = self.sim.start_demonstration()
-                await self._play(lambda: self.sim.activity().done)
-            finally:
-                self.sim.finish()  # also when cancelled: the twin is idle again for the next request
-            await self._play(lambda: None, 0.3)  # the released object settles on camera
+            preempted = await self._play(lambda: None, req.lead_in, epoch=epoch)
+            duration = 0.0
+            if not preempted:
+                try:
+                    duration = self.sim.start_demonstration()
+                    preempted = await self._play(lambda: self.sim.activity().done, epoch=epoch)
+                finally:
+                    self.sim.finish()  # also when cancelled: the twin is idle again for the next request
+            if not preempted:
+                preempted = await self._play(lambda: None, 0.3, epoch=epoch)  # the released object settles on camera
+            if preempted:
+                raise Preempted(f"the demonstration was preempted by a {self._preempted_by} at t = {self.sim.t:.3f} s")
             return DemoDone(t=self.sim.t, duration=duration, placed_at=self.sim.placed_at(), frames=self.index - first)
 
     async def execute(self, req: Trajectory) -> Outcome:
         from twin import execution
 
+        epoch = self._epoch
         traj = execution.Trajectory(times=req.times, q=req.q, grip=req.grip, t_close=req.t_close, t_open=req.t_open,
                                     close_s=req.close_s, open_s=req.open_s, interpolation=req.interpolation)
+        execution.validate(traj, self.sim.robot)  # ExecutionError (caps included) before waiting for the twin
         async with self._lock:
+            self._check_not_preempted(epoch, "the execution")
             self.sim.start_execution(traj)  # ExecutionError names what is wrong
+            preempted = False
             try:
-                await self._play(lambda: self.sim.activity().done, fps=self.cfg.execution_fps)
+                preempted = await self._play(lambda: self.sim.activity().done, fps=self.cfg.execution_fps, epoch=epoch)
             finally:
-                self.sim.finish()
+                self.sim.finish(self._preempted_by if preempted else None)
             o = self.sim.last_outcome
             outcome = Outcome(t=self.sim.t, placed_at=o.placed_at, object_position=np.array(o.object_position),
                               upright=o.upright, collisions=o.collisions, contacts=list(o.contacts),
-                              duration=o.duration, max_tracking_error=o.max_tracking_error)
+                              duration=o.duration, max_tracking_error=o.max_tracking_error,
+                              preempted=o.preempted, preempted_by=o.preempted_by or "")
+            if o.preempted:
+                log.info("execution preempted by a %s at t = %.3f s", o.preempted_by, self.sim.t)
             await self.bus.publish(self.keys.twin_outcome, outcome, block=True)
             return outcome
 
-    async def calibrate(self, req: Calibrate) -> Ack:
+    async def calibrate(self, req: Calibrate) -> CheckerboardShown:
         async with self._lock:
             first = self.index
             for _, images in self.sim.calibration_images(req.n, req.seed):
                 await self.publish_frames(images)
                 await asyncio.sleep(0)
             await self.publish_infos()
-            return Ack(t=self.sim.t, note=f"checkerboard frames {first}..{self.index - 1}")
+            return CheckerboardShown(t=self.sim.t, first=first, last=self.index - 1)
 
     # ------------------------------------------------------------ the sim-time loop
-    async def _play(self, done, seconds: float | None = None, fps: float | None = None) -> None:
+    async def _play(self, done, seconds: float | None = None, fps: float | None = None,
+                    epoch: int | None = None) -> bool:
         """Advance sim time (for `seconds`, or until `done()`), publishing frames (at `fps`, default the
-        configured rate) and state on schedule."""
+        configured rate) and state on schedule; True when a preempting request (newer than `epoch`)
+        ended it early."""
         sim, cfg = self.sim, self.cfg
         t0, wall0 = sim.t, time.perf_counter()
         end = None if seconds is None else t0 + seconds
@@ -191,32 +247,42 @@ class TwinService:
         # one schedule across calls: consecutive phases of a request neither repeat nor skip a frame
         self._next_frame = max(self._next_frame, t0) if self._next_frame <= t0 + frame_dt else t0
         self._next_state = max(self._next_state, t0) if self._next_state <= t0 + state_dt else t0
+        epoch = self._epoch if epoch is None else epoch
         waited_on: set[str] = set(cfg.ack_from)
         while True:
+            if self._preempted(epoch):
+                return True
             if sim.t >= self._next_state - 1e-9:
                 await self.publish_state(progress=True)
                 self._next_state += state_dt
             if sim.t >= self._next_frame - 1e-9:
-                waited_on = await self._wait_for_consumers(waited_on)
+                waited_on = await self._wait_for_consumers(waited_on, epoch)
+                if self._preempted(epoch):
+                    return True
                 await self.publish_frames()
                 self._next_frame += frame_dt
             if done() or (end is not None and sim.t >= end - 1e-9):
-                return
+                return False
             target = min(self._next_frame, self._next_state)
             target = target if end is None else min(target, end)
             sim.advance(target - sim.t)
-            if cfg.paced:
-                await asyncio.sleep(max(0.0, wall0 + (sim.t - t0) - time.perf_counter()))
+            delay = max(0.0, wall0 + (sim.t - t0) - time.perf_counter()) if cfg.paced else 0.0
+            if delay > 0:  # paced: sleep until wall time catches up, unless a preempting request comes
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(self._kick.wait(), delay)
             else:
                 await asyncio.sleep(0)
 
-    async def _wait_for_consumers(self, waiting: set[str]) -> set[str]:
-        """Hold frame `index` until every consumer has acknowledged `index - max_lag - 1`; drop the silent."""
+    async def _wait_for_consumers(self, waiting: set[str], epoch: int | None = None) -> set[str]:
+        """Hold frame `index` until every consumer has acknowledged `index - max_lag - 1`; drop the silent.
+        A preempting request ends the wait at once."""
         if self.cfg.paced or not waiting:
             return waiting
         need = self.index - self.cfg.max_lag - 1
         deadline = time.perf_counter() + self.cfg.ack_timeout
         while True:
+            if epoch is not None and self._preempted(epoch):
+                return waiting
             behind = {c for c in waiting if self.acked.get(c, -1) < need}
             if not behind:
                 return waiting
@@ -271,6 +337,7 @@ class TwinService:
         k = self.keys
         self.bus.serve(k.twin_stage, Stage, self.stage)
         self.bus.serve(k.twin_reset, Reset, self.reset)
+        self.bus.serve(k.twin_stop, Stop, self.stop)
         self.bus.serve(k.twin_demo, PlayDemo, self.demo)
         self.bus.serve(k.twin_execute, Trajectory, self.execute)
         self.bus.serve(k.twin_calibrate, Calibrate, self.calibrate)
