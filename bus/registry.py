@@ -72,7 +72,9 @@ TOPICS: tuple[Topic, ...] = (
     Topic("twin_demo", m.PlayDemo, QUERYABLE, "twin", ("trial",), reply=m.DemoDone, doc="play the demonstration"),
     Topic("twin_execute", m.Trajectory, QUERYABLE, "twin", ("trial",), reply=m.Outcome,
           doc="execute a trajectory"),
-    Topic("twin_calibrate", m.Calibrate, QUERYABLE, "twin", ("tracking",), reply=m.Ack,
+    Topic("twin_stop", m.Stop, QUERYABLE, "twin", ("trial",), reply=m.Ack,
+          doc="end the running activity now (a preempted Outcome for an execution)"),
+    Topic("twin_calibrate", m.Calibrate, QUERYABLE, "twin", ("tracking",), reply=m.CheckerboardShown,
           doc="show the checkerboard to the cameras"),
     # camera: encoded frames and intrinsics per camera name
     Topic("camera_frame", m.Frame, STREAM, "camera", ("tracking",), param="camera", doc="encoded frames"),
@@ -91,7 +93,7 @@ TOPICS: tuple[Topic, ...] = (
     # cognition
     Topic("cognition_decision", m.Decision, STREAM, "cognition", ("trial",), doc="goal, grip, transport"),
     Topic("cognition_fields", m.FieldSnapshot, STREAM, "cognition", (), doc="field snapshots for telemetry"),
-    Topic("cognition_trial", m.TrialStart, QUERYABLE, "cognition", ("trial",), reply=m.Ack,
+    Topic("cognition_trial", m.TrialStart, QUERYABLE, "cognition", ("trial",), reply=m.TrialStarted,
           doc="a trial starts: fields at rest, which links"),
     # planner
     Topic("planner_plan", m.PlanRequest, QUERYABLE, "planner", ("trial",), reply=m.PlanReply,

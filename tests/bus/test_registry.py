@@ -53,7 +53,7 @@ def test_queryables_name_their_reply_and_streams_do_not():
 
 
 def test_services_served_and_subscribed():
-    assert {t.name for t in registry.served_by("twin")} == {"twin_stage", "twin_reset", "twin_demo",
+    assert {t.name for t in registry.served_by("twin")} == {"twin_stage", "twin_reset", "twin_stop", "twin_demo",
                                                              "twin_execute", "twin_calibrate"}
     assert {t.name for t in registry.subscribed_by("cognition")} == {"tracking_evidence", "tracking_scene",
                                                                       "planner_reinforcement"}
