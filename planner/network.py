@@ -14,19 +14,24 @@ the parameters; a file that does not match raises NetworkCacheError and is rebui
 from __future__ import annotations
 
 import hashlib
+import logging
 import math
 import time
+import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from bus.files import save_npz
 from planner.collision import Scene, bodies, in_collision
 from planner.errors import NetworkCacheError, PlannerInputError
 from planner.kinematics import fk
 from planner.robot import RobotModel
 from twin import layout
 from twin.scenario import Scenario
+
+log = logging.getLogger(__name__)
 
 DEG = math.pi / 180.0
 SAMPLE_BOX = np.array([[-120, 120], [-170, 30], [-60, 156], [-185, 185], [-120, 120], [-180, 180]]) * DEG
@@ -100,18 +105,16 @@ def cache_name(model: RobotModel, params: NetworkParams) -> str:
 
 
 def save(net: PostureNetwork, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, nodes=net.nodes, model_key=net.model_key, params=repr(sorted(asdict(net.params).items())),
+    """Cache `net` at `path` all or nothing (bus.files: temporary file, fsync, rename); OSError on failure."""
+    save_npz(path, nodes=net.nodes, model_key=net.model_key, params=repr(sorted(asdict(net.params).items())),
              build_s=net.build_s)
-    tmp.replace(path)
 
 
 def load(path: Path, model: RobotModel, params: NetworkParams) -> PostureNetwork:
     try:
-        with np.load(path) as data:
+        with np.load(path, allow_pickle=False) as data:
             nodes, key, prm, build_s = data["nodes"], str(data["model_key"]), str(data["params"]), float(data["build_s"])
-    except (OSError, KeyError, ValueError) as exc:
+    except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # EOFError: an empty file
         raise NetworkCacheError(f"cannot read the cached network {path}: {exc}") from exc
     if key != model.key() or prm != repr(sorted(asdict(params).items())):
         raise NetworkCacheError(f"{path} was built for another robot model or other parameters")
@@ -129,8 +132,11 @@ def load_or_build(model: RobotModel, params: NetworkParams = NetworkParams(),
     if path.exists():
         try:
             return load(path, model, params)
-        except NetworkCacheError:
-            pass  # stale or broken: rebuild below
+        except NetworkCacheError as exc:  # stale or broken (truncated, empty): said once, rebuilt below
+            log.warning("%s; rebuilding the posture network", exc)
     net = build(model, params)
-    save(net, path)
+    try:
+        save(net, path)
+    except OSError as exc:  # a cache: the network in memory serves all the same
+        log.warning("cannot cache the posture network at %s: %s", path, exc)
     return net

@@ -18,6 +18,7 @@ from typing import Any
 
 import psutil
 
+from bus.files import write_atomic
 from deploy.launcher.errors import StackError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -34,11 +35,8 @@ def state_path(project: str, directory: str | Path | None = None) -> Path:
 
 
 def write(path: Path, state: dict[str, Any]) -> None:
-    """Replace the state file atomically (readers never see half a file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(state, indent=1, default=str))
-    os.replace(tmp, path)
+    """Replace the state file atomically and durably (bus.files: readers never see half a file)."""
+    write_atomic(path, json.dumps(state, indent=1, default=str))
 
 
 def read(path: Path) -> dict[str, Any] | None:

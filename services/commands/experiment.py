@@ -24,6 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the stack (default 30)")
+    parser.add_argument("--overwrite-links", action="store_true",
+                        help="train: replace a links file cognition cannot read (it is kept otherwise)")
 
 
 def format_report(r: dict) -> str:
@@ -65,7 +67,8 @@ async def _run(args: argparse.Namespace) -> dict:
         async with open_bus(tool_config(BusConfig.from_env()), service="experiment", alive=False) as bus:
             trial = Trial(bus, tele)
             await trial.ready(args.timeout)
-            records = await run_experiment(trial, args.name, scenario)
+            records = await run_experiment(trial, args.name, scenario,
+                                           overwrite=getattr(args, "overwrite_links", False))
             return records[-1].report()
     finally:
         tele.close()

@@ -9,10 +9,21 @@ timestamps (sim time; never the wall clock), so its decisions do not depend on m
 - Reinforcement (planner): R(t) gates learning (Eq. 3); when R falls back to 0 the learned weights are
   saved (MF_COGNITION_WEIGHTS), so a restart keeps them;
 - TrialStart (queryable cognition/trial, from services/protocol/trial.py): fields at rest, links naive, loaded from
-  the persisted file, or kept; `persist` says whether this trial's learning events are saved.
+  the persisted file, or kept; `persist` says whether this trial's learning events are saved. The reply
+  (TrialStarted) carries the service's incarnation, which every Decision repeats.
 It emits a Decision whenever the decision changes and a FieldSnapshot at most every snapshot period of sim
 time. A message the model refuses (an unknown label, a target height PFC cannot hold) is counted in
 `counters` and dropped; undecodable payloads are counted by the bus. Nothing stops the service.
+
+Nothing learned is lost:
+- links are written through bus.files (temporary file, fsync, rename); a save that fails (disk full) is
+  logged, counted (`save_failed`) and retried every RETRY_SAVE_S while the links stay in memory;
+- a links file that cannot be read (truncated, empty, another model) is reported once with its path and
+  the service starts naive; that file is then protected: no learning event overwrites it, a TrialStart
+  asking for it fails with kind UnreadableLinks (not NoLinks, so nobody retrains over it), and one that
+  persists fails the same way unless it sets `overwrite`;
+- the current trial's settings (the last TrialStart) are kept beside the links (`<weights>.trial.json`),
+  so a cognition restarted mid-trial resumes them (a naive trial stays naive, not reloaded links).
 
 Environment: MF_COGNITION_WEIGHTS (default var/cognition/weights.npz), MF_COGNITION_SNAPSHOT_HZ (default
 20, per second of sim time), MF_COGNITION_MAX_GAP (default 5 s: a longer jump in sim time, or one backwards,
@@ -22,9 +33,11 @@ starts a new observation instead of integrating across it).
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import os
 import sys
+import uuid
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -33,13 +46,16 @@ from pathlib import Path
 import numpy as np
 
 from bus.errors import BadMessage
+from bus.files import write_atomic
 from bus.inbox import Queue
-from bus.messages import Ack, Decision, Evidence, FieldSnapshot, Message, Reinforcement, Scene, TrialStart, decode
-from cognition.errors import CognitionError
+from bus.messages import (Decision, Evidence, FieldSnapshot, Message, Reinforcement, Scene, TrialStart,
+                          TrialStarted, decode, encode)
+from cognition.errors import CognitionError, NoLinks, UnreadableLinks, WeightsFileError
 from cognition.layout import FIELDS
 from cognition.model import Goal, Model
 
 log = logging.getLogger(__name__)
+RETRY_SAVE_S = 5.0  # a failed links save is tried again this often (s, wall) until it succeeds
 
 
 @dataclass(frozen=True)
@@ -64,25 +80,91 @@ class CognitionConfig:
 class CognitionService:
     """Messages in, messages out: `handle(msg) -> list of Decision / FieldSnapshot to publish`."""
 
-    def __init__(self, config: CognitionConfig = CognitionConfig(), model: Model | None = None):
+    def __init__(self, config: CognitionConfig = CognitionConfig(), model: Model | None = None,
+                 incarnation: str | None = None):
         self.config = config
         self.model = model or Model()
         self.counters: Counter[str] = Counter()
         self.trial = 0
         self.persist = True  # save the links after each learning event (TrialStart sets it per trial)
+        self.incarnation = incarnation or f"{os.getpid()}-{uuid.uuid4().hex[:12]}"
+        self.unsaved = False  # learned links a failed save has not yet written
+        self.protected: str | None = None  # why the links file must not be overwritten (it is unreadable)
         self._offset: float | None = None      # sim time - model time
         self._last_snapshot = -np.inf
         self._last_decision = None
         self._last_index = -1
         self._logged: set[str] = set()
+        settings = self._restore_settings()
+        naive = settings is not None and settings.weights == "naive"
+        if settings is not None:
+            self.persist = settings.persist
+            log.info("resuming trial %d of %s (links %s)", settings.trial, settings.experiment, settings.weights)
         path = Path(config.weights_path)
         if path.exists():
             try:
-                self.model.load(path)
-                log.info("loaded learned weights from %s", path)
+                (Model(self.model.params) if naive else self.model).load(path)  # naive: only checked
+                if not naive:
+                    log.info("loaded learned weights from %s", path)
             except CognitionError as exc:
                 self.counters["weights_unreadable"] += 1
-                log.warning("starting naive: %s", exc)
+                self.protected = str(exc)
+                log.warning("starting naive, and keeping the file as it is until a trial asks to overwrite it: "
+                            "%s", exc)
+
+    # -- settings and links on disk
+    @property
+    def settings_path(self) -> Path:
+        path = Path(self.config.weights_path)
+        return path.with_name(path.name + ".trial.json")
+
+    def _keep_settings(self, req: TrialStart) -> None:
+        try:
+            write_atomic(self.settings_path, json.dumps({"msgpack": encode(req).hex()}))
+        except OSError as exc:
+            self.counters["settings_unsaved"] += 1
+            log.warning("cannot keep the trial's settings at %s: %s", self.settings_path, exc)
+
+    def _restore_settings(self) -> TrialStart | None:
+        path = self.settings_path
+        if not path.exists():
+            return None
+        try:
+            return decode(TrialStart, bytes.fromhex(json.loads(path.read_text())["msgpack"]))
+        except (OSError, ValueError, KeyError, TypeError) as exc:  # BadMessage is a ValueError
+            self.counters["settings_unreadable"] += 1
+            log.warning("ignoring the trial settings at %s: cannot read them (%s)", path, exc)
+            return None
+
+    def _links_readable(self, path: Path) -> str | None:
+        """None when `path` holds links this model can load, else why not."""
+        try:
+            Model(self.model.params).load(path)
+        except WeightsFileError as exc:
+            return str(exc)
+        return None
+
+    def save_links(self) -> bool:
+        """Write the links; False (logged, counted, retried by `serve`) when the file system refuses."""
+        path = self.config.weights_path
+        if self.protected is not None:
+            self.counters["save_refused"] += 1
+            log.warning("links not saved: %s is protected (%s); a trial with overwrite replaces it", path,
+                        self.protected)
+            return False
+        try:
+            self.model.save(path)
+        except (OSError, WeightsFileError) as exc:
+            self.counters["save_failed"] += 1
+            self.unsaved = True
+            log.error("saving the links to %s failed: %s; kept in memory, retrying every %g s", path, exc,
+                      RETRY_SAVE_S)
+            return False
+        self.counters["saves"] += 1
+        if self.unsaved:
+            log.info("links saved to %s after %d failed attempt(s)", path, self.counters["save_failed"])
+        self.unsaved = False
+        return True
 
     # -- time
     def sim_time(self) -> float:
@@ -120,21 +202,33 @@ class CognitionService:
         self._last_snapshot = -np.inf
         log.info("trial %d: new observation (%s)", self.trial, why)
 
-    def start_trial(self, req: TrialStart) -> None:
-        """A trial begins (services/protocol/trial.py): fields at rest; links naive, loaded from the persisted file
-        (CognitionError when there is none) or kept; whether this trial's learning is persisted."""
+    def start_trial(self, req: TrialStart) -> TrialStarted:
+        """A trial begins (services/protocol/trial.py): fields at rest; links naive, loaded from the persisted
+        file (NoLinks when there is none, UnreadableLinks when it cannot be read) or kept; whether this
+        trial's learning is persisted (UnreadableLinks over an unreadable file unless `overwrite`)."""
         t = self.sim_time()
+        path = Path(self.config.weights_path)
+        if req.weights == "links" or (req.persist and not req.overwrite):
+            why = self._links_readable(path) if path.exists() else None
+            if why is not None:
+                self.protected = why
+                raise UnreadableLinks(f"{why}; kept as it is (move it away, or train with overwrite)")
+            if req.weights == "links" and not path.exists():
+                raise NoLinks(f"no links persisted at {path}: run the train experiment first")
         if req.weights == "naive":
             self.model = Model(self.model.params)
         elif req.weights == "links":
-            path = Path(self.config.weights_path)
-            if not path.exists():
-                raise CognitionError(f"no links persisted at {path}: run the train experiment first")
             self.model.reset_activity()
             self.model.load(path)
+            self.protected = None
+        if req.overwrite:
+            self.protected = None
         self.persist = req.persist
+        self._keep_settings(req)
         self._offset = None
         self._new_observation(t, f"trial {req.trial} of {req.experiment}, links {req.weights}")
+        return TrialStarted(t=self.sim_time(), trial=self.trial, incarnation=self.incarnation,
+                            links={"naive": "naive", "links": "links", "keep": "kept"}[req.weights])
 
     # -- messages
     def handle(self, msg: Message) -> list[Message]:
@@ -183,10 +277,8 @@ class CognitionService:
     def _reinforcement(self, msg: Reinforcement) -> None:
         was_learning = self.model.r > 0
         self.model.set_reinforcement(msg.r)
-        if was_learning and msg.r == 0 and self.persist:
-            path = self.model.save(self.config.weights_path)
-            self.counters["saves"] += 1
-            log.info("learning event over: weights saved to %s", path)
+        if was_learning and msg.r == 0 and self.persist and self.save_links():
+            log.info("learning event over: weights saved to %s", self.config.weights_path)
 
     # -- outputs
     def decision(self) -> Decision:
@@ -199,7 +291,7 @@ class CognitionService:
         return Decision(t=self.sim_time(), goal=d.goal, grip=d.grip, transport=d.transport, chain=d.chain,
                         t_goal=sim(d.t_goal), t_grip=sim(d.t_grip), t_transport=sim(d.t_transport),
                         t_chain=sim(d.t_chain), complete=d.complete, trial=self.trial,
-                        ambiguous=tuple(d.ambiguous))
+                        ambiguous=tuple(d.ambiguous), incarnation=self.incarnation)
 
     def snapshot(self) -> FieldSnapshot:
         self._last_snapshot = self.model.t
@@ -250,14 +342,20 @@ async def serve(bus, service: CognitionService, telemetry=None) -> None:
                 continue
             await take(msg)
 
-    async def start_trial(req: TrialStart) -> Ack:
-        service.start_trial(req)
-        return Ack(t=service.sim_time(), note=f"trial {service.trial}")
+    async def start_trial(req: TrialStart) -> TrialStarted:
+        return service.start_trial(req)
+
+    async def retry_saves() -> None:
+        while True:
+            await asyncio.sleep(RETRY_SAVE_S)
+            if service.unsaved and service.persist:
+                service.save_links()
 
     bus.serve(keys.cognition_trial, TrialStart, start_trial)
     async with asyncio.TaskGroup() as tg:
         tg.create_task(pump_tracking())
         tg.create_task(pump(keys.planner_reinforcement, Reinforcement))
+        tg.create_task(retry_saves())
 
 
 async def main() -> None:

@@ -18,6 +18,7 @@ it the cameras' announced CameraInfo is used), MF_CAMERAS ("left,right").
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import os
 import sys
@@ -29,10 +30,10 @@ import numpy as np
 
 from bus.errors import BadMessage
 from bus.inbox import Latest
-from bus.messages import (Ack, CalibrateStereo, CameraInfo, Evidence, Frame, FrameAck, RobotState, Scene, SceneQuery,
-                          StereoCalibrated, TrialStart, decode)
+from bus.messages import (Ack, CalibrateStereo, CameraInfo, CheckerboardShown, Evidence, Frame, FrameAck, RobotState, Scene,
+                          SceneQuery, StereoCalibrated, TrialStart, decode)
 from bus.semantic import image_size
-from services.vision.errors import VisionError
+from services.vision.errors import CalibrationError, VisionError
 from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
 from services.vision.scene import Apparatus, SceneEstimate
 from services.vision.stereo import PinholeCamera, StereoRig
@@ -97,6 +98,7 @@ class FrameTracker:
         self._pending: dict[str, tuple[int, float, np.ndarray]] = {}
         self.activity = "idle"
         self.capture: dict[int, tuple[np.ndarray, np.ndarray]] | None = None  # pairs kept, not tracked
+        self.on_capture = None  # called after each kept pair (calibrate_from_twin waits on it)
         self.last = None  # (observation, left, right) of the last tracked pair
 
     def set_activity(self, activity: str) -> None:
@@ -148,6 +150,8 @@ class FrameTracker:
         if self.capture is not None:  # calibration views: keep them, they are not a demonstration
             self.capture[index] = (left, right)
             self.counters["calibration_pairs"] += 1
+            if self.on_capture is not None:
+                self.on_capture()
             return None
         h, w = left.shape[:2]
         if self.rig is not None and (w, h) != (self.rig.left.width, self.rig.left.height):
@@ -188,17 +192,23 @@ async def calibrate_from_twin(bus, tracker: FrameTracker, req: CalibrateStereo, 
     from services.vision.calibration import Board, calibrate_stereo
 
     tracker.capture = {}
+    arrived = asyncio.Event()
+    tracker.on_capture = arrived.set
     try:
-        ack = await bus.request(bus.keys.twin_calibrate, Calibrate(n=req.n, seed=req.seed), Ack, timeout=wait_s * 4)
-        first = int(ack.note.rsplit(" ", 1)[-1].split("..")[0]) if ".." in ack.note else None
-        deadline = asyncio.get_running_loop().time() + wait_s
-        # The views may still be on their way (issue 10: wait on a condition, not a poll)...
-        while len(tracker.capture) < req.n and asyncio.get_running_loop().time() < deadline:  # noqa: ASYNC110
-            await asyncio.sleep(0.05)
-        views = dict(tracker.capture)
+        shown = await bus.request(bus.keys.twin_calibrate, Calibrate(n=req.n, seed=req.seed), CheckerboardShown,
+                                  timeout=wait_s * 4)
+        first, wanted = shown.first, set(range(shown.first, shown.last + 1))
+        # The twin has published every view; some may still be on their way: wait until all have come
+        # (each kept pair sets `arrived`), at most wait_s.
+        with contextlib.suppress(asyncio.TimeoutError):
+            async with asyncio.timeout(wait_s):
+                while not wanted <= tracker.capture.keys():
+                    await arrived.wait()
+                    arrived.clear()
+        views = {i: v for i, v in tracker.capture.items() if i in wanted}
     finally:
-        tracker.capture = None
-    if first is None or first not in views:
+        tracker.capture, tracker.on_capture = None, None
+    if first not in views:
         raise VisionError(f"the reference view (frame {first}) of the twin's checkerboard never arrived")
     order = sorted(views)
     pairs = [views[i] for i in order]
@@ -229,8 +239,11 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
         report = await calibrate_from_twin(bus, tracker, req)
         saved = ""
         if save_to:
-            report.rig.save(save_to)
-            saved = save_to
+            try:
+                report.rig.save(save_to)  # through bus.files: temporary file, fsync, rename
+                saved = save_to
+            except OSError as exc:  # the rig is in use all the same; the caller sees saved == ""
+                log.error("calibration not saved to %s: %s (in use until the service stops)", save_to, exc)
         return StereoCalibrated(rms_px=report.rms_px, views_used=report.views_used,
                                 views_rejected=report.views_rejected, saved=saved)
 
@@ -291,18 +304,29 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
         tg.create_task(track())
 
 
+def load_calibration(path: str | None) -> StereoRig | None:
+    """The stored stereo calibration, or None (the cameras' CameraInfo) when there is none or it cannot be
+    read: a truncated or empty file is reported once with its path, and the next tracking/calibration
+    replaces it, instead of a crash loop at every start."""
+    if not path:
+        return None
+    if not os.path.exists(path):
+        log.info("no calibration at %s yet: the cameras' CameraInfo until tracking/calibration stores one", path)
+        return None
+    try:
+        return StereoRig.load(path)
+    except CalibrationError as exc:
+        log.warning("%s; using the cameras' CameraInfo until tracking/calibration stores a new one", exc)
+        return None
+
+
 async def main() -> None:
     from bus.session import open_bus
 
     from services.telemetry.sink import Telemetry
 
     config = TrackingConfig.from_env()
-    rig = None
-    if config.calibration and os.path.exists(config.calibration):  # noqa: ASYNC240 - once, at start
-        rig = StereoRig.load(config.calibration)  # CalibrationError (a bad file) stops the service: say so
-    elif config.calibration:
-        log.info("no calibration at %s yet: the cameras' CameraInfo until tracking/calibration stores one",
-                 config.calibration)
+    rig = load_calibration(config.calibration)
     with Telemetry.from_env("tracking") as telemetry:
         async with open_bus(service="tracking") as bus:
             await serve(bus, FrameTracker(rig, cameras=config.cameras), save_to=config.calibration,

@@ -9,7 +9,9 @@ The experiments of the paper (section 4) as demonstrations of one scenario; each
     goal-override  FG to high with the bar removed for the human (not for the robot); the links of `train`
 
 `infer-goal` and `goal-override` run `train` first (saying so on stderr) when cognition has no links
-persisted for this cell.
+persisted for this cell (error kind NoLinks). Links that exist but cannot be read (kind UnreadableLinks)
+stop the experiment with that error instead: retraining would overwrite them, which only `train` with
+`overwrite=True` (`mirrorfield experiment train --overwrite-links`) does.
 """
 
 from __future__ import annotations
@@ -55,8 +57,10 @@ def scenario_from(text_or_path: str | None, seed: int | None, *, is_path: bool =
     return s if seed is None else replace(s, seed=int(seed))
 
 
-async def run_experiment(trial, name: str, scenario: Scenario, *, execute: bool = True, say=None) -> list:
-    """Run experiment `name` with `trial` (services.protocol.trial.Trial); the TrialRecords, the experiment's last."""
+async def run_experiment(trial, name: str, scenario: Scenario, *, execute: bool = True, say=None,
+                         overwrite: bool = False) -> list:
+    """Run experiment `name` with `trial` (services.protocol.trial.Trial); the TrialRecords, the experiment's last.
+    `overwrite`: a persisting experiment (train) may replace an unreadable links file."""
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; expected one of {', '.join(EXPERIMENTS)}")
     say = say or (lambda text: print(text, file=sys.stderr))
@@ -65,8 +69,9 @@ async def run_experiment(trial, name: str, scenario: Scenario, *, execute: bool 
     for i, demo in enumerate(exp.demonstrations):
         weights = exp.weights if i == 0 else "keep"
         try:
-            rec = await trial.run(name, scenario.with_demonstration(**demo), weights, exp.persist, execute)
-        except NoLinks:
+            rec = await trial.run(name, scenario.with_demonstration(**demo), weights, exp.persist, execute,
+                                  overwrite=overwrite and exp.persist)
+        except NoLinks:  # the kind, not where it came from: an unreadable file (UnreadableLinks) propagates
             say(f"{name}: no links persisted by train for this cell; running train first")
             await run_experiment(trial, "train", scenario, execute=execute, say=say)
             rec = await trial.run(name, scenario.with_demonstration(**demo), weights, exp.persist, execute)

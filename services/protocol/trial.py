@@ -12,7 +12,14 @@ Nothing here decides anything: the decision is cognition's, feasibility the plan
 the twin's physics. `Trial` (this module) runs one trial; services/protocol/experiments.py names the experiments and
 runs them; `main()` serves trial/run (RunExperiment -> ExperimentReport) for remote callers.
 
-Errors (TrialError > NoLinks, StackNotReady): a step that cannot run names the step and the service.
+Faults are named: while a trial runs, the liveliness of every service it needs (and of the router) is
+watched; a service that dies or restarts during a step ends that step at once with ServiceFault naming
+the service and the step (never a silent null report), and a Decision from another cognition incarnation
+than the one that acknowledged the TrialStart is a restart too. Remote errors are told apart by their
+kind (ErrorReply.kind), not by where they happen: NoLinks and UnreadableLinks come from cognition's kinds.
+
+Errors (TrialError > NoLinks, UnreadableLinks, StackNotReady, ServiceFault): a step that cannot run names
+the step and the service.
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ from dataclasses import dataclass, field
 from bus.errors import BusError, RemoteError
 from bus.inbox import Queue
 from bus.messages import (Ack, Decision, DemoDone, Evidence, Frame, Outcome, PlayDemo, Progress, Reinforcement,
-                          Reset, Scene, Stage, TrialEvent, TrialStart)
+                          Reset, Scene, Stage, TrialEvent, TrialStart, TrialStarted)
 from services.protocol import plan_client
 from twin.scenario import Scenario, dumps
 
@@ -39,11 +46,60 @@ class TrialError(RuntimeError):
 
 
 class NoLinks(TrialError):
-    """Cognition has no links persisted by `train` for this cell."""
+    """Cognition has no links persisted by `train` for this cell (remote kind "NoLinks")."""
+
+
+class UnreadableLinks(TrialError):
+    """Cognition's links file exists but cannot be read (remote kind "UnreadableLinks"): never retrained over."""
 
 
 class StackNotReady(TrialError):
     """A service the protocol needs is not alive on the bus."""
+
+
+class ServiceFault(TrialError):
+    """A service died or restarted while a step ran; `service` and `step` name them."""
+
+    def __init__(self, service: str, step: str, what: str = "died") -> None:
+        super().__init__(f"{step}: {service} {what} during this step")
+        self.service, self.step = service, step
+
+
+# Remote error kinds the trial acts on: ErrorReply.kind -> the TrialError raised for it.
+KINDS: dict[str, type[TrialError]] = {"NoLinks": NoLinks, "UnreadableLinks": UnreadableLinks}
+
+
+class Monitor:
+    """The liveliness of `services` during one trial: `fault` resolves to the first one that vanishes.
+
+    A router that goes away takes every token with it: a loss while the router's own token is gone (or
+    no liveliness answer comes at all) is blamed on the router, not on whichever token zenoh reported first.
+    """
+
+    def __init__(self, bus, services: set[str]) -> None:
+        self.bus, self.services = bus, set(services)
+        self.fault: asyncio.Future[tuple[str, str]] = asyncio.get_running_loop().create_future()
+        self._watch = bus.watch_alive()
+        self._task = asyncio.create_task(self._run())
+
+    async def _run(self) -> None:
+        async for service, alive in self._watch:
+            if service in self.services and not alive and not self.fault.done():
+                blamed = service
+                if "router" in self.services and service != "router":
+                    try:
+                        now = await self.bus.alive(0.5)
+                    except BusError:
+                        now = set()
+                    blamed = "router" if "router" not in now else service
+                if not self.fault.done():
+                    self.fault.set_result((blamed, "died"))
+
+    async def close(self) -> None:
+        self._watch.close()
+        self._task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await self._task
 
 
 @dataclass(frozen=True)
@@ -72,6 +128,19 @@ class Observation:
     act_start: float | None = None  # sim time of the first demonstration Progress
     scene: Scene | None = None  # tracking's scene of this trial
     last_change: float = field(default_factory=time.perf_counter)
+    changed: asyncio.Event = field(default_factory=asyncio.Event)  # set at every arrival (waits wake on it)
+
+    def arrived(self) -> None:
+        self.changed.set()
+
+    async def until(self, predicate, timeout: float) -> bool:
+        """Wait until `predicate()` holds (re-checked at each arrival), at most `timeout` s; whether it holds."""
+        with contextlib.suppress(asyncio.TimeoutError):
+            async with asyncio.timeout(timeout):
+                while not predicate():
+                    self.changed.clear()
+                    await self.changed.wait()
+        return bool(predicate())
 
     def observed(self) -> dict:
         """The last visible label of each verdict (None where vision never saw it)."""
@@ -144,6 +213,8 @@ class Trial:
         self.bus, self.keys, self.tele, self.timeouts = bus, bus.keys, telemetry, timeouts
         self.count = 0
         self.sim_t = 0.0
+        self.monitor: Monitor | None = None  # the running trial's health watch
+        self.incarnation: str | None = None  # the cognition that acknowledged the running trial
 
     async def ready(self, timeout: float = 30.0, services=SERVICES) -> None:
         """Wait until every service the protocol needs is alive; StackNotReady names the missing ones."""
@@ -164,48 +235,79 @@ class Trial:
         if self.tele is not None:
             self.tele.event("trial/events", f"[{rec.experiment} #{rec.trial}] {phase}: {text}", t=self.sim_t)
 
+    async def guarded(self, step: str, aw):
+        """Await `aw` as step `step`; ServiceFault as soon as the monitor sees a service die meanwhile."""
+        monitor = self.monitor
+        if monitor is None:
+            return await aw
+        task = asyncio.ensure_future(aw)
+        try:
+            await asyncio.wait({task, monitor.fault}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            if not task.done():
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await task
+        if monitor.fault.done():  # a fault explains a failed request better than the request's own error
+            service, what = monitor.fault.result()
+            raise ServiceFault(service, step, what)
+        return task.result()
+
     async def _request(self, step: str, key: str, msg, reply_type, timeout: float):
         try:
-            return await self.bus.request(key, msg, reply_type, timeout=timeout)
+            return await self.guarded(step, self.bus.request(key, msg, reply_type, timeout=timeout))
         except RemoteError as exc:
-            raise TrialError(f"{step}: {exc}") from exc
+            raise KINDS.get(exc.kind, TrialError)(f"{step}: {exc}") from exc
         except BusError as exc:
             raise TrialError(f"{step}: {exc}") from exc
 
+    def check_incarnation(self, step: str, obs: Observation) -> None:
+        """ServiceFault when a Decision of this trial came from another cognition than the one that started it."""
+        for _, d in obs.decisions:
+            if self.incarnation and d.incarnation and d.incarnation != self.incarnation:
+                raise ServiceFault("cognition", step, f"restarted (incarnation {self.incarnation}, now {d.incarnation})")
+
     async def run(self, experiment: str, scenario: Scenario, weights: str = "keep", persist: bool = False,
-                  execute: bool = True) -> TrialRecord:
-        """One trial of `scenario`'s demonstration; cognition takes `weights` (naive | links | keep)."""
+                  execute: bool = True, overwrite: bool = False) -> TrialRecord:
+        """One trial of `scenario`'s demonstration; cognition takes `weights` (naive | links | keep);
+        `overwrite` lets a persisting trial replace an unreadable links file."""
         self.count += 1
         rec = TrialRecord(self.count, experiment, scenario, Observation())
+        alive = await self.bus.alive(1.0)
+        self.monitor = Monitor(self.bus, {s for s in (*SERVICES, "router") if s in alive})
+        try:
+            await self._stage(rec, scenario, experiment, weights, persist, overwrite)
+            watch = self._watch(rec.observation)  # subscribed now, before the demonstration is asked for
+            try:
+                await self._observe_and_act(rec, execute)
+            finally:
+                watch.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await watch
+        except ServiceFault as exc:
+            await self.event(rec, "error", str(exc), service=exc.service, step=exc.step)
+            raise
+        finally:
+            await self.monitor.close()
+            self.monitor = None
+        return rec
+
+    async def _stage(self, rec: TrialRecord, scenario: Scenario, experiment: str, weights: str, persist: bool,
+                     overwrite: bool) -> None:
         k, to = self.keys, self.timeouts
         wall = time.perf_counter()
         await self._request("staging the scenario on the twin", k.twin_stage, Stage(scenario=dumps(scenario)),
                             Ack, to.stage)
         await self._request("resetting the twin", k.twin_reset, Reset(), Ack, to.stage)
-        start = TrialStart(trial=rec.trial, experiment=experiment, weights=weights, persist=persist)
+        start = TrialStart(trial=rec.trial, experiment=experiment, weights=weights, persist=persist,
+                           overwrite=overwrite)
         await self._request("starting the trial on tracking", k.tracking_trial, start, Ack, 10.0)
-        try:
-            await self.bus.request(k.cognition_trial, start, Ack, timeout=10.0)
-        except RemoteError as exc:
-            if weights == "links":
-                raise NoLinks(f"cognition has no links persisted by train: {exc}") from exc
-            raise TrialError(f"starting the trial on cognition: {exc}") from exc
-        except BusError as exc:
-            raise TrialError(f"starting the trial on cognition: {exc}") from exc
+        started = await self._request("starting the trial on cognition", k.cognition_trial, start, TrialStarted, 10.0)
+        self.incarnation = started.incarnation
         rec.walls["stage"] = time.perf_counter() - wall
         demo = scenario.demonstration
         await self.event(rec, "start", f"{demo.grip}+{demo.transport} to {demo.goal}, bar for the human "
                          f"{'on' if demo.bar else 'off'}, occlusion {demo.occlusion}; links {weights}")
-
-        watch = asyncio.create_task(self._watch(rec.observation))
-        await asyncio.sleep(0.05)  # subscriptions declared before the first frame
-        try:
-            await self._observe_and_act(rec, execute)
-        finally:
-            watch.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await watch
-        return rec
 
     async def _observe_and_act(self, rec: TrialRecord, execute: bool) -> None:
         k, to = self.keys, self.timeouts
@@ -213,7 +315,9 @@ class Trial:
         await self.event(rec, "demonstration", "playing")
         rec.demo = await self._request("playing the demonstration", k.twin_demo, PlayDemo(), DemoDone, to.demo)
         self.sim_t = rec.demo.t
-        rec.decision = await self._settled(rec.observation)
+        step = "waiting for cognition's decision"
+        rec.decision = await self.guarded(step, self._settled(rec.observation))
+        self.check_incarnation(step, rec.observation)
         rec.walls["demonstration"] = time.perf_counter() - wall
         d = rec.decision
         label = "none" if d is None else f"{d.goal} {d.grip}+{d.transport}" + ("" if d.complete else " (incomplete)")
@@ -227,17 +331,22 @@ class Trial:
     async def _plan_and_execute(self, rec: TrialRecord, d: Decision, execute: bool) -> None:
         """Covert planning with the decision (the planner publishes R(t) for cognition), then execution."""
         wall = time.perf_counter()
+        obs, t_plan = rec.observation, self.sim_t
         try:
-            rec.plan = await plan_client.plan(self.bus, rec.scenario, self.start_posture(), d.goal, d.grip,
-                                              d.transport, t=self.sim_t, timeout=self.timeouts.plan, reinforce=True)
+            rec.plan = await self.guarded("covert planning", plan_client.plan(
+                self.bus, rec.scenario, self.start_posture(), d.goal, d.grip, d.transport, t=t_plan,
+                timeout=self.timeouts.plan, reinforce=True))
         except plan_client.PlanUnavailable as exc:
             raise TrialError(str(exc)) from exc
         rec.walls["plan"] = time.perf_counter() - wall
         await self.event(rec, "planned", rec.plan.reason, ok=rec.plan.ok, plan_ms=rec.plan.plan_ms)
         if rec.plan.ok and execute:
             rec.outcome = await self.execute(rec, rec.plan)
-        await asyncio.sleep(0.1)  # R(t) published with the plan has arrived
-        for _, r in rec.observation.reinforcement:
+        # The planner publishes R(t) before it replies; the learning event is over at its R = 0 (the
+        # condition), which may still be on its way through the router.
+        await obs.until(lambda: any(r.r == 0 and r.t >= t_plan for _, r in obs.reinforcement), self.timeouts.quiet)
+        self.check_incarnation("covert planning", obs)
+        for _, r in obs.reinforcement:
             await self.event(rec, "planned", f"R = {r.r:g} at t = {r.t:.2f} s ({r.note or r.goal})")
 
     async def execute(self, rec: TrialRecord, plan: "plan_client.PlanOutcome", step: str = "execute") -> Outcome:
@@ -266,18 +375,27 @@ class Trial:
         """Cognition's decision once nothing new has arrived for `quiet` s (at most `settle_max` s)."""
         to = self.timeouts
         deadline = time.perf_counter() + to.settle_max
-        while time.perf_counter() < deadline:
-            if time.perf_counter() - obs.last_change >= to.quiet:
+        while (now := time.perf_counter()) < deadline:
+            quiet_left = to.quiet - (now - obs.last_change)
+            if quiet_left <= 0:
                 break
-            await asyncio.sleep(0.05)
+            obs.changed.clear()  # woken by an arrival (the quiet time starts again) or when it has passed
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(obs.changed.wait(), min(quiet_left, deadline - now))
         return obs.decision()
 
-    async def _watch(self, obs: Observation) -> None:
+    def _watch(self, obs: Observation) -> asyncio.Task:
+        """Subscribe to what the trial observes (declared before this returns) and collect it in a task."""
         k = self.keys
 
-        async def pump(key, msg_type, on):
-            async for msg in self.bus.subscribe(key, msg_type, Queue(100000)):
-                on(time.perf_counter(), msg)
+        def pump(key, msg_type, on):
+            inbox = self.bus.subscribe(key, msg_type, Queue(100000))
+
+            async def run():
+                async for msg in inbox:
+                    on(time.perf_counter(), msg)
+                    obs.arrived()
+            return run, inbox
 
         def evidence(w, ev):
             obs.evidence.append((w, ev))
@@ -297,11 +415,18 @@ class Trial:
         def scene(w, s):
             obs.scene = s
 
-        async with asyncio.TaskGroup() as tg:
-            tg.create_task(pump(k.tracking_evidence, Evidence, evidence))
-            tg.create_task(pump(k.cognition_decision, Decision, decision))
-            tg.create_task(pump(k.twin_frames, Frame, frame))
-            tg.create_task(pump(k.twin_progress, Progress, progress))
-            tg.create_task(pump(k.tracking_scene, Scene, scene))
-            tg.create_task(pump(k.planner_reinforcement, Reinforcement,
-                                lambda w, r: obs.reinforcement.append((w, r))))
+        pumps = [pump(k.tracking_evidence, Evidence, evidence), pump(k.cognition_decision, Decision, decision),
+                 pump(k.twin_frames, Frame, frame), pump(k.twin_progress, Progress, progress),
+                 pump(k.tracking_scene, Scene, scene),
+                 pump(k.planner_reinforcement, Reinforcement, lambda w, r: obs.reinforcement.append((w, r)))]
+
+        async def collect() -> None:
+            try:
+                async with asyncio.TaskGroup() as tg:
+                    for run, _ in pumps:
+                        tg.create_task(run())
+            finally:
+                for _, inbox in pumps:
+                    inbox.close()
+
+        return asyncio.create_task(collect())

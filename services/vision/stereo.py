@@ -6,12 +6,14 @@ a 4 x 4 rigid transform (m); the world frame is the twin's (table top z = 0, x a
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from bus.files import save_npz
 from services.vision.errors import BadModel, CalibrationError
 
 
@@ -120,7 +122,7 @@ class StereoRig:
             arrays |= {f"{side}_K": cam.K, f"{side}_distortion": cam.distortion,
                        f"{side}_pose": cam.world_from_cam, f"{side}_size": np.array([cam.width, cam.height]),
                        f"{side}_name": np.array(cam.name)}
-        np.savez(Path(path), rms_px=np.array(self.rms_px), **arrays)
+        save_npz(path, rms_px=np.array(self.rms_px), **arrays)  # temporary file, fsync, rename (bus.files)
 
     @staticmethod
     def load(path: str | Path) -> "StereoRig":
@@ -129,5 +131,5 @@ class StereoRig:
                 cams = [PinholeCamera(str(z[f"{s}_name"]), z[f"{s}_K"], z[f"{s}_distortion"], z[f"{s}_pose"],
                                       int(z[f"{s}_size"][0]), int(z[f"{s}_size"][1])) for s in ("left", "right")]
                 return StereoRig(cams[0], cams[1], float(z["rms_px"]))
-        except (OSError, KeyError, ValueError) as exc:
+        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # EOFError: an empty file
             raise CalibrationError(f"cannot read a stereo calibration from {path}: {exc}") from exc

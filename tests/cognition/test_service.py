@@ -6,7 +6,7 @@ import pytest
 
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import Decision, Evidence, FieldSnapshot, Reinforcement, Scene, TrialStart
-from cognition.errors import CognitionError
+from cognition.errors import NoLinks
 from services.nodes.cognition import CognitionConfig, CognitionService, serve
 
 FPS = 25.0
@@ -75,9 +75,9 @@ def test_snapshots_are_rate_limited_in_sim_time(tmp_path):
 
 def test_decisions_follow_timestamps_not_arrival_pace(tmp_path):
     msgs = [scene(0.0)] + demonstration(0.0, "PG", "AT", "high")
-    a = [m for m in run(CognitionService(CognitionConfig(str(tmp_path / "a.npz"))), msgs)
+    a = [m for m in run(CognitionService(CognitionConfig(str(tmp_path / "a.npz")), incarnation="one"), msgs)
          if isinstance(m, Decision)]
-    b = [m for m in run(CognitionService(CognitionConfig(str(tmp_path / "b.npz"))), msgs)
+    b = [m for m in run(CognitionService(CognitionConfig(str(tmp_path / "b.npz")), incarnation="one"), msgs)
          if isinstance(m, Decision)]
     assert a == b
 
@@ -140,7 +140,7 @@ def _learn_once(svc: CognitionService, t0: float) -> None:
 def test_trial_start_takes_naive_persisted_or_kept_links(tmp_path):
     cfg = CognitionConfig(weights_path=str(tmp_path / "w.npz"))
     svc = CognitionService(cfg)
-    with pytest.raises(CognitionError, match="no links persisted"):
+    with pytest.raises(NoLinks, match="no links persisted"):
         svc.start_trial(TrialStart(trial=1, experiment="infer-goal", weights="links"))
     svc.start_trial(TrialStart(trial=1, experiment="train", weights="naive", persist=True))
     _learn_once(svc, 0.0)

@@ -159,7 +159,7 @@ def test_frames_at_half_the_calibrated_resolution_use_the_binned_cameras(rig, tw
 
 @pytest.mark.asyncio
 async def test_calibration_on_request_uses_the_twins_checkerboard_views(twin_frames, tmp_path):
-    from bus.messages import Ack, Calibrate, CalibrateStereo, StereoCalibrated
+    from bus.messages import Calibrate, CalibrateStereo, CheckerboardShown, StereoCalibrated
     from services.vision.stereo import StereoRig
     from services.vision.twin_calibration import twin_reference
     from twin.cameras import StereoRig as TwinRig
@@ -167,11 +167,11 @@ async def test_calibration_on_request_uses_the_twins_checkerboard_views(twin_fra
     net = FakeNetwork()
     async with open_fake_bus(net, service="twin") as twin, open_fake_bus(net, service="tracking") as trk, \
             open_fake_bus(net, service="trial") as trial:
-        async def show_board(req: Calibrate) -> Ack:  # what services/nodes/twin.py does, from the cached views
+        async def show_board(req: Calibrate) -> CheckerboardShown:  # what services/nodes/twin.py does, from cache
             for k, (a, b) in enumerate(zip(twin_frames["calib_left"][:req.n], twin_frames["calib_right"][:req.n])):
                 await twin.publish(twin.keys.camera_frame("left"), camera.encode_frame("left", 100 + k, 0.0, a))
                 await twin.publish(twin.keys.camera_frame("right"), camera.encode_frame("right", 100 + k, 0.0, b))
-            return Ack(note=f"checkerboard frames 100..{100 + req.n - 1}")
+            return CheckerboardShown(first=100, last=100 + req.n - 1)
 
         twin.serve(twin.keys.twin_calibrate, Calibrate, show_board)
         tr = FrameTracker(None, Apparatus.of(default()))
