@@ -45,3 +45,17 @@ def test_cache_round_trip_and_mismatch(model, tmp_path):
 def test_bad_parameters_are_named():
     with pytest.raises(PlannerInputError, match="nodes"):
         network.NetworkParams(nodes=3)
+
+
+@pytest.mark.parametrize("how", ["empty", "truncated"])
+def test_an_empty_or_truncated_cache_is_reported_with_its_path_and_rebuilt(model, tmp_path, how, caplog):
+    built = network.load_or_build(model, SMALL, tmp_path)
+    path = tmp_path / network.cache_name(model, SMALL)
+    data = path.read_bytes()
+    path.write_bytes(b"" if how == "empty" else data[: len(data) // 2])
+    with pytest.raises(NetworkCacheError, match="cannot read"):
+        network.load(path, model, SMALL)
+    rebuilt = network.load_or_build(model, SMALL, tmp_path)  # no crash (and no crash loop at start)
+    assert np.array_equal(rebuilt.nodes, built.nodes)
+    assert [r for r in caplog.records if str(path) in r.getMessage() and "rebuilding" in r.getMessage()]
+    assert np.array_equal(network.load(path, model, SMALL).nodes, built.nodes)  # the cache is whole again
