@@ -227,6 +227,12 @@ class FakeBus:
         await asyncio.sleep(0)
         return set(self._network.tokens)
 
+    async def members(self, timeout: float = 1.0) -> dict:
+        """Like Bus.members; a fake token names no process (pid 0, no zenoh id)."""
+        from bus.health import Incarnation
+
+        return {name: {Incarnation(name, 0, "")} for name in await self.alive(timeout)}
+
     def watch_alive(self) -> FakeWatch:
         self._check_open()
         watch = FakeWatch(self._network)

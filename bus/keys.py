@@ -47,11 +47,16 @@ class Keys:
 
     # -- health (liveliness tokens)
     def health(self, service: str) -> str:
+        """The prefix of `service`'s health tokens (each token adds /<pid>/<zenoh id>, bus/health.py)."""
         return self.key(HEALTH, service)
+
+    def health_token(self, service: str, pid: int, zid: str) -> str:
+        """The liveliness token of one process of `service`: which pid and which zenoh session hold it."""
+        return self.key(HEALTH, service, str(int(pid)), zid)
 
     @property
     def health_all(self) -> str:
-        return f"{ROOT}/{self.cell}/{HEALTH}/*"
+        return f"{ROOT}/{self.cell}/{HEALTH}/**"
 
     # -- twin: owns sim time, stages scenarios, plays demonstrations, executes trajectories
     @property

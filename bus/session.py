@@ -238,6 +238,11 @@ class Bus:
         self._check_open()
         return await self.health.alive(timeout)
 
+    async def members(self, timeout: float = 1.0):
+        """service -> the processes (bus.health.Incarnation: pid, zenoh id) holding its health tokens now."""
+        self._check_open()
+        return await self.health.members(timeout)
+
     def watch_alive(self):
         """Async iterator of (service, alive) changes, starting with those alive now."""
         self._check_open()

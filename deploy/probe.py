@@ -1,7 +1,8 @@
 """Health probes as a command, for compose healthchecks inside docker (the launcher runs the same in-process).
 
     python -m deploy.probe tcp HOST:PORT     exit 0 when HOST:PORT accepts a TCP connection
-    python -m deploy.probe alive SERVICE     exit 0 when mf/<cell>/health/SERVICE is alive (bus from MF_*)
+    python -m deploy.probe alive SERVICE     exit 0 when one process holds SERVICE's health token (bus from
+                                             MF_*); 1 when none does, or several (a duplicate)
 
 Exit 1 with a one-line reason on stderr otherwise; 2 on bad arguments.
 """
@@ -35,7 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # no router: the service cannot be reachable either
         print(f"probe: cannot query liveliness: {exc}", file=sys.stderr)
         return 1
-    if args.target in alive:
+    holders = alive.get(args.target, set())
+    if len(holders) > 1:  # health by name alone can be spoofed: two processes claiming one name is a fault
+        print(f"probe: {args.target} is a DUPLICATE: held by pids "
+              f"{', '.join(str(i.pid) for i in sorted(holders))}", file=sys.stderr)
+        return 1
+    if holders:
         return 0
     print(f"probe: {args.target} is not alive (alive: {', '.join(sorted(alive)) or 'none'})", file=sys.stderr)
     return 1

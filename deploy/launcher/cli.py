@@ -13,7 +13,8 @@ services and rewrites the state file before it answers; `start`/`restart`/`up` t
 services are healthy (--no-wait: return once started). The compose file defaults to $MF_COMPOSE_FILE or
 deploy/compose.yaml; the state file to <state dir>/<project>.json ($MF_STATE_DIR or var/launcher), the one
 source of truth every verb reads. `ps` exits 1 when a selected service is not running or not healthy (a
-service stopped on request counts as fine: it is where it was asked to be).
+service stopped on request counts as fine: it is where it was asked to be), and when another process holds
+a health token of its name (DUPLICATE: a service is healthy only through the token of the pid it started).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from deploy.launcher import state as st
 from deploy.launcher.stack import Launcher, new_run_dir
 from deploy.launcher.compose import from_data, load
 from deploy.launcher.errors import LaunchError, StackError
-from deploy.launcher.health import alive_now, command_ok, tcp_open
+from deploy.launcher.health import alive_now, command_ok, tcp_open, token_holds
 
 DEFAULT_COMPOSE = Path(__file__).resolve().parents[1] / "compose.yaml"
 
@@ -244,7 +245,7 @@ async def _report(state: dict) -> dict[str, dict]:
     """Per service: its process (running / exited N / restarting) and its health checked now."""
     compose = from_data(state["compose"], Path(state["project_dir"]))
     checks = {n: compose.services[n].healthcheck for n in state["selected"]}
-    alive: set[str] | None = set()
+    alive: dict | None = {}
     if any(hc is not None and hc.kind == "alive" for hc in checks.values()):
         try:
             alive = await alive_now(compose.bus_env(), timeout=1.0)
@@ -258,19 +259,25 @@ async def _report(state: dict) -> dict[str, dict]:
         if not running and svc.get("state") in ("running", "exited"):
             process = f"exited {svc.get('exit_code')}" if svc.get("exit_code") is not None else "gone"
         hc = checks[name]
-        healthy = None if hc is None or not running else await _check_now(hc, alive, compose.services[name])
+        pid = svc.get("pid")
+        healthy = None if hc is None or not running else await _check_now(hc, alive, compose.services[name], pid)
         completed = not running and svc.get("state") == "exited" and svc.get("exit_code") == 0
         on_request = not running and svc.get("state") == "stopped"  # `mirrorfield stop`: as asked
-        report[name] = {"process": process, "pid": svc.get("pid") if running else None,
+        health = "-" if hc is None else ("alive" if healthy else "down")
+        others = sorted(i.pid for i in (alive or {}).get(hc.target[0], ()) if i.pid != pid) \
+            if hc is not None and hc.kind == "alive" else []
+        if others:  # another process holds the same name: a stray copy or a spoofer
+            health += f", DUPLICATE (pid {', '.join(map(str, others))})"
+        report[name] = {"process": process, "pid": pid if running else None,
                         "restarts": svc.get("restarts", 0), "check": hc.describe if hc else "",
-                        "health": "-" if hc is None else ("alive" if healthy else "down"),
-                        "ok": completed or on_request or (running and healthy is not False)}
+                        "health": health, "duplicates": others,
+                        "ok": not others and (completed or on_request or (running and healthy is not False))}
     return report
 
 
-async def _check_now(hc, alive: set[str] | None, service) -> bool:
-    if hc.kind == "alive":
-        return alive is not None and hc.target[0] in alive
+async def _check_now(hc, alive: dict | None, service, pid: int | None = None) -> bool:
+    if hc.kind == "alive":  # the token of the process the launcher started, not any of that name
+        return alive is not None and token_holds(alive, hc.target[0], pid)
     if hc.kind == "tcp":
         return await tcp_open(hc.target[0], int(hc.target[1]), min(hc.timeout, 2.0))
     return await command_ok(hc.target, min(hc.timeout, 5.0), str(service.working_dir),

@@ -4,7 +4,10 @@ A compose `healthcheck.test` of the form `["CMD", "python", "-m", "deploy.probe"
 same inside docker (deploy/probe.py runs it) and here, where the launcher evaluates it in-process:
 
     deploy.probe tcp HOST:PORT     healthy while HOST:PORT accepts a TCP connection (router, rerun hub)
-    deploy.probe alive SERVICE     healthy while the liveliness token mf/<cell>/health/SERVICE is alive
+    deploy.probe alive SERVICE     healthy while a liveliness token mf/<cell>/health/SERVICE/<pid>/<zid> is
+                                   alive; the launcher requires the pid of the process it started (a token
+                                   of the same name from another process does not count, and is reported
+                                   as a duplicate)
 
 Any other test (`CMD ...`, `CMD-SHELL ...`, a string) runs as a command: healthy when it exits 0 in time.
 `["NONE"]` or `disable: true` turns the check off.
@@ -125,25 +128,32 @@ async def command_ok(argv: tuple[str, ...], timeout: float, cwd: str, env: dict[
         return False
 
 
-async def check(hc: Healthcheck, alive: AliveSet, cwd: str, env: dict[str, str]) -> bool:
-    """One evaluation of a healthcheck."""
+async def check(hc: Healthcheck, alive: AliveSet, cwd: str, env: dict[str, str], pid: int | None = None) -> bool:
+    """One evaluation of a healthcheck; an alive check holds only for a token of process `pid` (when given)."""
     if hc.kind == "tcp":
         return await tcp_open(hc.target[0], int(hc.target[1]), hc.timeout)
     if hc.kind == "alive":
-        return hc.target[0] in alive
+        return alive.holds(hc.target[0], pid)
     return await command_ok(hc.target, hc.timeout, cwd, env)
 
 
-async def alive_now(bus_env: dict[str, str], timeout: float = 1.0) -> set[str]:
-    """The services alive in the cell now (one liveliness query), for `status` and deploy/probe.py.
-    Raises bus.errors.BusError when no router answers."""
+def token_holds(members: dict, service: str, pid: int | None) -> bool:
+    """Whether `members` (service -> bus.health.Incarnations) has a token of `service` held by `pid`
+    (by any process when pid is None)."""
+    return any(pid is None or inc.pid == pid for inc in members.get(service, ()))
+
+
+async def alive_now(bus_env: dict[str, str], timeout: float = 1.0) -> dict:
+    """The services alive in the cell now (one liveliness query): service -> the Incarnations (pid, zenoh
+    id) holding its tokens, for `status` and deploy/probe.py. Raises bus.errors.BusError when no router
+    answers."""
     from bus.config import BusConfig
     from bus.session import open_bus
 
     config = BusConfig.from_env(bus_env).client_of_router("observer")  # read-only identity with credentials
     config = config.replace(connect_timeout_s=min(config.connect_timeout_s, timeout))
     async with open_bus(config, service="status", alive=False) as bus:
-        return await bus.alive(timeout)
+        return await bus.members(timeout)
 
 
 class AliveSet:
@@ -155,6 +165,7 @@ class AliveSet:
     def __init__(self, bus_env: dict[str, str]) -> None:
         self._bus_env = bus_env
         self._alive: set[str] = set()
+        self._live = None  # the liveliness watch while the bus is open (it knows each token's process)
         self._task: asyncio.Task | None = None
         self._changed = asyncio.Event()
         self.error: str | None = None
@@ -162,6 +173,15 @@ class AliveSet:
     def __contains__(self, service: str) -> bool:
         self._ensure()
         return service in self._alive
+
+    def incarnations(self, service: str) -> set:
+        """The processes (bus.health.Incarnation) holding `service`'s tokens now."""
+        self._ensure()
+        return set() if self._live is None else self._live.incarnations(service)
+
+    def holds(self, service: str, pid: int | None) -> bool:
+        """Whether a token of `service` is held by process `pid` (any process when pid is None)."""
+        return token_holds({service: self.incarnations(service)}, service, pid)
 
     async def wait_change(self, timeout: float) -> None:
         """Return at the next change of the alive set, or after `timeout` s."""
@@ -172,6 +192,9 @@ class AliveSet:
 
     def _update(self, service: str, alive: bool) -> None:
         (self._alive.add if alive else self._alive.discard)(service)
+        self._wake()
+
+    def _wake(self) -> None:
         self._changed.set()
         self._changed = asyncio.Event()
 
@@ -194,8 +217,13 @@ class AliveSet:
             self.error = None
             watch = bus.watch_alive()
             stack.callback(watch.close)
-            async for service, alive in watch:
-                self._update(service, alive)
+            self._live = watch
+            watch.on_token = self._wake  # a second token of a name, or one of two gone: checks look again
+            try:
+                async for service, alive in watch:
+                    self._update(service, alive)
+            finally:
+                self._live = None
 
     async def aclose(self) -> None:
         if self._task is not None:

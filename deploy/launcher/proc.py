@@ -205,10 +205,18 @@ class ServiceRunner:
             return
         began = time.monotonic()
         failures = 0
+        reported: frozenset = frozenset()  # the other processes last reported as holding our name
         while not self._stopping.is_set():
-            ok = await check(hc, self.alive, str(self.service.working_dir), env)
+            ok = await check(hc, self.alive, str(self.service.working_dir), env, pid=self.pid)
             if self._stopping.is_set():  # going down on purpose: not news
                 return
+            if hc.kind == "alive":
+                others = frozenset(i for i in self.alive.incarnations(hc.target[0]) if i.pid != self.pid)
+                if others and others != reported:
+                    self.logs.event(self.service.name, f"duplicate health token {hc.target[0]!r} held by "
+                                    + ", ".join(f"pid {i.pid} (zenoh {i.zid[:8]})" for i in sorted(others))
+                                    + f"; only pid {self.pid} counts")
+                reported = others
             if ok:
                 failures = 0
                 if not self.healthy:

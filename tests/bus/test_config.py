@@ -104,7 +104,8 @@ def test_keys_follow_the_contract():
     assert keys.twin_clock == "mf/cell0/twin/clock"
     assert keys.camera_frame("left") == "mf/cell0/camera/frame/left"
     assert keys.health("planner") == "mf/cell0/health/planner"
-    assert keys.health_all == "mf/cell0/health/*"
+    assert keys.health_all == "mf/cell0/health/**"
+    assert keys.health_token("planner", 42, "ab12") == "mf/cell0/health/planner/42/ab12"
     assert parse(keys.camera_frame("left")) == ("cell0", "camera", "frame/left")
 
 

@@ -68,6 +68,45 @@ def test_alive_probe_command_sees_a_service_through_the_router(stack):
     assert missing.returncode == 1 and "nobody is not alive" in missing.stderr
 
 
+def test_a_second_token_of_a_services_name_is_a_duplicate_for_status_probe_and_launcher(stack):
+    from bus.config import BusConfig
+    from bus.session import open_bus
+
+    env = {**stack["env"], **bus_env(stack)}
+    steady_pid = read_state(stack["env"])["services"]["steady"]["pid"]
+
+    async def spoof():
+        async with open_bus(BusConfig.from_env(bus_env(stack)), service="spoofer", alive=False) as bus:
+            bus.declare_alive("steady")  # another process claims the name
+            found = await asyncio.to_thread(wait_for, lambda: len(asyncio.run(alive_now(bus_env(stack)))
+                                                               .get("steady", ())) == 2, 10, "the second token")
+            code, report = await asyncio.to_thread(status_json, stack)
+            probe = await asyncio.to_thread(subprocess.run, [sys.executable, "-m", "deploy.probe", "alive", "steady"],
+                                            env=env, capture_output=True, text=True, timeout=30)
+            return found, code, report, probe
+
+    found, code, report, probe = asyncio.run(spoof())
+    assert found
+    row = report["services"]["steady"]
+    assert code == 1 and not row["ok"] and row["duplicates"] == [os.getpid()] and "DUPLICATE" in row["health"]
+    assert all(r["ok"] for name, r in report["services"].items() if name != "steady")
+    assert probe.returncode == 1 and "DUPLICATE" in probe.stderr
+    log = stack["run_dir"] / "logs" / "steady.log"
+    wait_for(lambda: f"held by pid {os.getpid()}" in log.read_text(), 15, "the launcher to report the duplicate")
+    assert f"only pid {steady_pid} counts" in log.read_text()
+    wait_for(lambda: status_json(stack)[0] == 0, 15, "status to be clean once the spoofer is gone")
+
+
+def test_the_launcher_counts_only_the_token_of_the_pid_it_started():
+    from bus.health import Incarnation
+    from deploy.launcher.health import token_holds
+
+    members = {"steady": {Incarnation("steady", 4242, "aa")}}
+    assert token_holds(members, "steady", 4242) and token_holds(members, "steady", None)
+    assert not token_holds(members, "steady", 1234)  # a token of that name from another process
+    assert not token_holds(members, "flaky", None)
+
+
 def test_dependencies_start_first(stack):
     log = (stack["run_dir"] / "console.log").read_text()
     lines = log.splitlines()
@@ -143,7 +182,7 @@ def test_always_restarts_the_router_and_services_come_back_on_the_bus(stack):
                      and s["healthy"] and s, 15, "the router to come back")
     assert after["restarts"] == before["restarts"] + 1
     # zenoh clients reconnect to the new router and declare their tokens again
-    wait_for(lambda: {"steady", "flaky"} <= asyncio.run(alive_now(bus_env(stack), timeout=0.5)), 15,
+    wait_for(lambda: {"steady", "flaky"} <= set(asyncio.run(alive_now(bus_env(stack), timeout=0.5))), 15,
              "steady and flaky to be alive through the new router")
 
 
