@@ -82,16 +82,21 @@ class Monitor:
         self._watch = bus.watch_alive()
         self._task = asyncio.create_task(self._run())
 
+    async def missing(self) -> str | None:
+        """The watched service that is not alive now (the router first: without it none is), or None."""
+        try:
+            now = await self.bus.alive(0.5)
+        except BusError:
+            now = set()
+        gone = self.services - now
+        return None if not gone else "router" if "router" in gone else sorted(gone)[0]
+
     async def _run(self) -> None:
         async for service, alive in self._watch:
             if service in self.services and not alive and not self.fault.done():
                 blamed = service
                 if "router" in self.services and service != "router":
-                    try:
-                        now = await self.bus.alive(0.5)
-                    except BusError:
-                        now = set()
-                    blamed = "router" if "router" not in now else service
+                    blamed = "router" if await self.missing() == "router" else service
                 if not self.fault.done():
                     self.fault.set_result((blamed, "died"))
 
@@ -251,6 +256,12 @@ class Trial:
         if monitor.fault.done():  # a fault explains a failed request better than the request's own error
             service, what = monitor.fault.result()
             raise ServiceFault(service, step, what)
+        if isinstance(task.exception(), BusError) and not isinstance(task.exception(), RemoteError):
+            # The serving process died: zenoh ends the query at once, maybe before its token's loss reaches
+            # the watch. Ask liveliness now (through the router, which has seen the connection close).
+            missing = await monitor.missing()
+            if missing:
+                raise ServiceFault(missing, step, "died") from task.exception()
         return task.result()
 
     async def _request(self, step: str, key: str, msg, reply_type, timeout: float):
