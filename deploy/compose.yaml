@@ -27,7 +27,9 @@
 #     MF_ROUTER_NAME (router: its identity), MF_BUS_PROTO (tcp | tls), MF_BUS_CERTS (`mirrorfield certs` DIR),
 #     MF_BUS_INSECURE (1 allows tcp beyond loopback);
 #   the telemetry hub: MF_RERUN_BIND (127.0.0.1) where it listens, MF_RERUN_HOST (127.0.0.1) where services
-#     send, MF_RERUN_PORT (9876), MF_RERUN (hub | file | off).
+#     send, MF_RERUN_PORT (9876), MF_RERUN (hub | file | off),
+#     MF_RERUN_MEMORY_LIMIT (512MB: what the hub buffers for late viewers);
+#   the launcher rotates each service's log at MF_LOG_MAX_BYTES (20 MiB), keeping MF_LOG_BACKUPS (3) older files.
 # Relative paths are relative to this directory, which is also the working directory in the image.
 
 name: mirrorfield
@@ -97,8 +99,11 @@ services:
     profiles: [stack, hub]
     # The pip `rerun` is a wrapper around the real binary: the launcher signals the whole process group.
     # MF_RERUN_BIND: the address other hosts send their telemetry to (the hub has no authentication: bind
-    # it to an address only the deployment's hosts reach).
+    # it to an address only the deployment's hosts reach). --server-memory-limit bounds what the hub
+    # buffers for late-joining viewers (it drops the oldest buffered data beyond it); --save writes
+    # everything to the recording regardless.
     command: [rerun, --serve-grpc, --bind, "${MF_RERUN_BIND:-127.0.0.1}", --port, "${MF_RERUN_PORT:-9876}",
+              --server-memory-limit, "${MF_RERUN_MEMORY_LIMIT:-512MB}",
               --save, "${MF_RUN_DIR:-/app/var/runs}/run.rrd"]
     healthcheck:
       test: [CMD, python, -m, deploy.probe, tcp, "${MF_RERUN_BIND:-127.0.0.1}:${MF_RERUN_PORT:-9876}"]

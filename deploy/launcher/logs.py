@@ -4,14 +4,23 @@ The launcher's own events (started, healthy, exited, restarting) go to both as `
 lines, so a service's file tells its whole story, restarts included. Each line of a file starts with
 the UTC time it was read from the service (`2026-12-15T07:27:41.123Z `, see `stamp`/`parse_line`), which
 `mirrorfield logs --since` and the interleaving of several services' logs go by.
+
+Rotation: a file that reaches `max_bytes` is renamed `<service>.log.1` (the older ones shift to .2, ...,
+the oldest beyond `backups` is removed) and a new one begins, so a long-running stack's logs stay within
+(backups + 1) x max_bytes per service. `Rotation.from_env()` reads MF_LOG_MAX_BYTES (default 20 MiB;
+0 turns rotation off) and MF_LOG_BACKUPS (default 3) once, where the launcher starts.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import datetime as _dt
+import os
 import sys
 import time
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
@@ -49,14 +58,37 @@ def colour_prefixes(names: list[str], colour: bool, width: int | None = None) ->
     return out
 
 
+@dataclass(frozen=True)
+class Rotation:
+    """Log files rotate at `max_bytes` (0: never), keeping `backups` older files."""
+
+    max_bytes: int = 20 * 1024 * 1024
+    backups: int = 3
+
+    @staticmethod
+    def from_env(env: Mapping[str, str] = os.environ) -> "Rotation":
+        from deploy.launcher.errors import LaunchError
+
+        try:
+            rotation = Rotation(int(env.get("MF_LOG_MAX_BYTES", Rotation.max_bytes)),
+                                int(env.get("MF_LOG_BACKUPS", Rotation.backups)))
+        except ValueError:
+            raise LaunchError("MF_LOG_MAX_BYTES / MF_LOG_BACKUPS: not an integer") from None
+        if rotation.max_bytes < 0 or rotation.backups < 1:
+            raise LaunchError(f"MF_LOG_MAX_BYTES must be >= 0 and MF_LOG_BACKUPS >= 1, got {rotation}")
+        return rotation
+
+
 class LogSink:
     """Writes service output to `<log_dir>/<service>.log` and, prefixed, to `console` (None: files only)."""
 
     def __init__(self, log_dir: Path, names: list[str], console: IO[str] | None = sys.stdout,
-                 colour: bool | None = None) -> None:
+                 colour: bool | None = None, rotation: Rotation = Rotation()) -> None:
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.console = console
+        self.rotation = rotation
+        self.rotations = 0  # files rotated so far
         self.width = max([len(n) for n in names] + [8])
         colour = bool(console is not None and console.isatty()) if colour is None else colour
         self._prefix = colour_prefixes(names, colour, self.width)
@@ -75,10 +107,24 @@ class LogSink:
         now = stamp(time.time())
         out.write(b"".join(now + line + b"\n" for line in lines))
         out.flush()
+        if self.rotation.max_bytes and out.tell() >= self.rotation.max_bytes:
+            self._rotate(name)
         if self.console is not None:
             prefix = self._prefix.get(name, f"{name:<{self.width}} | ")
             self.console.write("".join(prefix + line.decode("utf-8", "replace") + "\n" for line in lines))
             self.console.flush()
+
+    def _rotate(self, name: str) -> None:
+        """<name>.log -> .log.1 -> .log.2 ...; the oldest beyond `backups` goes; the next write starts afresh."""
+        self._files.pop(name).close()
+        base = self.path(name)
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(f"{base}.{self.rotation.backups}")
+        for i in range(self.rotation.backups - 1, 0, -1):
+            with contextlib.suppress(FileNotFoundError):
+                os.replace(f"{base}.{i}", f"{base}.{i + 1}")
+        os.replace(base, f"{base}.1")
+        self.rotations += 1
 
     def event(self, name: str, text: str) -> None:
         """A launcher event about `name`, time-stamped."""

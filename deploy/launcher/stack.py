@@ -34,7 +34,7 @@ from deploy.launcher import state as launcher_state
 from deploy.launcher.compose import Compose
 from deploy.launcher.control import ControlError, ControlServer, socket_path
 from deploy.launcher.health import AliveSet
-from deploy.launcher.logs import LogSink
+from deploy.launcher.logs import LogSink, Rotation
 from deploy.launcher.proc import ServiceRunner
 
 
@@ -49,7 +49,7 @@ class Launcher:
         self.run_dir = Path(run_dir)
         self.state_file = Path(state_file)
         self.wait_timeout = wait_timeout
-        self.logs = LogSink(self.run_dir / "logs", list(names), console, colour)
+        self.logs = LogSink(self.run_dir / "logs", list(names), console, colour, Rotation.from_env())
         self.phase = "starting"
         self.started_at = time.time()
         self._stop = asyncio.Event()
