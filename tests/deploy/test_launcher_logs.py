@@ -22,7 +22,7 @@ def test_a_log_rotates_at_its_size_and_keeps_only_the_backups(tmp_path):
 
 def test_rotation_off_keeps_one_growing_file(tmp_path):
     sink = LogSink(tmp_path, ["twin"], console=None, rotation=Rotation(max_bytes=0))
-    for i in range(50):
+    for _ in range(50):
         sink._emit("twin", [b"y" * 100])
     sink.close()
     assert [p.name for p in tmp_path.iterdir()] == ["twin.log"]
