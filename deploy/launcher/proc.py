@@ -23,6 +23,7 @@ import psutil
 from deploy.launcher.compose import Backoff, Service
 from deploy.launcher.health import AliveSet, check
 from deploy.launcher.logs import LogSink
+from deploy.launcher.state import start_time
 
 
 def resolve_program(argv: tuple[str, ...]) -> list[str]:
@@ -176,8 +177,8 @@ class ServiceRunner:
             self._set(exit_code=127)
             return 127
         self._proc = proc
-        with contextlib.suppress(psutil.Error):
-            self.create_time = psutil.Process(proc.pid).create_time()
+        with contextlib.suppress(psutil.Error, OSError):
+            self.create_time = start_time(proc.pid)  # seconds after boot: never moves (deploy/launcher/state.py)
         self.logs.begin(svc.name, proc.pid, self.restarts)
         self._set(state="running", pid=proc.pid, exit_code=None,
                   healthy=None if svc.healthcheck is None else False)

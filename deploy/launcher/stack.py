@@ -64,7 +64,7 @@ class Launcher:
         me = psutil.Process()
         return {"project": self.compose.name, "phase": self.phase, "started_at": self.started_at,
                 "run_dir": str(self.run_dir), "project_dir": str(self.compose.project_dir),
-                "supervisor": {"pid": me.pid, "create_time": me.create_time()},
+                "supervisor": {"pid": me.pid, "create_time": launcher_state.start_time(me.pid)},
                 "selected": list(self.names), "compose": self.compose.data,
                 "control": str(self.control_server.path),
                 "services": {n: r.snapshot() for n, r in self.runners.items()}}

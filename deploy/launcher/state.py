@@ -4,6 +4,13 @@
 another shell; it lives at `<state dir>/<project>.json` (default state dir: var/launcher in the
 repository, or MF_STATE_DIR). A pid counts as ours only while its process start time matches the one
 recorded, so a recycled pid is never signalled.
+
+The start time recorded (`create_time` in the file) is `start_time(pid)`: seconds after boot, from the
+kernel's per-process start tick count, which never changes. Not psutil's create_time(): that adds the
+boot time in whole seconds from /proc/stat, which moves by one second whenever NTP or the hypervisor
+nudges the wall clock across a second boundary, so a process recorded by one launcher could look 1 s
+younger or older to `down` a moment later and be left running (the flaky
+test_down_ends_what_a_killed_launcher_left_behind: "the router is gone" was the router not recognised).
 """
 
 from __future__ import annotations
@@ -49,27 +56,43 @@ def read(path: Path) -> dict[str, Any] | None:
         raise StackError(f"state file {path} is unreadable ({exc}); remove it if no stack runs") from exc
 
 
+_CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def start_time(pid: int) -> float:
+    """When process `pid` started, in seconds after boot (OSError / psutil.Error when it is gone).
+
+    Linux: field 22 of /proc/<pid>/stat in clock ticks, exact and immune to wall-clock changes; the same
+    process always gives the same value. Elsewhere: psutil's create_time (wall clock)."""
+    if os.path.exists("/proc/self/stat"):
+        with open(f"/proc/{int(pid)}/stat", "rb") as fh:
+            data = fh.read()
+        fields = data[data.rindex(b")") + 2:].split()  # after "pid (comm) ": field 3 (state) onwards
+        return int(fields[22 - 3]) / _CLOCK_TICKS
+    return psutil.Process(pid).create_time()
+
+
 def is_running(pid: int | None, create_time: float | None) -> bool:
-    """Whether `pid` is alive (not a zombie) and is the process that was recorded."""
+    """Whether `pid` is alive (not a zombie) and is the process that was recorded (`start_time` then)."""
     if not pid:
         return False
     try:
         proc = psutil.Process(pid)
         if proc.status() == psutil.STATUS_ZOMBIE:
             return False
-        return create_time is None or abs(proc.create_time() - create_time) < 0.05
-    except psutil.Error:
+        return create_time is None or abs(start_time(pid) - create_time) < 1e-6
+    except (psutil.Error, OSError, ValueError, IndexError):
         return False
 
 
 def group_members(pgid: int, since: float | None) -> list[int]:
-    """Live processes of group `pgid` created no earlier than `since` (the leader's start time)."""
+    """Live processes of group `pgid` started no earlier than `since` (the leader's `start_time`)."""
     members = []
-    for proc in psutil.process_iter(["create_time", "status"]):
-        with contextlib.suppress(psutil.Error, OSError):
+    for proc in psutil.process_iter(["status"]):
+        with contextlib.suppress(psutil.Error, OSError, ValueError, IndexError):
             if proc.info["status"] == psutil.STATUS_ZOMBIE or os.getpgid(proc.pid) != pgid:
                 continue
-            if since is None or proc.info["create_time"] >= since - 0.05:
+            if since is None or start_time(proc.pid) >= since - 1e-6:
                 members.append(proc.pid)
     return members
 
