@@ -370,6 +370,9 @@ class Trial:
         outcome = await self._request("executing on the twin", self.keys.twin_execute, plan.trajectory, Outcome,
                                       self.timeouts.execute)
         self.sim_t = outcome.t
+        if outcome.preempted:  # someone reset, staged or stopped the twin meanwhile: no outcome of this plan
+            raise TrialError(f"executing on the twin: the execution was preempted by a {outcome.preempted_by} "
+                             f"after {outcome.duration:.2f} s")
         rec.walls[step] = time.perf_counter() - wall
         await self.event(rec, "executed", f"placed at {outcome.placed_at}, {outcome.collisions} collisions",
                          contacts=list(outcome.contacts), duration=outcome.duration)

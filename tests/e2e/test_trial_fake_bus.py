@@ -26,6 +26,7 @@ class Stack:
         self.bus, self.links, self.calls = bus, links, []
         self.incarnation = "one"  # what cognition's decisions say
         self.during_demo = None  # called while the demonstration plays (a fault injected there)
+        self.preempt = None  # the request that preempts the execution ("reset", ...), if any
         k = bus.keys
         bus.serve(k.twin_stage, Stage, self.ack("stage"))
         bus.serve(k.twin_reset, Reset, self.ack("reset"))
@@ -75,7 +76,8 @@ class Stack:
     async def execute(self, req):
         self.calls.append("execute")
         return Outcome(t=9.0, placed_at="low", object_position=np.zeros(3), upright=True, collisions=0,
-                       contacts=[], duration=5.0, max_tracking_error=0.01)
+                       contacts=[], duration=5.0, max_tracking_error=0.01, preempted=self.preempt is not None,
+                       preempted_by=self.preempt or "")
 
 
 @pytest.mark.asyncio
@@ -168,3 +170,15 @@ async def test_a_decision_from_another_cognition_incarnation_is_reported_as_a_re
         stack.incarnation = "two"  # cognition restarted after it acknowledged the trial (as "one")
         with pytest.raises(ServiceFault, match="cognition restarted .*one, now two"):
             await Trial(tb, timeouts=FAST).run("copy-means", default(), weights="naive")
+
+
+@pytest.mark.asyncio
+async def test_a_preempted_execution_fails_the_trial_instead_of_reporting_its_partial_outcome():
+    from services.protocol.trial import TrialError
+
+    net = FakeNetwork()
+    async with open_fake_bus(net, service="stack") as sb, open_fake_bus(net, service="trial") as tb:
+        stack = Stack(sb)
+        stack.preempt = "reset"
+        with pytest.raises(TrialError, match="executing on the twin: the execution was preempted by a reset"):
+            await Trial(tb, timeouts=FAST).run("infer-goal", default(), weights="links")
