@@ -256,7 +256,8 @@ class Trial:
         if monitor.fault.done():  # a fault explains a failed request better than the request's own error
             service, what = monitor.fault.result()
             raise ServiceFault(service, step, what)
-        if isinstance(task.exception(), BusError) and not isinstance(task.exception(), RemoteError):
+        if not task.cancelled() and isinstance(task.exception(), BusError) \
+                and not isinstance(task.exception(), RemoteError):
             # The serving process died: zenoh ends the query at once, maybe before its token's loss reaches
             # the watch. Ask liveliness now (through the router, which has seen the connection close).
             missing = await monitor.missing()
