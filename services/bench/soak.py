@@ -27,8 +27,12 @@ from pathlib import Path
 
 SAMPLE_S = 10.0
 WARMUP_TRIALS = 3  # train's two trials and the first experiment: caches, shaders, allocator pools
-SOAK_LOG_BYTES = 256 * 1024  # small, so that rotation shows within a soak of minutes
-SOAK_HUB_LIMIT = "256MB"
+# Small, so that both show within a soak of minutes: the stack logs ~1-2 kB per trial, and the hub's
+# buffer reaches 64 MB after about 4 experiments (the recording grows ~14 MB per experiment); measured
+# alone, a hub given 50 MB and sent 264 MiB of images stayed at 110-164 MiB RSS (the same with --save)
+# while its .rrd kept all 278 MB.
+SOAK_LOG_BYTES = 2048
+SOAK_HUB_LIMIT = "64MB"
 ROTATION = ("copy-means", "infer-goal", "goal-override")
 
 
