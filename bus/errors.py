@@ -30,6 +30,9 @@ class ErrorKind(enum.StrEnum):
     BUSY = "busy"                # the key has as many requests running and waiting as it allows; retry later
     CANCELLED = "cancelled"      # the handler was stopped: its caller gave up, or the server closed
     TRANSPORT = "transport"      # (caller side) the error reply was zenoh's own, not an ErrorReply
+    NO_LINKS = "no-links"        # cognition has no learned links persisted (run the train experiment)
+    UNREADABLE_LINKS = "unreadable-links"  # a links file exists but cannot be read: kept, never retrained over
+    PREEMPTED = "preempted"      # a newer stage, reset or stop superseded the activity asked for
 
 
 def kind_of(exc: BaseException) -> ErrorKind:

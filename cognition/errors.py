@@ -22,12 +22,16 @@ class WeightsFileError(CognitionError):
 class NoLinks(CognitionError):
     """No learned links are persisted where they were asked for (run the `train` experiment first).
 
-    Its class name is the error kind that crosses the bus (ErrorReply.kind "NoLinks"): callers act on it
-    (the `infer-goal` and `goal-override` experiments run `train` first)."""
+    `error_kind` is what crosses the bus (bus.errors.ErrorKind "no-links"; declared as text, so cognition/
+    needs no bus import): callers act on it (`infer-goal` and `goal-override` run `train` first)."""
+
+    error_kind = "no-links"
 
 
 class UnreadableLinks(WeightsFileError):
-    """A links file exists but cannot be used (truncated, empty, another format or model).
+    """A links file exists but cannot be read (truncated, empty, another format or model).
 
-    Kind "UnreadableLinks" on the bus: never answered by retraining over the file, which is kept for
-    inspection until a trial explicitly asks to overwrite it (TrialStart.overwrite)."""
+    Error kind "unreadable-links" on the bus: never answered by retraining over the file, which is kept
+    for inspection until a trial explicitly asks to overwrite it (TrialStart.overwrite)."""
+
+    error_kind = "unreadable-links"

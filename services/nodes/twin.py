@@ -12,7 +12,7 @@ Preemption: a stage, reset or stop preempts the activity running when it arrives
 requested before it (a newer command supersedes older ones): the sim-time loop checks between physics
 chunks (at most 1/MF_TWIN_STATE_HZ of sim time, a few ms of wall time) and ends the activity there. A
 preempted execution replies with an Outcome marked `preempted` (where the object is then); a preempted
-demonstration, or an activity preempted before it began, fails with error kind "Preempted". So a reset
+demonstration, or an activity preempted before it began, fails with error kind "preempted". So a reset
 is answered within one physics chunk (plus one frame's rendering), not after the whole trajectory.
 Streams: twin/clock (Clock), twin/state (RobotState), twin/progress (Progress), twin/outcome (Outcome),
 twin/frame/<camera> (Frame: PNG or JPEG, stereo index shared by both cameras), twin/info/<camera>
@@ -54,7 +54,9 @@ log = logging.getLogger(__name__)
 
 class Preempted(RuntimeError):
     """An activity ended (or never began) because a stage, reset or stop arrived; crosses the bus as
-    error kind "Preempted"."""
+    error kind "preempted" (bus.errors.ErrorKind.PREEMPTED)."""
+
+    error_kind = "preempted"
 
 
 @dataclass(frozen=True)

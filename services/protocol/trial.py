@@ -16,7 +16,8 @@ Faults are named: while a trial runs, the liveliness of every service it needs (
 watched; a service that dies or restarts during a step ends that step at once with ServiceFault naming
 the service and the step (never a silent null report), and a Decision from another cognition incarnation
 than the one that acknowledged the TrialStart is a restart too. Remote errors are told apart by their
-kind (ErrorReply.kind), not by where they happen: NoLinks and UnreadableLinks come from cognition's kinds.
+kind (ErrorReply.kind, bus.errors.ErrorKind), not by where they happen: NoLinks and UnreadableLinks come
+from cognition's kinds no-links and unreadable-links.
 
 Errors (TrialError > NoLinks, UnreadableLinks, StackNotReady, ServiceFault): a step that cannot run names
 the step and the service.
@@ -30,7 +31,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 
-from bus.errors import BusError, RemoteError
+from bus.errors import BusError, ErrorKind, RemoteError
 from bus.inbox import Queue
 from bus.messages import (Ack, Decision, DemoDone, Evidence, Frame, Outcome, PlayDemo, Progress, Reinforcement,
                           Reset, Scene, Stage, TrialEvent, TrialStart, TrialStarted)
@@ -46,11 +47,11 @@ class TrialError(RuntimeError):
 
 
 class NoLinks(TrialError):
-    """Cognition has no links persisted by `train` for this cell (remote kind "NoLinks")."""
+    """Cognition has no links persisted by `train` for this cell (remote kind ErrorKind.NO_LINKS)."""
 
 
 class UnreadableLinks(TrialError):
-    """Cognition's links file exists but cannot be read (remote kind "UnreadableLinks"): never retrained over."""
+    """Cognition's links file exists but cannot be read (ErrorKind.UNREADABLE_LINKS): never retrained over."""
 
 
 class StackNotReady(TrialError):
@@ -66,7 +67,7 @@ class ServiceFault(TrialError):
 
 
 # Remote error kinds the trial acts on: ErrorReply.kind -> the TrialError raised for it.
-KINDS: dict[str, type[TrialError]] = {"NoLinks": NoLinks, "UnreadableLinks": UnreadableLinks}
+KINDS: dict[ErrorKind, type[TrialError]] = {ErrorKind.NO_LINKS: NoLinks, ErrorKind.UNREADABLE_LINKS: UnreadableLinks}
 
 
 class Monitor:

@@ -9,7 +9,7 @@ from bus import registry
 from bus.keys import Keys
 
 # Keys members that are not one topic: builders, wildcards over a parametrised topic, health, the bench's own.
-NOT_TOPICS = {"key", "everything", "health", "health_all", "twin_frames", "twin_infos", "frame_acks",
+NOT_TOPICS = {"key", "everything", "health", "health_token", "health_all", "twin_frames", "twin_infos", "frame_acks",
               "camera_frames", "camera_infos", "bench", "cell"}
 
 
