@@ -6,7 +6,7 @@ Ingress (what a process may send into its router), per identity S:
     put, delete, declare_queryable, reply   on mf/*/S/**      keys are named by their publisher (bus/keys.py),
                                                               so only tracking publishes tracking/evidence and
                                                               only planner planner/reinforcement
-    liveliness_token                        on mf/*/health/S
+    liveliness_token                        on mf/*/health/S/** (bus/health.py: S/<pid>/<zenoh id>)
     query                                   on the queryables whose registry `users` name S: only trial
                                             stages, resets, plays and executes on the twin and starts trials;
                                             only tracking asks the twin to calibrate
@@ -69,7 +69,7 @@ def policy(identities: Iterable[str]) -> dict:
         mine = [{"id": f"own {name}", "permission": "allow", "flows": ["ingress"], "messages": list(OWN),
                  "key_exprs": own},
                 {"id": f"alive {name}", "permission": "allow", "flows": ["ingress"], "messages": ["liveliness_token"],
-                 "key_exprs": [f"mf/*/health/{name}"]}]
+                 "key_exprs": [f"mf/*/health/{name}", f"mf/*/health/{name}/**"]}]  # token: .../<pid>/<zid>
         asks = queryables_used_by(name)
         if asks:
             mine.append({"id": f"ask {name}", "permission": "allow", "flows": ["ingress"], "messages": ["query"],

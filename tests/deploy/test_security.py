@@ -85,14 +85,16 @@ def test_an_unknown_identity_is_named(certs):
 def test_the_policy_comes_from_the_registry():
     assert queryables_used_by("trial") == sorted(
         f"mf/*/{k}" for k in ("cognition/trial", "planner/plan", "tracking/calibration", "tracking/scene_query",
-                              "tracking/trial", "twin/demo", "twin/execute", "twin/reset", "twin/stage"))
+                              "tracking/trial", "twin/demo", "twin/execute", "twin/reset", "twin/stage",
+                              "twin/stop"))
     assert queryables_used_by("tracking") == ["mf/*/twin/calibrate"]
     assert queryables_used_by("observer") == []
     acl = policy(["router", "twin", "observer"])
     assert acl["default_permission"] == "deny"
     observer = next(p for p in acl["policies"] if p["id"] == "observer")
     rules = {r["id"]: r for r in acl["rules"]}
-    assert [rules[r]["key_exprs"] for r in observer["rules"]] == [["mf/*/observer/**"], ["mf/*/health/observer"]]
+    assert [rules[r]["key_exprs"] for r in observer["rules"]] == [["mf/*/observer/**"],
+                                                                 ["mf/*/health/observer", "mf/*/health/observer/**"]]
 
 
 # ------------------------------------------------------------------------------ authentication

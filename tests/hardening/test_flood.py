@@ -17,7 +17,7 @@ import zlib
 
 import pytest
 
-from bus.messages import Ack, Evidence, Frame, TrialStart, encode
+from bus.messages import Ack, Evidence, Frame, TrialStart, TrialStarted, encode
 from tests.hardening.probe import largest_mappings, memory_mib, pids
 
 pytestmark = [pytest.mark.slow, pytest.mark.render, pytest.mark.timeout(600)]
@@ -109,6 +109,7 @@ def test_a_flood_leaves_no_lasting_memory_and_the_service_answers(service, topic
     # mapped into it are the flooder's (reported as shmem_*, and in rss_*)
     assert figures["own_after_MiB"] - figures["own_before_MiB"] <= RSS_SLACK_MIB, figures
     if service in ("cognition", "tracking"):
-        key = keys.cognition_trial if service == "cognition" else keys.tracking_trial
-        reply = probe.request(key, TrialStart(trial=9, experiment="flood", weights="naive"), Ack, 30.0)
-        assert isinstance(reply, Ack)
+        key, reply_type = ((keys.cognition_trial, TrialStarted) if service == "cognition"
+                           else (keys.tracking_trial, Ack))
+        reply = probe.request(key, TrialStart(trial=9, experiment="flood", weights="naive"), reply_type, 30.0)
+        assert isinstance(reply, reply_type)

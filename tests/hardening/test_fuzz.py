@@ -19,7 +19,8 @@ from hypothesis import HealthCheck, given, settings
 from bus import registry
 from bus.errors import BadMessage, BusTimeout, ErrorKind, RemoteError
 from bus.keys import Keys
-from bus.messages import (Ack, ErrorReply, Frame, PlanReply, PlanRequest, Reset, TrialStart, decode, encode)
+from bus.messages import (Ack, ErrorReply, Frame, PlanReply, PlanRequest, Reset, TrialStart, TrialStarted, decode,
+                          encode)
 from tests.bus.hostile import fuzz_examples, payloads
 from tests.hardening.conftest import SERVICES
 from tests.hardening.probe import pids
@@ -96,7 +97,7 @@ def test_every_service_kept_its_pid_and_answers_a_legitimate_request(stack, prob
     assert isinstance(probe.request(keys.twin_reset, Reset(), Ack, 60.0), Ack)
     start = TrialStart(trial=1, experiment="fuzz", weights="naive")
     assert isinstance(probe.request(keys.tracking_trial, start, Ack, 30.0), Ack)
-    assert isinstance(probe.request(keys.cognition_trial, start, Ack, 30.0), Ack)
+    assert isinstance(probe.request(keys.cognition_trial, start, TrialStarted, 30.0), TrialStarted)
     plan = PlanRequest(t=0.0, start=np.zeros(6), goal="high", grip="PG", transport="AT", reinforce=False)
     try:
         assert isinstance(probe.request(keys.planner_plan, plan, PlanReply, 120.0), PlanReply)
