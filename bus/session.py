@@ -282,7 +282,7 @@ def _reply_value(key: str, reply: zenoh.Reply, reply_type: type[R], timeout: flo
 async def open_bus(config: BusConfig | None = None, *, service: str, alive: bool = True) -> AsyncIterator[Bus]:
     """Open a bus session for `service` (config from the environment by default).
 
-    With alive=True the service's health token `mf/<cell>/health/<service>` is declared at once; pass
+    With alive=True the service's health token `mf/<cell>/health/<service>/<pid>/<zid>` is declared at once; pass
     alive=False and call `bus.declare_alive()` when the service is ready, if readiness takes a while.
     """
     config = BusConfig.from_env() if config is None else config
