@@ -149,7 +149,7 @@ async def soak(minutes: float, out: Path, quick: bool = False, say=print) -> dic
         "rss_mib_first": samples[0]["rss"] if samples else {},
         "recording_bytes": sizes[-1] if sizes else 0,
         "recording_only_grew": all(b >= a for a, b in zip(sizes, sizes[1:])),
-        "logs_rotated": samples[-1]["rotated"] if samples else 0,
+        "logs_rotated": len(list((run_dir / "logs").glob("*.log.*"))),  # counted after down: its last lines too
         "links_load": links_ok, "hub_memory_limit": SOAK_HUB_LIMIT, "run_dir": str(run_dir),
     }
     write_curve(out, samples, summary, trials)
