@@ -363,6 +363,7 @@ class CheckerboardShown(Message):
     """Reply to Calibrate on twin/calibrate: the stereo frames `first`..`last` (inclusive) show the
     checkerboard, `first` in the reference pose (services/vision/twin_calibration.py)."""
 
+    t: float = 0.0
     first: Annotated[int, Range(0, None)]
     last: Annotated[int, Range(0, None)]
 

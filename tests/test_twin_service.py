@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import pytest_asyncio
 
-from bus.errors import RemoteError
+from bus.errors import BadMessage, RemoteError
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import (Ack, Calibrate, CameraInfo, CheckerboardShown, Clock, DemoDone, Frame, FrameAck, Outcome,
                           PlayDemo, Progress, Reset, Stage, Stop, Trajectory)
@@ -240,20 +240,16 @@ async def test_an_execution_queued_before_a_reset_is_preempted_before_it_begins(
         await asyncio.wait_for(queued, 5.0)
 
 
-@pytest.mark.asyncio
-@pytest.mark.parametrize("times, match", [([0.0, 1e6], "lasts 1e\\+06 s, at most 120 s"),
-                                          (np.linspace(0.0, 100.0, 20_001), "20001 samples, at most 10000")],
+@pytest.mark.parametrize("times, match", [([0.0, 1e6], "lasts 1e\\+06 s, at most 60 s"),
+                                          (np.linspace(0.0, 50.0, 3001), "3001 samples, at most 2048")],
                          ids=["duration", "samples"])
-async def test_an_oversized_trajectory_is_refused_at_once_naming_the_cap(harness, times, match):
-    import time
-
+def test_an_oversized_trajectory_is_refused_before_any_physics_naming_the_cap(sim, times, match):
+    from twin import execution
     from twin.robot import HOME
 
-    tester = harness.tester
     times = np.asarray(times, float)
-    traj = Trajectory(times=times, q=np.repeat(HOME[None], len(times), axis=0))
-    wall = time.perf_counter()
-    with pytest.raises(RemoteError, match=match):
-        await tester.request(tester.keys.twin_execute, traj, Outcome, timeout=10.0)
-    assert time.perf_counter() - wall < 1.0  # refused before any physics or memory is spent
-    assert harness.service.sim.activity().kind == "idle"
+    traj = execution.Trajectory(times=times, q=np.repeat(HOME[None], len(times), axis=0))
+    with pytest.raises(execution.ExecutionError, match=match):  # the library's own guard (in-process callers)
+        execution.validate(traj, sim.robot)
+    with pytest.raises(BadMessage, match="exceed"):  # and the message boundary: it never reaches the twin
+        Trajectory(times=times, q=np.repeat(HOME[None], len(times), axis=0))

@@ -30,6 +30,7 @@ import numpy as np
 import sapien
 from scipy.interpolate import PchipInterpolator
 
+from bus.messages import Trajectory as BusTrajectory
 from twin import hand, layout
 from twin.robot import Robot
 from twin.scenario import Scenario
@@ -37,13 +38,11 @@ from twin.scenario import Scenario
 
 INTERPOLATIONS = ("pchip", "min-jerk")
 MIN_JERK_PEAK = 1.875  # peak / mean speed of a minimum-jerk segment
-# The paper gives no bound. The planner's trajectories last 5-15 s of sim time (trial.Timeouts.execute
-# allows 240 wall s for one at RTF >= 2); 120 s is 8x the longest, yet caps one request at 60k physics
-# steps (about 15 wall s of PhysX with the hand in contact) instead of letting `times=[0, 1e6]` hold the
-# twin for days. 10k waypoints is 100x what the planner sends (tens of via postures) and bounds the
-# interpolator's set-up to milliseconds.
-MAX_DURATION_S = 120.0
-MAX_SAMPLES = 10_000
+# The caps every receiver of a Trajectory shares (bus.messages.Trajectory: 60 s, 2048 waypoints; the
+# planner's trajectories last 5-15 s through tens of via postures), enforced here too for trajectories
+# built in-process, so one request can never hold the twin for long nor ask for GBs.
+MAX_DURATION_S = float(BusTrajectory.MAX_DURATION_S)
+MAX_SAMPLES = int(BusTrajectory.MAX_SAMPLES)
 REFERENCE_BLOCK = 500  # physics steps of reference evaluated at once (1 s at dt 1/500: 48 kB)
 
 

@@ -52,6 +52,9 @@ from bus.messages import (Ack, Calibrate, CameraInfo, CheckerboardShown, Clock, 
 log = logging.getLogger(__name__)
 
 
+ACTIVITY_QUEUE = 4  # demonstrations / executions in the twin at once (one runs, the others wait their turn)
+
+
 class Preempted(RuntimeError):
     """An activity ended (or never began) because a stage, reset or stop arrived; crosses the bus as
     error kind "preempted" (bus.errors.ErrorKind.PREEMPTED)."""
@@ -340,8 +343,10 @@ class TwinService:
         self.bus.serve(k.twin_stage, Stage, self.stage)
         self.bus.serve(k.twin_reset, Reset, self.reset)
         self.bus.serve(k.twin_stop, Stop, self.stop)
-        self.bus.serve(k.twin_demo, PlayDemo, self.demo)
-        self.bus.serve(k.twin_execute, Trajectory, self.execute)
+        # Activities queue on the twin's own lock, not in the server: a handler starts when its request
+        # arrives, so it knows which preempting commands came after it (ACTIVITY_QUEUE waiting at most).
+        self.bus.serve(k.twin_demo, PlayDemo, self.demo, concurrency=ACTIVITY_QUEUE)
+        self.bus.serve(k.twin_execute, Trajectory, self.execute, concurrency=ACTIVITY_QUEUE)
         self.bus.serve(k.twin_calibrate, Calibrate, self.calibrate)
 
     async def run(self) -> None:

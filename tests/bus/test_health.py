@@ -53,8 +53,9 @@ async def test_a_second_token_of_the_same_name_is_a_duplicate_and_does_not_mask_
                 assert set(duplicates(found)) == {"cognition"} and len(found["cognition"]) == 2
                 real_zid = real.health.incarnation.zid
                 await real.close()  # the real service exits: its token is gone, whatever the spoofer claims
-                left = await until(probe, lambda m: real_zid not in {i.zid for i in m.get("cognition", ())})
-                assert {i.zid for i in left["cognition"]} == {spoofer.health.incarnation.zid}
+                spoof_zid = spoofer.health.incarnation.zid
+                left = await until(probe, lambda m: {i.zid for i in m.get("cognition", ())} == {spoof_zid})
+                assert real_zid not in {i.zid for i in left["cognition"]}
         watch.close()
 
 
