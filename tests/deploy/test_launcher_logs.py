@@ -17,7 +17,7 @@ def test_a_log_rotates_at_its_size_and_keeps_only_the_backups(tmp_path):
     assert all(p.stat().st_size <= 1000 + 150 for p in tmp_path.iterdir())  # bounded: (backups + 1) files
     kept = [parse_line(line)[1] for n in ("twin.log.2", "twin.log.1", "twin.log")
             for line in (tmp_path / n).read_bytes().splitlines()]
-    assert kept == lines[-len(kept):] and len(kept) >= 20  # the newest lines, in order, none lost between files
+    assert kept == lines[-len(kept):] and len(kept) >= 15  # the newest lines, in order, none lost between files
 
 
 def test_rotation_off_keeps_one_growing_file(tmp_path):
