@@ -22,7 +22,8 @@ every request is answered, with its reply or an ErrorReply whose `kind` is a bus
 queryable (more are answered busy); a handler whose caller's timeout has passed is cancelled.
 
 Modules: config, keys, registry (which type each key carries), codec, validate, semantic (what fields
-mean), messages, inbox, ratelog, session, server, health, process, fake, malloc, errors.
+mean), messages, inbox, ratelog, session, server, health, process, fake, malloc, errors;
+credentials (a `mirrorfield certs` directory as zenoh settings), access (the routers' access-control policy).
 Exceptions (bus.errors): BusError > BusConfigError, BadMessage, BusTimeout, RemoteError, RequestRefused,
 BusClosed.
 """

@@ -13,7 +13,7 @@ Variables (ARCHITECTURE.md section 3):
 The deployment of one host (compose.yaml reads the same variables; README "Running on several machines"):
     MF_ROUTER_HOST    where clients (services and tools) connect: the router of this host (default 127.0.0.1)
     MF_ROUTER_PORT    its port (default 7447)
-    MF_BUS_PROTO      tcp | tls, the protocol of those endpoints (default tls with MF_BUS_CERTS, else tcp)
+    MF_BUS_PROTO      tcp | tls, the protocol of those endpoints (default tcp, as compose.yaml's default)
     MF_BUS_CERTS      a directory made by `mirrorfield certs`: TLS (mutual: every process shows its
                       certificate), user/password authentication and, for routers, the access-control
                       policy (bus/access.py) are taken from it
@@ -199,9 +199,9 @@ class BusConfig:
 
 
 def router_endpoint(env: Mapping[str, str]) -> str:
-    """Where clients connect: `<MF_BUS_PROTO>/<MF_ROUTER_HOST>:<MF_ROUTER_PORT>` (default tcp/127.0.0.1:7447;
-    tls when MF_BUS_CERTS is set)."""
-    proto = env.get("MF_BUS_PROTO", "").strip().lower() or ("tls" if env.get("MF_BUS_CERTS", "").strip() else "tcp")
+    """Where clients connect: `<MF_BUS_PROTO>/<MF_ROUTER_HOST>:<MF_ROUTER_PORT>` (default tcp/127.0.0.1:7447,
+    the same defaults as compose.yaml's, so tools and services meet at the same endpoint)."""
+    proto = env.get("MF_BUS_PROTO", "").strip().lower() or "tcp"
     if proto not in PROTOCOLS:
         raise BusConfigError(f"MF_BUS_PROTO: {proto!r} is not one of {', '.join(PROTOCOLS)}")
     host = env.get("MF_ROUTER_HOST", "").strip() or "127.0.0.1"

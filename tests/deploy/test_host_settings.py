@@ -116,3 +116,11 @@ def test_a_peer_without_listen_endpoints_listens_on_loopback_only():
 
     conf = BusConfig(mode="peer").to_zenoh()
     assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
+
+
+@pytest.mark.parametrize("env", [{}, {"MF_BUS_CERTS": ""}, {"MF_ROUTER_HOST": "10.213.1.1", "MF_BUS_PROTO": "tls"},
+                                 {"MF_ROUTER_PORT": "7601", "MF_BUS_PROTO": "tcp"}], ids=["default", "no-certs",
+                                                                                          "tls", "port"])
+def test_tools_and_compose_services_agree_on_the_endpoint(env):
+    service = load(DEPLOY / "compose.yaml", env).services["planner"].env["MF_ZENOH_CONNECT"]
+    assert tool_config(BusConfig.from_env(env)).connect == (service,)
