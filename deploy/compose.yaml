@@ -12,11 +12,12 @@
 #   - `healthcheck: *alive-check` plus `test: [CMD, python, -m, deploy.probe, alive, <name>]`: healthy
 #     while its token is alive. Processes without a bus presence probe a port (`deploy.probe tcp H:P`).
 #   - `depends_on` with `condition: service_healthy` for what must be up first; `required: false` on router
-#     and rerun, so `--only <name>` on a host whose router or hub runs elsewhere (or apart) does not start them.
+#     and rerun: they come along only while their profile is active, so a host whose hub runs elsewhere
+#     starts `--profile router --only cognition,planner` (its router, not the hub).
 #   - `restart`: "no" | on-failure[:N] | always (quote "no": YAML reads a bare no as false).
 #   - `profiles`: [stack] once services/nodes/<name>.py exists (started by default: x-mirrorfield.default_profiles);
 #     [planned] while it does not (never started unless named: `mirrorfield up --only <name>`).
-#     router is also in profile `router`, rerun in `hub`: `--profile router` starts just this host's router.
+#     router is also in profile `router`, rerun in `hub`: `--profile router` alone starts just this host's router.
 #
 # Variables (${VAR:-default}; `mirrorfield up` sets MF_RUN_DIR and MF_RUN_ID for each run; with docker pass
 # MF_RUN_ID yourself, e.g. MF_RUN_ID=run-$(date -u +%Y%m%d-%H%M%S), or every run shares one recording id):

@@ -66,8 +66,8 @@ class Backoff:
 
 @dataclass(frozen=True)
 class Dependency:
-    """compose `depends_on` entry; `required: false` = used when selected, never dragged in by `--only`
-    (a host whose router or hub runs elsewhere)."""
+    """compose `depends_on` entry; `required: false`: brought in only while one of its profiles is active
+    (a host whose router or hub runs elsewhere leaves those profiles out)."""
 
     service: str
     condition: str = "service_started"
@@ -122,7 +122,8 @@ class Compose:
     def select(self, only: Iterable[str] = (), profiles: Iterable[str] | None = None,
                deps: bool = True) -> tuple[str, ...]:
         """The services `up` starts, in start order: `only` (names) or those whose profiles are active
-        (no profiles = always), plus everything they depend on (as `docker compose up NAME` does) unless
+        (no profiles = always), plus everything they depend on (as `docker compose up NAME` does), except
+        a `required: false` dependency whose profiles are all inactive (compose: it is left out), unless
         `deps` is False (`up --no-deps NAME`: exactly the named services)."""
         only = [n for n in only if n]
         for name in only:
@@ -135,10 +136,15 @@ class Compose:
         todo = list(chosen) if deps or not only else []
         while todo:
             for dep in self.services[todo.pop()].depends_on:
-                if dep.service not in chosen and dep.required:
+                wanted = dep.required or self._active(dep.service, active)
+                if dep.service not in chosen and wanted:
                     chosen.add(dep.service)
                     todo.append(dep.service)
         return tuple(n for n in self.start_order() if n in chosen)
+
+    def _active(self, name: str, active: set[str]) -> bool:
+        profiles = self.services[name].profiles
+        return not profiles or bool(active & set(profiles))
 
     def start_order(self) -> tuple[str, ...]:
         """All services, each after everything it depends on (ties in file order)."""

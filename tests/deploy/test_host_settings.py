@@ -40,12 +40,14 @@ def test_services_connect_to_their_host_router_and_send_telemetry_to_the_hub_hos
     assert c.bus_env()["MF_BUS_USER"] == "observer"  # the launcher's liveliness watch only reads
 
 
-def test_one_service_on_a_host_starts_without_router_and_hub():
+def test_one_service_on_a_host_starts_without_what_runs_elsewhere():
     c = load(DEPLOY / "compose.yaml", {})
-    assert c.select(["cognition"]) == ("cognition",)
-    assert c.select(["router", "cognition", "planner"]) == ("router", "cognition", "planner")
-    assert set(c.select()) >= {"router", "rerun", "twin"}  # a plain `up`: everything, as before
+    assert c.select(["cognition"]) == ("router", "rerun", "cognition")  # docker compose up cognition: deps too
+    assert c.select(["cognition", "planner"], ["router"]) == ("router", "cognition", "planner")  # hub elsewhere
+    assert c.select(["cognition"], ["host-b"]) == ("cognition",)  # router and hub elsewhere
     assert c.select([], ["router"]) == ("router",)
+    assert set(c.select()) >= {"router", "rerun", "twin"}  # a plain `up`: everything, as before
+    assert c.select(["trial"]) == c.start_order()  # trial depends on every other service
 
 
 def test_required_must_be_a_boolean():

@@ -30,7 +30,7 @@ from tests.deploy.launcher_helpers import free_port
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.slow, pytest.mark.render, pytest.mark.timeout(900)]
 CELLS = {"red": ("train", "red", ("low", "FG", "BT")), "green": ("copy-means", "green", ("high", "PG", "AT"))}
-SERVICES = "twin,camera,tracking,cognition,planner"
+SERVICES = "twin,camera,tracking,cognition,planner"  # with `--profile cell`: not the shared router, no hub
 
 
 def mf(*args: str) -> list[str]:
@@ -75,8 +75,9 @@ def cells(tmp_path_factory):
             mf("up", "-d", "--only", "router", "--run-dir", str(tmp / "router" / "run")), env=router_env, cwd=REPO,
             capture_output=True, text=True, timeout=120)))
         assert ups[0][2].returncode == 0, ups[0][2].stderr
-        procs = {cell: subprocess.Popen(mf("up", "-d", "--only", SERVICES, "--run-dir", str(tmp / cell / "run"),
-                                           "--wait-timeout", "300"), env=env, cwd=REPO, text=True,
+        procs = {cell: subprocess.Popen(mf("up", "-d", "--profile", "cell", "--only", SERVICES,
+                                           "--run-dir", str(tmp / cell / "run"), "--wait-timeout", "300"),
+                                        env=env, cwd=REPO, text=True,
                                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
                  for cell, env in envs.items()}
         for cell, proc in procs.items():

@@ -38,7 +38,10 @@ WHY = unavailable()
 pytestmark = [pytest.mark.slow, pytest.mark.render, pytest.mark.timeout(900),
               pytest.mark.skipif(WHY is not None, reason=f"multi-host tests: {WHY}")]
 DROP_S = 3.0
-PLACEMENT = {"a": "router,rerun,twin,camera,tracking", "b": "router,cognition,planner", "c": "router"}
+# `up` arguments per host, as in the README: b runs its router but not the hub, c only its router
+PLACEMENT = {"a": ["--only", "router,rerun,twin,camera,tracking"],
+             "b": ["--profile", "router", "--only", "cognition,planner"],
+             "c": ["--profile", "router"]}
 # copy-means is train's first trial on the same naive model, and runs in tests/multihost/test_cells.py: left
 # out here to keep this test near 2 minutes of CI
 EXPECTED = {"train": ("low", "FG", "BT"), "infer-goal": ("low", "FG", "BT"), "goal-override": ("high", "PG", "AT")}
@@ -106,7 +109,7 @@ def split(tmp_path_factory):
         certs_cmd.make(certs, {f"router-{h}": tuple(hosts.addresses(h)) for h in "abc"})
         envs = {h: host_env(hosts, h, tmp, run_id, certs) for h in "abc"}
         started = time.monotonic()
-        ups = {h: hosts.popen(h, mf("up", "-d", "--only", PLACEMENT[h], "--run-dir", envs[h]["MF_RUN_DIR"],
+        ups = {h: hosts.popen(h, mf("up", "-d", *PLACEMENT[h], "--run-dir", envs[h]["MF_RUN_DIR"],
                                     "--wait-timeout", "300"), envs[h], cwd=REPO, text=True,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT) for h in "abc"}
         try:
