@@ -17,12 +17,14 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     parser.add_argument("--port", type=int, default=9090, help="web viewer port on 127.0.0.1 (default 9090)")
-    parser.add_argument("--url", help="the hub (default: $MF_RERUN_URL or rerun+http://127.0.0.1:$MF_RERUN_PORT/proxy)")
+    parser.add_argument("--url", help="the hub (default: $MF_RERUN_URL or "
+                                      "rerun+http://$MF_RERUN_HOST:$MF_RERUN_PORT/proxy, host 127.0.0.1)")
     parser.add_argument("--rrd", type=Path, help="view a saved recording instead of the live hub")
 
 
 def hub_url(env=os.environ) -> str:
-    return env.get("MF_RERUN_URL") or f"rerun+http://127.0.0.1:{env.get('MF_RERUN_PORT', '9876')}/proxy"
+    host = env.get("MF_RERUN_HOST") or "127.0.0.1"  # the hub may run on another host (README, several machines)
+    return env.get("MF_RERUN_URL") or f"rerun+http://{host}:{env.get('MF_RERUN_PORT', '9876')}/proxy"
 
 
 def command(args: argparse.Namespace) -> list[str]:

@@ -126,3 +126,13 @@ def test_a_peer_without_listen_endpoints_listens_on_loopback_only():
 def test_tools_and_compose_services_agree_on_the_endpoint(env):
     service = load(DEPLOY / "compose.yaml", env).services["planner"].env["MF_ZENOH_CONNECT"]
     assert tool_config(BusConfig.from_env(env)).connect == (service,)
+
+
+def test_the_viewer_and_the_experiment_find_the_hub_on_its_host():
+    from services.commands.experiment import telemetry_env
+    from services.commands.viewer import hub_url
+
+    env = {"MF_RERUN_HOST": "10.213.1.1", "MF_RERUN_PORT": "9900"}
+    assert hub_url(env) == "rerun+http://10.213.1.1:9900/proxy"
+    assert hub_url({}) == "rerun+http://127.0.0.1:9876/proxy"
+    assert telemetry_env({**env, "MF_RERUN_URL": "rerun+http://x:1/proxy"})["MF_RERUN_URL"] == "rerun+http://x:1/proxy"
