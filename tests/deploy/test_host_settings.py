@@ -40,12 +40,14 @@ def test_services_connect_to_their_host_router_and_send_telemetry_to_the_hub_hos
     assert c.bus_env()["MF_BUS_USER"] == "observer"  # the launcher's liveliness watch only reads
 
 
-def test_one_service_on_a_host_starts_without_router_and_hub():
+def test_one_service_on_a_host_starts_without_what_runs_elsewhere():
     c = load(DEPLOY / "compose.yaml", {})
-    assert c.select(["cognition"]) == ("cognition",)
-    assert c.select(["router", "cognition", "planner"]) == ("router", "cognition", "planner")
-    assert set(c.select()) >= {"router", "rerun", "twin"}  # a plain `up`: everything, as before
+    assert c.select(["cognition"]) == ("router", "rerun", "cognition")  # docker compose up cognition: deps too
+    assert c.select(["cognition", "planner"], ["router"]) == ("router", "cognition", "planner")  # hub elsewhere
+    assert c.select(["cognition"], ["host-b"]) == ("cognition",)  # router and hub elsewhere
     assert c.select([], ["router"]) == ("router",)
+    assert set(c.select()) >= {"router", "rerun", "twin"}  # a plain `up`: everything, as before
+    assert c.select(["trial"]) == c.start_order()  # trial depends on every other service
 
 
 def test_required_must_be_a_boolean():
@@ -116,3 +118,21 @@ def test_a_peer_without_listen_endpoints_listens_on_loopback_only():
 
     conf = BusConfig(mode="peer").to_zenoh()
     assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
+
+
+@pytest.mark.parametrize("env", [{}, {"MF_BUS_CERTS": ""}, {"MF_ROUTER_HOST": "10.213.1.1", "MF_BUS_PROTO": "tls"},
+                                 {"MF_ROUTER_PORT": "7601", "MF_BUS_PROTO": "tcp"}], ids=["default", "no-certs",
+                                                                                          "tls", "port"])
+def test_tools_and_compose_services_agree_on_the_endpoint(env):
+    service = load(DEPLOY / "compose.yaml", env).services["planner"].env["MF_ZENOH_CONNECT"]
+    assert tool_config(BusConfig.from_env(env)).connect == (service,)
+
+
+def test_the_viewer_and_the_experiment_find_the_hub_on_its_host():
+    from services.commands.experiment import telemetry_env
+    from services.commands.viewer import hub_url
+
+    env = {"MF_RERUN_HOST": "10.213.1.1", "MF_RERUN_PORT": "9900"}
+    assert hub_url(env) == "rerun+http://10.213.1.1:9900/proxy"
+    assert hub_url({}) == "rerun+http://127.0.0.1:9876/proxy"
+    assert telemetry_env({**env, "MF_RERUN_URL": "rerun+http://x:1/proxy"})["MF_RERUN_URL"] == "rerun+http://x:1/proxy"
