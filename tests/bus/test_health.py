@@ -32,7 +32,7 @@ def config(router_endpoint) -> BusConfig:
 async def test_a_token_carries_this_processs_pid_and_zenoh_id(router_endpoint):
     cfg = config(router_endpoint)
     async with open_bus(cfg, service="planner") as a, open_bus(cfg, service="probe", alive=False) as b:
-        found = await b.members()
+        found = await until(b, lambda m: "planner" in m)
         (inc,) = found["planner"]
         assert inc.pid == os.getpid() and inc.zid == a.health.incarnation.zid and len(inc.zid) >= 16
         watch = b.watch_alive()
@@ -49,8 +49,8 @@ async def test_a_second_token_of_the_same_name_is_a_duplicate_and_does_not_mask_
             assert await watch.next(3.0) == ("cognition", True)
             async with open_bus(cfg, service="spoofer", alive=False) as spoofer:
                 spoofer.declare_alive("cognition")  # a peer claiming the name
-                found = await probe.members()
-                assert set(duplicates(found)) == {"cognition"} and len(found["cognition"]) == 2
+                found = await until(probe, lambda m: len(m.get("cognition", ())) == 2)  # the token has travelled
+                assert set(duplicates(found)) == {"cognition"}
                 real_zid = real.health.incarnation.zid
                 await real.close()  # the real service exits: its token is gone, whatever the spoofer claims
                 spoof_zid = spoofer.health.incarnation.zid
