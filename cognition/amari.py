@@ -60,3 +60,77 @@ def check_bistable(p: FieldParams) -> AmariCheck:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if amari_w_integral(mid, p) > -p.h else (lo, mid)
     return AmariCheck(a_star=a_star, w_max=w_max, bump_width=0.5 * (lo + hi), margin=margin)
+
+
+@dataclass(frozen=True)
+class Regime:
+    """Whether a parameter set keeps a field in the bistable regime, measured on a lone field, and why not."""
+
+    ok: bool
+    reasons: tuple[str, ...]
+
+
+REGIME_FORMS = (True, False)
+"""Both forms the architecture uses: Eq. 1 as printed (f1-gated) and the plain Amari form."""
+
+
+def regime_batch(fields: list[FieldParams], n: int, a_task: list[float], a_vis: list[float],
+                 dt: float = 0.002) -> list[Regime]:
+    """The bistable regime, checked numerically for many parameter sets at once (one lone field each, in
+    both forms of Eq. 1), because Amari's condition assumes a Heaviside output: with the sigmoid, a field
+    can satisfy it and still ignite at rest or under the task input, or let a peak die or spread.
+
+    Each set must: (1) satisfy Amari's condition (check_bistable); (2) rest below u_TH = 0 with no input
+    for 0.5 s; (3) stay below u_TH under the task input alone (a Gaussian of amplitude a_task, sigma 3:
+    preshaping is sub-threshold); (4) after a transient input of amplitude a_vis (0.3 s) is removed, hold
+    a self-sustained peak above u_TH 0.5 s later that covers less than half the field (localized).
+    """
+    B = len(fields)
+    reasons: list[list[str]] = [[] for _ in range(B)]
+    for b, fp in enumerate(fields):
+        try:
+            check_bistable(fp)
+        except ParameterError as exc:
+            reasons[b].append(f"Amari: {exc}")
+    x = np.arange(n, dtype=float)
+    d = x[:, None] - x[None, :]
+
+    def arr(name):
+        return np.array([getattr(fp, name) for fp in fields], float)[:, None]
+
+    h, beta, th1, th2 = arr("h"), arr("beta"), arr("theta1"), arr("theta2")
+    a, s, w = arr("a_exc")[:, :, None], arr("sigma_exc")[:, :, None], arr("w_inhib")[:, :, None]
+    k = dt / arr("tau")
+    kern = a * np.exp(-(d[None] ** 2) / (2.0 * s**2)) - w
+    bump = np.exp(-((x - n / 2) ** 2) / 18.0)[None]
+    task, vis = np.array(a_task, float)[:, None] * bump, np.array(a_vis, float)[:, None] * bump
+    for gated in REGIME_FORMS:
+        form = "Eq. 1 as printed" if gated else "plain Amari form"
+
+        def run(u, inp, seconds):
+            for _ in range(int(round(seconds / dt))):
+                f2 = 0.5 * (1.0 + np.tanh(0.5 * beta * (u - th2)))
+                lat = np.einsum("bij,bj->bi", kern, f2)
+                if gated:
+                    lat = lat * 0.5 * (1.0 + np.tanh(0.5 * beta * (u - th1)))
+                u = u + k * (-u + h + inp + lat)
+            return u
+
+        rest = run(np.repeat(h, n, axis=1), 0.0, 0.5)
+        pre = run(rest, task, 0.5)
+        lit = run(run(rest, vis, 0.3), 0.0, 0.5)
+        for b in range(B):
+            if rest[b].max() >= 0.0:
+                reasons[b].append(f"{form}: ignites at rest (max u {rest[b].max():.2f})")
+            elif pre[b].max() >= 0.0:
+                reasons[b].append(f"{form}: the task input alone ({a_task[b]:g}) crosses u_TH")
+            if lit[b].max() < 0.0:
+                reasons[b].append(f"{form}: no self-sustained peak after an input of {a_vis[b]:g}")
+            elif (lit[b] > 0).sum() >= n / 2:
+                reasons[b].append(f"{form}: the peak spreads over {(lit[b] > 0).sum()} of {n} sites")
+    return [Regime(not r, tuple(r)) for r in reasons]
+
+
+def regime(p, n: int | None = None) -> Regime:
+    """regime_batch for one ModelParams (n defaults to its n_sites)."""
+    return regime_batch([p.fields], n or p.n_sites, [p.inputs.a_task], [p.inputs.a_vis], p.dt)[0]

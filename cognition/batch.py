@@ -1,0 +1,458 @@
+"""Many models at once: paper Eq. 1 and Eq. 3 for a batch of parameter sets in one (B, fields, n) array.
+
+The batch axis carries parameter sets (and noise seeds): element b integrates Eq. 1 with its own tau, h,
+beta, theta_1, theta_2, A, sigma, w_inhib, coupling gains, learning rate and input strengths, while every
+element sees the same input schedule (one trial for all). So a parameter sweep is one array program:
+- f1, f2: one tanh each over the whole (B, L, n) state (f = (1 + tanh(beta (u - theta) / 2)) / 2, the
+  sigmoid of Eq. 1 without overflow); a layer in the plain Amari form has theta_1 = -inf (f1 = 1);
+- the lateral term: one batched matrix product f2 @ K_b^T, K_b = A_b Gaussian(sigma_b) - w_inhib_b;
+- the fixed pathway STS -> PF -> F5: two matrix products for the whole batch (the population maps are the
+  same for every element; only their weights differ: pooled = f2 Q, S = (pooled * C_b) P);
+- the learned links a(x, y) (PFC <-> PF, CUE -> PFC) as dense (B, n, n) arrays, updated with the exact
+  solution of Eq. 3 at every refresh while R > 0, as the single model does.
+The single-model engine (cognition.model.Model) is the oracle: tests/cognition/test_batch.py runs the
+same trials on both and compares decisions, peak times and activations. Noise (per element standard
+deviation) comes from one generator for the whole batch, so with noise on an element's draws depend on
+its place in the batch (deterministic for the same batch and seed, not equal to a lone Model's draws).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from cognition.amari import regime_batch
+from cognition.couplings import fixed_terms
+from cognition.errors import InputError, ParameterError
+from cognition.layout import FIELDS, GRIPS, TRANSPORTS, Layout, gaussian
+from cognition.model import Goal
+from cognition.params import U_TH, ModelParams
+from cognition.readout import CATEGORY_FIELDS, Decision
+
+SHARED = ("n_sites", "dt", "pfc_heights", "colours", "plain_fields", "fields.gated", "couplings.sigma_map",
+          "learning.refresh", "learning.max_rank")
+"""Parameters every element of a batch must share (they fix the array shapes and the input schedule)."""
+
+CATEGORIES = tuple(CATEGORY_FIELDS)
+
+
+def _flush(a: np.ndarray, dtype) -> np.ndarray:
+    """`a` as `dtype` with magnitudes below 1e-30 set to 0: float32 subnormals (a Gaussian's far tail)
+    make every matrix product that touches them some 50 times slower."""
+    a = np.asarray(a, float)
+    return np.ascontiguousarray(np.where(np.abs(a) < 1e-30, 0.0, a), dtype=dtype)
+
+
+def get_param(p: ModelParams, dotted: str):
+    """ModelParams attribute by dotted name: 'fields.h', 'couplings.w_sts_pf', 'noise'."""
+    obj = p
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+class BatchModel:
+    """B copies of the architecture of Fig. 2, one parameter set each, stepped together."""
+
+    def __init__(self, params: Sequence[ModelParams], seed: int = 0, dtype=np.float32):
+        params = list(params)
+        if not params:
+            raise InputError("a batch needs at least one parameter set")
+        for name in SHARED:
+            values = {repr(get_param(p, name)) for p in params}
+            if len(values) > 1:
+                raise ParameterError(f"every element of a batch must share {name}, got {sorted(values)}")
+        self.params = params
+        p0 = params[0]
+        self.B, self.L = len(params), len(FIELDS)
+        self.layout = lay = Layout.from_params(p0)
+        n, B, L = lay.n, self.B, self.L
+        self.n, self.dt, self.dtype = n, float(p0.dt), np.dtype(dtype)
+        self.regime = regime_batch([p.fields for p in params], n, [p.inputs.a_task for p in params],
+                                   [p.inputs.a_vis for p in params], self.dt)
+        self.bistable = np.array([r.ok for r in self.regime])
+
+        def col(name: str) -> np.ndarray:
+            return np.array([float(get_param(p, name)) for p in params])
+
+        f = self.dtype
+        col_h, tau, hb = col("fields.h"), col("fields.tau"), 0.5 * col("fields.beta")
+        k = p0.dt / tau
+        self.h, self.hb = col_h, hb
+        self._hb = hb.astype(f)[:, None, None]
+        self._omk = (1.0 - k).astype(f)[:, None, None]
+        self._khb = k * hb                                   # v = hb u advances by k hb (du terms)
+        # g = tanh(v - c): row 0 for f2 (theta2), row 1 for f1 (theta1; -1e4 in a plain row, so f1 = 1:
+        # finite, because tanh(inf) takes a slow path)
+        plain = {lay.row(x) for x in p0.plain_fields} | (set(range(L)) if not p0.fields.gated else set())
+        c1 = np.repeat((hb * col("fields.theta1"))[:, None], L, axis=1)
+        c1[:, sorted(plain)] = -1e4
+        c2 = np.repeat((hb * col("fields.theta2"))[:, None], L, axis=1)
+        self._c = np.stack([c2, c1]).astype(f)[..., None]          # (2, B, L, 1)
+        # lateral: k hb f1 (K f2) = (1 + g1) J, J = k hb / 4 [g2, 1] @ [K ; (K 1)^T] (K symmetric)
+        d = np.arange(n)[:, None] - np.arange(n)[None, :]
+        a_exc, sig, w_inh = col("fields.a_exc"), col("fields.sigma_exc"), col("fields.w_inhib")
+        kern = a_exc[:, None, None] * np.exp(-(d[None] ** 2) / (2.0 * sig[:, None, None] ** 2)) - w_inh[:, None, None]
+        m = np.concatenate([kern, kern.sum(axis=2)[:, None, :]], axis=1)      # (B, n + 1, n)
+        self._m = _flush(0.25 * self._khb[:, None, None] * m, f)
+        # the fixed pathway STS -> PF -> F5: maps shared, weights per element; <q, f2> = (sum q + <q, g2>) / 2
+        terms = fixed_terms(lay, p0.couplings)
+        self._src = sorted({lay.row(t.source) for t in terms})
+        self._tgt = sorted({lay.row(t.target) for t in terms})
+        K = len(terms)
+        self._Q = np.zeros((len(self._src) * n, K), f)
+        self._P = np.zeros((K, len(self._tgt) * n), f)
+        for i, t in enumerate(terms):
+            rs, rt = self._src.index(lay.row(t.source)), self._tgt.index(lay.row(t.target))
+            self._Q[rs * n:(rs + 1) * n, i] = t.q
+            self._P[i, rt * n:(rt + 1) * n] = t.p
+        self._Q, self._P = _flush(self._Q, f), _flush(self._P, f)
+        self._qsum = self._Q.sum(axis=0)
+        self.C = np.array([[t.c for t in fixed_terms(lay, p.couplings)] for p in params])
+        self._ck = (0.5 * self._khb[:, None] * self.C).astype(f)
+        self.gains = {"PFC-PF": (col("couplings.gain_pfc_pf"), col("couplings.gain_pf_pfc")),
+                      "CUE-PFC": (col("couplings.gain_cue_pfc"), np.zeros(B))}
+        self.eta, self.tau_s = col("learning.eta"), col("learning.tau_s")
+        self.max_rank = int(p0.learning.max_rank)
+        self.refresh_steps = max(1, round(p0.learning.refresh / p0.dt))
+        self.inp = {name: col(f"inputs.{name}") for name in
+                    ("a_vis", "a_goal", "a_task", "a_cue", "a_expect", "sigma", "evidence_floor")}
+        self._noise = (hb * col("noise") * math.sqrt(self.dt) / tau).astype(f)[:, None, None]
+        self._noisy = bool(np.any(self._noise))
+        self._rng = np.random.default_rng(seed)
+        # state v = hb u, buffers
+        self._v = np.empty((B, L, n), f)
+        self._v[...] = (hb * col_h)[:, None, None]
+        self._z = np.ones((2, B, L, n + 1), f)
+        self._zin = self._z[..., :n]
+        self._j = np.empty((B, L, n), f)
+        self._xi = np.empty((B, L, n), f)
+        self._hext = np.zeros((B, L, n), f)
+        self.ext = np.zeros((B, L, n))
+        # learned links a(x, y) = sum_r c_r p_r(x) q_r(y) per element (Eq. 3 adds one term per window)
+        self.links = {"PFC-PF": ("PF", "PFC", True), "CUE-PFC": ("PFC", "CUE", False)}
+        self._lp = {name: np.zeros((B, 0, n), f) for name in self.links}
+        self._lq = {name: np.zeros((B, 0, n), f) for name in self.links}
+        self._lc = {name: np.zeros((B, 0)) for name in self.links}
+        self._lconst: dict[str, np.ndarray] = {}
+        self._set_link_coefficients()
+        self.r = np.zeros(B)
+        self._open = np.zeros(B, bool)
+        self._above = np.zeros((B, 0), bool)
+        self._since_refresh = 0
+        self.steps = 0
+        self.goals: tuple[Goal, ...] = ()
+        self.probabilities = np.zeros((B, 0))
+        self._inputs: dict[str, tuple[str | None, float]] = {k: (None, 0.0) for k in ("grip", "transport", "placed")}
+        self._cue: str | None = None
+        self._rows = {c: lay.row(fl) for c, fl in CATEGORY_FIELDS.items()}
+        self._set_readout_sites()
+        self.reset_readout()
+
+    # --- time -------------------------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self.steps * self.dt
+
+    @property
+    def u(self) -> np.ndarray:
+        """Activation u, (B, fields, n), float64."""
+        return self._v / self._hb.astype(float)
+
+    def set_u(self, u: np.ndarray) -> None:
+        self._v[...] = self._hb * np.asarray(u, float).reshape(self._v.shape)
+        self._read(force=True)
+
+    def step(self, duration: float) -> None:
+        """Advance every element by `duration` seconds of model time (whole dt steps)."""
+        count = int(float(duration) / self.dt + 1e-9)
+        for _ in range(count):
+            self._euler()
+            self.steps += 1
+            self._read()
+            if self._learning:
+                self._since_refresh += 1
+                if self._since_refresh >= self.refresh_steps:
+                    self._advance_learning(self._since_refresh * self.dt)
+
+    @property
+    def _learning(self) -> bool:
+        return bool(self.r.any())
+
+    def _euler(self) -> None:
+        """One forward-Euler step of Eq. 1 for the whole batch, in v = beta u / 2 with constants folded."""
+        v, z, zin, j = self._v, self._z, self._zin, self._j
+        B, L, n = v.shape
+        np.subtract(v[None], self._c, out=zin)
+        np.tanh(zin, out=zin)                                     # g2 = 2 f2 - 1, g1 = 2 f1 - 1
+        np.matmul(z[0], self._m, out=j)                           # J = k hb / 2 (K f2)
+        g1 = zin[1]
+        np.multiply(g1, j, out=g1)
+        v *= self._omk
+        v += self._hext
+        v += j
+        v += g1                                                   # (1 + g1) J = k hb f1 (K f2)
+        g2 = zin[0]
+        pooled = g2[:, self._src].reshape(B, -1) @ self._Q
+        pooled += self._qsum
+        pooled *= self._ck
+        v[:, self._tgt] += (pooled @ self._P).reshape(B, len(self._tgt), n)
+        for name, (xf, yf, recip) in self.links.items():
+            if self._lc[name].shape[1] == 0:
+                continue
+            rx, ry = self.layout.row(xf), self.layout.row(yf)
+            p, q = self._lp[name], self._lq[name]
+            cx, cy, kx, ky = self._lconst[name]
+            pool_y = np.einsum("brn,bn->br", q, g2[:, ry]) + ky
+            v[:, rx] += np.einsum("br,brn->bn", (pool_y * cx).astype(self.dtype), p)
+            if recip:
+                pool_x = np.einsum("brn,bn->br", p, g2[:, rx]) + kx
+                v[:, ry] += np.einsum("br,brn->bn", (pool_x * cy).astype(self.dtype), q)
+        if self._noisy:
+            self._rng.standard_normal(out=self._xi, dtype=self.dtype)
+            self._xi *= self._noise
+            v += self._xi
+
+    def f2(self) -> np.ndarray:
+        """f2(u) of every field, (B, fields, n), float64."""
+        return 0.5 * (1.0 + np.tanh(self._v.astype(float) - self._c[0].astype(float)))
+
+    def dense(self, name: str) -> np.ndarray:
+        """a(x, y) of a learned connection, (B, n, n)."""
+        return np.einsum("br,brx,bry->bxy", self._lc[name], self._lp[name].astype(float),
+                         self._lq[name].astype(float))
+
+    def _set_link_coefficients(self) -> None:
+        """Folded coefficients of the learned terms: k hb gain c / 2, and the constant sums of p and q."""
+        for name in self.links:
+            gxy, gyx = self.gains[name]
+            c = self._lc[name]
+            cx = 0.5 * self._khb[:, None] * gxy[:, None] * c
+            cy = 0.5 * self._khb[:, None] * gyx[:, None] * c
+            self._lconst[name] = (cx, cy, self._lp[name].sum(axis=2), self._lq[name].sum(axis=2))
+
+    # --- readout ----------------------------------------------------------------------------------------
+    def _set_readout_sites(self) -> None:
+        """Index windows (centre +- 2 sites) of every population, flattened over (fields, n)."""
+        lay, n, w = self.layout, self.n, 2
+        self._pops: dict[str, tuple[str, ...]] = {}
+        idx = []
+        for cat, field in CATEGORY_FIELDS.items():
+            if field == "PFC":
+                sites = {g.label: lay.height_to_site(g.height) for g in self.goals}
+            else:
+                sites = {p: lay.centre(field, p) for p in lay.populations(field)}
+            self._pops[cat] = tuple(sites)
+            for c in sites.values():
+                c = int(round(c))
+                win = np.clip(np.arange(c - w, c + w + 1), 0, min(n - 1, c + w))
+                idx.append(self._rows[cat] * n + win)
+        self._idx = np.array(idx, int).reshape(-1, 2 * w + 1) if idx else np.zeros((0, 2 * w + 1), int)
+        self._slices, start = {}, 0
+        for cat in CATEGORIES:
+            self._slices[cat] = slice(start, start + len(self._pops[cat]))
+            start += len(self._pops[cat])
+
+    def reset_readout(self) -> None:
+        B = self.B
+        self.labels = {c: np.full(B, -1) for c in CATEGORIES}
+        self.times = {c: np.full(B, np.nan) for c in CATEGORIES}
+        self.ambiguous = {c: np.zeros(B, bool) for c in CATEGORIES}
+        self._read(force=True)
+
+    def above(self) -> np.ndarray:
+        """(B, populations) whether each population's activation exceeds u_TH (readout order; v and u
+        have the same sign, u_TH = 0)."""
+        return self._v.reshape(self.B, -1)[:, self._idx].max(axis=2) > U_TH
+
+    def _read(self, force: bool = False) -> None:
+        """Re-read the categories where some population crossed u_TH since the last step."""
+        above = self.above()
+        if not force and np.array_equal(above, self._above):
+            return
+        self._above = above
+        t = self.t
+        for cat in CATEGORIES:
+            a = above[:, self._slices[cat]]
+            count = a.sum(axis=1)
+            label = np.where(count == 1, a.argmax(axis=1) if a.shape[1] else -1, -1)
+            self.ambiguous[cat] = count > 1
+            changed = label != self.labels[cat]
+            if changed.any():
+                self.labels[cat] = np.where(changed, label, self.labels[cat])
+                self.times[cat] = np.where(changed, np.where(label >= 0, t, np.nan), self.times[cat])
+
+    def label(self, cat: str) -> np.ndarray:
+        """The decided population of category `cat` per element (object array, None where undecided)."""
+        pops = self._pops[cat]
+        return np.array([pops[i] if i >= 0 else None for i in self.labels[cat]], dtype=object)
+
+    def label_index(self, cat: str, label: str) -> int:
+        """The index of population `label` in category `cat` (as in `labels`)."""
+        return self._pops[cat].index(label)
+
+    def complete(self) -> np.ndarray:
+        return (self.labels["goal"] >= 0) & (self.labels["grip"] >= 0) & (self.labels["transport"] >= 0)
+
+    def decision(self, b: int, offset: float = 0.0) -> Decision:
+        """Element b's decision as the single model reports it (times minus `offset`)."""
+        def lab(c):
+            i = self.labels[c][b]
+            return self._pops[c][i] if i >= 0 else None
+
+        def tm(c):
+            v = self.times[c][b]
+            return None if np.isnan(v) else round(float(v) - offset, 9)
+
+        amb = tuple(c for c in ("goal", "chain", "grip", "transport") if self.ambiguous[c][b])
+        return Decision(goal=lab("goal"), grip=lab("grip"), transport=lab("transport"), chain=lab("chain"),
+                        t_goal=tm("goal"), t_grip=tm("grip"), t_transport=tm("transport"), t_chain=tm("chain"),
+                        ambiguous=amb)
+
+    # --- inputs -----------------------------------------------------------------------------------------
+    def set_task(self, goals: Sequence[Goal], probabilities: np.ndarray | None = None) -> None:
+        """The task input for every element; `probabilities` (B, goals) overrides the goals' own."""
+        goals = tuple(goals)
+        for g in goals:
+            self.layout.height_to_site(g.height)
+        probs = (np.tile([g.probability for g in goals], (self.B, 1)) if probabilities is None
+                 else np.asarray(probabilities, float).reshape(self.B, len(goals)))
+        self.goals, self.probabilities = goals, probs
+        self._set_readout_sites()
+        self.reset_readout()
+        self._update_inputs()
+
+    def set_grip(self, label: str | None, confidence: float = 1.0) -> None:
+        self._set("grip", label, confidence, GRIPS)
+
+    def set_transport(self, label: str | None, confidence: float = 1.0) -> None:
+        self._set("transport", label, confidence, TRANSPORTS)
+
+    def set_placed(self, label: str | None, confidence: float = 1.0) -> None:
+        self._set("placed", label, confidence, tuple(g.label for g in self.goals))
+
+    def set_cue(self, colour: str | None) -> None:
+        if colour is not None and colour not in self.layout.colours:
+            raise InputError(f"unknown colour {colour!r}; known: {self.layout.colours}")
+        self._cue = colour
+        self._update_inputs()
+
+    def _set(self, what: str, label, confidence, known) -> None:
+        if label is not None and label not in known:
+            raise InputError(f"unknown {what} {label!r}; known: {known}")
+        self._inputs[what] = (label, float(confidence)) if label is not None else (None, 0.0)
+        self._update_inputs()
+
+    def _gauss(self, centre: float) -> np.ndarray:
+        """(B, n): each element's input Gaussian (its own input sigma) at `centre`."""
+        x = np.arange(self.n, dtype=float)
+        return np.exp(-((x[None] - centre) ** 2) / (2.0 * self.inp["sigma"][:, None] ** 2))
+
+    def external_input(self) -> np.ndarray:
+        """(B, fields, n): the same inputs as Model.external_input, with each element's strengths."""
+        lay, ip = self.layout, self.inp
+        ext = np.zeros((self.B, self.L, self.n))
+        floor = ip["evidence_floor"][:, None]
+        for field, what in (("STS_G", "grip"), ("STS_T", "transport")):
+            label, conf = self._inputs[what]
+            if label is not None:
+                ext[:, lay.row(field)] += ip["a_vis"][:, None] * (floor + (1 - floor) * conf) * self._gauss(
+                    lay.centre(field, label))
+        if self.goals:
+            pmax = self.probabilities.max(axis=1, keepdims=True)
+            rel = self.probabilities / np.where(pmax > 0, pmax, 1.0)
+            a = self.dense("PFC-PF")
+            for i, g in enumerate(self.goals):
+                site = self._gauss(lay.height_to_site(g.height))
+                ext[:, lay.row("PFC")] += ip["a_task"][:, None] * rel[:, i, None] * site
+                unit = site / site.sum(axis=1, keepdims=True)
+                ext[:, lay.row("PF")] += (ip["a_expect"] * rel[:, i])[:, None] * np.einsum("bxy,by->bx", a, unit)
+        label, conf = self._inputs["placed"]
+        if label is not None:
+            g = next(g for g in self.goals if g.label == label)
+            ext[:, lay.row("PFC")] += ip["a_goal"][:, None] * (floor + (1 - floor) * conf) * self._gauss(
+                lay.height_to_site(g.height))
+        if self._cue is not None:
+            ext[:, lay.row("CUE")] += ip["a_cue"][:, None] * self._gauss(lay.centre("CUE", self._cue))
+        return ext
+
+    def set_external(self, ext: np.ndarray) -> None:
+        """Set the external input (B, fields, n) directly (Fig. 3 checks), until the next input change."""
+        self.ext = np.asarray(ext, float).reshape(self._v.shape)
+        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext), self.dtype)
+
+    def _update_inputs(self) -> None:
+        self.ext = self.external_input()
+        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext), self.dtype)
+
+    def reset_activity(self) -> None:
+        """Between trials: fields at rest, evidence and cue cleared, R = 0; links and task kept."""
+        self.set_reinforcement(np.zeros(self.B))
+        self._v[...] = (self.hb * self.h)[:, None, None]
+        self._inputs = {k: (None, 0.0) for k in self._inputs}
+        self._cue = None
+        self._update_inputs()
+        self.reset_readout()
+
+    # --- learning (Eq. 3) -------------------------------------------------------------------------------
+    def set_reinforcement(self, r) -> None:
+        """R(t) per element (scalar or (B,)): where it rises, u_bar is frozen and a learning window opens
+        (each link gains a term eta f2(u1_bar) f2(u2_bar)^T whose weight grows by Eq. 3)."""
+        r = np.broadcast_to(np.asarray(r, float), (self.B,)).copy()
+        if np.any((r < 0) | (r > 1)) or np.any(np.isnan(r)):
+            raise InputError("reinforcement must be in [0, 1]")
+        rising = (r > 0) & (self.r == 0)
+        falling = (r == 0) & (self.r > 0)
+        if self._since_refresh:
+            self._advance_learning(self._since_refresh * self.dt)
+        if rising.any():
+            f2, row = self.f2(), self.layout.row
+            for name, (xf, yf, _) in self.links.items():
+                p = np.where(rising[:, None], f2[:, row(xf)], 0.0)
+                q = np.where(rising[:, None], f2[:, row(yf)], 0.0)
+                self._lp[name] = np.concatenate([self._lp[name], _flush(p[:, None], self.dtype)], axis=1)
+                self._lq[name] = np.concatenate([self._lq[name], _flush(q[:, None], self.dtype)], axis=1)
+                self._lc[name] = np.concatenate([self._lc[name], np.zeros((self.B, 1))], axis=1)
+            self._open = rising
+            self._set_link_coefficients()
+        self._open &= r > 0
+        self.r = r
+        if falling.any():
+            if self._lc["PFC-PF"].shape[1] > self.max_rank:
+                self._compress()
+            self._set_link_coefficients()
+            self._update_inputs()                 # the task's expectation of means uses the new links
+
+    def _advance_learning(self, duration: float) -> None:
+        """Exact Eq. 3 over `duration` at each element's R: old terms decay by exp(-R D / tau_s), the open
+        window's term grows by eta (1 - that)."""
+        self._since_refresh = 0
+        if duration <= 0 or not self.r.any():
+            return
+        decay = np.exp(-self.r * duration / self.tau_s)
+        for name in self.links:
+            c = self._lc[name]
+            c *= decay[:, None]
+            c[:, -1] += np.where(self._open, self.eta * (1.0 - decay), 0.0)
+        self._set_link_coefficients()
+
+    def _compress(self) -> None:
+        """Beyond max_rank terms, each link becomes its best rank-max_rank approximation (SVD), as in Model."""
+        for name in self.links:
+            u, sv, vt = np.linalg.svd(self.dense(name))
+            k = self.max_rank
+            self._lp[name] = _flush(u[:, :, :k].transpose(0, 2, 1), self.dtype)
+            self._lq[name] = _flush(vt[:, :k], self.dtype)
+            self._lc[name] = sv[:, :k].copy()
+
+    def load_links(self, model) -> None:
+        """Every element takes the learned links of a single Model (e.g. to start the batch trained)."""
+        for name in self.links:
+            w = model.weights[name]
+            self._lp[name] = _flush(np.tile(w.p[None], (self.B, 1, 1)), self.dtype)
+            self._lq[name] = _flush(np.tile(w.q[None], (self.B, 1, 1)), self.dtype)
+            self._lc[name] = np.tile(w.c[None], (self.B, 1)).astype(float)
+        self._set_link_coefficients()
+        self._update_inputs()
