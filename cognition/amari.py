@@ -107,7 +107,7 @@ def regime_batch(fields: list[FieldParams], n: int, a_task: list[float], a_vis: 
     for gated in REGIME_FORMS:
         form = "Eq. 1 as printed" if gated else "plain Amari form"
 
-        def run(u, inp, seconds):
+        def run(u, inp, seconds, gated=gated):
             for _ in range(int(round(seconds / dt))):
                 f2 = 0.5 * (1.0 + np.tanh(0.5 * beta * (u - th2)))
                 lat = np.einsum("bij,bj->bi", kern, f2)

@@ -20,14 +20,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from cognition.amari import regime_batch
 from cognition.couplings import fixed_terms
 from cognition.errors import InputError, ParameterError
-from cognition.layout import FIELDS, GRIPS, TRANSPORTS, Layout, gaussian
-from cognition.model import Goal
+from cognition.layout import FIELDS, GRIPS, TRANSPORTS, Layout
+from cognition.model import Goal, cue_balance_per_site
 from cognition.params import U_TH, ModelParams
 from cognition.readout import CATEGORY_FIELDS, Decision
 
@@ -43,6 +44,15 @@ def _flush(a: np.ndarray, dtype) -> np.ndarray:
     make every matrix product that touches them some 50 times slower."""
     a = np.asarray(a, float)
     return np.ascontiguousarray(np.where(np.abs(a) < 1e-30, 0.0, a), dtype=dtype)
+
+
+def _cue_balance(p: ModelParams) -> float:
+    """cognition.model.cue_balance_per_site, with the shipped bump width where Amari's condition fails
+    (the regime check reports that element; it still runs)."""
+    try:
+        return cue_balance_per_site(p)
+    except ParameterError:
+        return cue_balance_per_site(replace(p, fields=ModelParams().fields))
 
 
 def get_param(p: ModelParams, dotted: str):
@@ -133,6 +143,7 @@ class BatchModel:
         self.ext = np.zeros((B, L, n))
         # learned links a(x, y) = sum_r c_r p_r(x) q_r(y) per element (Eq. 3 adds one term per window)
         self.links = {"PFC-PF": ("PF", "PFC", True), "CUE-PFC": ("PFC", "CUE", False)}
+        self.balance = {"PFC-PF": np.zeros(B), "CUE-PFC": np.array([_cue_balance(p) for p in params])}
         self._lp = {name: np.zeros((B, 0, n), f) for name in self.links}
         self._lq = {name: np.zeros((B, 0, n), f) for name in self.links}
         self._lc = {name: np.zeros((B, 0)) for name in self.links}
@@ -145,6 +156,7 @@ class BatchModel:
         self.steps = 0
         self.goals: tuple[Goal, ...] = ()
         self.probabilities = np.zeros((B, 0))
+        self.goal_counts: dict[str, np.ndarray] = {}
         self._inputs: dict[str, tuple[str | None, float]] = {k: (None, 0.0) for k in ("grip", "transport", "placed")}
         self._cue: str | None = None
         self._rows = {c: lay.row(fl) for c, fl in CATEGORY_FIELDS.items()}
@@ -204,9 +216,9 @@ class BatchModel:
                 continue
             rx, ry = self.layout.row(xf), self.layout.row(yf)
             p, q = self._lp[name], self._lq[name]
-            cx, cy, kx, ky = self._lconst[name]
+            cx, cy, kx, ky, pe = self._lconst[name]
             pool_y = np.einsum("brn,bn->br", q, g2[:, ry]) + ky
-            v[:, rx] += np.einsum("br,brn->bn", (pool_y * cx).astype(self.dtype), p)
+            v[:, rx] += np.einsum("br,brn->bn", (pool_y * cx).astype(self.dtype), pe)
             if recip:
                 pool_x = np.einsum("brn,bn->br", p, g2[:, rx]) + kx
                 v[:, ry] += np.einsum("br,brn->bn", (pool_x * cy).astype(self.dtype), q)
@@ -231,7 +243,11 @@ class BatchModel:
             c = self._lc[name]
             cx = 0.5 * self._khb[:, None] * gxy[:, None] * c
             cy = 0.5 * self._khb[:, None] * gyx[:, None] * c
-            self._lconst[name] = (cx, cy, self._lp[name].sum(axis=2), self._lq[name].sum(axis=2))
+            p = self._lp[name]
+            psum = p.sum(axis=2)
+            pe = p if not self.balance[name].any() else _flush(
+                p - self.balance[name][:, None, None] * psum[:, :, None], self.dtype)
+            self._lconst[name] = (cx, cy, psum, self._lq[name].sum(axis=2), pe)
 
     # --- readout ----------------------------------------------------------------------------------------
     def _set_readout_sites(self) -> None:
@@ -323,6 +339,11 @@ class BatchModel:
         self._set_readout_sites()
         self.reset_readout()
         self._update_inputs()
+
+    def remembered(self, goals: Sequence[Goal]) -> np.ndarray:
+        """(B, goals): Model.remembered's probabilities, (n_g + 1) / (N + G), from each element's counts."""
+        n = np.stack([self.goal_counts.get(g.label, np.zeros(self.B)) for g in goals], axis=1)
+        return (n + 1.0) / (n.sum(axis=1, keepdims=True) + len(goals))
 
     def set_grip(self, label: str | None, confidence: float = 1.0) -> None:
         self._set("grip", label, confidence, GRIPS)
@@ -420,6 +441,9 @@ class BatchModel:
         self._open &= r > 0
         self.r = r
         if falling.any():
+            for i, g in enumerate(self.goals):        # a reinforced outcome: one more experience of g
+                won = falling & (self.labels["goal"] == i)
+                self.goal_counts[g.label] = self.goal_counts.get(g.label, np.zeros(self.B)) + won
             if self._lc["PFC-PF"].shape[1] > self.max_rank:
                 self._compress()
             self._set_link_coefficients()

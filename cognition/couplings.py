@@ -55,10 +55,14 @@ class LearnedWeights:
     """a(x, y) between site x of layer `x_field` and site y of layer `y_field`, as sum_k c_k p_k(x) q_k(y).
 
     `reciprocal` uses the same a both ways (y -> x through a, x -> y through a^T), as for PF <-> PFC.
+    `balance` (per site) makes the y -> x projection balanced: the input is (I - balance 1 1^T) a f2(u_y),
+    excitation where the learned association points and a uniform inhibition proportional to the
+    projection's total (CouplingParams.cue_balance says why the cue needs it).
     """
 
-    def __init__(self, x_field: str, y_field: str, n: int, reciprocal: bool):
+    def __init__(self, x_field: str, y_field: str, n: int, reciprocal: bool, balance: float = 0.0):
         self.x_field, self.y_field, self.n, self.reciprocal = x_field, y_field, int(n), bool(reciprocal)
+        self.balance = float(balance)
         self.p = np.zeros((0, n))
         self.q = np.zeros((0, n))
         self.c = np.zeros(0)
@@ -108,18 +112,19 @@ class LearnedWeights:
 
     def terms(self, gain_xy: float, gain_yx: float) -> list[Term]:
         """Engine terms: y -> x through a (gain_xy), and x -> y through a^T (gain_yx) when reciprocal."""
-        out = [Term(self.x_field, self.y_field, self.p[k], self.q[k], gain_xy * self.c[k])
-               for k in range(self.rank)]
+        out = [Term(self.x_field, self.y_field, self.p[k] - self.balance * self.p[k].sum(), self.q[k],
+                    gain_xy * self.c[k]) for k in range(self.rank)]
         if self.reciprocal:
             out += [Term(self.y_field, self.x_field, self.q[k], self.p[k], gain_yx * self.c[k])
                     for k in range(self.rank)]
         return out
 
 
-def learned_weights(n: int) -> dict[str, LearnedWeights]:
-    """The learned connections of Fig. 2: PFC <-> PF (reciprocal) and the object cue CUE -> PFC."""
+def learned_weights(n: int, cue_balance: float = 0.0) -> dict[str, LearnedWeights]:
+    """The learned connections of Fig. 2: PFC <-> PF (reciprocal) and the object cue CUE -> PFC (balanced
+    by `cue_balance` per site)."""
     pfc_pf = LearnedWeights("PF", "PFC", n, reciprocal=True)
-    cue_pfc = LearnedWeights("PFC", "CUE", n, reciprocal=False)
+    cue_pfc = LearnedWeights("PFC", "CUE", n, reciprocal=False, balance=cue_balance)
     return {pfc_pf.name: pfc_pf, cue_pfc.name: cue_pfc}
 
 

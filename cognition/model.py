@@ -26,6 +26,12 @@ from cognition.readout import Decision, Readout
 from cognition.weights_file import load_weights, save_weights
 
 
+def cue_balance_per_site(p: ModelParams) -> float:
+    """CouplingParams.cue_balance per PFC site: the uniform inhibition of the cue projection equals
+    cue_balance times its excitation at a goal whose peak is the Amari bump width wide."""
+    return p.couplings.cue_balance / check_bistable(p.fields).bump_width
+
+
 @dataclass(frozen=True)
 class Goal:
     """A possible goal of the task: its label, target height (m) and prior probability."""
@@ -51,7 +57,7 @@ class Model:
         self.layout = Layout.from_params(p)
         self.engine = Engine(self.layout, p.fields, p.dt, p.noise, p.seed, dtype=dtype,
                              plain_fields=p.plain_fields)
-        self.weights: dict[str, LearnedWeights] = learned_weights(self.layout.n)
+        self.weights: dict[str, LearnedWeights] = learned_weights(self.layout.n, cue_balance_per_site(p))
         self._fixed = fixed_terms(self.layout, p.couplings)
         self._fixed_c = np.array([t.c for t in self._fixed])
         self.readout = Readout(self.layout, self._goal_sites)
@@ -62,6 +68,7 @@ class Model:
         self._cue: str | None = None
         self.r = 0.0
         self._learning = False
+        self.goal_counts: dict[str, float] = {}
         self.steps = 0
         self._residual = 0.0
         self._rewire()
@@ -127,6 +134,16 @@ class Model:
         self.goals = goals
         self._update_inputs()
 
+    def remembered(self, goals: Sequence[Goal]) -> tuple[Goal, ...]:
+        """The goals with the probabilities the task input memorized from experience (paper section 2:
+        it holds the number, identity and probability of goals): p(g) = (n_g + 1) / (N + G), n_g the
+        learning events whose decided goal was g, N their sum over these G goals. The +1 (Laplace's rule)
+        makes a goal never seen as likely as the others before any experience and never impossible."""
+        goals = tuple(goals)
+        n = [float(self.goal_counts.get(g.label, 0.0)) for g in goals]
+        total = sum(n) + len(goals)
+        return tuple(Goal(g.label, g.height, (k + 1.0) / total) for g, k in zip(goals, n))
+
     def set_grip(self, label: str | None, confidence: float = 1.0) -> None:
         """STS evidence for the observed grip (PG or FG), or None when nothing is seen."""
         self._grip = self._evidence(label, confidence, GRIPS, "grip")
@@ -159,6 +176,9 @@ class Model:
         elif r == 0 and self._learning:
             self._advance_learning(0.0)
             self._learning = False
+            goal = self.readout.labels["goal"]
+            if goal is not None:               # a reinforced outcome: one more experience of this goal
+                self.goal_counts[goal] = self.goal_counts.get(goal, 0.0) + 1.0
             for w in self.weights.values():
                 w.end_window(self.params.learning)
             self._rewire()
@@ -248,6 +268,10 @@ class Model:
         return np.concatenate(parts)
 
     # --- telemetry and persistence ---------------------------------------------------------------------
+    def inputs(self) -> dict[str, str | None]:
+        """The labels currently driving the fields (None where nothing is seen)."""
+        return {"grip": self._grip[0], "transport": self._transport[0], "placed": self._placed[0], "cue": self._cue}
+
     def snapshot(self) -> dict[str, np.ndarray]:
         """Activation u of every field (float64 copies), keyed by field name."""
         u = self.engine.u
@@ -258,11 +282,12 @@ class Model:
         return float(self.weights[name].dense()[int(round(x_site)), int(round(y_site))])
 
     def save(self, path: str | os.PathLike):
-        return save_weights(path, self.weights)
+        """The learned links and the memorized goal counts, to one file (cognition.weights_file)."""
+        return save_weights(path, self.weights, self.goal_counts)
 
     def load(self, path: str | os.PathLike) -> None:
         if self._learning:
             raise InputError("cannot load weights during a learning window (R > 0)")
-        load_weights(path, self.weights)
+        self.goal_counts = load_weights(path, self.weights)
         self._rewire()
         self._update_inputs()

@@ -65,8 +65,18 @@ class CouplingParams:
         preshaped level (experiment 2: FG-BT, then the low goal), yet far less than the placed object seen
         (a_goal), so a goal seen later still wins over one inferred. Swept: 0.3 as good; 0.8 keeps the
         experiments but a late-seen goal then only ties with the inferred one.
-    gain_cue_pfc: 0.03 on the cue weights: an associated colour lifts its goal by about 0.1-0.2 (a bias,
-        never a decision), small enough that a colour paired with both goals cannot ignite PFC.
+    gain_cue_pfc: 0.3 on the cue weights a(x, y) from CUE to PFC (learned by Eq. 3 like PFC <-> PF): a
+        colour seen with one goal lifts it by about +1.2 after balance (below), enough to ignite the
+        preshaped goal from the colour alone (the cue experiment), while a colour seen with both goals
+        nets about +-0.3 and ignites neither.
+    cue_balance: 0.5, the cue projection is balanced: its input is a f2(CUE) minus a uniform inhibition of
+        0.5 times its excitation at one goal (cognition.model.cue_balance_per_site). Why: Eq. 3 keeps a
+        colour paired with the high goal, then the low one, linked to both (0.78 and 1.0), each as strongly
+        as a colour seen with one goal only, so without balance a gain that lets a predictive colour
+        decide also lets a colour paired with both goals ignite the more recent one before anything is
+        seen (measured: every gain_cue_pfc from 0.07 up breaks training or the quiet trial, every gain
+        below leaves the cue without effect). With balance the projection carries the contrast between
+        a colour's goals: the prediction, not the co-occurrence.
     """
 
     w_sts_pf: float = 2.6
@@ -74,7 +84,8 @@ class CouplingParams:
     sigma_map: float = 3.0
     gain_pfc_pf: float = 3.5
     gain_pf_pfc: float = 0.5
-    gain_cue_pfc: float = 0.03
+    gain_cue_pfc: float = 0.1
+    cue_balance: float = 0.5
 
 
 @dataclass(frozen=True)

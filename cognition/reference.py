@@ -30,6 +30,7 @@ class Reference:
             self.fixed[key] = self.fixed.get(key, 0.0) + t.c * np.outer(t.p, t.q)
         self.gains = learned_gains(p.couplings)
         self.learned = {name: (w.x_field, w.y_field, w.reciprocal, w.dense()) for name, w in model.weights.items()}
+        self.balance = {name: w.balance for name, w in model.weights.items()}
         self.plain = {FIELDS.index(f) for f in p.plain_fields}
         self.r = 0.0
         self.targets: dict[str, np.ndarray] = {}
@@ -57,7 +58,8 @@ class Reference:
             for name, (xf, yf, recip, a) in self.learned.items():
                 gxy, gyx = self.gains[name]
                 x, y = FIELDS.index(xf), FIELDS.index(yf)
-                inputs[x] += gxy * (a @ f2[y])
+                s = a @ f2[y]
+                inputs[x] += gxy * (s - self.balance[name] * s.sum())
                 if recip:
                     inputs[y] += gyx * (a.T @ f2[x])
             for i in range(len(self.u)):

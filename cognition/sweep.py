@@ -21,6 +21,9 @@ from cognition.model import Goal
 from cognition.params import U_TH, ModelParams
 from cognition.trials import DEFAULT_GOALS, EXPERIMENTS, Trial
 
+CUE_REPETITIONS = 3
+"""The cue experiment trains red -> high and blue -> low this many times (cognition.trials.CUE_TRAINING)."""
+
 CHECKS = ("bistable", "fig3a", "fig3b", "train", "quiet", "exp1", "exp2", "exp3", "cue")
 """Every check of `evaluate`, in the order it reports them ("bistable" is the regime check)."""
 
@@ -60,8 +63,8 @@ def with_param(p: ModelParams, dotted: str, value: float) -> ModelParams:
 
 def noise_for_spread(spread: float, tau: float) -> float:
     """Noise amplitude (ModelParams.noise) whose stationary spread about the resting level is `spread`:
-    tau du = -u dt + noise sqrt(tau) ... an Ornstein-Uhlenbeck process du = -u/tau dt + (noise/tau) dW
-    has stationary standard deviation noise / sqrt(2 tau)."""
+    the engine adds (noise / tau) dW to du, and that Ornstein-Uhlenbeck process about the rest state,
+    du = -(u - h) dt / tau + (noise / tau) dW, has stationary standard deviation noise / sqrt(2 tau)."""
     return float(spread) * math.sqrt(2.0 * float(tau))
 
 
@@ -103,7 +106,7 @@ class BatchTrial:
 def run_batch_trial(bm: BatchModel, trial: Trial, reinforce: bool = False) -> BatchTrial:
     """cognition.trials.run_trial for every element: the same schedule; R = 1 where the decision is complete."""
     bm.reset_activity()
-    bm.set_task(trial.goals)
+    bm.set_task(trial.goals, bm.remembered(trial.goals) if trial.memorized else None)
     bm.set_cue(trial.colour)
     t0 = bm.t
     ev = []
@@ -235,8 +238,9 @@ def evaluate(params: Sequence[ModelParams], seed: int = 0) -> dict[str, np.ndarr
     e3 = run_batch_trial(bm, EXPERIMENTS["goal-override"])
     res["exp3"] = _is(e3, bm, goal="high", grip="PG", transport="AT")
     cue_model = BatchModel(params, seed)
-    run_batch_trial(cue_model, Trial("PG", "AT", "high", colour="red"), reinforce=True)
-    run_batch_trial(cue_model, Trial("FG", "BT", "low", colour="blue"), reinforce=True)
+    for _ in range(CUE_REPETITIONS):
+        run_batch_trial(cue_model, Trial("PG", "AT", "high", colour="red"), reinforce=True)
+        run_batch_trial(cue_model, Trial("FG", "BT", "low", colour="blue"), reinforce=True)
     cue = np.ones(len(params), bool)
     for colour, want in (("red", ("high", "PG", "AT")), ("blue", ("low", "FG", "BT"))):
         c = run_batch_trial(cue_model, Trial(None, None, None, colour=colour))

@@ -48,6 +48,7 @@ class Trial:
     colour: str | None = "red"
     goals: tuple[Goal, ...] = DEFAULT_GOALS
     goal_with_grasp: bool = False
+    memorized: bool = True             # the task input's probabilities from experience (Model.remembered)
     timing: TrialTiming = field(default_factory=TrialTiming)
 
 
@@ -84,7 +85,7 @@ def run_trial(model: Model, trial: Trial, planner: Planner | None = None,
               record_every: float = 0.01) -> TrialResult:
     """Reset activity, present the trial's evidence on schedule, then (with a planner) reinforce."""
     model.reset_activity()
-    model.set_task(trial.goals)
+    model.set_task(model.remembered(trial.goals) if trial.memorized else trial.goals)
     model.set_cue(trial.colour)
     t0 = model.t
     times, history = [], []

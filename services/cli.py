@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "viewer": ("services.commands.viewer", "serve the Rerun web viewer on the live recording"),
     "figures": ("services.commands.figures", "render the field evolution of each experiment as PNG figures"),
     "certs": ("services.commands.certs", "make the development CA, certificates and credentials of a deployment"),
+    "sweep": ("services.commands.sweep", "batched field sweeps: where the paper's experiments pass in parameter space"),
     "serve": ("services.commands.serve", "run one service process (used by deploy/compose.yaml)"),
 }
 

@@ -1,4 +1,9 @@
-"""`mirrorfield figures OUTDIR`: what the robot was thinking, as PNG figures like the paper's Figs 3-6.
+"""`mirrorfield figures OUTDIR [--run RUN_DIR]`: what the robot was thinking, as PNG figures like the paper's Figs 3-6.
+
+With --run, Figs. 4-6 come from a stack run: the field snapshots its cognition service wrote into the run
+directory (cognition/fields.msgpack, cognition.recording), i.e. what the fields did with vision's evidence;
+one figure per observed trial (run_trialNN_<experiment>.png) plus Fig. 3. Without it, the experiments are
+run on the cognition package alone with the input schedules of cognition/trials.py:
 
 For each experiment, the evolution of every layer (activation u over field site and model time) with the
 evidence windows and the moments each decision became a self-sustained peak; the Fig. 3 panels (a PG peak
@@ -21,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cognition.layout import FIELDS
+from cognition.layout import FIELDS, gaussian
 from cognition.model import Goal, Model
 from cognition.params import U_TH
 from cognition.trials import DEFAULT_GOALS, EXPERIMENTS, Trial, TrialResult, always, run_trial, train
@@ -30,8 +35,103 @@ TITLES = {"STS_G": "STS grip", "STS_T": "STS transport", "PF": "PF chains", "F5_
           "F5_T": "F5 transport", "PFC": "PFC goal (target height)", "CUE": "object cue (colour)"}
 
 
+RUN_TITLES = {"copy-means": "Fig. 4, experiment 1: copying the means",
+              "infer-goal": "Fig. 5, experiment 2: discerning motor intention",
+              "goal-override": "Fig. 6, experiment 3: goal-directed imitation",
+              "train": "training demonstration", "cue-inference": "the object cue decides"}
+
+
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     parser.add_argument("outdir", type=Path, help="folder for the PNG files (created if missing)")
+    parser.add_argument("--run", type=Path, default=None,
+                        help="a stack run's directory (or its cognition/fields.msgpack): draw what its fields did")
+
+
+def _intervals(times: np.ndarray, labels: list) -> list[tuple[float, float, str]]:
+    """Runs of equal non-None labels over time: (start, end, label)."""
+    out, start, cur = [], None, None
+    for t, lab in zip(times, labels):
+        if lab != cur:
+            if cur is not None:
+                out.append((start, t, cur))
+            start, cur = t, lab
+    if cur is not None:
+        out.append((start, times[-1], cur))
+    return out
+
+
+def plot_run_trial(plt, records, path: Path, pfc_heights=(-0.06, 0.26)) -> None:
+    """One trial of a stack run: u(site, sim time) of every layer from the cognition service's snapshots,
+    the evidence vision gave (shaded, labelled) and when each decision became a self-sustained peak."""
+    from cognition.layout import Layout
+    from cognition.params import ModelParams
+
+    fields = records[0].fields
+    t0 = records[0].t
+    t = np.array([r.t - t0 for r in records])
+    u = np.stack([r.u for r in records])                      # (samples, fields, n)
+    lay = Layout.from_params(ModelParams())
+    fig, axes = plt.subplots(len(fields), 1, figsize=(9, 13), sharex=True)
+    last = records[-1].decision
+    marks = {"PFC": last.get("t_goal"), "PF": last.get("t_chain"), "F5_G": last.get("t_grip"),
+             "F5_T": last.get("t_transport")}
+    seen = {"STS_G": "grip", "STS_T": "transport", "PFC": "placed", "CUE": "cue"}
+    for ax, (i, field) in zip(axes, enumerate(fields)):
+        im = ax.imshow(u[:, i].T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-8, vmax=8,
+                       extent=(t[0], t[-1] if len(t) > 1 else 1.0, -0.5, u.shape[2] - 0.5), interpolation="nearest")
+        if field == "PFC":
+            ax.set_yticks([lay.height_to_site(h) for h in (0.12, 0.0)], ["high", "low"], fontsize=7)
+        elif field in FIELDS:
+            pops = lay.populations(field)
+            ax.set_yticks([lay.centre(field, p) for p in pops], list(pops), fontsize=7)
+        ax.set_ylabel(TITLES.get(field, field), fontsize=8)
+        if field in seen:
+            for a, b, label in _intervals(t, [r.inputs.get(seen[field]) for r in records]):
+                ax.axvspan(a, b, color="k", alpha=0.08)
+                ax.text(a, 1, f" seen: {label}", fontsize=7)
+        if marks.get(field) is not None:
+            tm = marks[field] - t0
+            ax.axvline(tm, color="k", lw=1.2, ls="--")
+            ax.text(tm, u.shape[2] - 1, f" peak {tm:.2f} s", fontsize=7, va="top")
+    axes[-1].set_xlabel("sim time since the trial's first snapshot (s)")
+    fig.colorbar(im, ax=axes, shrink=0.4, label="activation u (u_TH = 0)")
+    name = records[0].label.split("#")[0]
+    fig.suptitle(f"{RUN_TITLES.get(name, name or 'observation')} (stack run, trial {records[0].trial})\n"
+                 f"decision: goal {last.get('goal')}, chain {last.get('chain')}, grip {last.get('grip')}, "
+                 f"transport {last.get('transport')}", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def render_run(run: Path, outdir: Path) -> list[Path]:
+    """Figs. 4-6 (and every other trial) of a stack run, from its snapshot file (cognition.recording)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cognition.recording import read_records
+
+    path = run if run.is_file() else run / "cognition" / "fields.msgpack"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no field snapshots (was the run's cognition service started with "
+                                f"MF_RUN_DIR or MF_COGNITION_SNAPSHOTS set?)")
+    records = read_records(path)
+    if not records:
+        raise ValueError(f"{path}: holds no complete snapshot")
+    outdir.mkdir(parents=True, exist_ok=True)
+    trials: dict[int, list] = {}
+    for r in records:
+        trials.setdefault(r.trial, []).append(r)
+    written = []
+    for trial, recs in sorted(trials.items()):
+        if len(recs) < 2:
+            continue
+        name = (recs[0].label.split("#")[0] or "observation").replace("/", "_")
+        out = outdir / f"run_trial{trial:02d}_{name}.png"
+        plot_run_trial(plt, recs, out)
+        written.append(out)
+    return written
 
 
 def _yticks(model: Model, field: str) -> tuple[list[float], list[str]]:
@@ -84,64 +184,54 @@ def plot_trial(plt, model: Model, result: TrialResult, trial: Trial, title: str,
 
 
 def plot_fig3(plt, path: Path) -> None:
-    """A: a PG input builds a peak while the rising inhibition suppresses FG; B: max u with/without preshape."""
-    from cognition.layout import gaussian
+    """Fig. 3 in PFC preshaped by the task input (both goals, below u_TH): A, the placed object seen at
+    the high target (confidence 1) and, weaker, at the low one (0.5) at once: the high goal's peak
+    stabilises itself and its rising inhibition suppresses the low goal, which the same input alone
+    ignites; B, u at the goal's site for a moderate input (confidence 0.3) with and without preshaping."""
+    lay_model = Model()
+    lay, n = lay_model.layout, lay_model.layout.n
+    row = lay.row("PFC")
+    hi, lo = (int(round(lay.height_to_site(h))) for h in (0.12, 0.0))
 
-    model = Model()
-    lay, n = model.layout, model.layout.n
-    ext = np.zeros((len(FIELDS), n))
-    ext[0] = 2.0 * gaussian(n, lay.centre("STS_G", "FG"), 3) + 2.0 * gaussian(n, lay.centre("STS_G", "PG"), 3)
-    model.engine.set_external(ext)                 # both preshaped (task) at t < 0
-    model.step(0.3)
-    rows, times = [], []
-    ext[0] += 2.5 * gaussian(n, lay.centre("STS_G", "PG"), 3)
-    ext[0] += 0.8 * gaussian(n, lay.centre("STS_G", "FG"), 3)
-    model.engine.set_external(ext)                 # stimulus at t = 0: stronger for PG
-    for _ in range(150):
-        model.step(0.002)
-        rows.append(model.snapshot()["STS_G"])
-        times.append(model.t - 0.3)
-    courses = {}
-    for label, goals in (("with pre-activation", DEFAULT_GOALS), ("without pre-activation", None)):
+    def course(goals, placed, seconds=0.3, before=0.5):
         m = Model()
-        m.set_task(goals if goals else [Goal("high", 0.12, 0.0)])
-        m.step(0.5)
-        m.set_placed("high", 0.3)          # a moderate input (+3.6), as in the paper's Fig. 3B
-        site = int(round(m.layout.height_to_site(0.12)))
+        m.set_task(goals)
+        m.step(before)
+        ext = m.external_input()
+        for label, conf in placed:
+            height = next(g.height for g in goals if g.label == label)
+            ip = m.params.inputs
+            ext[row] += ip.a_goal * (ip.evidence_floor + (1 - ip.evidence_floor) * conf) * gaussian(
+                n, lay.height_to_site(height), ip.sigma)
+        m.engine.set_external(ext)
         ts, us = [], []
-        for _ in range(40):
-            m.step(0.002)
-            ts.append(m.t - 0.5)
-            us.append(m.snapshot()["PFC"][site])
-        courses[label] = (ts, us)
-    alone = Model()
-    ext_alone = np.zeros((len(FIELDS), n))
-    ext_alone[0] = (2.8 * gaussian(n, lay.centre("STS_G", "FG"), 3)
-                    + 2.0 * gaussian(n, lay.centre("STS_G", "PG"), 3))
-    alone.engine.set_external(ext_alone)           # the same FG input, PG only preshaped
-    fg_alone = []
-    for _ in range(150):
-        alone.step(0.002)
-        fg_alone.append(alone.snapshot()["STS_G"][int(lay.centre("STS_G", "FG"))])
+        for _ in range(int(round(seconds / m.params.dt))):
+            m.step(m.params.dt)
+            ts.append(m.t - before)
+            us.append(m.snapshot()["PFC"])
+        return np.array(ts), np.array(us)
+
+    t_a, u_a = course(DEFAULT_GOALS, [("high", 1.0), ("low", 0.5)])
+    _, u_alone = course(DEFAULT_GOALS, [("low", 0.5)])
+    t_pre, u_pre = course(DEFAULT_GOALS, [("high", 0.3)])
+    t_rest, u_rest = course((Goal("high", 0.12, 0.0), Goal("low", 0.0, 0.0)), [("high", 0.3)])
     fig, (a, a2, b) = plt.subplots(1, 3, figsize=(15, 4))
-    u = np.array(rows).T
-    c_pg, c_fg = int(lay.centre("STS_G", "PG")), int(lay.centre("STS_G", "FG"))
-    a2.plot(times, u[c_pg], "-", label="PG (stimulated)")
-    a2.plot(times, u[c_fg], "--", label="FG, PG stimulated more strongly")
-    a2.plot(times, fg_alone, ":", label="FG, the same input without the PG stimulus")
-    a2.axhline(U_TH, color="grey", lw=0.8)
-    a2.set_xlabel("time since stimulus onset (s)")
-    a2.set_ylabel("u at the population centre")
-    a2.set_title("A: the competition decides: FG ignites alone, not against PG", fontsize=9)
-    a2.legend(fontsize=7)
-    im = a.imshow(u, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-8, vmax=8,
-                  extent=(times[0], times[-1], -0.5, n - 0.5))
-    a.set_yticks([lay.centre("STS_G", p) for p in ("PG", "FG")], ["PG", "FG"])
-    a.set_xlabel("time since stimulus onset (s)")
-    a.set_title("A: a stimulus to PG builds a self-stabilised peak (both pre-activated)", fontsize=9)
+    im = a.imshow(u_a.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-8, vmax=8,
+                  extent=(t_a[0], t_a[-1], -0.5, n - 0.5))
+    a.set_yticks([hi, lo], ["high", "low"])
+    a.set_xlabel("time since the placed object is seen (s)")
+    a.set_title("A: PFC preshaped by the task: the stronger input builds a self-stabilised peak", fontsize=9)
     fig.colorbar(im, ax=a, label="u")
-    for label, (ts, us) in courses.items():
-        b.plot(ts, us, "-" if label.startswith("with ") else "--", label=label)
+    a2.plot(t_a, u_a[:, hi], "-", label="high (confidence 1)")
+    a2.plot(t_a, u_a[:, lo], "--", label="low (0.5), high seen too")
+    a2.plot(t_a, u_alone[:, lo], ":", label="low (0.5) alone")
+    a2.axhline(U_TH, color="grey", lw=0.8)
+    a2.set_xlabel("time since the placed object is seen (s)")
+    a2.set_ylabel("u at the goal's site")
+    a2.set_title("A: the rising inhibition suppresses the alternative", fontsize=9)
+    a2.legend(fontsize=7)
+    b.plot(t_pre, u_pre[:, hi], "-", label="with pre-activation (task input)")
+    b.plot(t_rest, u_rest[:, hi], "--", label="without pre-activation")
     b.axhline(U_TH, color="grey", lw=0.8)
     b.set_xlabel("time since the placed object is seen (s)")
     b.set_ylabel("u at the goal's site (PFC)")
@@ -221,6 +311,21 @@ def run(args: argparse.Namespace) -> int:
     if importlib.util.find_spec("matplotlib") is None:
         print("mirrorfield figures: matplotlib is not installed (pip install matplotlib)", file=sys.stderr)
         return 2
-    for path in render(args.outdir):
+    if args.run is not None:
+        try:
+            written = render_run(args.run, args.outdir)
+        except (OSError, ValueError) as exc:
+            print(f"mirrorfield figures: {exc}", file=sys.stderr)
+            return 2
+        written.append(args.outdir / "fig3_competition_preshaping.png")
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        plot_fig3(plt, written[-1])
+    else:
+        written = render(args.outdir)
+    for path in written:
         print(path)
     return 0

@@ -2,8 +2,9 @@
 
 `CognitionService` is the logic (no bus): it drives a cognition.Model in model time taken from the message
 timestamps (sim time; never the wall clock), so its decisions do not depend on machine load:
-- Scene: the targets become the task input (goals at their heights, equal probabilities); a scene also
-  starts a new observation (field activity back to rest; learned weights kept);
+- Scene: the targets become the task input (goals at their heights, with the probabilities memorized
+  from experience, Model.remembered: equal before any); a scene also starts a new observation (field
+  activity back to rest; learned weights kept);
 - Evidence: the model is stepped to the evidence's time, then grip / transport / placed goal / colour
   become field inputs (an item not visible removes its input; STS holds what it saw);
 - Reinforcement (planner): R(t) gates learning (Eq. 3); when R falls back to 0 the learned weights are
@@ -25,9 +26,13 @@ Nothing learned is lost:
 - the current trial's settings (the last TrialStart) are kept beside the links (`<weights>.trial.json`),
   so a cognition restarted mid-trial resumes them (a naive trial stays naive, not reloaded links).
 
+Every snapshot is also appended to a snapshot file (cognition.recording: the fields, the inputs driving
+them and the decision), which `mirrorfield figures --run RUN_DIR` draws Figs. 4-6 from.
+
 Environment: MF_COGNITION_WEIGHTS (default var/cognition/weights.npz), MF_COGNITION_SNAPSHOT_HZ (default
 20, per second of sim time), MF_COGNITION_MAX_GAP (default 5 s: a longer jump in sim time, or one backwards,
-starts a new observation instead of integrating across it).
+starts a new observation instead of integrating across it), MF_COGNITION_SNAPSHOTS (the snapshot file;
+default $MF_RUN_DIR/cognition/fields.msgpack when MF_RUN_DIR is set, else none; "" for none).
 """
 
 from __future__ import annotations
@@ -53,6 +58,7 @@ from bus.messages import (Decision, Evidence, FieldSnapshot, Message, Reinforcem
 from cognition.errors import CognitionError, NoLinks, UnreadableLinks, WeightsFileError
 from cognition.layout import FIELDS
 from cognition.model import Goal, Model
+from cognition.recording import SnapshotWriter
 
 log = logging.getLogger(__name__)
 RETRY_SAVE_S = 5.0  # a failed links save is tried again this often (s, wall) until it succeeds
@@ -63,6 +69,7 @@ class CognitionConfig:
     weights_path: str = "var/cognition/weights.npz"
     snapshot_period: float = 0.05
     max_gap: float = 5.0
+    snapshot_file: str = ""
 
     @staticmethod
     def from_env(env: Mapping[str, str] | None = None) -> "CognitionConfig":
@@ -74,7 +81,9 @@ class CognitionConfig:
             raise ValueError(f"MF_COGNITION_SNAPSHOT_HZ / MF_COGNITION_MAX_GAP: not a number ({exc})") from None
         if not hz > 0 or not gap > 0:
             raise ValueError(f"MF_COGNITION_SNAPSHOT_HZ and MF_COGNITION_MAX_GAP must be > 0, got {hz}, {gap}")
-        return CognitionConfig(env.get("MF_COGNITION_WEIGHTS", CognitionConfig.weights_path), 1.0 / hz, gap)
+        default_snapshots = str(Path(env["MF_RUN_DIR"]) / "cognition" / "fields.msgpack") if env.get("MF_RUN_DIR") else ""
+        return CognitionConfig(env.get("MF_COGNITION_WEIGHTS", CognitionConfig.weights_path), 1.0 / hz, gap,
+                               env.get("MF_COGNITION_SNAPSHOTS", default_snapshots))
 
 
 class CognitionService:
@@ -100,6 +109,8 @@ class CognitionService:
         if settings is not None:
             self.persist = settings.persist
             log.info("resuming trial %d of %s (links %s)", settings.trial, settings.experiment, settings.weights)
+        self.label = ""                          # the current trial's name (TrialStart), for the snapshot file
+        self._writer = SnapshotWriter(config.snapshot_file) if config.snapshot_file else None
         path = Path(config.weights_path)
         if path.exists():
             try:
@@ -225,6 +236,7 @@ class CognitionService:
             self.protected = None
         self.persist = req.persist
         self._keep_settings(req)
+        self.label = f"{req.experiment}#{req.trial}"
         self._offset = None
         self._new_observation(t, f"trial {req.trial} of {req.experiment}, links {req.weights}")
         return TrialStarted(t=self.sim_time(), trial=self.trial, incarnation=self.incarnation,
@@ -256,7 +268,7 @@ class CognitionService:
         if len(goals) != len(msg.targets):
             raise CognitionError(f"scene targets must be [x, y, height], got {msg.targets}")
         self._new_observation(msg.t, "scene")
-        self.model.set_task(goals)
+        self.model.set_task(self.model.remembered(goals))
         self._last_index = -1
         if msg.object_color in self.model.layout.colours:
             self.model.set_cue(msg.object_color)
@@ -295,9 +307,22 @@ class CognitionService:
 
     def snapshot(self) -> FieldSnapshot:
         self._last_snapshot = self.model.t
-        return FieldSnapshot(t=self.sim_time(), fields=list(FIELDS),
-                             u=self.model.engine.u.astype(np.float32),
+        snap = FieldSnapshot(t=self.sim_time(), fields=list(FIELDS), u=self.model.engine.u.astype(np.float32),
                              pfc_heights=list(self.model.layout.pfc_heights))
+        if self._writer is not None:
+            try:
+                self._writer.write(snap.t, self.trial, self.label, FIELDS, snap.u, self.model.inputs(),
+                                   self.model.decision().as_dict())
+            except OSError as exc:            # a full disk must not stop the decisions
+                self.counters["snapshot_file_errors"] += 1
+                if "snapshot_file" not in self._logged:
+                    self._logged.add("snapshot_file")
+                    log.warning("snapshot file %s: %s (further errors are counted)", self.config.snapshot_file, exc)
+        return snap
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
 
 
 def _labels(d: Decision) -> tuple:
@@ -364,9 +389,12 @@ async def main() -> None:
     from services.telemetry.sink import Telemetry
 
     service = CognitionService(CognitionConfig.from_env())
-    with Telemetry.from_env("cognition") as telemetry:
-        async with open_bus(service="cognition") as bus:
-            await serve(bus, service, telemetry)
+    try:
+        with Telemetry.from_env("cognition") as telemetry:
+            async with open_bus(service="cognition") as bus:
+                await serve(bus, service, telemetry)
+    finally:
+        service.close()
 
 
 if __name__ == "__main__":
