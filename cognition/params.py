@@ -1,7 +1,8 @@
 """Every number of the cognition model, in frozen dataclasses, each justified where the paper gives none.
 
 Units: model time in seconds (s), field sites as the unit of length along a field (dx = 1 site), target
-heights in metres (m). Activations are dimensionless; u_TH = 0 is the threshold for a self-sustained peak.
+heights in metres (m). Activations are dimensionless, in units of UNIT (below); u_TH = 0 is the threshold
+for a self-sustained peak.
 """
 
 from __future__ import annotations
@@ -10,6 +11,16 @@ from dataclasses import dataclass, field, replace
 
 U_TH = 0.0
 """Paper section 3.2: the threshold for triggering a self-sustained pattern."""
+
+UNIT = 4.0
+"""The activation unit: h, theta_i, A, w_inhib, every input and every coupling weight below are written as
+a number times UNIT, beta as a number divided by it; the reasoning in the docstrings uses the numbers in
+units of UNIT. Eq. 1 is invariant under u -> s u, h -> s h, S -> s S, w -> s w, theta -> s theta,
+beta -> beta / s (f_i(u) and every decision unchanged, Eq. 3 untouched), so the unit changes nothing but
+the margins against field noise, which is absolute: the engine adds (noise / tau) dW whatever the scale.
+Measured (mirrorfield sweep --noise): with UNIT = 1 a stationary noise spread of 0.125 already breaks
+training in half the seeds; every margin scales with UNIT while the noise does not, so UNIT = 4 makes
+the spread 0.25 of issue 12 act like 0.0625 at UNIT = 1 (all checks pass in 31 of 32 seeds at 0.083)."""
 
 
 @dataclass(frozen=True)
@@ -37,13 +48,13 @@ class FieldParams:
     """
 
     tau: float = 0.02
-    h: float = -3.0
-    beta: float = 4.0
-    theta1: float = 0.5
-    theta2: float = 0.0
-    a_exc: float = 3.0
+    h: float = -3.0 * UNIT
+    beta: float = 4.0 / UNIT
+    theta1: float = 0.5 * UNIT
+    theta2: float = 0.0 * UNIT
+    a_exc: float = 3.0 * UNIT
     sigma_exc: float = 3.0
-    w_inhib: float = 1.0
+    w_inhib: float = 1.0 * UNIT
     gated: bool = True
 
 
@@ -79,12 +90,12 @@ class CouplingParams:
         a colour's goals: the prediction, not the co-occurrence.
     """
 
-    w_sts_pf: float = 2.6
-    w_pf_f5: float = 6.5
+    w_sts_pf: float = 2.6 * UNIT
+    w_pf_f5: float = 6.5 * UNIT
     sigma_map: float = 3.0
-    gain_pfc_pf: float = 3.5
-    gain_pf_pfc: float = 0.5
-    gain_cue_pfc: float = 0.1
+    gain_pfc_pf: float = 3.5 * UNIT
+    gain_pf_pfc: float = 0.5 * UNIT
+    gain_cue_pfc: float = 0.1 * UNIT
     cue_balance: float = 0.5
 
 
@@ -133,11 +144,11 @@ class InputParams:
         confidence still orders competing evidence.
     """
 
-    a_vis: float = 4.5
-    a_goal: float = 12.0
-    a_task: float = 1.7
-    a_cue: float = 4.0
-    a_expect: float = 1.0
+    a_vis: float = 4.5 * UNIT
+    a_goal: float = 12.0 * UNIT
+    a_task: float = 1.7 * UNIT
+    a_cue: float = 4.0 * UNIT
+    a_expect: float = 1.0 * UNIT
     sigma: float = 3.0
     evidence_floor: float = 0.5
 

@@ -6,7 +6,7 @@ import pytest
 
 from cognition.amari import amari_w_integral, check_bistable, sigmoid
 from cognition.errors import ParameterError
-from cognition.params import FieldParams
+from cognition.params import UNIT, FieldParams
 
 
 def test_default_field_is_bistable_with_margin():
@@ -24,8 +24,8 @@ def test_default_field_is_bistable_with_margin():
 @pytest.mark.parametrize("change, message", [
     ({"h": 0.5}, "resting level"),
     ({"theta1": -1.0, "theta2": 0.0}, "theta1"),
-    ({"w_inhib": 5.0}, "w_inhib"),
-    ({"a_exc": 1.2}, "not bistable"),
+    ({"w_inhib": 5.0 * UNIT}, "w_inhib"),
+    ({"a_exc": 1.2 * UNIT}, "not bistable"),
 ], ids=["h>=0", "theta1<theta2", "inhibition>excitation", "weak-excitation"])
 def test_parameters_that_cannot_hold_a_peak_are_rejected(change, message):
     with pytest.raises(ParameterError, match=message):

@@ -7,7 +7,7 @@ import pytest
 
 from cognition.layout import gaussian
 from cognition.model import Goal, Model
-from cognition.params import U_TH, FieldParams, ModelParams
+from cognition.params import U_TH, UNIT, FieldParams, ModelParams
 from cognition.reference import Reference
 
 GOALS = (Goal("high", 0.12, 0.5), Goal("low", 0.0, 0.5))
@@ -16,7 +16,7 @@ GOALS = (Goal("high", 0.12, 0.5), Goal("low", 0.0, 0.5))
 def _sts_grip(model: Model, pg: float = 0.0, fg: float = 0.0) -> None:
     lay, n = model.layout, model.layout.n
     ext = np.zeros((7, n))
-    ext[0] = pg * gaussian(n, lay.centre("STS_G", "PG"), 3) + fg * gaussian(n, lay.centre("STS_G", "FG"), 3)
+    ext[0] = UNIT * (pg * gaussian(n, lay.centre("STS_G", "PG"), 3) + fg * gaussian(n, lay.centre("STS_G", "FG"), 3))
     model.engine.set_external(ext)
 
 
@@ -27,7 +27,7 @@ def test_transient_input_leaves_a_self_sustained_peak():
     model.set_grip(None)
     model.step(1.0)
     u = model.snapshot()["STS_G"]
-    assert u.max() > 2.0
+    assert u.max() > 2.0 * UNIT
     assert abs(np.argmax(u) - model.layout.centre("STS_G", "PG")) <= 2
     assert model.decision().as_dict()["goal"] is None
 
@@ -46,7 +46,7 @@ def test_evidence_vision_reports_as_seen_ignites_sts(confidence):
 def test_without_input_the_field_rests_at_h():
     model = Model()
     model.step(1.0)
-    assert np.allclose(model.engine.u, model.params.fields.h, atol=1e-3)
+    assert np.allclose(model.engine.u, model.params.fields.h, atol=1e-3 * UNIT)
 
 
 def test_task_input_alone_stays_below_threshold_even_for_a_certain_goal():
@@ -54,7 +54,7 @@ def test_task_input_alone_stays_below_threshold_even_for_a_certain_goal():
     model.set_task([Goal("high", 0.12, 1.0)])
     model.step(2.0)
     pfc = model.snapshot()["PFC"]
-    assert -1.5 < pfc.max() < U_TH
+    assert -1.5 * UNIT < pfc.max() < U_TH
     assert model.decision().goal is None
 
 
@@ -68,7 +68,7 @@ def test_rising_inhibition_suppresses_the_competing_grip():
     _sts_grip(both, pg=4.5, fg=2.8)
     both.step(0.5)
     u = both.snapshot()["STS_G"]
-    assert u[:32].max() > 5.0
+    assert u[:32].max() > 5.0 * UNIT
     assert u[32:].max() < U_TH
 
 
@@ -100,8 +100,8 @@ def test_preshaping_brings_the_suprathreshold_response_markedly_earlier():
 
 
 def test_plain_amari_form_is_available_and_also_bistable():
-    model = Model(replace(ModelParams(), fields=replace(FieldParams(), gated=False, theta1=1.0,
-                                                            theta2=0.5)))
+    model = Model(replace(ModelParams(), fields=replace(FieldParams(), gated=False, theta1=1.0 * UNIT,
+                                                            theta2=0.5 * UNIT)))
     model.set_grip("PG")
     model.step(0.4)
     model.set_grip(None)

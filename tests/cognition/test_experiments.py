@@ -10,7 +10,7 @@ import pytest
 
 from cognition.errors import WeightsFileError
 from cognition.model import Model
-from cognition.params import U_TH, ModelParams
+from cognition.params import U_TH, UNIT, ModelParams
 from cognition.trials import EXPERIMENTS, Trial, always, run_trial, train
 
 
@@ -73,7 +73,7 @@ def test_experiment1_without_reinforcement_nothing_is_learned():
 
 def test_after_training_the_task_input_alone_ignites_nothing(trained):
     result = run_trial(trained, Trial(None, None, None))
-    assert result.history.max() < 15  # the cue field holds its colour peak; nothing else
+    assert result.history.max() < 15 * UNIT  # the cue field holds its colour peak; nothing else
     peaks = result.history[-1].max(axis=1)
     assert np.all(np.delete(peaks, 6) < U_TH)
 
@@ -143,9 +143,9 @@ def test_object_colour_alone_biases_pfc_to_the_goal_it_predicted(colour, goal):
     u = run_trial(model, Trial(None, None, None, colour=colour)).history[-1][model.layout.row("PFC")]
     site = {g: int(round(model.layout.height_to_site(h))) for g, h in (("high", 0.12), ("low", 0.0))}
     other = "low" if goal == "high" else "high"
-    assert u[site[goal]] > u[site[other]] + 0.05
+    assert u[site[goal]] > u[site[other]] + 0.05 * UNIT
     naive = run_trial(Model(), Trial(None, None, None, colour=colour)).history[-1][model.layout.row("PFC")]
-    assert u[site[goal]] > naive[site[goal]] + 0.05
+    assert u[site[goal]] > naive[site[goal]] + 0.05 * UNIT
 
 
 def test_same_inputs_and_seed_give_the_same_decision_and_timings():
