@@ -161,7 +161,8 @@ class ModelParams:
     dt: 0.002 s forward-Euler step (dt / tau = 0.1, well inside Euler's stable range for Eq. 1).
     pfc_heights: (-0.06, 0.26) m, the target heights mapped linearly onto PFC's sites; goals closer than
         4 sigma_exc sites apart cannot be told apart and are rejected.
-    colours: the object colours the CUE field knows.
+    colours: the object colours the CUE field knows: the twin's object palette (twin.scenario.COLORS, which
+        vision reports from and the cognition service passes in), so vision and CUE agree on the colour set.
     noise: 0, standard deviation of additive white noise on du (per sqrt(s)); off for the experiments.
     seed: the noise generator's seed.
     plain_fields: ("PF", "PFC"), the layers integrated in the plain Amari form (no f1 gate; MODEL.md allows
@@ -176,7 +177,7 @@ class ModelParams:
     n_sites: int = 64
     dt: float = 0.002
     pfc_heights: tuple[float, float] = (-0.06, 0.26)
-    colours: tuple[str, ...] = ("red", "green", "blue", "yellow")
+    colours: tuple[str, ...] = ("red", "green", "blue")
     noise: float = 0.0
     seed: int = 0
     plain_fields: tuple[str, ...] = ("PF", "PFC")

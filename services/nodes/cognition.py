@@ -58,6 +58,7 @@ from bus.messages import (Decision, Evidence, FieldSnapshot, Message, Reinforcem
 from cognition.errors import CognitionError, NoLinks, UnreadableLinks, WeightsFileError
 from cognition.layout import FIELDS
 from cognition.model import Goal, Model
+from cognition.params import ModelParams
 from cognition.recording import SnapshotWriter
 
 log = logging.getLogger(__name__)
@@ -91,8 +92,11 @@ class CognitionService:
 
     def __init__(self, config: CognitionConfig = CognitionConfig(), model: Model | None = None,
                  incarnation: str | None = None):
+        from twin.scenario import COLORS
+
         self.config = config
-        self.model = model or Model()
+        # the CUE field knows the colours vision reports: the twin's object palette, one list for both
+        self.model = model or Model(ModelParams(colours=tuple(COLORS)))
         self.counters: Counter[str] = Counter()
         self.trial = 0
         self.persist = True  # save the links after each learning event (TrialStart sets it per trial)

@@ -7,6 +7,10 @@ The experiments of the paper (section 4) as demonstrations of one scenario; each
     copy-means     PG + AT to high, full view; naive (how a link is first learned; not persisted)
     infer-goal     FG + BT to low, occluded after the grasp; the links of the last `train`
     goal-override  FG to high with the bar removed for the human (not for the robot); the links of `train`
+    cue-inference  naive: red object PG + AT to high and blue object FG + BT to low, three times each (the
+                   colour becomes predictive: cognition.sweep.CUE_REPETITIONS), then a red and a blue
+                   object demonstrated occluded after the grasp; the colour decides the goal from the
+                   scene on (a demonstration may set `color`, the object's colour, besides its own keys)
 
 `infer-goal` and `goal-override` run `train` first (saying so on stderr) when cognition has no links
 persisted for this cell (error kind NoLinks). Links that exist but cannot be read (kind UnreadableLinks)
@@ -17,7 +21,7 @@ stop the experiment with that error instead: retraining would overwrite them, wh
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from services.protocol.trial import NoLinks
 from twin.scenario import Scenario, default, load, loads
@@ -42,14 +46,18 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                "links", False, "experiment 2: discerning motor intention (Fig. 5)"),
     Experiment("goal-override", (dict(grip="FG", transport="AT", goal="high", bar=False, occlusion="none"),),
                "links", False, "experiment 3: goal-directed imitation (Fig. 6)"),
+    Experiment("cue-inference",
+               (dict(grip="PG", transport="AT", goal="high", bar=True, occlusion="none", color="red"),
+                dict(grip="FG", transport="BT", goal="low", bar=True, occlusion="none", color="blue")) * 3
+               + (dict(grip="PG", transport="AT", goal="high", bar=True, occlusion="after-grasp", color="red"),
+                  dict(grip="FG", transport="BT", goal="low", bar=True, occlusion="after-grasp", color="blue")),
+               "naive", False, "the object cue learned and used (paper section 5; issue 12)"),
 )}
 PROTOCOL = ("train", "copy-means", "infer-goal", "goal-override")
 
 
 def scenario_from(text_or_path: str | None, seed: int | None, *, is_path: bool = False) -> Scenario:
     """The scenario of a file (or TOML text), else the embedded default; `seed` overrides its seed."""
-    from dataclasses import replace
-
     if not text_or_path:
         s = default()
     else:
@@ -68,12 +76,15 @@ async def run_experiment(trial, name: str, scenario: Scenario, *, execute: bool 
     records = []
     for i, demo in enumerate(exp.demonstrations):
         weights = exp.weights if i == 0 else "keep"
+        demo = dict(demo)
+        color = demo.pop("color", None)
+        world = scenario if color is None else replace(scenario, object=replace(scenario.object, color=color))
         try:
-            rec = await trial.run(name, scenario.with_demonstration(**demo), weights, exp.persist, execute,
+            rec = await trial.run(name, world.with_demonstration(**demo), weights, exp.persist, execute,
                                   overwrite=overwrite and exp.persist)
         except NoLinks:  # the kind, not where it came from: an unreadable file (UnreadableLinks) propagates
             say(f"{name}: no links persisted by train for this cell; running train first")
             await run_experiment(trial, "train", scenario, execute=execute, say=say)
-            rec = await trial.run(name, scenario.with_demonstration(**demo), weights, exp.persist, execute)
+            rec = await trial.run(name, world.with_demonstration(**demo), weights, exp.persist, execute)
         records.append(rec)
     return records

@@ -14,8 +14,10 @@ from services.vision.observe import StereoObservation, StereoObserver
 from services.vision.scene import Apparatus, SceneEstimate, estimate_scene, object_color
 from services.vision.segmentation import Segmenter, model_from_rgb
 from services.vision.stereo import StereoRig
+from twin.scenario import COLORS as _OBJECT_PALETTE
 
-OBJECT_COLORS = ("red", "green", "blue")
+OBJECT_COLORS = tuple(_OBJECT_PALETTE)
+"""The object colours vision reports: the twin's object palette, the one list cognition's CUE field uses too."""
 
 
 def palette_segmenter(min_area: int = 4) -> Segmenter:
