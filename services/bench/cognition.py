@@ -4,6 +4,13 @@ Both step the whole architecture (7 fields, all couplings, a learning window ope
 the same state in the same process. Times are the best of several repetitions, the two taking turns (the
 machine is shared; the minimum is the least disturbed figure). Anchor: a C++ DNF simulator's 10.7 ns per site-step
 (PLATFORM.md); target speed-up over the naive implementation >= 5.
+
+The batched engine (cognition.batch, one (B, fields, n) array for B parameter sets) is timed the same way
+on `batch` = 256 sets drawn from the joint +-15 % box of the operating parameters, trained links and the
+same inputs: `batched_ns_per_site_step` (target <= 5 at batch >= 256); `batched_matches_single` runs a
+training demonstration and experiment 2 on a batch of 4 sets and on one single Model per set (the
+oracle) and says whether every decision agrees and the fields agree within 3 % (the learning refresh
+falls on a fixed 10-step grid in the batch, at crossings too in the single model).
 """
 
 from __future__ import annotations
@@ -18,6 +25,8 @@ from cognition.trials import DEFAULT_GOALS, EXPERIMENTS, TrialTiming, train
 
 TARGET_NS_PER_SITE_STEP = 10.7
 TARGET_SPEEDUP = 5.0
+TARGET_BATCHED_NS = 5.0
+BATCH = 256
 
 
 def _prepared_model() -> Model:
@@ -60,6 +69,50 @@ def _decision_wall_ms(model: Model) -> tuple[float, float]:
     return (time.perf_counter() - t0) * 1e3, model.t - t0_model
 
 
+def _batched(quick: bool) -> dict:
+    """Batched ns per site-step at BATCH parameter sets, and the oracle check against single models."""
+    import numpy as np
+
+    from cognition.batch import BatchModel
+    from cognition.params import ModelParams
+    from cognition.sweep import OPERATING, run_batch_trial, sample
+
+    batch = 32 if quick else BATCH
+    _, params = sample(ModelParams(), OPERATING, 0.15, batch, seed=0)
+    single = Model()
+    train(single)
+    bm = BatchModel(params)
+    bm.load_links(single)
+    bm.set_task(DEFAULT_GOALS)
+    bm.set_cue("red")
+    bm.set_grip("FG")
+    bm.step(0.02)
+    steps, repeats = (10, 2) if quick else (50, 5)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        bm.step(steps * bm.dt)
+        best = min(best, (time.perf_counter() - t0) / steps)
+    ns = best * 1e9 / (batch * len(FIELDS) * bm.n)
+    oracle = params[:4]
+    ob = BatchModel(oracle)
+    models = [Model(p) for p in oracle]
+    from cognition.trials import Trial, always, run_trial
+
+    matches = True
+    for trial, learn in ((Trial("PG", "AT", "high"), True), (EXPERIMENTS["infer-goal"], False)):
+        bt = run_batch_trial(ob, trial, reinforce=learn)
+        for b, m in enumerate(models):
+            r = run_trial(m, trial, always(1.0) if learn else None)
+            for cat in ("goal", "grip", "transport", "chain"):
+                i = bt.labels[cat][b]
+                matches &= (ob._pops[cat][i] if i >= 0 else None) == getattr(r.decision, cat)
+            matches &= bool(np.abs(bt.u_end[b] - r.history[-1]).max() <= 0.03 * np.abs(r.history[-1]).max())
+    return {"batch": batch, "batched_us_per_step": round(best * 1e6, 1), "batched_ns_per_site_step": round(ns, 2),
+            "target_batched_ns_per_site_step": TARGET_BATCHED_NS, "meets_batched_target": ns <= TARGET_BATCHED_NS,
+            "batched_matches_single": bool(matches)}
+
+
 def measure(quick: bool = False) -> dict:
     # one learning window of repeats x steps x dt of model time (1.5 s: weights grow, as in a long window)
     steps, ref_steps, repeats = (100, 10, 5) if quick else (100, 20, 15)
@@ -94,5 +147,6 @@ def measure(quick: bool = False) -> dict:
         "target_speedup": TARGET_SPEEDUP,
         "meets_ns_target": ns <= TARGET_NS_PER_SITE_STEP,
         "meets_speedup_target": naive / fast >= TARGET_SPEEDUP,
+        **_batched(quick),
         "load_avg_1min": round(os.getloadavg()[0], 2),
     }

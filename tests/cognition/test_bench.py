@@ -10,3 +10,5 @@ def test_bench_reports_every_key_with_sane_values():
         assert figures[key] > 0, key
     assert figures["sites"] == 7 * 64
     assert abs(figures["ns_per_site_step"] - figures["us_per_step"] * 1e3 / figures["sites"]) < 0.1
+    assert figures["batch"] > 0 and figures["batched_ns_per_site_step"] > 0
+    assert figures["batched_matches_single"] is True
