@@ -16,6 +16,7 @@ matplotlib (Agg, no display). Files:
     exp3_goal_seen_late.png          the same, the placed object seen only at 1.3 s: the inference is overridden
     train_demonstrations.png         the two learning trials (PG + AT -> high, FG + BT -> low)
     decision_times.png               when goal, chain, grip and transport became peaks, per experiment
+    goal_memory.png                  decision times against the goal probabilities the task input memorized
 """
 
 from __future__ import annotations
@@ -259,6 +260,39 @@ def plot_decision_times(plt, results: dict[str, TrialResult], path: Path) -> Non
     plt.close(fig)
 
 
+def memory_decision_times(counts=((4, 1), (2, 1), (1, 1), (1, 2), (1, 4))) -> list[tuple[float, float, float]]:
+    """(p(low) memorized, t_decision of FG alone -> low, of PG alone -> high) after training, for each
+    memory of (low, high) experiences: the task input's goal probabilities set how fast a goal is inferred."""
+    model = Model()
+    train(model)
+    links = {name: (w.p.copy(), w.q.copy(), w.c.copy()) for name, w in model.weights.items()}
+    out = []
+    for n_low, n_high in counts:
+        model.goal_counts = {"low": float(n_low), "high": float(n_high)}
+        for name, (p, q, c) in links.items():
+            model.weights[name].set_terms(p, q, c)
+        p_low = next(g.probability for g in model.remembered(DEFAULT_GOALS) if g.label == "low")
+        t_fg = run_trial(model, EXPERIMENTS["infer-goal"]).decision.t_decision
+        t_pg = run_trial(model, Trial("PG", None, None)).decision.t_decision
+        out.append((p_low, t_fg, t_pg))
+    return out
+
+
+def plot_memory(plt, path: Path) -> None:
+    rows = memory_decision_times()
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    p = [r[0] for r in rows]
+    ax.plot(p, [r[1] - 0.3 for r in rows], "o-", label="FG seen: low goal, FG + BT")
+    ax.plot(p, [r[2] - 0.3 for r in rows], "s--", label="PG seen: high goal, PG + AT")
+    ax.set_xlabel("p(low) memorized by the task input")
+    ax.set_ylabel("decision time after the grasp (s)")
+    ax.set_title("memorized goal probabilities: a less expected goal is inferred later", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _label(r: TrialResult) -> str:
     d = r.decision
     return f"{d.goal}/{d.grip}/{d.transport}"
@@ -302,6 +336,8 @@ def render(outdir: Path) -> list[Path]:
         written.append(outdir / fname)
     plot_decision_times(plt, results, outdir / "decision_times.png")
     written.append(outdir / "decision_times.png")
+    plot_memory(plt, outdir / "goal_memory.png")
+    written.append(outdir / "goal_memory.png")
     return written
 
 

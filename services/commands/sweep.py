@@ -10,7 +10,9 @@ checks on all of them. Parameter sets:
 - --around F       each operating-region parameter (cognition.sweep.OPERATING) alone at 1 - F and 1 + F
                    of its shipped value (no PARAM needed);
 - --box F          with --samples N: N points from the joint box of every OPERATING parameter at +-F;
-- --noise S        field noise of stationary spread S about the resting level, with --seeds K repeats.
+- --noise S        field noise of stationary spread S about the resting level, with --seeds K repeats;
+- --form printed   Eq. 1 as printed (f1-gated) in every layer instead of the shipped variant (PF and PFC in
+                   the plain Amari form, ModelParams.plain_fields says why): the sweep that shows why.
 Output: a table (stdout, and DIR/sweep.csv), heat maps of where each check passes (DIR/sweep_<check>.png:
 the first two parameters as axes, the pass fraction as colour; one axis gives a strip) and, with --json,
 one JSON object as the last line of stdout: {"count", "pass": {check: fraction}, "files", ...}.
@@ -43,6 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     parser.add_argument("--seeds", type=int, default=1, help="noise seeds per parameter set")
     parser.add_argument("--seed", type=int, default=0, help="seed of the sampler and the noise")
     parser.add_argument("--batch", type=int, default=512, help="elements per batched run")
+    parser.add_argument("--form", choices=("variant", "printed"), default="variant",
+                        help="printed: Eq. 1 with the f1 gate in every layer; variant: PF and PFC plain (shipped)")
     parser.add_argument("--out", type=Path, default=None, help="folder for sweep.csv and the heat maps")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
 
@@ -74,7 +78,7 @@ def parse_range(text: str) -> tuple[str, float, float, int]:
 
 def parameter_sets(args) -> tuple[list[str], list[dict[str, float]], list[ModelParams]]:
     """The swept names, each set's values, and the ModelParams (before noise seeds)."""
-    base = ModelParams()
+    base = ModelParams() if getattr(args, "form", "variant") == "variant" else ModelParams(plain_fields=())
     if args.around is not None:
         rows = perturb(base, OPERATING, args.around)
         return (list(OPERATING), [{n: float(get_param(p, n)) for n in OPERATING} for _, p in rows],
@@ -101,6 +105,7 @@ def parameter_sets(args) -> tuple[list[str], list[dict[str, float]], list[ModelP
             p = with_param(p, name, int(round(x)) if isinstance(get_param(base, name), int) else x)
         sets.append(p)
     return names, values, sets
+
 
 
 def run_sweep(args, say=None) -> dict:
