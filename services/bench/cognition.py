@@ -94,7 +94,7 @@ def _batched(quick: bool) -> dict:
         bm.step(steps * bm.dt)
         best = min(best, (time.perf_counter() - t0) / steps)
     ns = best * 1e9 / (batch * len(FIELDS) * bm.n)
-    oracle = params[:4]
+    oracle = params[:2 if quick else 4]
     ob = BatchModel(oracle)
     models = [Model(p) for p in oracle]
     from cognition.trials import Trial, always, run_trial

@@ -11,6 +11,7 @@ checks on all of them. Parameter sets:
                    of its shipped value (no PARAM needed);
 - --box F          with --samples N: N points from the joint box of every OPERATING parameter at +-F;
 - --noise S        field noise of stationary spread S about the resting level, with --seeds K repeats;
+- no PARAM         the shipped parameter set alone (with --noise S --seeds K: the noise result);
 - --form printed   Eq. 1 as printed (f1-gated) in every layer instead of the shipped variant (PF and PFC in
                    the plain Amari form, ModelParams.plain_fields says why): the sweep that shows why.
 Output: a table (stdout, and DIR/sweep.csv), heat maps of where each check passes (DIR/sweep_<check>.png:
@@ -89,8 +90,8 @@ def parameter_sets(args) -> tuple[list[str], list[dict[str, float]], list[ModelP
         _, ps = sample(base, OPERATING, args.box, args.samples, args.seed)
         return list(OPERATING), [{n: float(get_param(p, n)) for n in OPERATING} for p in ps], ps
     axes = [parse_range(r) for r in args.ranges]
-    if not axes:
-        raise ValueError("give at least one PARAM=LO:HI[:N], or --around F, or --box F --samples N")
+    if not axes:                                     # the shipped set alone (e.g. with --noise and --seeds)
+        return ["fields.h"], [{"fields.h": base.fields.h}], [base]
     names = [a[0] for a in axes]
     if args.samples > 0:
         rng = np.random.default_rng(args.seed)
@@ -124,7 +125,9 @@ def run_sweep(args, say=None) -> dict:
         res = evaluate(chunk, seed=args.seed + start)
         for c in checks:
             checks[c][start:start + len(chunk)] = res[c]
-        say(f"sweep: {start + len(chunk)}/{len(elements)} elements, {time.perf_counter() - t0:.0f} s")
+        done = start + len(chunk)
+        say(f"sweep: {done}/{len(elements)} elements, {time.perf_counter() - t0:.0f} s, so far all checks pass in "
+            f"{checks['all'][:done].mean():.3f} ({', '.join(f'{c} {checks[c][:done].mean():.3f}' for c in CHECKS)})")
     frac = {c: v.reshape(len(sets), seeds).mean(axis=1) for c, v in checks.items()}
     return {"names": names, "values": values, "fractions": frac, "seeds": seeds, "count": len(sets),
             "elements": len(elements), "wall_s": round(time.perf_counter() - t0, 1),

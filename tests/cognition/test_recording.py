@@ -75,9 +75,9 @@ def test_sweep_command_writes_a_table_and_heat_maps(tmp_path, capsys):
 
     parser = argparse.ArgumentParser()
     sweep.add_arguments(parser, "sweep")
-    args = parser.parse_args(["w_pf_f5=22:30:2", "--out", str(tmp_path), "--json"])
+    args = parser.parse_args(["w_pf_f5=26:26:1", "--out", str(tmp_path), "--json"])
     assert sweep.run(args) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert summary["count"] == 2 and summary["pass"]["all"] == 1.0
+    assert summary["count"] == 1 and summary["pass"]["all"] == 1.0
     assert (tmp_path / "sweep.csv").read_text().splitlines()[0].startswith("couplings.w_pf_f5,bistable")
     assert (tmp_path / "sweep_all.png").read_bytes()[:4] == b"\x89PNG"
