@@ -165,13 +165,21 @@ class ModelParams:
         vision reports from and the cognition service passes in), so vision and CUE agree on the colour set.
     noise: 0, standard deviation of additive white noise on du (per sqrt(s)); off for the experiments.
     seed: the noise generator's seed.
-    plain_fields: ("PF", "PFC"), the layers integrated in the plain Amari form (no f1 gate; MODEL.md allows
-        it). With the gate, inhibition only reaches sites above threshold, so an alternative whose input is
-        above threshold ignites whatever its competitors do: experiment 3 then ends with both chains and
-        both goals active. Ungated, a layer's global inhibition reaches alternatives still below threshold:
-        one chain and one goal win, a stronger new input (the placed object seen) can displace an inferred
-        goal, and the losers' f2 stays near 0, so Eq. 3 does not associate them. STS, F5 and CUE use Eq. 1
-        as printed.
+    plain_fields: ("PF", "PFC"), the named variant "plain PF and PFC": these two layers integrate the plain
+        Amari form (no f1 gate; MODEL.md allows it), STS, F5 and CUE Eq. 1 as printed. Why: with the gate,
+        global inhibition only reaches sites above theta_1, so an alternative whose input is above threshold
+        ignites whatever its competitors do; experiment 3 then ends with both chains and both goals active
+        and the cue cannot select a goal. Measured (`mirrorfield sweep --form printed`): with the gate in
+        every layer experiment 3 and the cue experiment fail at all 30 points of gain_pfc_pf 7-21 x a_goal
+        32-64 and at all 5 of h = -12.8 .. -11.2 (UNIT = 4), while the other checks pass at most of them.
+        Ungated, a layer's global inhibition reaches alternatives still below threshold: one chain and one
+        goal win, a stronger new input (the placed object seen) can displace an inferred goal, and the
+        losers' f2 stays near 0, so Eq. 3 does not associate them.
+    operating region (issue 12; `mirrorfield sweep --around 0.25`, tests/cognition/test_region.py pins the
+        edges): w_pf_f5, gain_pfc_pf, gain_pf_pfc and theta_1 hold every check at +-25 %; the narrow ones
+        are h (-3.1 .. -3.0 UNIT: closer to threshold one primitive decides a chain, further preshaping
+        no longer speeds PFC up), A (+-10 %) and the cue gain (0.07 .. 0.13 UNIT), each for a reason
+        stated with its number. Field noise of stationary spread 0.25 keeps every check (64 of 64 seeds).
     """
 
     n_sites: int = 64
