@@ -107,6 +107,8 @@ class BatchModel:
         kern = a_exc[:, None, None] * np.exp(-(d[None] ** 2) / (2.0 * sig[:, None, None] ** 2)) - w_inh[:, None, None]
         m = np.concatenate([kern, kern.sum(axis=2)[:, None, :]], axis=1)      # (B, n + 1, n)
         self._m = _flush(0.25 * self._khb[:, None, None] * m, f)
+        # one kernel for the whole batch (e.g. noise seeds of one set): one flat product instead of B small
+        self._m_shared = self._m[0] if np.all(self._m == self._m[:1]) else None
         # the fixed pathway STS -> PF -> F5: maps shared, weights per element; <q, f2> = (sum q + <q, g2>) / 2
         terms = fixed_terms(lay, p0.couplings)
         self._src = sorted({lay.row(t.source) for t in terms})
@@ -199,7 +201,10 @@ class BatchModel:
         B, L, n = v.shape
         np.subtract(v[None], self._c, out=zin)
         np.tanh(zin, out=zin)                                     # g2 = 2 f2 - 1, g1 = 2 f1 - 1
-        np.matmul(z[0], self._m, out=j)                           # J = k hb / 2 (K f2)
+        if self._m_shared is not None:                            # J = k hb / 2 (K f2)
+            np.matmul(z[0].reshape(B * L, n + 1), self._m_shared, out=j.reshape(B * L, n))
+        else:
+            np.matmul(z[0], self._m, out=j)
         g1 = zin[1]
         np.multiply(g1, j, out=g1)
         v *= self._omk

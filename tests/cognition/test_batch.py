@@ -69,3 +69,12 @@ def test_the_regime_check_reports_sets_that_leave_the_bistable_regime():
     assert any("task input alone" in r or "at rest" in r for r in batch.regime[1].reasons)
     assert any("Amari" in r for r in batch.regime[2].reasons)
     assert any("no self-sustained peak" in r for r in batch.regime[2].reasons)
+
+
+def test_a_batch_of_one_parameter_set_takes_the_shared_kernel_path_and_still_matches():
+    batch = BatchModel([ModelParams()] * 2)
+    assert batch._m_shared is not None
+    model = Model()
+    bt = run_batch_trial(batch, EXPERIMENTS["copy-means"])
+    r = run_trial(model, EXPERIMENTS["copy-means"])
+    assert np.abs(bt.u_end - r.history[-1]).max() < 1e-3 * np.abs(r.history[-1]).max()
