@@ -29,8 +29,10 @@ import numpy as np
 
 from cognition.layout import FIELDS, gaussian
 from cognition.model import Goal, Model
-from cognition.params import U_TH
+from cognition.params import U_TH, UNIT
 from cognition.trials import DEFAULT_GOALS, EXPERIMENTS, Trial, TrialResult, always, run_trial, train
+
+VMAX = 5 * UNIT  # colour scale of the activation maps: rest (h = -3 UNIT) to a strong peak
 
 TITLES = {"STS_G": "STS grip", "STS_T": "STS transport", "PF": "PF chains", "F5_G": "F5 grip",
           "F5_T": "F5 transport", "PFC": "PFC goal (target height)", "CUE": "object cue (colour)"}
@@ -78,7 +80,7 @@ def plot_run_trial(plt, records, path: Path, pfc_heights=(-0.06, 0.26)) -> None:
              "F5_T": last.get("t_transport")}
     seen = {"STS_G": "grip", "STS_T": "transport", "PFC": "placed", "CUE": "cue"}
     for ax, (i, field) in zip(axes, enumerate(fields)):
-        im = ax.imshow(u[:, i].T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-8, vmax=8,
+        im = ax.imshow(u[:, i].T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-VMAX, vmax=VMAX,
                        extent=(t[0], t[-1] if len(t) > 1 else 1.0, -0.5, u.shape[2] - 0.5), interpolation="nearest")
         if field == "PFC":
             ax.set_yticks([lay.height_to_site(h) for h in (0.12, 0.0)], ["high", "low"], fontsize=7)
@@ -148,7 +150,7 @@ def plot_trial(plt, model: Model, result: TrialResult, trial: Trial, title: str,
     """One column of heatmaps, a row per layer: u(site, t), with evidence windows and decision times."""
     fig, axes = plt.subplots(len(FIELDS), 1, figsize=(9, 13), sharex=True)
     t = result.times
-    vmax = 8.0
+    vmax = VMAX
     tm = trial.timing
     windows = [("grasp", tm.grasp, trial.grip), ("transport", tm.transport, trial.transport),
                ("placed", (tm.grasp[0], tm.placed[1]) if trial.goal_with_grasp else tm.placed, trial.placed)]
@@ -185,25 +187,23 @@ def plot_trial(plt, model: Model, result: TrialResult, trial: Trial, title: str,
 
 
 def plot_fig3(plt, path: Path) -> None:
-    """Fig. 3 in PFC preshaped by the task input (both goals, below u_TH): A, the placed object seen at
-    the high target (confidence 1) and, weaker, at the low one (0.5) at once: the high goal's peak
-    stabilises itself and its rising inhibition suppresses the low goal, which the same input alone
-    ignites; B, u at the goal's site for a moderate input (confidence 0.3) with and without preshaping."""
+    """Fig. 3 in PFC preshaped by the task input (both goals, below u_TH): A, a stimulus of 3 UNIT at the
+    high goal and one of 2 UNIT at the low goal at once: the high goal's peak stabilises itself and its
+    rising inhibition suppresses the low goal, which the same 2 UNIT alone ignites; B, u at the high
+    goal's site for a stimulus of 2.5 UNIT with and without preshaping (the goals not part of the task)."""
     lay_model = Model()
     lay, n = lay_model.layout, lay_model.layout.n
     row = lay.row("PFC")
     hi, lo = (int(round(lay.height_to_site(h))) for h in (0.12, 0.0))
 
-    def course(goals, placed, seconds=0.3, before=0.5):
+    def course(goals, stimuli, seconds=0.3, before=0.5):
         m = Model()
         m.set_task(goals)
         m.step(before)
         ext = m.external_input()
-        for label, conf in placed:
+        for label, amplitude in stimuli:
             height = next(g.height for g in goals if g.label == label)
-            ip = m.params.inputs
-            ext[row] += ip.a_goal * (ip.evidence_floor + (1 - ip.evidence_floor) * conf) * gaussian(
-                n, lay.height_to_site(height), ip.sigma)
+            ext[row] += amplitude * UNIT * gaussian(n, lay.height_to_site(height), m.params.inputs.sigma)
         m.engine.set_external(ext)
         ts, us = [], []
         for _ in range(int(round(seconds / m.params.dt))):
@@ -212,29 +212,29 @@ def plot_fig3(plt, path: Path) -> None:
             us.append(m.snapshot()["PFC"])
         return np.array(ts), np.array(us)
 
-    t_a, u_a = course(DEFAULT_GOALS, [("high", 1.0), ("low", 0.5)])
-    _, u_alone = course(DEFAULT_GOALS, [("low", 0.5)])
-    t_pre, u_pre = course(DEFAULT_GOALS, [("high", 0.3)])
-    t_rest, u_rest = course((Goal("high", 0.12, 0.0), Goal("low", 0.0, 0.0)), [("high", 0.3)])
+    t_a, u_a = course(DEFAULT_GOALS, [("high", 3.0), ("low", 2.0)])
+    _, u_alone = course(DEFAULT_GOALS, [("low", 2.0)])
+    t_pre, u_pre = course(DEFAULT_GOALS, [("high", 2.5)])
+    t_rest, u_rest = course((Goal("high", 0.12, 0.0), Goal("low", 0.0, 0.0)), [("high", 2.5)])
     fig, (a, a2, b) = plt.subplots(1, 3, figsize=(15, 4))
-    im = a.imshow(u_a.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-8, vmax=8,
+    im = a.imshow(u_a.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-VMAX, vmax=VMAX,
                   extent=(t_a[0], t_a[-1], -0.5, n - 0.5))
     a.set_yticks([hi, lo], ["high", "low"])
-    a.set_xlabel("time since the placed object is seen (s)")
-    a.set_title("A: PFC preshaped by the task: the stronger input builds a self-stabilised peak", fontsize=9)
+    a.set_xlabel("time since stimulus onset (s)")
+    a.set_title("A: PFC preshaped by the task: the stronger stimulus wins", fontsize=9)
     fig.colorbar(im, ax=a, label="u")
-    a2.plot(t_a, u_a[:, hi], "-", label="high (confidence 1)")
-    a2.plot(t_a, u_a[:, lo], "--", label="low (0.5), high seen too")
-    a2.plot(t_a, u_alone[:, lo], ":", label="low (0.5) alone")
+    a2.plot(t_a, u_a[:, hi], "-", label="high (3 UNIT)")
+    a2.plot(t_a, u_a[:, lo], "--", label="low (2 UNIT), high stimulated too")
+    a2.plot(t_a, u_alone[:, lo], ":", label="low (2 UNIT) alone")
     a2.axhline(U_TH, color="grey", lw=0.8)
-    a2.set_xlabel("time since the placed object is seen (s)")
+    a2.set_xlabel("time since stimulus onset (s)")
     a2.set_ylabel("u at the goal's site")
     a2.set_title("A: the rising inhibition suppresses the alternative", fontsize=9)
     a2.legend(fontsize=7)
     b.plot(t_pre, u_pre[:, hi], "-", label="with pre-activation (task input)")
     b.plot(t_rest, u_rest[:, hi], "--", label="without pre-activation")
     b.axhline(U_TH, color="grey", lw=0.8)
-    b.set_xlabel("time since the placed object is seen (s)")
+    b.set_xlabel("time since stimulus onset (s)")
     b.set_ylabel("u at the goal's site (PFC)")
     b.set_title("B: preshaping speeds up the suprathreshold response", fontsize=9)
     b.legend(fontsize=8)
