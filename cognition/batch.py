@@ -390,11 +390,17 @@ class BatchModel:
             pmax = self.probabilities.max(axis=1, keepdims=True)
             rel = self.probabilities / np.where(pmax > 0, pmax, 1.0)
             a = self.dense("PFC-PF")
+            chains = np.zeros((self.B, self.n))
+            strongest = np.zeros(self.B)
             for i, g in enumerate(self.goals):
                 site = self._gauss(lay.height_to_site(g.height))
                 ext[:, lay.row("PFC")] += ip["a_task"][:, None] * rel[:, i, None] * site
                 unit = site / site.sum(axis=1, keepdims=True)
-                ext[:, lay.row("PF")] += (ip["a_expect"] * rel[:, i])[:, None] * np.einsum("bxy,by->bx", a, unit)
+                chain = rel[:, i, None] * np.einsum("bxy,by->bx", a, unit)
+                chains += chain
+                strongest = np.maximum(strongest, chain.max(axis=1))
+            scale = np.where(strongest > 0, ip["a_expect"] / np.where(strongest > 0, strongest, 1.0), 0.0)
+            ext[:, lay.row("PF")] += scale[:, None] * chains
         label, conf = self._inputs["placed"]
         if label is not None:
             g = next(g for g in self.goals if g.label == label)

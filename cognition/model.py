@@ -211,12 +211,17 @@ class Model:
                 ext[lay.row("PFC")] += (ip.a_task * g.probability / p_max
                                         * gaussian(n, lay.height_to_site(g.height), ip.sigma))
         if self.goals and ip.a_expect > 0:
-            # the task's expectation of means: each goal's learned chains, through a(x, y) from its site
+            # the task's expectation of means: each goal's learned chains, through a(x, y) from its site,
+            # normalised so the strongest learned chain gets a_expect (InputParams.a_expect says why)
             a = self.weights["PFC-PF"].dense()
             p_max = max(g.probability for g in self.goals) or 1.0
+            chains = []
             for g in self.goals:
                 site = gaussian(n, lay.height_to_site(g.height), ip.sigma)
-                ext[lay.row("PF")] += ip.a_expect * g.probability / p_max * (a @ (site / site.sum()))
+                chains.append(g.probability / p_max * (a @ (site / site.sum())))
+            strongest = max(float(np.max(c)) for c in chains)
+            if strongest > 0:
+                ext[lay.row("PF")] += ip.a_expect / strongest * np.sum(chains, axis=0)
         label, conf = self._placed
         if label is not None:
             height = next(g.height for g in self.goals if g.label == label)

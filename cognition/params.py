@@ -134,8 +134,12 @@ class InputParams:
         keeps every experiment; 1.9 lets preshaped goals and their chains ignite each other.
     a_expect: 1.0, the task's expectation of means (paper: "the robot's expectation about possible goals
         and means"): each task goal preshapes the PF chains learned for it, through a(x, y) from the goal's
-        PFC site (unit mass); a learned chain gets about +1. With one STS primitive (+1.6) that crosses PF's
-        threshold (experiment 2), alone it does not. Swept: 0.7-1.3 keep every experiment.
+        PFC site (unit mass), times p / p_max, normalised so the strongest learned chain gets a_expect: the
+        expectation says which means were learned for a goal, not how often (Eq. 3 lets a link grow with
+        every repetition, towards eta / (1 + decay) = 2.5 for a pair seen every other trial, and unnormalised
+        the expectation of a goal trained three times ignited its chain from the task input alone, before
+        anything was seen: measured in a stack run of cue-inference). With one STS primitive (+1.6) it
+        crosses PF's threshold (experiment 2), alone it does not. Swept: 0.7-1.3 keep every experiment.
     a_cue: 4.0, the object colour into the CUE field (a peak while the object is seen).
     sigma: 3 sites, the width of every external input.
     evidence_floor: 0.5, evidence seen with confidence c enters at a * (0.5 + 0.5 c): whatever vision
