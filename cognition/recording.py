@@ -4,7 +4,8 @@ The cognition service writes it into the run directory (services/nodes/cognition
 figures --run` reads it back to draw Figs. 4-6 from a real run. A record:
     {"t": sim time (s), "trial": observation number, "label": the trial's name ("" before any TrialStart),
      "fields": [field names], "n": sites, "u": float32 bytes (fields x n),
-     "inputs": {"grip", "transport", "placed", "cue": label or None}, "decision": Decision.as_dict()}
+     "inputs": {"grip", "transport", "placed", "cue": label or None},
+     "decision": {"goal", "grip", "transport", "chain": label or None, "t_<each>": sim time or None, "complete"}}
 Records are self-contained and appended with one write each, so a run cut short leaves a readable
 prefix: `read_records` stops at a truncated last record.
 """

@@ -76,8 +76,14 @@ def plot_run_trial(plt, records, path: Path, pfc_heights=(-0.06, 0.26)) -> None:
     lay = Layout.from_params(ModelParams())
     fig, axes = plt.subplots(len(fields), 1, figsize=(9, 13), sharex=True)
     last = records[-1].decision
-    marks = {"PFC": last.get("t_goal"), "PF": last.get("t_chain"), "F5_G": last.get("t_grip"),
-             "F5_T": last.get("t_transport")}
+    marks = {}
+    for field_name, cat in (("PFC", "goal"), ("PF", "chain"), ("F5_G", "grip"), ("F5_T", "transport")):
+        # from the decision stream itself: the first snapshot since which the final label has held
+        held = None
+        for r in records:
+            held = (held if held is not None else r.t) if r.decision.get(cat) == last.get(cat) else None
+        if last.get(cat) is not None and held is not None:
+            marks[field_name] = held
     seen = {"STS_G": "grip", "STS_T": "transport", "PFC": "placed", "CUE": "cue"}
     for ax, (i, field) in zip(axes, enumerate(fields)):
         im = ax.imshow(u[:, i].T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-VMAX, vmax=VMAX,

@@ -315,8 +315,11 @@ class CognitionService:
                              pfc_heights=list(self.model.layout.pfc_heights))
         if self._writer is not None:
             try:
+                d = self.decision()               # times in sim time, like the record's t
                 self._writer.write(snap.t, self.trial, self.label, FIELDS, snap.u, self.model.inputs(),
-                                   self.model.decision().as_dict())
+                                   {"goal": d.goal, "grip": d.grip, "transport": d.transport, "chain": d.chain,
+                                    "t_goal": d.t_goal, "t_grip": d.t_grip, "t_transport": d.t_transport,
+                                    "t_chain": d.t_chain, "complete": d.complete})
             except OSError as exc:            # a full disk must not stop the decisions
                 self.counters["snapshot_file_errors"] += 1
                 if "snapshot_file" not in self._logged:
