@@ -153,3 +153,21 @@ def test_trial_start_takes_naive_persisted_or_kept_links(tmp_path):
     assert svc.model.weights["PFC-PF"].rank == 1
     svc.start_trial(TrialStart(trial=4, experiment="goal-override", weights="keep"))
     assert svc.model.weights["PFC-PF"].rank == 1 and svc.model.engine.max_u().max() < 0
+
+
+def test_the_scene_preshapes_with_the_memorized_goal_probabilities(tmp_path):
+    service = CognitionService(CognitionConfig(weights_path=str(tmp_path / "w.npz")))
+    service.model.goal_counts = {"low": 3.0, "high": 1.0}
+    service.handle(scene(0.0))
+    p = {g.label: g.probability for g in service.model.goals}
+    assert p == pytest.approx({"high": 2 / 6, "low": 4 / 6})
+
+
+def test_the_cue_field_knows_the_colours_vision_reports(tmp_path):
+    from services.vision.pipeline import OBJECT_COLORS
+
+    service = CognitionService(CognitionConfig(weights_path=str(tmp_path / "w.npz")))
+    assert service.model.layout.colours == OBJECT_COLORS
+    from cognition.params import ModelParams
+
+    assert ModelParams().colours == OBJECT_COLORS        # the library's default agrees with the palette
