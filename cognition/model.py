@@ -73,6 +73,14 @@ class Model:
         self._residual = 0.0
         self._rewire()
 
+    def regime(self):
+        """Whether these parameters keep a field bistable, measured (cognition.amari.regime): Amari's
+        condition alone (checked at construction) misses a sigmoid field that ignites at rest or under the
+        task input, or whose peak dies or spreads."""
+        from cognition.amari import regime
+
+        return regime(self.params)
+
     # --- time -----------------------------------------------------------------------------------------
     @property
     def t(self) -> float:

@@ -36,3 +36,14 @@ def test_sigmoid_is_half_at_threshold_and_never_overflows():
     assert float(sigmoid(0.3, 4.0, 0.3)) == pytest.approx(0.5)
     assert float(sigmoid(-1e6, 4.0, 0.0)) == 0.0
     assert float(sigmoid(1e6, 4.0, 0.0)) == 1.0
+
+
+def test_the_numerical_regime_check_flags_what_amaris_condition_misses():
+    from cognition.model import Model
+    from cognition.params import ModelParams
+
+    assert Model().regime().ok
+    near = replace(ModelParams(), fields=replace(FieldParams(), h=-2.2 * UNIT))   # Amari: still bistable
+    check_bistable(near.fields)
+    report = Model(near).regime()
+    assert not report.ok and any("task input alone" in r or "at rest" in r for r in report.reasons)
