@@ -179,11 +179,17 @@ class ModelParams:
         Ungated, a layer's global inhibition reaches alternatives still below threshold: one chain and one
         goal win, a stronger new input (the placed object seen) can displace an inferred goal, and the
         losers' f2 stays near 0, so Eq. 3 does not associate them.
-    operating region (issue 12; `mirrorfield sweep --around 0.25`, tests/cognition/test_region.py pins the
-        edges): w_pf_f5, gain_pfc_pf, gain_pf_pfc and theta_1 hold every check at +-25 %; the narrow ones
-        are h (-3.1 .. -3.0 UNIT: closer to threshold one primitive decides a chain, further preshaping
-        no longer speeds PFC up), A (+-10 %) and the cue gain (0.07 .. 0.13 UNIT), each for a reason
-        stated with its number. Field noise of stationary spread 0.25 keeps every check (64 of 64 seeds).
+    operating region (issue 12; tests/cognition/test_region.py pins the edges). `mirrorfield sweep --around
+        0.25`: 14 of the 24 one-at-a-time +-25 % sets hold every check; theta_1, sigma, w_pf_f5,
+        gain_pfc_pf and gain_pf_pfc hold at both ends, w_inhib, w_sts_pf, the cue gain and eta at one
+        (+25 % of w_sts_pf, the cue gain or eta, -25 % of w_inhib let one primitive or one pairing decide:
+        training fails); h holds only within about -3.1 .. -3.0 UNIT, A within about +-10 % and beta not
+        below its value. The reason is arithmetic: h and the inputs add in Eq. 1, so the ignition threshold
+        moves one for one with h, and a layer that must ignite for two inputs but not for one (PF for grip
+        and transport, or grip and the expectation) cannot hold that for a threshold range wider than 2:1,
+        which h +-25 % (-15 .. -9 UNIT, with the threshold about 0.9 UNIT above h) already is. In the joint
+        +-15 % box (`--box 0.15 --samples 1000`) every check held in 10.8 %. Field noise of stationary
+        spread 0.25 keeps every check (64 of 64 seeds).
     """
 
     n_sites: int = 64
