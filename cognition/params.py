@@ -187,7 +187,8 @@ class ModelParams:
         below its value. The reason is arithmetic: h and the inputs add in Eq. 1, so the ignition threshold
         moves one for one with h, and a layer that must ignite for two inputs but not for one (PF for grip
         and transport, or grip and the expectation) cannot hold that for a threshold range wider than 2:1,
-        which h +-25 % (-15 .. -9 UNIT, with the threshold about 0.9 UNIT above h) already is. In the joint
+        which h +-25 % already is (-3.75 .. -2.25 UNIT; with the ignition point about 0.9 UNIT below u_TH the
+        input threshold spans 1.35 .. 2.85 UNIT, 2.1:1). In the joint
         +-15 % box (`--box 0.15 --samples 1000`) every check held in 10.8 %. Field noise of stationary
         spread 0.25 keeps every check (64 of 64 seeds).
     """
