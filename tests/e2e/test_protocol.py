@@ -58,8 +58,9 @@ def test_the_report_has_the_contract_shape_and_success_needs_the_demonstrated_go
 
 
 def test_each_experiment_sets_only_the_demonstration_and_train_comes_first():
-    assert PROTOCOL[0] == "train" and set(PROTOCOL) == set(EXPERIMENTS)
-    assert [e.weights for e in EXPERIMENTS.values()] == ["naive", "naive", "links", "links"]
+    # the paper's protocol; cue-inference (issue 12) is an extra preset, not part of the demo's protocol
+    assert PROTOCOL[0] == "train" and set(PROTOCOL) == set(EXPERIMENTS) - {"cue-inference"}
+    assert [EXPERIMENTS[n].weights for n in PROTOCOL] == ["naive", "naive", "links", "links"]
     assert [n for n, e in EXPERIMENTS.items() if e.persist] == ["train"]
     assert EXPERIMENTS["infer-goal"].demonstrations[0]["occlusion"] == "after-grasp"
     assert EXPERIMENTS["goal-override"].demonstrations[0] == dict(grip="FG", transport="AT", goal="high", bar=False,
@@ -67,8 +68,11 @@ def test_each_experiment_sets_only_the_demonstration_and_train_comes_first():
     base = scenario_from(None, 7)
     for e in EXPERIMENTS.values():
         for demo in e.demonstrations:
+            demo = dict(demo)
+            color = demo.pop("color", None)     # cue-inference also sets the object's colour, nothing else
             s = base.with_demonstration(**demo)
             assert dataclasses.replace(s, demonstration=base.demonstration) == base
+            assert color is None or e.name == "cue-inference"
 
 
 def test_a_scenario_with_a_bad_key_is_refused_naming_it():
