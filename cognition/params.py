@@ -1,7 +1,8 @@
 """Every number of the cognition model, in frozen dataclasses, each justified where the paper gives none.
 
 Units: model time in seconds (s), field sites as the unit of length along a field (dx = 1 site), target
-heights in metres (m). Activations are dimensionless; u_TH = 0 is the threshold for a self-sustained peak.
+heights in metres (m). Activations are dimensionless, in units of UNIT (below); u_TH = 0 is the threshold
+for a self-sustained peak.
 """
 
 from __future__ import annotations
@@ -10,6 +11,16 @@ from dataclasses import dataclass, field, replace
 
 U_TH = 0.0
 """Paper section 3.2: the threshold for triggering a self-sustained pattern."""
+
+UNIT = 4.0
+"""The activation unit: h, theta_i, A, w_inhib, every input and every coupling weight below are written as
+a number times UNIT, beta as a number divided by it; the reasoning in the docstrings uses the numbers in
+units of UNIT. Eq. 1 is invariant under u -> s u, h -> s h, S -> s S, w -> s w, theta -> s theta,
+beta -> beta / s (f_i(u) and every decision unchanged, Eq. 3 untouched), so the unit changes nothing but
+the margins against field noise, which is absolute: the engine adds (noise / tau) dW whatever the scale.
+Measured (mirrorfield sweep --noise): with UNIT = 1 a stationary noise spread of 0.125 already breaks
+training in half the seeds; every margin scales with UNIT while the noise does not, so UNIT = 4 makes
+the spread 0.25 of issue 12 act like 0.0625 at UNIT = 1 (all checks pass in 31 of 32 seeds at 0.083)."""
 
 
 @dataclass(frozen=True)
@@ -37,13 +48,13 @@ class FieldParams:
     """
 
     tau: float = 0.02
-    h: float = -3.0
-    beta: float = 4.0
-    theta1: float = 0.5
-    theta2: float = 0.0
-    a_exc: float = 3.0
+    h: float = -3.0 * UNIT
+    beta: float = 4.0 / UNIT
+    theta1: float = 0.5 * UNIT
+    theta2: float = 0.0 * UNIT
+    a_exc: float = 3.0 * UNIT
     sigma_exc: float = 3.0
-    w_inhib: float = 1.0
+    w_inhib: float = 1.0 * UNIT
     gated: bool = True
 
 
@@ -65,16 +76,27 @@ class CouplingParams:
         preshaped level (experiment 2: FG-BT, then the low goal), yet far less than the placed object seen
         (a_goal), so a goal seen later still wins over one inferred. Swept: 0.3 as good; 0.8 keeps the
         experiments but a late-seen goal then only ties with the inferred one.
-    gain_cue_pfc: 0.03 on the cue weights: an associated colour lifts its goal by about 0.1-0.2 (a bias,
-        never a decision), small enough that a colour paired with both goals cannot ignite PFC.
+    gain_cue_pfc: 0.3 on the cue weights a(x, y) from CUE to PFC (learned by Eq. 3 like PFC <-> PF): a
+        colour seen with one goal lifts it by about +1.2 after balance (below), enough to ignite the
+        preshaped goal from the colour alone (the cue experiment), while a colour seen with both goals
+        nets about +-0.3 and ignites neither.
+    cue_balance: 0.5, the cue projection is balanced: its input is a f2(CUE) minus a uniform inhibition of
+        0.5 times its excitation at one goal (cognition.model.cue_balance_per_site). Why: Eq. 3 keeps a
+        colour paired with the high goal, then the low one, linked to both (0.78 and 1.0), each as strongly
+        as a colour seen with one goal only, so without balance a gain that lets a predictive colour
+        decide also lets a colour paired with both goals ignite the more recent one before anything is
+        seen (measured: every gain_cue_pfc from 0.07 up breaks training or the quiet trial, every gain
+        below leaves the cue without effect). With balance the projection carries the contrast between
+        a colour's goals: the prediction, not the co-occurrence.
     """
 
-    w_sts_pf: float = 2.6
-    w_pf_f5: float = 6.5
+    w_sts_pf: float = 2.6 * UNIT
+    w_pf_f5: float = 6.5 * UNIT
     sigma_map: float = 3.0
-    gain_pfc_pf: float = 3.5
-    gain_pf_pfc: float = 0.5
-    gain_cue_pfc: float = 0.03
+    gain_pfc_pf: float = 3.5 * UNIT
+    gain_pf_pfc: float = 0.5 * UNIT
+    gain_cue_pfc: float = 0.1 * UNIT
+    cue_balance: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -112,8 +134,12 @@ class InputParams:
         keeps every experiment; 1.9 lets preshaped goals and their chains ignite each other.
     a_expect: 1.0, the task's expectation of means (paper: "the robot's expectation about possible goals
         and means"): each task goal preshapes the PF chains learned for it, through a(x, y) from the goal's
-        PFC site (unit mass); a learned chain gets about +1. With one STS primitive (+1.6) that crosses PF's
-        threshold (experiment 2), alone it does not. Swept: 0.7-1.3 keep every experiment.
+        PFC site (unit mass), times p / p_max, normalised so the strongest learned chain gets a_expect: the
+        expectation says which means were learned for a goal, not how often (Eq. 3 lets a link grow with
+        every repetition, towards eta / (1 + decay) = 2.5 for a pair seen every other trial, and unnormalised
+        the expectation of a goal trained three times ignited its chain from the task input alone, before
+        anything was seen: measured in a stack run of cue-inference). With one STS primitive (+1.6) it
+        crosses PF's threshold (experiment 2), alone it does not. Swept: 0.7-1.3 keep every experiment.
     a_cue: 4.0, the object colour into the CUE field (a peak while the object is seen).
     sigma: 3 sites, the width of every external input.
     evidence_floor: 0.5, evidence seen with confidence c enters at a * (0.5 + 0.5 c): whatever vision
@@ -122,11 +148,11 @@ class InputParams:
         confidence still orders competing evidence.
     """
 
-    a_vis: float = 4.5
-    a_goal: float = 12.0
-    a_task: float = 1.7
-    a_cue: float = 4.0
-    a_expect: float = 1.0
+    a_vis: float = 4.5 * UNIT
+    a_goal: float = 12.0 * UNIT
+    a_task: float = 1.7 * UNIT
+    a_cue: float = 4.0 * UNIT
+    a_expect: float = 1.0 * UNIT
     sigma: float = 3.0
     evidence_floor: float = 0.5
 
@@ -139,22 +165,38 @@ class ModelParams:
     dt: 0.002 s forward-Euler step (dt / tau = 0.1, well inside Euler's stable range for Eq. 1).
     pfc_heights: (-0.06, 0.26) m, the target heights mapped linearly onto PFC's sites; goals closer than
         4 sigma_exc sites apart cannot be told apart and are rejected.
-    colours: the object colours the CUE field knows.
+    colours: the object colours the CUE field knows: the twin's object palette (twin.scenario.COLORS, which
+        vision reports from and the cognition service passes in), so vision and CUE agree on the colour set.
     noise: 0, standard deviation of additive white noise on du (per sqrt(s)); off for the experiments.
     seed: the noise generator's seed.
-    plain_fields: ("PF", "PFC"), the layers integrated in the plain Amari form (no f1 gate; MODEL.md allows
-        it). With the gate, inhibition only reaches sites above threshold, so an alternative whose input is
-        above threshold ignites whatever its competitors do: experiment 3 then ends with both chains and
-        both goals active. Ungated, a layer's global inhibition reaches alternatives still below threshold:
-        one chain and one goal win, a stronger new input (the placed object seen) can displace an inferred
-        goal, and the losers' f2 stays near 0, so Eq. 3 does not associate them. STS, F5 and CUE use Eq. 1
-        as printed.
+    plain_fields: ("PF", "PFC"), the named variant "plain PF and PFC": these two layers integrate the plain
+        Amari form (no f1 gate; MODEL.md allows it), STS, F5 and CUE Eq. 1 as printed. Why: with the gate,
+        global inhibition only reaches sites above theta_1, so an alternative whose input is above threshold
+        ignites whatever its competitors do; experiment 3 then ends with both chains and both goals active
+        and the cue cannot select a goal. Measured (`mirrorfield sweep --form printed`): with the gate in
+        every layer experiment 3 and the cue experiment fail at all 30 points of gain_pfc_pf 7-21 x a_goal
+        32-64 and at all 5 of h = -12.8 .. -11.2 (UNIT = 4), while the other checks pass at most of them.
+        Ungated, a layer's global inhibition reaches alternatives still below threshold: one chain and one
+        goal win, a stronger new input (the placed object seen) can displace an inferred goal, and the
+        losers' f2 stays near 0, so Eq. 3 does not associate them.
+    operating region (issue 12; tests/cognition/test_region.py pins the edges). `mirrorfield sweep --around
+        0.25`: 14 of the 24 one-at-a-time +-25 % sets hold every check; theta_1, sigma, w_pf_f5,
+        gain_pfc_pf and gain_pf_pfc hold at both ends, w_inhib, w_sts_pf, the cue gain and eta at one
+        (+25 % of w_sts_pf, the cue gain or eta, -25 % of w_inhib let one primitive or one pairing decide:
+        training fails); h holds only within about -3.1 .. -3.0 UNIT, A within about +-10 % and beta not
+        below its value. The reason is arithmetic: h and the inputs add in Eq. 1, so the ignition threshold
+        moves one for one with h, and a layer that must ignite for two inputs but not for one (PF for grip
+        and transport, or grip and the expectation) cannot hold that for a threshold range wider than 2:1,
+        which h +-25 % already is (-3.75 .. -2.25 UNIT; with the ignition point about 0.9 UNIT below u_TH the
+        input threshold spans 1.35 .. 2.85 UNIT, 2.1:1). In the joint
+        +-15 % box (`--box 0.15 --samples 1000`) every check held in 10.8 %. Field noise of stationary
+        spread 0.25 keeps every check (64 of 64 seeds).
     """
 
     n_sites: int = 64
     dt: float = 0.002
     pfc_heights: tuple[float, float] = (-0.06, 0.26)
-    colours: tuple[str, ...] = ("red", "green", "blue", "yellow")
+    colours: tuple[str, ...] = ("red", "green", "blue")
     noise: float = 0.0
     seed: int = 0
     plain_fields: tuple[str, ...] = ("PF", "PFC")

@@ -1,4 +1,9 @@
-"""`mirrorfield figures OUTDIR`: what the robot was thinking, as PNG figures like the paper's Figs 3-6.
+"""`mirrorfield figures OUTDIR [--run RUN_DIR]`: what the robot was thinking, as PNG figures like the paper's Figs 3-6.
+
+With --run, Figs. 4-6 come from a stack run: the field snapshots its cognition service wrote into the run
+directory (cognition/fields.msgpack, cognition.recording), i.e. what the fields did with vision's evidence;
+one figure per observed trial (run_trialNN_<experiment>.png) plus Fig. 3. Without it, the experiments are
+run on the cognition package alone with the input schedules of cognition/trials.py:
 
 For each experiment, the evolution of every layer (activation u over field site and model time) with the
 evidence windows and the moments each decision became a self-sustained peak; the Fig. 3 panels (a PG peak
@@ -11,6 +16,7 @@ matplotlib (Agg, no display). Files:
     exp3_goal_seen_late.png          the same, the placed object seen only at 1.3 s: the inference is overridden
     train_demonstrations.png         the two learning trials (PG + AT -> high, FG + BT -> low)
     decision_times.png               when goal, chain, grip and transport became peaks, per experiment
+    goal_memory.png                  decision times against the goal probabilities the task input memorized
 """
 
 from __future__ import annotations
@@ -21,17 +27,120 @@ from pathlib import Path
 
 import numpy as np
 
-from cognition.layout import FIELDS
+from cognition.layout import FIELDS, gaussian
 from cognition.model import Goal, Model
-from cognition.params import U_TH
+from cognition.params import U_TH, UNIT
 from cognition.trials import DEFAULT_GOALS, EXPERIMENTS, Trial, TrialResult, always, run_trial, train
+
+VMAX = 5 * UNIT  # colour scale of the activation maps: rest (h = -3 UNIT) to a strong peak
 
 TITLES = {"STS_G": "STS grip", "STS_T": "STS transport", "PF": "PF chains", "F5_G": "F5 grip",
           "F5_T": "F5 transport", "PFC": "PFC goal (target height)", "CUE": "object cue (colour)"}
 
 
+RUN_TITLES = {"copy-means": "Fig. 4, experiment 1: copying the means",
+              "infer-goal": "Fig. 5, experiment 2: discerning motor intention",
+              "goal-override": "Fig. 6, experiment 3: goal-directed imitation",
+              "train": "training demonstration", "cue-inference": "the object cue decides"}
+
+
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     parser.add_argument("outdir", type=Path, help="folder for the PNG files (created if missing)")
+    parser.add_argument("--run", type=Path, default=None,
+                        help="a stack run's directory (or its cognition/fields.msgpack): draw what its fields did")
+
+
+def _intervals(times: np.ndarray, labels: list) -> list[tuple[float, float, str]]:
+    """Runs of equal non-None labels over time: (start, end, label)."""
+    out, start, cur = [], None, None
+    for t, lab in zip(times, labels):
+        if lab != cur:
+            if cur is not None:
+                out.append((start, t, cur))
+            start, cur = t, lab
+    if cur is not None:
+        out.append((start, times[-1], cur))
+    return out
+
+
+def plot_run_trial(plt, records, path: Path, pfc_heights=(-0.06, 0.26)) -> None:
+    """One trial of a stack run: u(site, sim time) of every layer from the cognition service's snapshots,
+    the evidence vision gave (shaded, labelled) and when each decision became a self-sustained peak."""
+    from cognition.layout import Layout
+    from cognition.params import ModelParams
+
+    fields = records[0].fields
+    t0 = records[0].t
+    t = np.array([r.t - t0 for r in records])
+    u = np.stack([r.u for r in records])                      # (samples, fields, n)
+    lay = Layout.from_params(ModelParams())
+    fig, axes = plt.subplots(len(fields), 1, figsize=(9, 13), sharex=True)
+    last = records[-1].decision
+    marks = {}
+    for field_name, cat in (("PFC", "goal"), ("PF", "chain"), ("F5_G", "grip"), ("F5_T", "transport")):
+        # from the decision stream itself: the first snapshot since which the final label has held
+        held = None
+        for r in records:
+            held = (held if held is not None else r.t) if r.decision.get(cat) == last.get(cat) else None
+        if last.get(cat) is not None and held is not None:
+            marks[field_name] = held
+    seen = {"STS_G": "grip", "STS_T": "transport", "PFC": "placed", "CUE": "cue"}
+    for ax, (i, field) in zip(axes, enumerate(fields)):
+        im = ax.imshow(u[:, i].T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-VMAX, vmax=VMAX,
+                       extent=(t[0], t[-1] if len(t) > 1 else 1.0, -0.5, u.shape[2] - 0.5), interpolation="nearest")
+        if field == "PFC":
+            ax.set_yticks([lay.height_to_site(h) for h in (0.12, 0.0)], ["high", "low"], fontsize=7)
+        elif field in FIELDS:
+            pops = lay.populations(field)
+            ax.set_yticks([lay.centre(field, p) for p in pops], list(pops), fontsize=7)
+        ax.set_ylabel(TITLES.get(field, field), fontsize=8)
+        if field in seen:
+            for a, b, label in _intervals(t, [r.inputs.get(seen[field]) for r in records]):
+                ax.axvspan(a, b, color="k", alpha=0.08)
+                ax.text(a, 1, f" seen: {label}", fontsize=7)
+        if marks.get(field) is not None:
+            tm = marks[field] - t0
+            ax.axvline(tm, color="k", lw=1.2, ls="--")
+            ax.text(tm, u.shape[2] - 1, f" peak {tm:.2f} s", fontsize=7, va="top")
+    axes[-1].set_xlabel("sim time since the trial's first snapshot (s)")
+    fig.colorbar(im, ax=axes, shrink=0.4, label="activation u (u_TH = 0)")
+    name = records[0].label.split("#")[0]
+    fig.suptitle(f"{RUN_TITLES.get(name, name or 'observation')} (stack run, trial {records[0].trial})\n"
+                 f"decision: goal {last.get('goal')}, chain {last.get('chain')}, grip {last.get('grip')}, "
+                 f"transport {last.get('transport')}", fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def render_run(run: Path, outdir: Path) -> list[Path]:
+    """Figs. 4-6 (and every other trial) of a stack run, from its snapshot file (cognition.recording)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cognition.recording import read_records
+
+    path = run if run.is_file() else run / "cognition" / "fields.msgpack"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no field snapshots (was the run's cognition service started with "
+                                f"MF_RUN_DIR or MF_COGNITION_SNAPSHOTS set?)")
+    records = read_records(path)
+    if not records:
+        raise ValueError(f"{path}: holds no complete snapshot")
+    outdir.mkdir(parents=True, exist_ok=True)
+    trials: dict[int, list] = {}
+    for r in records:
+        trials.setdefault(r.trial, []).append(r)
+    written = []
+    for trial, recs in sorted(trials.items()):
+        if len(recs) < 2:
+            continue
+        name = (recs[0].label.split("#")[0] or "observation").replace("/", "_")
+        out = outdir / f"run_trial{trial:02d}_{name}.png"
+        plot_run_trial(plt, recs, out)
+        written.append(out)
+    return written
 
 
 def _yticks(model: Model, field: str) -> tuple[list[float], list[str]]:
@@ -47,7 +156,7 @@ def plot_trial(plt, model: Model, result: TrialResult, trial: Trial, title: str,
     """One column of heatmaps, a row per layer: u(site, t), with evidence windows and decision times."""
     fig, axes = plt.subplots(len(FIELDS), 1, figsize=(9, 13), sharex=True)
     t = result.times
-    vmax = 8.0
+    vmax = VMAX
     tm = trial.timing
     windows = [("grasp", tm.grasp, trial.grip), ("transport", tm.transport, trial.transport),
                ("placed", (tm.grasp[0], tm.placed[1]) if trial.goal_with_grasp else tm.placed, trial.placed)]
@@ -84,66 +193,54 @@ def plot_trial(plt, model: Model, result: TrialResult, trial: Trial, title: str,
 
 
 def plot_fig3(plt, path: Path) -> None:
-    """A: a PG input builds a peak while the rising inhibition suppresses FG; B: max u with/without preshape."""
-    from cognition.layout import gaussian
+    """Fig. 3 in PFC preshaped by the task input (both goals, below u_TH): A, a stimulus of 3 UNIT at the
+    high goal and one of 2 UNIT at the low goal at once: the high goal's peak stabilises itself and its
+    rising inhibition suppresses the low goal, which the same 2 UNIT alone ignites; B, u at the high
+    goal's site for a stimulus of 2.5 UNIT with and without preshaping (the goals not part of the task)."""
+    lay_model = Model()
+    lay, n = lay_model.layout, lay_model.layout.n
+    row = lay.row("PFC")
+    hi, lo = (int(round(lay.height_to_site(h))) for h in (0.12, 0.0))
 
-    model = Model()
-    lay, n = model.layout, model.layout.n
-    ext = np.zeros((len(FIELDS), n))
-    ext[0] = 2.0 * gaussian(n, lay.centre("STS_G", "FG"), 3) + 2.0 * gaussian(n, lay.centre("STS_G", "PG"), 3)
-    model.engine.set_external(ext)                 # both preshaped (task) at t < 0
-    model.step(0.3)
-    rows, times = [], []
-    ext[0] += 2.5 * gaussian(n, lay.centre("STS_G", "PG"), 3)
-    ext[0] += 0.8 * gaussian(n, lay.centre("STS_G", "FG"), 3)
-    model.engine.set_external(ext)                 # stimulus at t = 0: stronger for PG
-    for _ in range(150):
-        model.step(0.002)
-        rows.append(model.snapshot()["STS_G"])
-        times.append(model.t - 0.3)
-    courses = {}
-    for label, goals in (("with pre-activation", DEFAULT_GOALS), ("without pre-activation", None)):
+    def course(goals, stimuli, seconds=0.3, before=0.5):
         m = Model()
-        m.set_task(goals if goals else [Goal("high", 0.12, 0.0)])
-        m.step(0.5)
-        m.set_placed("high", 0.3)          # a moderate input (+3.6), as in the paper's Fig. 3B
-        site = int(round(m.layout.height_to_site(0.12)))
+        m.set_task(goals)
+        m.step(before)
+        ext = m.external_input()
+        for label, amplitude in stimuli:
+            height = next(g.height for g in goals if g.label == label)
+            ext[row] += amplitude * UNIT * gaussian(n, lay.height_to_site(height), m.params.inputs.sigma)
+        m.engine.set_external(ext)
         ts, us = [], []
-        for _ in range(40):
-            m.step(0.002)
-            ts.append(m.t - 0.5)
-            us.append(m.snapshot()["PFC"][site])
-        courses[label] = (ts, us)
-    alone = Model()
-    ext_alone = np.zeros((len(FIELDS), n))
-    ext_alone[0] = (2.8 * gaussian(n, lay.centre("STS_G", "FG"), 3)
-                    + 2.0 * gaussian(n, lay.centre("STS_G", "PG"), 3))
-    alone.engine.set_external(ext_alone)           # the same FG input, PG only preshaped
-    fg_alone = []
-    for _ in range(150):
-        alone.step(0.002)
-        fg_alone.append(alone.snapshot()["STS_G"][int(lay.centre("STS_G", "FG"))])
+        for _ in range(int(round(seconds / m.params.dt))):
+            m.step(m.params.dt)
+            ts.append(m.t - before)
+            us.append(m.snapshot()["PFC"])
+        return np.array(ts), np.array(us)
+
+    t_a, u_a = course(DEFAULT_GOALS, [("high", 3.0), ("low", 2.0)])
+    _, u_alone = course(DEFAULT_GOALS, [("low", 2.0)])
+    t_pre, u_pre = course(DEFAULT_GOALS, [("high", 2.5)])
+    t_rest, u_rest = course((Goal("high", 0.12, 0.0), Goal("low", 0.0, 0.0)), [("high", 2.5)])
     fig, (a, a2, b) = plt.subplots(1, 3, figsize=(15, 4))
-    u = np.array(rows).T
-    c_pg, c_fg = int(lay.centre("STS_G", "PG")), int(lay.centre("STS_G", "FG"))
-    a2.plot(times, u[c_pg], "-", label="PG (stimulated)")
-    a2.plot(times, u[c_fg], "--", label="FG, PG stimulated more strongly")
-    a2.plot(times, fg_alone, ":", label="FG, the same input without the PG stimulus")
+    im = a.imshow(u_a.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-VMAX, vmax=VMAX,
+                  extent=(t_a[0], t_a[-1], -0.5, n - 0.5))
+    a.set_yticks([hi, lo], ["high", "low"])
+    a.set_xlabel("time since stimulus onset (s)")
+    a.set_title("A: PFC preshaped by the task: the stronger stimulus wins", fontsize=9)
+    fig.colorbar(im, ax=a, label="u")
+    a2.plot(t_a, u_a[:, hi], "-", label="high (3 UNIT)")
+    a2.plot(t_a, u_a[:, lo], "--", label="low (2 UNIT), high stimulated too")
+    a2.plot(t_a, u_alone[:, lo], ":", label="low (2 UNIT) alone")
     a2.axhline(U_TH, color="grey", lw=0.8)
     a2.set_xlabel("time since stimulus onset (s)")
-    a2.set_ylabel("u at the population centre")
-    a2.set_title("A: the competition decides: FG ignites alone, not against PG", fontsize=9)
+    a2.set_ylabel("u at the goal's site")
+    a2.set_title("A: the rising inhibition suppresses the alternative", fontsize=9)
     a2.legend(fontsize=7)
-    im = a.imshow(u, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-8, vmax=8,
-                  extent=(times[0], times[-1], -0.5, n - 0.5))
-    a.set_yticks([lay.centre("STS_G", p) for p in ("PG", "FG")], ["PG", "FG"])
-    a.set_xlabel("time since stimulus onset (s)")
-    a.set_title("A: a stimulus to PG builds a self-stabilised peak (both pre-activated)", fontsize=9)
-    fig.colorbar(im, ax=a, label="u")
-    for label, (ts, us) in courses.items():
-        b.plot(ts, us, "-" if label.startswith("with ") else "--", label=label)
+    b.plot(t_pre, u_pre[:, hi], "-", label="with pre-activation (task input)")
+    b.plot(t_rest, u_rest[:, hi], "--", label="without pre-activation")
     b.axhline(U_TH, color="grey", lw=0.8)
-    b.set_xlabel("time since the placed object is seen (s)")
+    b.set_xlabel("time since stimulus onset (s)")
     b.set_ylabel("u at the goal's site (PFC)")
     b.set_title("B: preshaping speeds up the suprathreshold response", fontsize=9)
     b.legend(fontsize=8)
@@ -163,6 +260,39 @@ def plot_decision_times(plt, results: dict[str, TrialResult], path: Path) -> Non
     ax.set_xticks(range(len(names)), [f"{nm}\n{_label(results[nm])}" for nm in names], fontsize=8)
     ax.set_ylabel("model time since trial start (s)")
     ax.set_title("when each decision became a self-sustained peak", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def memory_decision_times(counts=((4, 1), (2, 1), (1, 1), (1, 2), (1, 4))) -> list[tuple[float, float, float]]:
+    """(p(low) memorized, t_decision of FG alone -> low, of PG alone -> high) after training, for each
+    memory of (low, high) experiences: the task input's goal probabilities set how fast a goal is inferred."""
+    model = Model()
+    train(model)
+    links = {name: (w.p.copy(), w.q.copy(), w.c.copy()) for name, w in model.weights.items()}
+    out = []
+    for n_low, n_high in counts:
+        model.goal_counts = {"low": float(n_low), "high": float(n_high)}
+        for name, (p, q, c) in links.items():
+            model.weights[name].set_terms(p, q, c)
+        p_low = next(g.probability for g in model.remembered(DEFAULT_GOALS) if g.label == "low")
+        t_fg = run_trial(model, EXPERIMENTS["infer-goal"]).decision.t_decision
+        t_pg = run_trial(model, Trial("PG", None, None)).decision.t_decision
+        out.append((p_low, t_fg, t_pg))
+    return out
+
+
+def plot_memory(plt, path: Path) -> None:
+    rows = memory_decision_times()
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    p = [r[0] for r in rows]
+    ax.plot(p, [r[1] - 0.3 for r in rows], "o-", label="FG seen: low goal, FG + BT")
+    ax.plot(p, [r[2] - 0.3 for r in rows], "s--", label="PG seen: high goal, PG + AT")
+    ax.set_xlabel("p(low) memorized by the task input")
+    ax.set_ylabel("decision time after the grasp (s)")
+    ax.set_title("memorized goal probabilities: a less expected goal is inferred later", fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -212,6 +342,8 @@ def render(outdir: Path) -> list[Path]:
         written.append(outdir / fname)
     plot_decision_times(plt, results, outdir / "decision_times.png")
     written.append(outdir / "decision_times.png")
+    plot_memory(plt, outdir / "goal_memory.png")
+    written.append(outdir / "goal_memory.png")
     return written
 
 
@@ -221,6 +353,21 @@ def run(args: argparse.Namespace) -> int:
     if importlib.util.find_spec("matplotlib") is None:
         print("mirrorfield figures: matplotlib is not installed (pip install matplotlib)", file=sys.stderr)
         return 2
-    for path in render(args.outdir):
+    if args.run is not None:
+        try:
+            written = render_run(args.run, args.outdir)
+        except (OSError, ValueError) as exc:
+            print(f"mirrorfield figures: {exc}", file=sys.stderr)
+            return 2
+        written.append(args.outdir / "fig3_competition_preshaping.png")
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        plot_fig3(plt, written[-1])
+    else:
+        written = render(args.outdir)
+    for path in written:
         print(path)
     return 0
