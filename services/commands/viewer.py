@@ -1,8 +1,14 @@
-"""`mirrorfield viewer`: serve the Rerun web viewer on the live recording of the stack's hub.
+"""`mirrorfield viewer [--rrd FILE] [--bind ADDR] [--port P]`: serve the Rerun web viewer.
 
-Runs `rerun --web-viewer --web-viewer-port P <hub url>` bound to 127.0.0.1 until Ctrl-C: open
-http://127.0.0.1:P in a browser. The hub is the one `mirrorfield up` / `mirrorfield demo` started
-(MF_RERUN_URL, else rerun+http://127.0.0.1:$MF_RERUN_PORT/proxy); `--rrd FILE` shows a saved recording.
+Runs `rerun --web-viewer --bind ADDR --web-viewer-port P SOURCE` until Ctrl-C and prints the page to open,
+http://ADDR:P/?url=<source> (the page without `?url=` shows Rerun's welcome screen). SOURCE is the live recording of the stack's hub (the one `mirrorfield up` / `mirrorfield demo`
+started: --url, else MF_RERUN_URL, else rerun+http://127.0.0.1:$MF_RERUN_PORT/proxy), or a saved recording
+(`--rrd FILE`, e.g. var/runs/<run>/run.rrd), which this command's own gRPC server (a free port on ADDR)
+hands to the browser together with the layout of services/telemetry/blueprint.py as a .rbl file: a hub's
+.rrd holds the data but not the layout the services sent.
+
+--bind defaults to 127.0.0.1 (this machine only); --bind 0.0.0.0 serves other machines, and then the live
+hub must be reachable from the browser too (its URL is handed to the browser as it is).
 """
 
 from __future__ import annotations
@@ -10,16 +16,33 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import socket
 import subprocess
 import sys
+import tempfile
+import urllib.parse
 from pathlib import Path
+
+DEFAULT_PORT = 9090
 
 
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
-    parser.add_argument("--port", type=int, default=9090, help="web viewer port on 127.0.0.1 (default 9090)")
+    parser.add_argument("--bind", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
+    parser.add_argument("--port", type=_port, default=DEFAULT_PORT,
+                        help=f"web viewer port (default {DEFAULT_PORT}; 0: a free one)")
     parser.add_argument("--url", help="the hub (default: $MF_RERUN_URL or "
                                       "rerun+http://$MF_RERUN_HOST:$MF_RERUN_PORT/proxy, host 127.0.0.1)")
     parser.add_argument("--rrd", type=Path, help="view a saved recording instead of the live hub")
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port out of range 0-65535: {port}")
+    return port
 
 
 def hub_url(env=os.environ) -> str:
@@ -27,24 +50,57 @@ def hub_url(env=os.environ) -> str:
     return env.get("MF_RERUN_URL") or f"rerun+http://{host}:{env.get('MF_RERUN_PORT', '9876')}/proxy"
 
 
-def command(args: argparse.Namespace) -> list[str]:
-    """The rerun command line (the binary next to this Python, else on PATH)."""
+def free_port(bind: str) -> int:
+    """A port nothing listens on at `bind` (the OS picks it)."""
+    with socket.socket() as s:
+        s.bind((bind if bind not in ("0.0.0.0", "::") else "127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rerun_binary() -> str:
+    """The rerun binary next to this Python, else on PATH."""
     exe = Path(sys.executable).with_name("rerun")
-    rerun = str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
-    source = str(args.rrd) if args.rrd else (args.url or hub_url())
-    return [rerun, "--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(args.port), source]
+    return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
+
+
+def command(args: argparse.Namespace, grpc_port: int, layout: Path | None = None) -> list[str]:
+    """The rerun command line; a saved recording is served on `grpc_port` with the layout file `layout`."""
+    argv = [rerun_binary(), "--web-viewer", "--bind", args.bind, "--web-viewer-port", str(args.port),
+            "--hide-welcome-screen"]
+    if args.rrd is not None:
+        return argv + ["--port", str(grpc_port), str(args.rrd)] + ([str(layout)] if layout else [])
+    return argv + [args.url or hub_url()]
+
+
+def page_url(args: argparse.Namespace, grpc_port: int) -> str:
+    """The address to open: the viewer's page told which source to show (`?url=`; without it the page
+    shows Rerun's welcome screen)."""
+    host = "127.0.0.1" if args.bind in ("0.0.0.0", "::") else args.bind
+    source = f"rerun+http://{host}:{grpc_port}/proxy" if args.rrd is not None else (args.url or hub_url())
+    return f"http://{host}:{args.port}/?url={urllib.parse.quote(source, safe='')}"
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.rrd is not None and not args.rrd.exists():
+    if args.rrd is not None and not args.rrd.is_file():
         print(f"mirrorfield viewer: no recording at {args.rrd}", file=sys.stderr)
         return 1
-    argv = command(args)
-    print(f"web viewer on http://127.0.0.1:{args.port} ({argv[-1]}); Ctrl-C to stop", file=sys.stderr)
-    try:
-        return subprocess.call(argv)
-    except FileNotFoundError:
-        print("mirrorfield viewer: the rerun binary is not installed (pip install rerun-sdk)", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        return 0
+    if args.port == 0:
+        args.port = free_port(args.bind)
+    with tempfile.TemporaryDirectory(prefix="mf-viewer-") as tmp:
+        layout = None
+        if args.rrd is not None:
+            from services.telemetry import blueprint
+
+            layout = blueprint.save(Path(tmp) / "mirrorfield.rbl")
+        grpc_port = free_port(args.bind) if args.rrd is not None else 0
+        argv = command(args, grpc_port, layout)
+        source = args.rrd if args.rrd is not None else argv[-1]
+        print(f"web viewer of {source}: open {page_url(args, grpc_port)}  (Ctrl-C to stop)", file=sys.stderr,
+              flush=True)
+        try:
+            return subprocess.call(argv)
+        except FileNotFoundError:
+            print("mirrorfield viewer: the rerun binary is not installed (pip install rerun-sdk)", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            return 0

@@ -11,6 +11,12 @@ services/telemetry/blueprint.py, which lays them out. Sim time is the timeline (
     planner    log_reinforcement, log_plan (the posture network), log_plan_telemetry (verdict, wavefront
                reach, the chosen transport path)
     trial      trial events (services/protocol/trial.py), the executed outcome
+
+Frames: the world entities (world/scene, world/object, world/plan/*, world/vision/*) live in Rerun's implicit
+frame tf#/world; the URDF's links are named frames (base_link, link_1, ...). log_robot_model joins the two
+with a static base_link-in-world transform (the twin's robot base is the world origin, twin/robot.py), so a
+view can draw both. High-rate series (joint transforms, the object, vision's estimates, scalars) go out as
+columns (Telemetry.series); the rest row by row through the SDK's batcher (services/telemetry/sink.py).
 """
 
 from __future__ import annotations
@@ -41,21 +47,36 @@ def log_scene(tele, scenario, t: float = 0.0) -> None:
                                        labels=[b.name for b in boxes]), t=t)
 
 
+WORLD_FRAME = "tf#/world"  # the implicit frame of the entity `world` (Rerun's `tf#/<entity path>`)
+
+
 @lru_cache(maxsize=1)
-def _urdf_joints():
+def _urdf_tree():
     import rerun.urdf as ru
 
-    tree = ru.UrdfTree.from_file_path(str(URDF))
-    return {j.name: j for j in tree.joints() if j.joint_type == "revolute"}
+    return ru.UrdfTree.from_file_path(str(URDF))
+
+
+@lru_cache(maxsize=1)
+def _urdf_joints():
+    return {j.name: j for j in _urdf_tree().joints() if j.joint_type == "revolute"}
 
 
 def log_robot_model(tele) -> None:
-    """The robot's URDF (twin/assets/robot.urdf) under world/robot, once (static)."""
-    if tele.enabled:
-        try:
-            tele._rec.log_file_from_path(URDF, entity_path_prefix="world/robot", static=True)
-        except Exception as exc:  # noqa: BLE001 - telemetry never stops a service
-            tele.event("telemetry", f"URDF not logged: {exc}", t=0.0)
+    """The world's axes (z up), the robot's URDF (twin/assets/robot.urdf) under world/robot and its root link
+    placed at the world origin, once (static)."""
+    if not tele.enabled:
+        return
+    rr = tele.rr
+    tele.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    try:
+        tele._rec.log_file_from_path(URDF, entity_path_prefix="world/robot", static=True)
+        root = _urdf_tree().root_link().name
+    except Exception as exc:  # noqa: BLE001 - telemetry never stops a service
+        tele.event("telemetry", f"URDF not logged: {exc}", t=0.0)
+        return
+    # Without this the URDF's frames form a tree of their own and a view rooted at either cannot draw the other.
+    tele.log("world/robot/base", rr.Transform3D(parent_frame=WORLD_FRAME, child_frame=root), static=True)
 
 
 ROBOT_PERIOD = 0.1  # s of sim time between logged robot states: 10 Hz moves smoothly to the eye, and
@@ -73,13 +94,31 @@ def log_robot_state(tele, state, period: float = ROBOT_PERIOD) -> None:
     tele._robot_logged_t = state.t
     from twin.robot import JOINTS
 
-    rr, joints = tele.rr, _urdf_joints()
+    joints = _urdf_joints()
     for name, q in zip(JOINTS, state.q):
         joint = joints.get(name)
         if joint is not None:
-            tele.log(f"world/robot/joints/{name}", joint.compute_transform(float(q), clamp=False), t=state.t)
-    tele.log("world/object", rr.Points3D([state.object_position], radii=0.025, colors=[COLOURS["object"]]),
-             t=state.t)
+            tele.series(f"world/robot/joints/{name}", float(q), _joint_columns(joint), t=state.t)
+    _point(tele, "world/object", state.object_position, 0.025, COLOURS["object"], state.t)
+
+
+@lru_cache(maxsize=None)
+def _joint_columns(joint):
+    return lambda qs: joint.compute_transform_columns(qs, clamp=False)
+
+
+@lru_cache(maxsize=None)
+def _point_columns(radius: float, colour: tuple):
+    import rerun as rr
+
+    return lambda ps: rr.Points3D.columns(positions=np.asarray(ps, float).reshape(-1, 3),
+                                          radii=np.full(len(ps), radius, np.float32),
+                                          colors=np.tile(np.asarray(colour, np.uint8), (len(ps), 1)))
+
+
+def _point(tele, path: str, xyz, radius: float, colour: tuple, t: float) -> None:
+    """One 3-D point a row (the object, vision's hand and object estimates), sent as columns."""
+    tele.series(path, np.asarray(xyz, float), _point_columns(radius, tuple(colour)), t=t)
 
 
 def log_camera(tele, frame, obs=None, side: int = 0) -> None:
@@ -133,9 +172,9 @@ def log_verdicts(tele, evidence) -> None:
                                                         f" ({conf:.2f})"), t=t)
         tele.scalar(f"tracking/confidence/{what}", conf if label is not None else 0.0, t=t)
     if evidence.hand is not None:
-        tele.log("world/vision/hand", rr.Points3D([evidence.hand], radii=0.02, colors=[(255, 0, 255)]), t=t)
+        _point(tele, "world/vision/hand", evidence.hand, 0.02, (255, 0, 255), t)
     if evidence.object is not None:
-        tele.log("world/vision/object", rr.Points3D([evidence.object], radii=0.02, colors=[(255, 120, 0)]), t=t)
+        _point(tele, "world/vision/object", evidence.object, 0.02, (255, 120, 0), t)
 
 
 def log_fields(tele, snapshot) -> None:

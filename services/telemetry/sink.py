@@ -4,6 +4,14 @@ All services of a run log into one recording: they share `MF_RUN_ID` as the reco
 hub the launcher starts (`MF_RERUN_URL`), or each saves its own .rrd (`MF_RERUN_SAVE`) to merge later.
 Telemetry is never allowed to stop a service: sink errors are reported once and the stream goes quiet.
 
+A recording is chunks; each chunk carries its own schema (~1.8 kB), so a chunk per logged row made a 60 s
+demo's recording 64 MB, mostly schema. Two things keep rows together: high-rate series (joint transforms,
+scalars, points) are buffered per entity and sent as columns (`series`, `rr.send_columns`), and the SDK's
+batcher merges what is logged row by row (images, bar charts, text) once per `MAX_LAG`. Both hold a row at
+most `MAX_LAG` s of wall time (a flusher thread sends what waits longer), so the live viewer lags by that.
+Every process that opens the recording also sends the viewer layout (services/telemetry/blueprint.py), so
+whichever comes first, `demo`, `up` + `experiment` or a lone service, the viewer gets the same layout.
+
     MF_RERUN       hub | file | off       (default: hub when MF_RERUN_URL is set, else off)
     MF_RERUN_URL   rerun+http://127.0.0.1:9876/proxy
     MF_RERUN_SAVE  path of the .rrd for mode "file"
@@ -14,14 +22,30 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 APP_ID = "mirrorfield"
 TIMELINE = "sim"
 
+MAX_LAG = 1.0  # s of wall time a logged row may wait before it is sent: the live view's lag. At 1 s the
+# demo's ~60 busy entities give a few thousand chunks a run (15 MB at most); paced, a viewer still follows.
+MAX_ROWS = 1000  # rows of one series per chunk at most (bounds a chunk's size and the memory held)
+
 log = logging.getLogger(__name__)
+
+
+@dataclass
+class _Series:
+    """Rows of one entity waiting to be sent as columns: sim times, values, and how values become columns."""
+
+    columns: Callable[[list], Iterable[Any]]
+    times: list[float] = field(default_factory=list)
+    values: list = field(default_factory=list)
+    since: float = 0.0  # wall (monotonic) time of the oldest waiting row
 
 
 @dataclass(frozen=True)
@@ -58,12 +82,21 @@ class Telemetry:
         import rerun as rr  # imported lazily: services with telemetry off never pay for it
 
         self._rr = rr
-        rec = rr.RecordingStream(APP_ID, recording_id=config.run_id, send_properties=False)
+        self._series: dict[str, _Series] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        batcher = rr.ChunkBatcherConfig(flush_tick=MAX_LAG, flush_num_rows=MAX_ROWS)
+        rec = rr.RecordingStream(APP_ID, recording_id=config.run_id, send_properties=False, batcher_config=batcher)
         if config.mode == "hub":
             rec.connect_grpc(config.url)
         else:
             rec.save(config.save_path)
         self._rec = rec
+        from services.telemetry import blueprint
+
+        self.send_blueprint(blueprint.build())
+        self._flusher = threading.Thread(target=self._flush_loop, name=f"telemetry-{service}", daemon=True)
+        self._flusher.start()
 
     @classmethod
     def from_env(cls, service: str) -> "Telemetry":
@@ -97,9 +130,58 @@ class Telemetry:
             log.warning("telemetry %s: logging %s failed (%s); telemetry off from now on", self.service, path, exc)
             self._rec = None
 
+    def series(self, path: str, value: Any, columns: Callable[[list], Iterable[Any]], *, t: float) -> None:
+        """Append one row (`value` at sim time `t`, s) to the series at `path`; `columns(values)` turns the
+        waiting values into the component columns of `rr.send_columns` (the same function for a path)."""
+        if self._rec is None:
+            return
+        with self._lock:
+            s = self._series.get(path)
+            if s is None:
+                s = self._series[path] = _Series(columns)
+            if not s.values:
+                s.since = time.monotonic()
+            s.times.append(float(t))
+            s.values.append(value)
+            full = len(s.values) >= MAX_ROWS
+        if full:
+            self.flush_series(path)
+
+    def flush_series(self, *paths: str) -> None:
+        """Send the waiting rows of `paths` (all series when none is named) as one chunk each."""
+        if self._rec is None:
+            return
+        with self._lock:
+            names = paths or tuple(self._series)
+            batches = []
+            for name in names:
+                s = self._series.get(name)
+                if s is not None and s.values:
+                    batches.append((name, s.columns, s.times, s.values))
+                    s.times, s.values = [], []
+        rec = self._rec
+        for name, columns, times, values in batches:
+            if rec is None:
+                return
+            try:
+                rec.send_columns(name, indexes=[self._rr.TimeColumn(TIMELINE, duration=times)],
+                                 columns=columns(values))
+            except Exception as exc:  # noqa: BLE001 - telemetry must never take a service down
+                log.warning("telemetry %s: sending %s failed (%s); telemetry off from now on", self.service, name, exc)
+                self._rec = None
+
+    def _flush_loop(self) -> None:
+        """Send every series whose oldest row has waited `MAX_LAG` s (so an idle service's last rows arrive)."""
+        while not self._stop.wait(MAX_LAG / 4):
+            now = time.monotonic()
+            with self._lock:
+                due = [n for n, s in self._series.items() if s.values and now - s.since >= MAX_LAG]
+            if due:
+                self.flush_series(*due)
+
     def scalar(self, path: str, value: float, *, t: float) -> None:
         if self._rec is not None:
-            self.log(path, self._rr.Scalars([float(value)]), t=t)
+            self.series(path, float(value), _scalars(self._rr), t=t)
 
     def event(self, path: str, text: str, *, t: float) -> None:
         if self._rec is not None:
@@ -113,7 +195,12 @@ class Telemetry:
                 log.warning("telemetry %s: blueprint not sent (%s)", self.service, exc)
 
     def close(self) -> None:
-        """Flush and disconnect; idempotent."""
+        """Send what waits, flush and disconnect; idempotent."""
+        stop = getattr(self, "_stop", None)  # absent when telemetry is off
+        if stop is not None and not stop.is_set():
+            stop.set()
+            self._flusher.join(timeout=5.0)
+            self.flush_series()
         rec, self._rec = self._rec, None
         if rec is not None:
             try:
@@ -121,3 +208,7 @@ class Telemetry:
                 rec.disconnect()
             except Exception:  # noqa: BLE001
                 pass
+
+
+def _scalars(rr):
+    return lambda values: rr.Scalars.columns(scalars=values)
