@@ -34,6 +34,7 @@ from deploy.launcher.stack import Launcher, new_run_dir
 from deploy.launcher.compose import from_data, load
 from deploy.launcher.errors import LaunchError, StackError
 from deploy.launcher.health import alive_now, command_ok, tcp_open, token_holds
+from deploy.launcher.progress import Announcer
 
 DEFAULT_COMPOSE = Path(__file__).resolve().parents[1] / "compose.yaml"
 
@@ -143,10 +144,14 @@ def _detach(args: argparse.Namespace, path: Path, run_dir: Path) -> int:
     with open(log_path, "ab") as log:
         proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                                 start_new_session=True)
-    deadline = time.monotonic() + args.wait_timeout + 30.0
+    began = time.monotonic()
+    deadline = began + args.wait_timeout + 30.0
+    announcer = Announcer()
     while time.monotonic() < deadline:
         code = proc.poll()
         state = st.read(path) if code is None else None
+        for line in announcer.lines(state, time.monotonic() - began):
+            print(line, file=sys.stderr, flush=True)
         if code is not None:
             print(f"mirrorfield up: the stack did not come up (launcher exit {code}); last lines of "
                   f"{log_path}:\n" + "".join(log_path.read_text(errors="replace").splitlines(True)[-15:]),

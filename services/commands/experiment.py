@@ -2,13 +2,15 @@
 
 Runs one experiment of services/protocol/experiments.py against a running stack (`mirrorfield up -d`) as a
 client of its router; exit 0 when the experiment ran, whatever the robot decided; 1 with a one-line error
-otherwise.
+otherwise. Each trial's phases, the twin's progress and an ETA go to stderr (services/commands/progress.py;
+--quiet: none), the report to stdout.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import sys
@@ -26,6 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the stack (default 30)")
     parser.add_argument("--overwrite-links", action="store_true",
                         help="train: replace a links file cognition cannot read (it is kept otherwise)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
 
 
 def format_report(r: dict) -> str:
@@ -57,8 +60,9 @@ def telemetry_env(env=os.environ) -> dict[str, str]:
 async def _run(args: argparse.Namespace) -> dict:
     from bus.config import BusConfig
     from bus.session import open_bus
-    from services.telemetry.sink import Telemetry, TelemetryConfig
+    from services.commands import progress
     from services.commands.topic import tool_config
+    from services.telemetry.sink import Telemetry, TelemetryConfig
     from services.protocol.trial import Trial
 
     scenario = scenario_from(args.scenario, args.seed, is_path=True)
@@ -67,8 +71,15 @@ async def _run(args: argparse.Namespace) -> dict:
         async with open_bus(tool_config(BusConfig.from_env()), service="experiment", alive=False) as bus:
             trial = Trial(bus, tele)
             await trial.ready(args.timeout)
-            records = await run_experiment(trial, args.name, scenario,
-                                           overwrite=getattr(args, "overwrite_links", False))
+            watcher = None if args.quiet else asyncio.create_task(progress.watch(bus, args.name))
+            try:
+                records = await run_experiment(trial, args.name, scenario,
+                                               overwrite=getattr(args, "overwrite_links", False))
+            finally:
+                if watcher is not None:
+                    watcher.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await watcher
             return records[-1].report()
     finally:
         tele.close()

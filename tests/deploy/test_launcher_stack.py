@@ -60,6 +60,15 @@ def test_up_detached_brings_the_stack_to_healthy(stack):
     assert "steady" in stack["up"].stdout  # up -d ends by printing the status table
 
 
+def test_up_detached_prints_each_service_once_as_it_becomes_healthy(stack):
+    rows = [line.split() for line in stack["up"].stderr.splitlines() if line.startswith("  ")]
+    names = [row[0] for row in rows]
+    assert sorted(names) == sorted({"router", "rerun", "steady", "flaky", "fragile"}), stack["up"].stderr
+    assert all(row[1] == "healthy" for row in rows), stack["up"].stderr  # each has a healthcheck
+    assert names.index("router") < names.index("steady")  # steady waits for a healthy router
+    assert rows[-1][-1] == "(5/5)" and [float(r[2]) for r in rows] == sorted(float(r[2]) for r in rows)
+
+
 def test_alive_probe_command_sees_a_service_through_the_router(stack):
     env = {**stack["env"], **bus_env(stack)}
     probe = [sys.executable, "-m", "deploy.probe", "alive"]

@@ -28,8 +28,10 @@ CHROMIUM = "/usr/bin/chromium"
 # No GPU, nothing from outside: the viewer's version check and example list must fail fast, not hang.
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
                  "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--no-first-run", "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1"]
-VIEWPORT = {"width": 1440, "height": 900}  # the layout's titles stay legible; smaller renders faster
+                 "--disable-sync", "--no-first-run", "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
+                 # the viewer is 43 MB of wasm: optimising it in the background costs a 2-core machine minutes
+                 "--js-flags=--no-wasm-tier-up"]
+VIEWPORT = {"width": 1280, "height": 800}  # the layout's titles stay legible; smaller renders faster
 ERROR_RED = np.array([236, 0, 79])  # RGB of the mark a Rerun 0.41 view shows in its title bar on an error
 TOP_BAR = 32  # px: the viewer's top bar (its latency counter changes every frame)
 
@@ -89,7 +91,7 @@ def page():
             browser.close()
 
 
-def screenshot(pg, timeout: float = 120.0) -> np.ndarray:
+def screenshot(pg, timeout: float = 240.0) -> np.ndarray:
     """The page as RGB (software rendering of a busy page can take tens of seconds)."""
     png = pg.screenshot(timeout=timeout * 1e3)
     return cv2.cvtColor(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
