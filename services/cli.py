@@ -1,4 +1,4 @@
-"""The `mirrorfield` command line (ARCHITECTURE.md section 6): parses arguments and dispatches.
+"""The `mirrorfield` command line (docs/cli.md): parses arguments and dispatches.
 
 Each command lives in its own module and exposes `add_arguments(parser, command)` and `run(args) -> int`
 (exit status); this file only wires them, so adding a command never touches another's code.
@@ -37,8 +37,19 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def version() -> str:
+    """The installed distribution's version (its metadata, i.e. pyproject.toml at install time)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("mirrorfield")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed: pip install -e .)"
+
+
 def _top_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mirrorfield", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"mirrorfield {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (_, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
@@ -49,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     """Import only the chosen command's module (some import SAPIEN or zenoh, which take time)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] not in COMMANDS:
-        _top_parser().parse_args(argv)  # prints usage or the unknown-command error, exits 2
+        _top_parser().parse_args(argv)  # --version (exits 0), else usage or the unknown-command error (exits 2)
         return 2
     name = argv[0]
     module_name, help_text = COMMANDS[name]

@@ -1,4 +1,4 @@
-"""`mirrorfield up | down | ps | stop | start | restart`: the compose stack as local processes (ARCHITECTURE.md 6).
+"""`mirrorfield up | down | ps | stop | start | restart`: the compose stack as local processes (docs/cli.md).
 
     mirrorfield up [-d] [-f FILE] [--only a,b | SERVICE...] [--no-deps] [--profile P] [--run-dir DIR]
     mirrorfield down [-f FILE] [--timeout S]

@@ -1,4 +1,4 @@
-"""`mirrorfield experiment NAME [--scenario FILE] [--seed N] [--json]` (ARCHITECTURE.md section 6).
+"""`mirrorfield experiment NAME [--scenario FILE] [--seed N] [--json]` (docs/architecture.md section 6).
 
 Runs one experiment of services/protocol/experiments.py against a running stack (`mirrorfield up -d`) as a
 client of its router; exit 0 when the experiment ran, whatever the robot decided; 1 with a one-line error

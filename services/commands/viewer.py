@@ -1,8 +1,10 @@
 """`mirrorfield viewer [--rrd FILE] [--bind ADDR] [--port P]`: serve the Rerun web viewer.
 
-Runs `rerun --web-viewer --bind ADDR --web-viewer-port P SOURCE` until Ctrl-C and prints the page to open,
-http://ADDR:P/?url=<source> (the page without `?url=` shows Rerun's welcome screen). SOURCE is the live recording of the stack's hub (the one `mirrorfield up` / `mirrorfield demo`
-started: --url, else MF_RERUN_URL, else rerun+http://127.0.0.1:$MF_RERUN_PORT/proxy), or a saved recording
+Runs `rerun --serve-web --bind ADDR --web-viewer-port P SOURCE` (it opens no browser itself) until Ctrl-C
+or SIGTERM (then its whole process group is stopped) and prints the page to open, http://ADDR:P/?url=<source>
+(without `?url=` the page shows Rerun's welcome screen). SOURCE is the live recording of the stack's hub
+(the one `mirrorfield up` / `mirrorfield demo` started: --url, else MF_RERUN_URL, else
+rerun+http://127.0.0.1:$MF_RERUN_PORT/proxy), or a saved recording
 (`--rrd FILE`, e.g. var/runs/<run>/run.rrd), which this command's own gRPC server (a free port on ADDR)
 hands to the browser together with the layout of services/telemetry/blueprint.py as a .rbl file: a hub's
 .rrd holds the data but not the layout the services sent.
@@ -16,6 +18,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -65,7 +68,7 @@ def rerun_binary() -> str:
 
 def command(args: argparse.Namespace, grpc_port: int, layout: Path | None = None) -> list[str]:
     """The rerun command line; a saved recording is served on `grpc_port` with the layout file `layout`."""
-    argv = [rerun_binary(), "--web-viewer", "--bind", args.bind, "--web-viewer-port", str(args.port),
+    argv = [rerun_binary(), "--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.port),
             "--hide-welcome-screen"]
     if args.rrd is not None:
         return argv + ["--port", str(grpc_port), str(args.rrd)] + ([str(layout)] if layout else [])
@@ -98,9 +101,33 @@ def run(args: argparse.Namespace) -> int:
         print(f"web viewer of {source}: open {page_url(args, grpc_port)}  (Ctrl-C to stop)", file=sys.stderr,
               flush=True)
         try:
-            return subprocess.call(argv)
+            child = subprocess.Popen(argv, start_new_session=True)  # the pip `rerun` wraps the real binary
         except FileNotFoundError:
             print("mirrorfield viewer: the rerun binary is not installed (pip install rerun-sdk)", file=sys.stderr)
             return 1
-        except KeyboardInterrupt:
+        previous = signal.signal(signal.SIGTERM, _terminated)
+        try:
+            return child.wait()
+        except (KeyboardInterrupt, SystemExit):
             return 0
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            _stop(child)
+
+
+def _terminated(signum, frame) -> None:
+    raise SystemExit(0)  # unwinds to run()'s `finally`, which stops the viewer
+
+
+def _stop(child: subprocess.Popen, grace: float = 5.0) -> None:
+    """End the viewer's process group: SIGTERM, then SIGKILL after `grace` s."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(child.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            child.wait(grace)
+            return
+        except subprocess.TimeoutExpired:
+            continue
