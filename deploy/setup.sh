@@ -10,6 +10,8 @@
 #   2. A virtual environment at $MF_VENV (default: .venv in the repository) with the project installed.
 #   3. One consistent OpenCV: sapien pulls the GUI build opencv-python; we keep only the headless build.
 #   4. Proof: a SAPIEN scene with a camera renders one picture, else stop naming what is missing.
+#   5. With the test extra only: Debian's chromium (+ chromium-driver) and tesseract-ocr, for the test that
+#      opens `mirrorfield viewer` in a headless browser and reads what it shows (tests/telemetry/).
 set -euo pipefail
 
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -65,6 +67,18 @@ if [ -n "$need_pkgs" ]; then
   # python3-venv is only needed when the interpreter lacks venv; do not fail on it.
   apt-get install -y -qq --no-install-recommends libvulkan1 vulkan-tools >/dev/null
   python3 -c 'import venv, ensurepip' 2>/dev/null || apt-get install -y -qq python3-venv >/dev/null || true
+fi
+
+if [[ "$extras" == *test* ]]; then
+  browser_pkgs=""
+  for p in chromium chromium-driver tesseract-ocr tesseract-ocr-eng; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || browser_pkgs="$browser_pkgs $p"
+  done
+  if [ -n "$browser_pkgs" ]; then
+    apt_update
+    say "installing$browser_pkgs (browser tests)"
+    apt-get install -y -qq --no-install-recommends $browser_pkgs >/dev/null
+  fi
 fi
 
 if ! mesa_ok; then
