@@ -86,6 +86,11 @@ def test_the_experiment_command_prints_the_contract_json(rows, stack):
     report = json.loads(proc.stdout)
     assert set(report) == {"experiment", "observed", "decision", "outcome", "wall_s"}
     assert report["decision"]["goal"] == "low" and report["outcome"]["success"]
+    # Progress on stderr: the trial's phases as the trial announced them, each with an ETA.
+    progress = [line for line in proc.stderr.splitlines() if line.startswith("[infer-goal 1/1] ")]
+    for phase in ("start:", "demonstration", "decision: low FG+BT", "executed:", "result:"):
+        assert any(phase in line for line in progress), (phase, proc.stderr)
+    assert all(line.endswith(" s)") and "(ETA " in line for line in progress), proc.stderr
 
 
 def test_the_saved_recording_holds_every_service_part(rows, stack):
