@@ -117,9 +117,11 @@ def error_marks(rgb: np.ndarray, tolerance: float = 40.0) -> list[tuple[int, int
     return marks
 
 
-def settled(pg, timeout: float, ready) -> np.ndarray:
-    """Screenshots until `ready(rgb, text)` holds and two in a row (2 s apart) show the same views; the last
-    one. AssertionError with what the page read when that never happens within `timeout` s."""
+def settled(pg, timeout: float, ready, shots: Path | None = None) -> np.ndarray:
+    """Screenshots until two in a row (2 s apart) show the same views and `ready(rgb, text)` holds (text:
+    what OCR reads); that last one. A view may flag what has not arrived yet while the recording streams
+    in, so `ready` can wait for the page to be free of errors. AssertionError with what the page read when
+    that never happens within `timeout` s; the last screenshot goes to `shots` (a folder) when given."""
     deadline = time.monotonic() + timeout
     last, text = None, ""
     while True:
@@ -129,8 +131,11 @@ def settled(pg, timeout: float, ready) -> np.ndarray:
             if ready(rgb, text):
                 return rgb
         if time.monotonic() > deadline:
-            raise AssertionError(f"the viewer did not settle on the recording in {timeout:.0f} s; it read:\n"
-                                 f"{text or ocr(rgb)}")
+            if shots is not None:
+                cv2.imwrite(str(Path(shots) / "viewer.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+            raise AssertionError(f"the viewer did not settle on the recording in {timeout:.0f} s "
+                                 f"(error marks at {error_marks(rgb)}: {error_texts(pg, error_marks(rgb))}); "
+                                 f"the page read:\n{text or ocr(rgb)}")
         last = rgb
         pg.wait_for_timeout(2000)
 
@@ -142,6 +147,6 @@ def error_texts(pg, marks: list[tuple[int, int]]) -> list[str]:
         pg.mouse.move(x, y)
         pg.wait_for_timeout(1500)
         rgb = screenshot(pg)
-        crop = rgb[max(0, y - 40):y + 160, max(0, x - 450):x + 450]
+        crop = rgb[max(0, y - 20):y + 250, max(0, x - 300):x + 900]  # the tooltip opens below the mark
         texts.append(" ".join(ocr(crop).split()))
     return texts

@@ -43,12 +43,13 @@ def test_viewer_shows_the_layout_and_every_view_draws_without_errors(tmp_path):
     _need_browser()
     rrd = scene_recording.write(tmp_path / "scene.rrd")
 
-    def ready(rgb, text):  # the layout arrived: its view titles, not Rerun's default ones
-        return all(word in text for word in ("robot and workspace", "left camera", "right camera"))
+    def ready(rgb, text):
+        # The layout arrived (its view titles, not Rerun's default ones) and no view reports an error.
+        layout = all(word in text for word in ("robot and workspace", "left camera", "right camera"))
+        return layout and browser.error_marks(rgb) == []
 
     with browser.viewer(rrd) as url, browser.page() as pg:
         pg.goto(url, timeout=60_000)
-        # While the recording streams in, a view may flag what has not arrived yet: judge the settled page.
-        rgb = browser.settled(pg, 400.0, ready)
-        marks = browser.error_marks(rgb)
-        assert marks == [], f"views report errors: {browser.error_texts(pg, marks)}"
+        # While the recording streams in, a view may flag what has not arrived yet: wait for the page to
+        # settle without errors; an error that stays (e.g. "No transform path") fails with its text.
+        browser.settled(pg, 400.0, ready, shots=tmp_path)
