@@ -4,10 +4,12 @@ All services of a run log into one recording: they share `MF_RUN_ID` as the reco
 hub the launcher starts (`MF_RERUN_URL`), or each saves its own .rrd (`MF_RERUN_SAVE`) to merge later.
 Telemetry is never allowed to stop a service: sink errors are reported once and the stream goes quiet.
 
-A recording is chunks; each chunk carries its own schema (~1.8 kB), so a chunk per logged row made a 60 s
-demo's recording 64 MB, mostly schema. Two things keep rows together: high-rate series (joint transforms,
-scalars, points) are buffered per entity and sent as columns (`series`, `rr.send_columns`), and the SDK's
-batcher merges what is logged row by row (images, bar charts, text) once per `MAX_LAG`. Both hold a row at
+A recording is chunks; each chunk carries its own schema (~1.8 kB), so a chunk per logged row made the
+demo's recording 66 MB, mostly schema (32,000 chunks for 8 MB of data); batched it is 9 MB (3,200
+chunks, the same rows; `mirrorfield demo` on the 2-core machine). Two things keep rows together:
+high-rate series (joint transforms, scalars, points) are buffered per entity and sent as columns
+(`series`, `rr.send_columns`), and the SDK's batcher merges what is logged row by row (images, bar
+charts, text) once per `MAX_LAG`. Both hold a row at
 most `MAX_LAG` s of wall time (a flusher thread sends what waits longer), so the live viewer lags by that.
 Every process that opens the recording also sends the viewer layout (services/telemetry/blueprint.py), so
 whichever comes first, `demo`, `up` + `experiment` or a lone service, the viewer gets the same layout.

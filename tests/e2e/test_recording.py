@@ -66,8 +66,9 @@ def test_a_decoded_camera_image_goes_in_as_a_small_jpeg_with_its_overlay(tmp_pat
     rgb[100:140, 200:260] = (220, 30, 200)
     recording.log_camera_image(tel, "right", 0.7, rgb)
     tel.close()
-    assert "/camera/right/image" in _paths(path)
-    assert path.stat().st_size < 60_000
+    (image,) = [c for c in rerun.chunk.RrdReader(path).stream() if c.entity_path == "/camera/right/image"]
+    blob = image.to_record_batch().column("EncodedImage:blob").to_pylist()[0][0]
+    assert bytes(blob[:3]) == b"\xff\xd8\xff" and len(blob) < 60_000  # a JPEG (the file also holds the layout)
 
 
 def test_robot_states_are_logged_at_most_every_tenth_of_a_second_of_sim_time(tmp_path):
