@@ -7,7 +7,7 @@ or SIGTERM (then its whole process group is stopped) and prints the page to open
 rerun+http://127.0.0.1:$MF_RERUN_PORT/proxy), or a saved recording
 (`--rrd FILE`, e.g. var/runs/<run>/run.rrd), which this command's own gRPC server (a free port on ADDR)
 hands to the browser together with the layout of services/telemetry/blueprint.py as a .rbl file: a hub's
-.rrd holds the data but not the layout the services sent.
+.rrd made before every process sent the layout opens with it too.
 
 --bind defaults to 127.0.0.1 (this machine only); --bind 0.0.0.0 serves other machines, and then the live
 hub must be reachable from the browser too (its URL is handed to the browser as it is).
