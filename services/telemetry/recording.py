@@ -126,7 +126,7 @@ def log_camera(tele, frame, obs=None, side: int = 0) -> None:
     if not tele.enabled:
         return
     media = "image/png" if frame.encoding == "png" else "image/jpeg"
-    tele.log(f"camera/{frame.camera}/image", tele.rr.EncodedImage(contents=frame.data, media_type=media), t=frame.t)
+    tele.series(f"camera/{frame.camera}/image", (bytes(frame.data), media), _image_columns, t=frame.t)
     _overlay(tele, f"camera/{frame.camera}", frame.t, obs, side, 1.0)
 
 
@@ -141,35 +141,64 @@ def log_camera_image(tele, camera: str, t: float, rgb: np.ndarray, obs=None, sid
     small = cv2.resize(rgb, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA) if scale != 1.0 else rgb
     ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(small, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 80])
     if ok:
-        tele.log(f"camera/{camera}/image", tele.rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"),
-                 t=t)
+        tele.series(f"camera/{camera}/image", (jpeg.tobytes(), "image/jpeg"), _image_columns, t=t)
         _overlay(tele, f"camera/{camera}", t, obs, side, scale)
+
+
+def _image_columns(rows):
+    import rerun as rr
+
+    return rr.EncodedImage.columns(blob=[b for b, _ in rows], media_type=[m for _, m in rows])
+
+
+def _boxes_columns(rows):
+    """Rows of [(name, (x, y, w, h) px), ...] as Boxes2D columns, one partition a row (empty rows too)."""
+    import rerun as rr
+
+    items = [item for row in rows for item in row]
+    xywh = np.asarray([b for _, b in items], float).reshape(-1, 4)
+    return rr.Boxes2D.columns(centers=xywh[:, :2] + xywh[:, 2:] / 2, half_sizes=xywh[:, 2:] / 2,
+                              colors=[BLOB_COLOURS.get(n, (255, 255, 255)) for n, _ in items],
+                              labels=[n for n, _ in items]).partition([len(row) for row in rows])
+
+
+def _tracks_columns(rows):
+    """Rows of [(name, (x, y) px), ...] as Points2D columns, one partition a row."""
+    import rerun as rr
+
+    items = [item for row in rows for item in row]
+    return rr.Points2D.columns(positions=np.asarray([p for _, p in items], float).reshape(-1, 2),
+                               radii=np.full(len(items), 3.0, np.float32),
+                               labels=[n for n, _ in items]).partition([len(row) for row in rows])
+
+
+def _text_columns(rows):
+    import rerun as rr
+
+    return rr.TextLog.columns(text=rows)
 
 
 def _overlay(tele, base: str, t: float, obs, side: int, scale: float) -> None:
     if obs is None:
         return
-    rr = tele.rr
     blobs = obs.blobs_left if side == 0 else obs.blobs_right
-    items = [(name, b) for name, found in blobs.items() for b in found]
-    tele.log(f"{base}/image/blobs", rr.Boxes2D(
-        array=[np.multiply(b.bbox, scale) for _, b in items] or np.zeros((0, 4)), array_format=rr.Box2DFormat.XYWH,
-        colors=[BLOB_COLOURS.get(n, (255, 255, 255)) for n, _ in items], labels=[n for n, _ in items]), t=t)
-    tracks = [(n, np.multiply(s[side].position, scale)) for n, s in obs.tracks.items() if s[side].position is not None]
-    tele.log(f"{base}/image/tracks", rr.Points2D([p for _, p in tracks] or np.zeros((0, 2)), radii=3.0,
-                                                 labels=[n for n, _ in tracks]), t=t)
+    boxes = [(name, tuple(np.multiply(b.bbox, scale))) for name, found in blobs.items() for b in found]
+    tele.series(f"{base}/image/blobs", boxes, _boxes_columns, t=t)
+    tracks = [(n, tuple(np.multiply(s[side].position, scale))) for n, s in obs.tracks.items()
+              if s[side].position is not None]
+    tele.series(f"{base}/image/tracks", tracks, _tracks_columns, t=t)
 
 
 def log_verdicts(tele, evidence) -> None:
     """Vision's classification of the demonstration so far, and the hand / object seen in 3-D."""
     if not tele.enabled:
         return
-    rr, t = tele.rr, evidence.t
+    t = evidence.t
     for what in ("grip", "transport", "goal"):
         label, conf = getattr(evidence, what), getattr(evidence, f"{what}_confidence")
         visible = getattr(evidence, f"{what}_visible")
-        tele.log(f"tracking/verdict/{what}", rr.TextLog(f"{what}: {label or ('not visible' if not visible else '?')}"
-                                                        f" ({conf:.2f})"), t=t)
+        tele.series(f"tracking/verdict/{what}", f"{what}: {label or ('not visible' if not visible else '?')}"
+                    f" ({conf:.2f})", _text_columns, t=t)
         tele.scalar(f"tracking/confidence/{what}", conf if label is not None else 0.0, t=t)
     if evidence.hand is not None:
         _point(tele, "world/vision/hand", evidence.hand, 0.02, (255, 0, 255), t)

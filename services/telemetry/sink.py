@@ -7,10 +7,11 @@ Telemetry is never allowed to stop a service: sink errors are reported once and 
 A recording is chunks; each chunk carries its own schema (~1.8 kB), so a chunk per logged row made the
 demo's recording 66 MB, mostly schema (32,000 chunks for 8 MB of data); batched it is 9 MB (3,200
 chunks, the same rows; `mirrorfield demo` on the 2-core machine). Two things keep rows together:
-high-rate series (joint transforms, scalars, points) are buffered per entity and sent as columns
-(`series`, `rr.send_columns`), and the SDK's batcher merges what is logged row by row (images, bar
-charts, text) once per `MAX_LAG`. Both hold a row at
-most `MAX_LAG` s of wall time (a flusher thread sends what waits longer), so the live viewer lags by that.
+series (joint transforms, scalars, points, camera images and their overlays, verdicts) are buffered per
+entity and sent as columns (`series`, `rr.send_columns`) once they span `SPAN` s of sim time, so a chunk's
+size follows the content, not the machine's load; what is logged row by row (bar charts, events) is
+merged by the SDK's batcher every `BATCH_TICK` s. A series that gets no row for `IDLE` s, or whose oldest
+row has waited `MAX_WAIT` s, is sent by a flusher thread: the live viewer lags by at most that.
 Every process that opens the recording also sends the viewer layout (services/telemetry/blueprint.py), so
 whichever comes first, `demo`, `up` + `experiment` or a lone service, the viewer gets the same layout.
 
@@ -33,8 +34,11 @@ from typing import Any
 APP_ID = "mirrorfield"
 TIMELINE = "sim"
 
-MAX_LAG = 1.0  # s of wall time a logged row may wait before it is sent: the live view's lag. At 1 s the
-# demo's ~60 busy entities give a few thousand chunks a run (15 MB at most); paced, a viewer still follows.
+SPAN = 2.0  # s of sim time one chunk of a series covers: the demo's ~80 s of activity on ~60 entities is
+# then ~2,500 chunks whatever the load (a wall-time rule gave 3,200 idle and 9,000, 22 MB, at load 20)
+IDLE = 1.0  # s of wall time without a new row before a series' rows are sent (its last rows arrive)
+MAX_WAIT = 5.0  # s of wall time a row may wait at most: the live view's lag on a slow (e.g. paced) stream
+BATCH_TICK = 2.0  # s of wall time between the SDK batcher's flushes (row-by-row logs: bar charts, events)
 MAX_ROWS = 1000  # rows of one series per chunk at most (bounds a chunk's size and the memory held)
 
 log = logging.getLogger(__name__)
@@ -48,6 +52,7 @@ class _Series:
     times: list[float] = field(default_factory=list)
     values: list = field(default_factory=list)
     since: float = 0.0  # wall (monotonic) time of the oldest waiting row
+    last: float = 0.0  # ... and of the newest
 
 
 @dataclass(frozen=True)
@@ -87,7 +92,7 @@ class Telemetry:
         self._series: dict[str, _Series] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        batcher = rr.ChunkBatcherConfig(flush_tick=MAX_LAG, flush_num_rows=MAX_ROWS)
+        batcher = rr.ChunkBatcherConfig(flush_tick=BATCH_TICK, flush_num_rows=MAX_ROWS)
         rec = rr.RecordingStream(APP_ID, recording_id=config.run_id, send_properties=False, batcher_config=batcher)
         if config.mode == "hub":
             rec.connect_grpc(config.url)
@@ -141,11 +146,13 @@ class Telemetry:
             s = self._series.get(path)
             if s is None:
                 s = self._series[path] = _Series(columns)
+            now = time.monotonic()
             if not s.values:
-                s.since = time.monotonic()
+                s.since = now
+            s.last = now
             s.times.append(float(t))
             s.values.append(value)
-            full = len(s.values) >= MAX_ROWS
+            full = len(s.values) >= MAX_ROWS or abs(s.times[-1] - s.times[0]) >= SPAN
         if full:
             self.flush_series(path)
 
@@ -173,11 +180,12 @@ class Telemetry:
                 self._rec = None
 
     def _flush_loop(self) -> None:
-        """Send every series whose oldest row has waited `MAX_LAG` s (so an idle service's last rows arrive)."""
-        while not self._stop.wait(MAX_LAG / 4):
+        """Send every series idle for `IDLE` s or waiting `MAX_WAIT` s (so an idle service's last rows arrive)."""
+        while not self._stop.wait(IDLE / 4):
             now = time.monotonic()
             with self._lock:
-                due = [n for n, s in self._series.items() if s.values and now - s.since >= MAX_LAG]
+                due = [n for n, s in self._series.items()
+                       if s.values and (now - s.last >= IDLE or now - s.since >= MAX_WAIT)]
             if due:
                 self.flush_series(*due)
 

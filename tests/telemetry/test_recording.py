@@ -17,7 +17,8 @@ from tests.telemetry import scene_recording
 def scene(tmp_path_factory):
     """The scene recording, every series held until close (no wall-time flush: the chunk count is exact)."""
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(sink, "MAX_LAG", 3600.0)
+        for name in ("SPAN", "IDLE", "MAX_WAIT", "BATCH_TICK"):
+            mp.setattr(sink, name, 3600.0)
         return scene_recording.write(tmp_path_factory.mktemp("rec") / "scene.rrd")
 
 
@@ -75,8 +76,19 @@ def test_a_batched_joint_row_holds_the_transform_one_row_would(scene):
     assert column(c, "Transform3D:child_frame")[0] == [joint.child_link]
 
 
-def test_an_idle_series_is_sent_within_max_lag(tmp_path, monkeypatch):
-    monkeypatch.setattr(sink, "MAX_LAG", 0.05)
+def test_a_series_is_cut_every_span_of_sim_time_whatever_the_wall_time(tmp_path, monkeypatch):
+    for name in ("IDLE", "MAX_WAIT"):
+        monkeypatch.setattr(sink, name, 3600.0)
+    path = tmp_path / "span.rrd"
+    with Telemetry(TelemetryConfig(mode="file", save_path=str(path), run_id="r"), "svc") as tele:
+        for i in range(40):
+            tele.scalar("svc/x", float(i), t=0.1 * i)  # 3.9 s of sim time: 0.0-2.0 s, then the rest
+    got = [c.num_rows for c in chunks(path) if c.entity_path == "/svc/x"]
+    assert got == [21, 19]
+
+
+def test_an_idle_series_is_sent_within_idle(tmp_path, monkeypatch):
+    monkeypatch.setattr(sink, "IDLE", 0.05)
     with Telemetry(TelemetryConfig(mode="file", save_path=str(tmp_path / "x.rrd"), run_id="r"), "svc") as tele:
         tele.scalar("svc/x", 1.0, t=0.0)
         deadline = time.monotonic() + 10.0
@@ -96,3 +108,26 @@ def test_a_series_that_cannot_be_sent_turns_telemetry_off_and_the_service_goes_o
     assert not tele.enabled
     tele.scalar("svc/x", 1.0, t=0.0)  # a no-op now, never an exception
     tele.close()
+
+
+def test_vision_overlay_rows_keep_their_boxes_and_tracks_empty_rows_included(tmp_path):
+    from types import SimpleNamespace as NS
+
+    def obs(n):
+        blobs = {"palm": [NS(bbox=(10.0 * i, 20.0, 8.0, 6.0)) for i in range(n)]}
+        tracks = {"palm": [NS(position=(5.0, 6.0) if n else None), NS(position=None)]}
+        return NS(blobs_left=blobs, blobs_right={}, tracks=tracks)
+
+    path = tmp_path / "overlay.rrd"
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    with Telemetry(TelemetryConfig(mode="file", save_path=str(path), run_id="r"), "tracking") as tele:
+        for i, n in enumerate((2, 0, 1)):
+            recording.log_camera_image(tele, "left", 0.1 * i, rgb, obs(n), side=0, scale=0.5)
+    by_path = {c.entity_path: c for c in chunks(path)}
+    boxes = by_path["/camera/left/image/blobs"].to_record_batch()
+    assert [len(r) for r in boxes.column("Boxes2D:half_sizes").to_pylist()] == [2, 0, 1]
+    assert boxes.column("Boxes2D:centers").to_pylist()[0][1] == pytest.approx([(10 + 4) * 0.5, (20 + 3) * 0.5])
+    assert boxes.column("Boxes2D:labels").to_pylist()[2] == ["palm"]
+    tracks = by_path["/camera/left/image/tracks"].to_record_batch()
+    assert [len(r) for r in tracks.column("Points2D:positions").to_pylist()] == [1, 0, 1]
+    assert by_path["/camera/left/image"].num_rows == 3
