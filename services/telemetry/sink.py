@@ -5,7 +5,7 @@ hub the launcher starts (`MF_RERUN_URL`), or each saves its own .rrd (`MF_RERUN_
 Telemetry is never allowed to stop a service: sink errors are reported once and the stream goes quiet.
 
 A recording is chunks; each chunk carries its own schema (~1.8 kB), so a chunk per logged row made the
-demo's recording 66 MB, mostly schema (32,000 chunks for 8 MB of data); batched it is 9 MB (3,200
+demo's recording 66 MB, mostly schema (32,000 chunks for 8 MB of data); batched it is 8 MB (2,700
 chunks, the same rows; `mirrorfield demo` on the 2-core machine). Two things keep rows together:
 series (joint transforms, scalars, points, camera images and their overlays, verdicts) are buffered per
 entity and sent as columns (`series`, `rr.send_columns`) once they span `SPAN` s of sim time, so a chunk's
@@ -34,8 +34,8 @@ from typing import Any
 APP_ID = "mirrorfield"
 TIMELINE = "sim"
 
-SPAN = 2.0  # s of sim time one chunk of a series covers: the demo's ~80 s of activity on ~60 entities is
-# then ~2,500 chunks whatever the load (a wall-time rule gave 3,200 idle and 9,000, 22 MB, at load 20)
+SPAN = 2.0  # s of sim time one chunk of a series covers: the demo's recording is then ~2,700 chunks, 8 MB,
+# whatever the load (a 1 s wall-time rule gave 3,200 chunks on a quiet machine and 9,000, 22 MB, at load 20)
 IDLE = 1.0  # s of wall time without a new row before a series' rows are sent (its last rows arrive)
 MAX_WAIT = 5.0  # s of wall time a row may wait at most: the live view's lag on a slow (e.g. paced) stream
 BATCH_TICK = 2.0  # s of wall time between the SDK batcher's flushes (row-by-row logs: bar charts, events)
