@@ -297,3 +297,15 @@ def check_clearance(scenario: Scenario, p: Plan, step: float = 0.02, margin: flo
             if box is not None:
                 raise ClearanceError(f"demonstration {p.grip}+{p.transport} to {p.goal}: the object hits "
                                      f"{box.name} during transport at t = {t:.2f} s ({bar})")
+
+
+def playable(scenario: Scenario) -> Plan:
+    """The scenario's demonstration planned and checked: the one feasibility test of a demonstration.
+
+    The twin's demonstrator plays only what passes here, and `twin.scenario.check` (hence `mirrorfield
+    scenario check` and the campaign's world draws) refuses what does not: ClearanceError naming the
+    obstacle, phase and time.
+    """
+    p = plan(scenario)
+    check_clearance(scenario, p)
+    return p

@@ -45,9 +45,8 @@ class Demonstrator:
     def start(self) -> Plan:
         """Plan the scenario's demonstration, refuse one the hand cannot do, set the bar for the human."""
         scenario = self.world.scenario
-        plan = demo_plan.plan(scenario)
         try:
-            demo_plan.check_clearance(scenario, plan)
+            plan = demo_plan.playable(scenario)
         except demo_plan.ClearanceError as exc:
             raise DemonstrationError(str(exc)) from exc
         if plan.occlusion == "after-grasp" and self.occluder_pose is None:

@@ -1,7 +1,9 @@
 """Scenario files (ARCHITECTURE.md section 7): load, validate, default, and write back as TOML.
 
 Pure Python (tomllib, no SAPIEN): the twin, the planner, vision tests and the trial service all read the
-same validated `Scenario`. A scenario that cannot be built raises `ScenarioError` naming the key.
+same validated `Scenario`. A scenario that cannot be built raises `ScenarioError` naming the key;
+`check` also refuses one whose [demonstration] the twin's demonstrator cannot play. `[render]` (brightness,
+image noise) says how the twin's cameras see the world (the campaign varies it).
 
 World frame: table top at z = 0, robot base at the origin, x away from the robot, lengths in metres.
 
@@ -90,12 +92,27 @@ class DemonstrationSpec:
 
 
 @dataclass(frozen=True)
+class RenderSpec:
+    """How the cameras see the world: `brightness` scales every light (1 = the default lighting);
+    `noise` is the standard deviation of zero-mean Gaussian pixel noise added to each 8-bit colour channel
+    of every rendered image (0 = none), drawn from the scenario's seed and the frame's index."""
+
+    brightness: float = 1.0
+    noise: float = 0.0
+
+
+BRIGHTNESS_RANGE = (0.5, 1.6)  # darker than half or brighter than 1.6x the default saturates the glove's chroma
+NOISE_RANGE = (0.0, 12.0)  # 8-bit levels
+
+
+@dataclass(frozen=True)
 class Scenario:
     seed: int = 0
     object: ObjectSpec = field(default_factory=ObjectSpec)
     bridge: BridgeSpec = field(default_factory=BridgeSpec)
     targets: dict[str, TargetSpec] = field(default_factory=_default_targets)
     demonstration: DemonstrationSpec = field(default_factory=DemonstrationSpec)
+    render: RenderSpec = field(default_factory=RenderSpec)
 
     def with_demonstration(self, **changes: Any) -> "Scenario":
         """The same world with another demonstration (how each experiment sets its protocol)."""
@@ -142,7 +159,7 @@ def _table(data: Any, key: str, allowed: set[str]) -> dict[str, Any]:
 
 def from_dict(data: dict[str, Any]) -> Scenario:
     """Build a validated Scenario from a parsed TOML mapping; missing keys take the defaults."""
-    top = _table(data, "", {"seed", "object", "bridge", "targets", "demonstration"})
+    top = _table(data, "", {"seed", "object", "bridge", "targets", "demonstration", "render"})
     base = Scenario()
     seed = top.get("seed", base.seed)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -190,7 +207,11 @@ def from_dict(data: dict[str, Any]) -> Scenario:
         bar=_bool(m.get("bar", dd.bar), "demonstration.bar"),
         occlusion=_choice(m.get("occlusion", dd.occlusion), "demonstration.occlusion", OCCLUSIONS),
     )
-    return validate(Scenario(seed=seed, object=obj, bridge=bridge, targets=targets, demonstration=demo))
+    r = _table(top.get("render", {}), "render", {"brightness", "noise"})
+    render = RenderSpec(brightness=_number(r.get("brightness", base.render.brightness), "render.brightness"),
+                        noise=_number(r.get("noise", base.render.noise), "render.noise"))
+    return validate(Scenario(seed=seed, object=obj, bridge=bridge, targets=targets, demonstration=demo,
+                             render=render))
 
 
 def loads(text: str) -> Scenario:
@@ -264,6 +285,23 @@ def validate(s: Scenario) -> Scenario:
         _reachable(tx, ty, t.height + s.object.size[2] / 2, f"{key}.position")
     if s.targets["high"].height <= s.targets["low"].height:
         raise ScenarioError("targets.high.height: the high target must be higher than the low one")
+    for key, value, (lo, hi) in (("render.brightness", s.render.brightness, BRIGHTNESS_RANGE),
+                                 ("render.noise", s.render.noise, NOISE_RANGE)):
+        if not lo <= value <= hi:
+            raise ScenarioError(f"{key}: {value} is outside [{lo}, {hi}]")
+    return s
+
+
+def check(s: Scenario) -> Scenario:
+    """`validate`, and refuse a demonstration the twin's demonstrator cannot play (ScenarioError naming
+    `demonstration` and the obstacle): the same test the demonstrator applies (twin.demo_plan.playable)."""
+    from twin import demo_plan  # demo_plan imports this module
+
+    validate(s)
+    try:
+        demo_plan.playable(s)
+    except demo_plan.ClearanceError as exc:
+        raise ScenarioError(f"demonstration: the demonstrator cannot play it: {exc}") from exc
     return s
 
 
@@ -296,4 +334,6 @@ def dumps(s: Scenario) -> str:
     lines += ["", "[demonstration]"]
     for k in ("grip", "transport", "goal", "bar", "occlusion"):
         lines.append(f"{k} = {_fmt(getattr(s.demonstration, k))}")
+    if s.render != RenderSpec():
+        lines += ["", "[render]"] + [f"{k} = {_fmt(float(getattr(s.render, k)))}" for k in ("brightness", "noise")]
     return "\n".join(lines) + "\n"

@@ -45,6 +45,7 @@ class TwinSim:
     def stage(self, scenario: Scenario) -> None:
         """Build `scenario`'s world anew (robot at HOME, open hand, object at its start); time goes on."""
         self.world = World(scenario)
+        self._staged_frames = 0  # frames since staging: the noise draw's index (independent of earlier trials)
         self.robot = build_robot(self.world.scene)
         self.cameras = cameras.StereoCameras(self.world.scene, self.rig)
         self.demonstrator = Demonstrator(self.world, cameras.occluder_pose(self.rig))
@@ -76,7 +77,7 @@ class TwinSim:
         from twin.demonstrator import DemonstrationError
 
         try:
-            demo_plan.check_clearance(self.scenario, demo_plan.plan(self.scenario))
+            demo_plan.playable(self.scenario)
         except demo_plan.ClearanceError as exc:
             raise DemonstrationError(str(exc)) from exc
 
@@ -154,7 +155,20 @@ class TwinSim:
         return execution.target_at(self.scenario, self.world.object.get_pose(), 0.01)
 
     def capture(self) -> dict[str, np.ndarray]:
-        """Render the stereo pair now: camera name -> uint8 RGB image; counts frames."""
-        images = self.cameras.capture()
+        """Render the stereo pair now: camera name -> uint8 RGB image, with the scenario's [render] noise;
+        counts frames."""
+        images = add_noise(self.cameras.capture(), self.scenario.render.noise, self.scenario.seed,
+                           self._staged_frames)
         self.frames += 1
+        self._staged_frames += 1
         return images
+
+
+def add_noise(images: dict[str, np.ndarray], sigma: float, seed: int, frame: int) -> dict[str, np.ndarray]:
+    """Zero-mean Gaussian pixel noise of `sigma` 8-bit levels on every channel, clipped to [0, 255]; the
+    draw depends only on (seed, frame, camera order), so the same trial renders the same noisy frames."""
+    if sigma <= 0.0:
+        return images
+    rng = np.random.default_rng([seed, frame])
+    return {name: np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8)
+            for name, img in images.items()}

@@ -98,9 +98,10 @@ class World:
     # -------------------------------------------------------------- building
     def _build(self) -> None:
         s, scene = self.scenario, self.scene
-        scene.set_ambient_light([0.45, 0.45, 0.45])
-        scene.add_directional_light([0.4, 0.3, -1.0], [0.9, 0.9, 0.9])
-        scene.add_directional_light([-0.5, -0.4, -0.6], [0.3, 0.3, 0.3])
+        k = s.render.brightness  # [render] brightness scales every light
+        scene.set_ambient_light([0.45 * k] * 3)
+        scene.add_directional_light([0.4, 0.3, -1.0], [0.9 * k] * 3)
+        scene.add_directional_light([-0.5, -0.4, -0.6], [0.3 * k] * 3)
         self.statics["table"] = _add_box(scene, self.cfg, layout.table(s), TABLE_RGB, kind="table").build_static("table")
         for pillar in layout.bridge(s, bar=False):
             self.statics[pillar.name] = _add_box(scene, self.cfg, pillar, PILLAR_RGB, kind="bridge").build_static(pillar.name)

@@ -1,4 +1,8 @@
-"""`mirrorfield scenario show [FILE]` and `mirrorfield scenario check FILE` (ARCHITECTURE.md section 6)."""
+"""`mirrorfield scenario show [FILE]` and `mirrorfield scenario check FILE` (ARCHITECTURE.md section 6).
+
+`check` validates the file and refuses a [demonstration] the twin's demonstrator cannot play (the same
+test the twin applies, twin.scenario.check), naming why.
+"""
 
 from __future__ import annotations
 
@@ -19,6 +23,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         scenario = scn.load(args.file) if args.file else scn.default()
+        if args.action == "check":
+            scn.check(scenario)
     except scn.ScenarioError as exc:
         print(f"scenario {args.file}: {exc}", file=sys.stderr)
         return 1
