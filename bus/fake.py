@@ -227,6 +227,10 @@ class FakeBus:
         await asyncio.sleep(0)
         return set(self._network.tokens)
 
+    async def cells(self, service: str, timeout: float = 1.0) -> set[str]:
+        """A fake network is one cell: this bus's, when `service` is alive in it."""
+        return {self.keys.cell} if service in await self.alive(timeout) else set()
+
     async def members(self, timeout: float = 1.0) -> dict:
         """Like Bus.members; a fake token names no process (pid 0, no zenoh id)."""
         from bus.health import Incarnation

@@ -3,6 +3,7 @@
     token = health.declare("planner")      alive until token.close() or the process ends
     names = await health.alive()           services alive now (a liveliness query)
     found = await health.members()         service -> the Incarnations (pid, zenoh id) holding its tokens
+    cells = await health.cells("trial")    the cells of the zenoh network in which a service is alive
     async for service, alive in health.watch(): ...   changes, starting with those alive now
     watch.incarnations("planner")          the Incarnations a watch sees now
 
@@ -25,7 +26,7 @@ from typing import NamedTuple
 import zenoh
 
 from bus.errors import BusClosed
-from bus.keys import Keys
+from bus.keys import HEALTH, ROOT, Keys
 from bus.zcompat import callback
 
 
@@ -181,20 +182,32 @@ class Health:
 
     async def members(self, timeout: float = 1.0) -> dict[str, set[Incarnation]]:
         """service -> the processes (Incarnations) holding its tokens now; at most `timeout` s."""
+        found: dict[str, set[Incarnation]] = {}
+        for key in await self._tokens_at(self._keys.health_all, timeout):
+            inc = parse_token(self._prefix, key)
+            if inc is not None:
+                found.setdefault(inc.service, set()).add(inc)
+        return found
+
+    async def cells(self, service: str, timeout: float = 1.0) -> set[str]:
+        """The cells in which `service` holds a token now (every cell sharing this zenoh network)."""
+        keys = await self._tokens_at(f"{ROOT}/*/{HEALTH}/{service}/**", timeout)
+        return {key.split("/")[1] for key in keys}
+
+    async def _tokens_at(self, expr: str, timeout: float) -> set[str]:
+        """The liveliness token keys matching `expr` now; at most `timeout` s."""
         if self._closed:
             raise BusClosed("health of a closed bus")
         loop = self._loop
         wait = self._quiet_after - loop.time()
         if wait > 0:
             await asyncio.sleep(wait)
-        found: dict[str, set[Incarnation]] = {}
+        keys: set[str] = set()
         done = loop.create_future()
 
         def add(reply: zenoh.Reply) -> None:
             if reply.ok is not None:
-                inc = parse_token(self._prefix, str(reply.ok.key_expr))
-                if inc is not None:
-                    found.setdefault(inc.service, set()).add(inc)
+                keys.add(str(reply.ok.key_expr))
 
         def on_reply(reply: zenoh.Reply) -> None:  # zenoh thread
             with contextlib.suppress(RuntimeError):
@@ -204,11 +217,11 @@ class Health:
             with contextlib.suppress(RuntimeError):
                 loop.call_soon_threadsafe(lambda: done.done() or done.set_result(None))
 
-        self._session.liveliness().get(self._keys.health_all, callback(on_reply, on_done), timeout=timeout)
+        self._session.liveliness().get(expr, callback(on_reply, on_done), timeout=timeout)
         with contextlib.suppress(asyncio.TimeoutError):
             await asyncio.wait_for(done, timeout + 1.0)
         await asyncio.sleep(0)  # replies queued before `done` have run
-        return {name: set(incs) for name, incs in found.items()}
+        return keys
 
     def watch(self) -> Watch:
         if self._closed:

@@ -612,18 +612,22 @@ class RunExperiment(Message):
     is TOML text (empty: the embedded default), `seed` overrides its seed. Reply: ExperimentReport."""
 
     t: float = 0.0
-    experiment: Literal["train", "copy-means", "infer-goal", "goal-override"]
+    experiment: Literal["train", "copy-means", "infer-goal", "infer-goal-pg", "goal-override"]
     scenario: Annotated[str, MaxLen(SCENARIO_MAX_CHARS)] = ""
     seed: int | None = None
+    viapoint: bool = False  # also run the via-point imitator on the experiment's last observation
 
 
 @dataclass(frozen=True, kw_only=True)
 class ExperimentReport(Message):
-    """The result of RunExperiment: `report` is the section 6 JSON object (one per trial for `train`)."""
+    """The result of RunExperiment: `report` is the section 6 JSON object (one per trial for `train`);
+    `facts` per trial what was demonstrated, observed, decided, planned and executed (and the via-point
+    imitator's copy on the last), as services/protocol/campaign.trial_facts writes them."""
 
     t: float = 0.0
     report: dict[str, Any]
     trials: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    facts: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
 
 @dataclass(frozen=True, kw_only=True)

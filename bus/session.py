@@ -238,6 +238,11 @@ class Bus:
         self._check_open()
         return await self.health.alive(timeout)
 
+    async def cells(self, service: str, timeout: float = 1.0) -> set[str]:
+        """The cells (of every cell on this zenoh network) in which `service` is alive now."""
+        self._check_open()
+        return await self.health.cells(service, timeout)
+
     async def members(self, timeout: float = 1.0):
         """service -> the processes (bus.health.Incarnation: pid, zenoh id) holding its health tokens now."""
         self._check_open()

@@ -1,21 +1,26 @@
-"""The experiments of the paper as presets of one scenario's [demonstration], and how to run one.
+"""The experiments of the paper as presets of one scenario's [demonstration], and how to play one.
 
-The experiments of the paper (section 4) as demonstrations of one scenario; each sets only the scenario's
-[demonstration] table and keeps the rest (positions, sizes, heights, colours, seed):
+A scenario's own [demonstration] is what `mirrorfield trial --scenario FILE` plays as written
+(`run_demonstration`). Each named experiment of the paper (section 4) is a preset: it sets only the
+scenario's [demonstration] table, and the links cognition starts from, and keeps the rest (positions,
+sizes, heights, colours, render, seed):
 
     train          PG + AT to high, then FG + BT to low, full view; starts naive, persists the links
     copy-means     PG + AT to high, full view; naive (how a link is first learned; not persisted)
     infer-goal     FG + BT to low, occluded after the grasp; the links of the last `train`
+    infer-goal-pg  its mirror: PG + AT to high, occluded after the grasp (the precision grip seen, then
+                   hidden); the links of `train`
     goal-override  FG to high with the bar removed for the human (not for the robot); the links of `train`
     cue-inference  naive: red object PG + AT to high and blue object FG + BT to low, three times each (the
                    colour becomes predictive: cognition.sweep.CUE_REPETITIONS), then a red and a blue
                    object demonstrated occluded after the grasp; the colour decides the goal from the
                    scene on (a demonstration may set `color`, the object's colour, besides its own keys)
 
-`infer-goal` and `goal-override` run `train` first (saying so on stderr) when cognition has no links
-persisted for this cell (error kind NoLinks). Links that exist but cannot be read (kind UnreadableLinks)
-stop the experiment with that error instead: retraining would overwrite them, which only `train` with
-`overwrite=True` (`mirrorfield experiment train --overwrite-links`) does.
+A trial on the links of `train` (`links="trained"`, every preset but train and copy-means) runs `train`
+first (saying so on stderr) when cognition has no links persisted for this cell (error kind NoLinks).
+Links that exist but cannot be read (kind UnreadableLinks) stop the experiment with that error instead:
+retraining would overwrite them, which only `train` with `overwrite=True` (`mirrorfield experiment train
+--overwrite-links`) does.
 """
 
 from __future__ import annotations
@@ -24,7 +29,9 @@ import sys
 from dataclasses import dataclass, replace
 
 from services.protocol.trial import NoLinks
-from twin.scenario import Scenario, default, load, loads
+from twin.scenario import Scenario, check, default, load, loads
+
+LINKS = {"naive": "naive", "trained": "links", "keep": "keep"}  # CLI --links -> TrialStart.weights
 
 
 @dataclass(frozen=True)
@@ -44,6 +51,8 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                "naive", False, "experiment 1: copying the means (Fig. 4)"),
     Experiment("infer-goal", (dict(grip="FG", transport="BT", goal="low", bar=True, occlusion="after-grasp"),),
                "links", False, "experiment 2: discerning motor intention (Fig. 5)"),
+    Experiment("infer-goal-pg", (dict(grip="PG", transport="AT", goal="high", bar=True, occlusion="after-grasp"),),
+               "links", False, "experiment 2 mirrored: the precision grip seen, then hidden"),
     Experiment("goal-override", (dict(grip="FG", transport="AT", goal="high", bar=False, occlusion="none"),),
                "links", False, "experiment 3: goal-directed imitation (Fig. 6)"),
     Experiment("cue-inference",
@@ -53,7 +62,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                   dict(grip="FG", transport="BT", goal="low", bar=True, occlusion="after-grasp", color="blue")),
                "naive", False, "the object cue learned and used (paper section 5; issue 12)"),
 )}
-PROTOCOL = ("train", "copy-means", "infer-goal", "goal-override")
+PROTOCOL = ("train", "copy-means", "infer-goal", "goal-override")  # the paper's protocol (mirrorfield demo)
 
 
 def scenario_from(text_or_path: str | None, seed: int | None, *, is_path: bool = False) -> Scenario:
@@ -65,26 +74,47 @@ def scenario_from(text_or_path: str | None, seed: int | None, *, is_path: bool =
     return s if seed is None else replace(s, seed=int(seed))
 
 
+def preset(name: str, scenario: Scenario) -> list[Scenario]:
+    """The scenarios experiment `name` plays, one per trial (ValueError for an unknown name)."""
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; expected one of {', '.join(EXPERIMENTS)}")
+    out = []
+    for demo in EXPERIMENTS[name].demonstrations:
+        demo = dict(demo)
+        color = demo.pop("color", None)  # a preset may set the object's colour (the cue of cue-inference)
+        world = scenario if color is None else replace(scenario, object=replace(scenario.object, color=color))
+        out.append(world.with_demonstration(**demo))
+    return out
+
+
+async def run_demonstration(trial, scenario: Scenario, links: str = "keep", *, name: str = "trial",
+                            persist: bool = False, execute: bool = True, say=None, overwrite: bool = False):
+    """Play `scenario`'s own [demonstration] as written, one trial with `trial` (services.protocol.trial.
+    Trial); cognition starts from `links` (naive | trained | keep). The scenario is checked first
+    (twin.scenario.check: ScenarioError when the demonstrator cannot play it). Returns the TrialRecord.
+    `overwrite`: a persisting trial may replace an unreadable links file."""
+    if links not in LINKS:
+        raise ValueError(f"links: expected one of {', '.join(LINKS)}, got {links!r}")
+    check(scenario)
+    say = say or (lambda text: print(text, file=sys.stderr))
+    try:
+        return await trial.run(name, scenario, LINKS[links], persist, execute, overwrite=overwrite)
+    except NoLinks:  # the kind, not where it came from: an unreadable file (UnreadableLinks) propagates
+        say(f"{name}: no links persisted by train for this cell; running train first")
+        await run_experiment(trial, "train", scenario, execute=execute, say=say)
+        return await trial.run(name, scenario, LINKS[links], persist, execute)
+
+
 async def run_experiment(trial, name: str, scenario: Scenario, *, execute: bool = True, say=None,
                          overwrite: bool = False) -> list:
     """Run experiment `name` with `trial` (services.protocol.trial.Trial); the TrialRecords, the experiment's last.
     `overwrite`: a persisting experiment (train) may replace an unreadable links file."""
-    if name not in EXPERIMENTS:
-        raise ValueError(f"unknown experiment {name!r}; expected one of {', '.join(EXPERIMENTS)}")
-    say = say or (lambda text: print(text, file=sys.stderr))
+    scenarios = preset(name, scenario)
     exp = EXPERIMENTS[name]
+    links = {v: k for k, v in LINKS.items()}
     records = []
-    for i, demo in enumerate(exp.demonstrations):
+    for i, sc in enumerate(scenarios):
         weights = exp.weights if i == 0 else "keep"
-        demo = dict(demo)
-        color = demo.pop("color", None)
-        world = scenario if color is None else replace(scenario, object=replace(scenario.object, color=color))
-        try:
-            rec = await trial.run(name, world.with_demonstration(**demo), weights, exp.persist, execute,
-                                  overwrite=overwrite and exp.persist)
-        except NoLinks:  # the kind, not where it came from: an unreadable file (UnreadableLinks) propagates
-            say(f"{name}: no links persisted by train for this cell; running train first")
-            await run_experiment(trial, "train", scenario, execute=execute, say=say)
-            rec = await trial.run(name, world.with_demonstration(**demo), weights, exp.persist, execute)
-        records.append(rec)
+        records.append(await run_demonstration(trial, sc, links[weights], name=name, persist=exp.persist,
+                                               execute=execute, say=say, overwrite=overwrite and exp.persist))
     return records
