@@ -170,5 +170,5 @@ def add_noise(images: dict[str, np.ndarray], sigma: float, seed: int, frame: int
     if sigma <= 0.0:
         return images
     rng = np.random.default_rng([seed, frame])
-    return {name: np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8)
+    return {name: np.clip(np.rint(img + rng.normal(0.0, sigma, img.shape)), 0, 255).astype(np.uint8)
             for name, img in images.items()}

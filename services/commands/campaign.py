@@ -102,7 +102,10 @@ async def _world(bus, cell: str, index: int, args, log: cmp.Log, trained: dict, 
         req = RunExperiment(experiment=name, scenario=text, viapoint=name != "train")
         return await bus.request(key, req, ExperimentReport, timeout=args.trial_timeout)
 
-    if trained.get(cell) != index:
+    from services.protocol.experiments import EXPERIMENTS
+
+    needs_links = any(EXPERIMENTS[e].weights == "links" for e in todo)
+    if needs_links and trained.get(cell) != index:
         rep = await run("train")
         trained[cell] = index
         if (index, "train") not in done:
@@ -252,8 +255,11 @@ def run(args: argparse.Namespace) -> int:
         return 1
     done = log.done()
     left = sum((i, e) not in done for i in range(args.worlds) for e in args.experiment_list)
-    worlds_left = sum(any((i, e) not in done for e in args.experiment_list) for i in range(args.worlds))
-    progress = Progress(left + worlds_left)  # + one train per world (re-run on resume: it sets the links)
+    from services.protocol.experiments import EXPERIMENTS
+
+    trains = sum(any((i, e) not in done and EXPERIMENTS[e].weights == "links" for e in args.experiment_list)
+                 for i in range(args.worlds))
+    progress = Progress(left + trains)  # + one train per world whose experiments need its links
     env, started = None, False
     failed: list[int] = []
     try:

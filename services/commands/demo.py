@@ -122,7 +122,7 @@ def _cell(*parts) -> str:
 def table(rows: list[dict]) -> str:
     """The demo's table: the goal-directed robot and, beside it, the via-point imitator."""
     head = (f"{'experiment':<14} {'observed':<14} {'decided':<16} {'outcome':<18} {'ok':<4}| "
-            f"{'via-point copied':<16} {'outcome':<12} {'ok':<4} why")
+            f"{'via-point path':<16} {'outcome':<12} {'ok':<4} why")
     lines = [head, "-" * len(head)]
     for row in rows:
         r = row["robot"]
@@ -134,7 +134,8 @@ def table(rows: list[dict]) -> str:
         v = row.get("viapoint")
         if v is not None:
             c, vo = v["copied"], v["outcome"]
-            line += (f"{_cell(c['grip'], c['transport'], c['goal']):<16} {vo['placed_at'] or 'nowhere':<12} "
+            path = f"{c['grip'] or '-'}, {c['via_points']} via pts"
+            line += (f"{path:<16} {vo['placed_at'] or 'nowhere':<12} "
                      f"{'yes' if vo['success'] else 'no':<4} {v['why']}")
         lines.append(line.rstrip())
     return "\n".join(lines)

@@ -95,11 +95,10 @@ def draw_world(seed: int, index: int, dist: WorldDistribution = WorldDistributio
     last = ""
     for _ in range(dist.tries):
         world = _draw(rng, base, dist)
+        demos = {sc.demonstration: sc for name in ("train", *EXPERIMENTS) for sc in preset(name, world)}
         try:
-            check(world)
-            for name in ("train", *EXPERIMENTS):
-                for sc in preset(name, world):
-                    check(sc)
+            for sc in demos.values():
+                check(sc)
         except ScenarioError as exc:
             last = str(exc)
             continue

@@ -16,7 +16,7 @@ Its failures are the paper's: with the act occluded after the grasp there is no 
 2: "nothing to copy"); copying the FG path that the human took with the bar removed drives the robot's
 side-grasping hand into its own bar (experiment 3: a collision). Thresholds: LIFT_M 3 cm is three times
 the object track's frame-to-frame noise (about 1 cm when the hand covers it); REST_M 1 cm the same noise;
-a hand step under STILL_M 3 mm per 0.1 s frame is a pause (the grasp's 0.3 s dwell); APPROACH_M 0.25 m
+a hand step under STILL_M 5 mm per 0.1 s frame is a pause (the grasp's 0.3 s dwell); APPROACH_M 0.25 m
 takes in the demonstrator's descent from above the bridge (it comes down from the bar top + 0.16 m): the
 robot starts at HOME above the bridge too, and with 0.10 m its straight reach to the copy's first via
 point swept the thumb through the bar (measured in the default scene, t = 1.06 s).
@@ -30,7 +30,7 @@ import numpy as np
 
 LIFT_M = 0.03
 REST_M = 0.01
-STILL_M = 0.003
+STILL_M = 0.005
 APPROACH_M = 0.25
 SPACING_M = 0.015
 

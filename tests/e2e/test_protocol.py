@@ -10,10 +10,8 @@ from bus.messages import Decision, Evidence, Outcome
 from services.commands.experiment import format_report
 from services.protocol.experiments import EXPERIMENTS, PROTOCOL, scenario_from
 from services.protocol.trial import Observation, TrialRecord
-from services.protocol.viapoint import copy_demonstration
 from twin.scenario import ScenarioError, default, dumps
 
-TARGETS = {"high": [0.69, 0.07, 0.16], "low": [0.56, -0.08, 0.04]}  # place positions seen by vision
 
 
 def ev(index, grip=None, transport=None, goal=None, obj=None, grip_visible=True):
@@ -58,9 +56,11 @@ def test_the_report_has_the_contract_shape_and_success_needs_the_demonstrated_go
 
 
 def test_each_experiment_sets_only_the_demonstration_and_train_comes_first():
-    # the paper's protocol; cue-inference (issue 12) is an extra preset, not part of the demo's protocol
-    assert PROTOCOL[0] == "train" and set(PROTOCOL) == set(EXPERIMENTS) - {"cue-inference"}
+    # the paper's protocol; cue-inference (issue 12) and infer-goal-pg (its PG mirror) are extra presets
+    assert PROTOCOL[0] == "train" and set(PROTOCOL) == set(EXPERIMENTS) - {"cue-inference", "infer-goal-pg"}
     assert [EXPERIMENTS[n].weights for n in PROTOCOL] == ["naive", "naive", "links", "links"]
+    assert EXPERIMENTS["infer-goal-pg"].demonstrations[0] == dict(grip="PG", transport="AT", goal="high", bar=True,
+                                                                  occlusion="after-grasp")
     assert [n for n, e in EXPERIMENTS.items() if e.persist] == ["train"]
     assert EXPERIMENTS["infer-goal"].demonstrations[0]["occlusion"] == "after-grasp"
     assert EXPERIMENTS["goal-override"].demonstrations[0] == dict(grip="FG", transport="AT", goal="high", bar=False,
@@ -78,21 +78,6 @@ def test_each_experiment_sets_only_the_demonstration_and_train_comes_first():
 def test_a_scenario_with_a_bad_key_is_refused_naming_it():
     with pytest.raises(ScenarioError, match="bogus"):
         scenario_from(dumps(default()) + "\nbogus = 1\n", None)
-
-
-def test_the_viapoint_copy_takes_the_seen_means_and_the_target_the_path_ends_on():
-    path = [ev(1, obj=[0.36, 0.0, 0.04]), ev(2, "PG", obj=[0.45, 0.0, 0.25]),
-            ev(3, "PG", "AT", obj=[0.60, 0.05, 0.24]), ev(4, "PG", "AT", "high", obj=[0.69, 0.071, 0.161])]
-    copy = copy_demonstration(path, TARGETS)
-    assert (copy.grip, copy.transport, copy.goal, copy.complete) == ("PG", "AT", "high", True)
-    assert len(copy.path) == 4
-
-
-def test_the_viapoint_has_nothing_to_copy_when_the_act_is_occluded_after_the_grasp():
-    path = [ev(1, obj=[0.36, 0.0, 0.04]), ev(2, "FG", obj=[0.36, 0.0, 0.05]), ev(3, "FG")]  # object hidden
-    copy = copy_demonstration(path, TARGETS)
-    assert not copy.complete and copy.goal is None and copy.transport is None
-    assert "no transport was seen" in copy.missing and "from the nearest target" in copy.missing
 
 
 def test_cognition_starts_a_trial_naive_or_from_the_persisted_links_and_says_when_there_are_none(tmp_path):

@@ -72,11 +72,11 @@ def test_goal_override_chooses_pg_at_for_the_goal_the_human_reached_with_fg(rows
 
 def test_the_viapoint_imitator_succeeds_only_where_there_is_something_feasible_to_copy(rows):
     vp = {name: rows[name]["viapoint"] for name in ("copy-means", "infer-goal", "goal-override")}
-    assert vp["copy-means"]["outcome"]["success"]
-    assert not vp["infer-goal"]["outcome"]["success"] and vp["infer-goal"]["why"].startswith("nothing to copy")
-    assert vp["goal-override"]["copied"]["grip"] == "FG" and vp["goal-override"]["copied"]["goal"] == "high"
-    assert not vp["goal-override"]["outcome"]["success"]
-    assert vp["goal-override"]["why"].startswith(("infeasible copy", "collided"))
+    assert vp["copy-means"]["outcome"]["success"] and vp["copy-means"]["copied"]["via_points"] > 10
+    assert not vp["infer-goal"]["outcome"]["success"] and vp["infer-goal"]["why"].startswith("nothing to follow")
+    assert vp["infer-goal"]["copied"]["via_points"] == 0  # the robot did not move
+    assert vp["goal-override"]["copied"]["grip"] == "FG" and not vp["goal-override"]["outcome"]["success"]
+    assert vp["goal-override"]["why"].startswith("collided") and "bar" in vp["goal-override"]["why"]
 
 
 def test_the_experiment_command_prints_the_contract_json(rows, stack):

@@ -86,3 +86,57 @@ def test_cli_show_prints_the_default_and_check_names_the_bad_key(tmp_path):
     bad.write_text('[demonstration]\ntransport = "sideways"\n')
     checked = run_cli("check", str(bad))
     assert checked.returncode == 1 and "demonstration.transport" in checked.stderr
+
+
+def test_check_refuses_a_demonstration_the_demonstrator_cannot_play_naming_why():
+    raised = scn.loads("[bridge]\nbar_height = 0.20\n")  # validates: the object and the FG hand still fit
+    with pytest.raises(scn.ScenarioError, match=r"demonstration: .*PG\+AT to high: the hand hits bar"):
+        scn.check(raised)
+    assert scn.check(raised.with_demonstration(grip="FG", transport="BT", goal="low")) is not None
+    assert scn.check(scn.default()) == scn.default()
+
+
+def test_check_and_the_twin_use_the_demonstrators_own_feasibility_test(monkeypatch):
+    from types import SimpleNamespace
+
+    from twin import demo_plan
+    from twin.demonstrator import DemonstrationError
+    from twin.sim import TwinSim
+
+    def refuse(s):
+        raise demo_plan.ClearanceError("refused by playable")
+
+    monkeypatch.setattr(demo_plan, "playable", refuse)
+    with pytest.raises(scn.ScenarioError, match="refused by playable"):
+        scn.check(scn.default())
+    with pytest.raises(DemonstrationError, match="refused by playable"):
+        TwinSim.check_demonstration(SimpleNamespace(scenario=scn.default()))
+
+
+def test_scenario_check_command_fails_on_an_unplayable_demonstration(tmp_path):
+    f = tmp_path / "raised.toml"
+    f.write_text("[bridge]\nbar_height = 0.20\n")
+    proc = subprocess.run([sys.executable, "-m", "services.cli", "scenario", "check", str(f)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1 and "demonstrator cannot play it" in proc.stderr and "bar" in proc.stderr
+
+
+def test_render_knobs_round_trip_and_out_of_range_ones_are_refused():
+    s = scn.loads("[render]\nbrightness = 0.8\nnoise = 4.0\n")
+    assert s.render == scn.RenderSpec(0.8, 4.0) and scn.loads(scn.dumps(s)) == s
+    assert "[render]" not in scn.dumps(scn.default())  # the default file is unchanged
+    for text, key in (("[render]\nbrightness = 0.1\n", "render.brightness"), ("[render]\nnoise = -1\n", "render.noise"),
+                      ("[render]\ngamma = 2\n", "render.gamma")):
+        with pytest.raises(scn.ScenarioError, match=key.replace(".", r"\.")):
+            scn.loads(text)
+
+
+def test_image_noise_is_zero_mean_of_the_asked_sigma_and_the_same_for_the_same_frame():
+    from twin.sim import add_noise
+
+    img = {"left": np.full((60, 80, 3), 128, np.uint8), "right": np.full((60, 80, 3), 128, np.uint8)}
+    assert add_noise(img, 0.0, 1, 0) is img
+    a, b, c = add_noise(img, 5.0, 1, 3), add_noise(img, 5.0, 1, 3), add_noise(img, 5.0, 1, 4)
+    assert all(np.array_equal(a[k], b[k]) for k in img) and not np.array_equal(a["left"], c["left"])
+    d = a["left"].astype(float) - 128
+    assert abs(d.mean()) < 0.2 and 4.5 < d.std() < 5.5
