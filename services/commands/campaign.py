@@ -6,9 +6,10 @@ for the goal-directed robot, each followed by the via-point imitator on the same
 are spread over every cell alive on the bus (each cell's own trial service, trial/run; one world at a time
 per cell, its train right before its experiments on that cell, so a world's results do not depend on which
 cell ran it); with no cell alive it starts a local stack (like `mirrorfield demo`) and takes it down after.
-Before a world runs, the planner's goal-posture sets on the true scene (planner.act.prepare_act, full
-knowledge) say whether the robot can do each goal at all; rows of a world it cannot do are reported as
-infeasible, not as failures.
+When the goal-directed robot fails a trial, the planner's goal-posture sets on the true scene
+(planner.act.prepare_act, full knowledge) say whether the robot can do that goal in that world at all
+(logged once per world and goal); rows of a world it cannot do are reported as infeasible, not as failures.
+(Where the robot succeeded, the world evidently allows the goal: no oracle is asked.)
 
 Output in DIR (default var/campaigns/seed-S): trials.jsonl (one JSON line per trial as it ends, plus one
 line per world; a stopped campaign resumes where it stopped: run the same command again), summary.json
@@ -44,18 +45,15 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     parser.add_argument("--trial-timeout", type=float, default=900.0, help="seconds per experiment request")
 
 
-def oracle(world) -> dict:
-    """Full knowledge: for each goal, does its act (PG + AT high, FG + BT low) have goal postures on the
-    true scene with the robot's bar? {goal: {"ok", "reason"}}."""
+def oracle(world, goal: str) -> dict:
+    """Full knowledge: does the act that reaches `goal` (PG + AT high, FG + BT low) have goal postures on
+    the true scene with the robot's bar? {"ok", "reason"}."""
     from planner import robot
     from planner.act import prepare_act
 
-    model = robot.load_or_default()
-    out = {}
-    for goal, (grip, transport) in cmp.GOAL_ACT.items():
-        p = prepare_act(model, world, grip, transport, goal)
-        out[goal] = {"ok": bool(p.ok), "reason": "" if p.ok else f"no goal posture with full knowledge: {p.reason}"}
-    return out
+    grip, transport = cmp.GOAL_ACT[goal]
+    p = prepare_act(robot.load_or_default(), world, grip, transport, goal)
+    return {"ok": bool(p.ok), "reason": "" if p.ok else f"no goal posture with full knowledge: {p.reason}"}
 
 
 class Progress:
@@ -84,14 +82,22 @@ async def _world(bus, cell: str, index: int, args, log: cmp.Log, trained: dict, 
     from bus.messages import ExperimentReport, RunExperiment
     from twin.scenario import dumps
 
-    world_line = next((r for r in log.lines if r.get("kind") == "world" and r["world"] == index), None)
-    world = cmp.draw_world(args.seed, index)
-    if world_line is None:
-        feasible = await asyncio.to_thread(oracle, world)
-        world_line = {"kind": "world", "world": index, "scenario": dumps(world), "feasible": feasible}
-        log.add([world_line])
-    feasible = world_line["feasible"]
+    world = await asyncio.to_thread(cmp.draw_world, args.seed, index)
+    if not any(r.get("kind") == "world" and r["world"] == index for r in log.lines):
+        log.add([{"kind": "world", "world": index, "scenario": dumps(world)}])
     done = log.done()
+
+    async def feasible(facts: dict) -> dict:
+        goal = facts["demonstration"]["goal"]
+        if facts["success"]:
+            return {goal: {"ok": True, "reason": ""}}
+        line = next((r for r in log.lines if r.get("kind") == "oracle" and r["world"] == index
+                     and r["goal"] == goal), None)
+        if line is None:
+            line = {"kind": "oracle", "world": index, "goal": goal, **await asyncio.to_thread(oracle, world, goal)}
+            log.add([line])
+        return {goal: line}
+
     todo = [e for e in args.experiment_list if (index, e) not in done]
     if not todo:
         return
@@ -110,11 +116,11 @@ async def _world(bus, cell: str, index: int, args, log: cmp.Log, trained: dict, 
         trained[cell] = index
         if (index, "train") not in done:
             log.add([{**row, "trial": k} for k, facts in enumerate(rep.facts)
-                     for row in cmp.rows(index, facts, feasible, cell)])
+                     for row in cmp.rows(index, facts, await feasible(facts), cell)])
         progress.step(f"world {index} train on {cell}")
     for name in todo:
         rep = await run(name)
-        log.add(cmp.rows(index, rep.facts[-1], feasible, cell))
+        log.add(cmp.rows(index, rep.facts[-1], await feasible(rep.facts[-1]), cell))
         ok = "/".join("ok" if r["success"] else (r["class"] or "no") for r in log.lines[-2:])
         progress.step(f"world {index} {name} on {cell}: {ok}")
 

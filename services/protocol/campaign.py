@@ -192,7 +192,8 @@ def classify(facts: dict, robot: str = "goal-directed") -> tuple[str | None, str
 
 
 def rows(world: int, facts: dict, feasible: dict, cell: str) -> list[dict]:
-    """The log lines of one trial: the goal-directed robot's and, when copied, the via-point imitator's."""
+    """The log lines of one trial: the goal-directed robot's and, when copied, the via-point imitator's;
+    `feasible` maps the demonstrated goal to {"ok", "reason"} (full knowledge's verdict)."""
     base = {"world": world, "experiment": facts["experiment"], "cell": cell,
             "feasible": bool(feasible[facts["demonstration"]["goal"]]["ok"]),
             "scene_error_cm": (facts.get("scene_error_cm") or {}).get("max")}
@@ -316,7 +317,7 @@ class Log:
         """(world, experiment) pairs whose rows are all in (train counts as done once its 2 trials are)."""
         count: dict[tuple[int, str], set] = {}
         for r in self.lines:
-            if r.get("kind") == "world":
+            if r.get("kind") in ("world", "oracle"):
                 continue
             count.setdefault((r["world"], r["experiment"]), set()).add((r["robot"], r.get("trial", 0)))
         need = {"train": {("goal-directed", 0), ("goal-directed", 1)}}
@@ -331,6 +332,6 @@ class Log:
         """The experiment rows (train's left out), the last one per (world, experiment, robot)."""
         last = {}
         for r in self.lines:
-            if r.get("kind") != "world" and r["experiment"] != "train":
+            if r.get("kind") not in ("world", "oracle") and r["experiment"] != "train":
                 last[(r["world"], r["experiment"], r["robot"])] = r
         return list(last.values())
