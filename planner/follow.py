@@ -25,6 +25,9 @@ from planner.robot import RobotModel
 from planner.trajectory import segment_durations
 
 MAX_STEP = 0.5  # rad: a larger joint change between neighbouring via points is another IK branch
+CLEARANCE = 0.015  # m: bridge parts grown by this rank the ways to follow a path by how near they pass; the
+# model's 5 mm margin was not enough for the physical fingers (a ring fingertip touched the deck's back edge
+# placing on a shifted high target, campaign seed 1 world 0)
 
 
 @dataclass
@@ -53,7 +56,8 @@ def follow_act(model: RobotModel, grip: str, size, approach: np.ndarray, carried
     (each segment rest-to-rest, no joint above its share of rated speed), the hand closing at the grasp
     and opening at the release. With `scene` (planner.collision.Scene) the copy knows its own body: of the
     ways to follow the path it takes one with the fewest via-point postures in collision (none where one
-    exists), but it follows the path whatever that count is: the path itself is never changed."""
+    exists), then the fewest within CLEARANCE of the bridge, but it follows the path whatever those counts
+    are: the path itself is never changed."""
     carried = np.asarray(carried, float).reshape(-1, 3)
     approach = np.asarray(approach, float).reshape(-1, 3)
     withdraw = np.asarray(withdraw, float).reshape(-1, 3)
@@ -61,6 +65,7 @@ def follow_act(model: RobotModel, grip: str, size, approach: np.ndarray, carried
         return FollowResult(False, "the carried path has fewer than 2 via points")
     grasp = carried[0]
     best, best_cost, solved = None, np.inf, 0
+    near = None if scene is None else _grown(scene, CLEARANCE)
     for rot in flange_rotations(model, grip, grasp):
         held = hold(model, grip, size, rot)
 
@@ -79,7 +84,9 @@ def follow_act(model: RobotModel, grip: str, size, approach: np.ndarray, carried
             path = np.concatenate([before[::-1], q_grasp[None], carry, after])
             cost = float(np.linalg.norm(path[0] - start))
             if scene is not None:
-                cost += 100.0 * _collisions(model, scene, held, path, len(before), len(before) + len(carry))
+                i, j = len(before), len(before) + len(carry)
+                cost += 100.0 * _collisions(model, scene, held, path, i, j) + 10.0 * _collisions(model, near, held,
+                                                                                               path, i, j)
             if cost < best_cost:
                 best, best_cost = (path, len(before), len(before) + len(carry)), cost
     if best is None:
@@ -87,6 +94,15 @@ def follow_act(model: RobotModel, grip: str, size, approach: np.ndarray, carried
         return FollowResult(False, f"no inverse kinematics along the copied {grip} path: {why}")
     path, i_grasp, i_release = best
     return FollowResult(True, "ok", _timed(model, np.asarray(start, float), path, i_grasp, i_release, grip))
+
+
+def _grown(scene, pad: float):
+    """`scene` with its bar and pillars grown by `pad` m on every side (the table and targets as they are:
+    the copy must touch those at the grasp and the place)."""
+    from dataclasses import replace
+
+    grow = np.array([[pad if k in ("bar", "pillar") else 0.0] for k in scene.kinds])
+    return replace(scene, lo=scene.lo - grow, hi=scene.hi + grow)
 
 
 def _collisions(model: RobotModel, scene, held, path: np.ndarray, i_grasp: int, i_release: int) -> int:
