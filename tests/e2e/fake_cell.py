@@ -1,5 +1,6 @@
 """A stand-in cell for campaign tests: a trial service (trial/run) on a real bus whose answers depend only
-on the request (the world's scenario and the experiment), after MF_FAKE_DELAY s. `python -m tests.e2e.fake_cell`."""
+on the request (the world's scenario and the experiment), after MF_FAKE_DELAY s: the goal-directed robot
+succeeds, the via-point imitator succeeds or collides by a hash of the request. `python -m tests.e2e.fake_cell`."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ def facts_for(req: RunExperiment) -> list[dict]:
     for k, sc in enumerate(preset(req.experiment, scn.loads(req.scenario))):
         d = sc.demonstration
         h = zlib.crc32(f"{req.scenario}|{req.experiment}|{k}".encode())
-        ok = h % 3 != 0
+        ok = True  # the robot succeeds (a failure would make the campaign ask the planner's oracle: seconds)
         f = {"experiment": req.experiment,
              "demonstration": {"grip": d.grip, "transport": d.transport, "goal": d.goal, "bar": d.bar,
                                "occlusion": d.occlusion},

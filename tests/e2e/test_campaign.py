@@ -127,3 +127,15 @@ def test_an_experiment_is_done_only_when_both_robots_rows_are_in(tmp_path):
     assert log.done() == set()
     log.add(rows[1:])
     assert log.done() == {(0, "infer-goal")}
+
+
+def test_full_knowledge_says_whether_the_goal_has_goal_postures_on_the_true_scene():
+    from dataclasses import replace
+
+    from services.commands.campaign import oracle
+
+    assert oracle(default(), "high") == {"ok": True, "reason": ""}
+    far = default()
+    far = replace(far, targets={**far.targets, "low": replace(far.targets["low"], position=(0.56, 0.17))})
+    verdict = oracle(far, "low")  # the low target against the pillar: no FG place posture beside it
+    assert not verdict["ok"] and verdict["reason"].startswith("no goal posture with full knowledge")

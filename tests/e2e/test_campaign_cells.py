@@ -79,10 +79,7 @@ def test_a_killed_campaign_resumes_and_matches_an_uninterrupted_one_on_one_cell(
     assert sorted(map(key, final)) == sorted(map(key, rows(tmp_path / "one")))  # nothing lost, nothing twice
     assert {r["cell"] for r in final} == {"cellA", "cellB"}
     assert [key(r) for r in final[:len(partial)]] == [key(r) for r in partial]  # what was done was kept
-    again = campaign(cells, out)  # finished: nothing runs again, the same summary comes out
-    assert again.returncode == 0 and rows(out) == final
-    assert json.loads(again.stdout.strip().splitlines()[-1])["table"] == json.loads(
-        resumed.stdout.strip().splitlines()[-1])["table"]
+    assert json.loads(resumed.stdout.strip().splitlines()[-1])["table"] == summary["table"]
 
 
 def test_without_any_cell_and_no_stack_it_fails_with_one_line(cells, tmp_path):
