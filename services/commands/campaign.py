@@ -5,7 +5,8 @@ i), and in each: `train` from a naive model, then copy-means, infer-goal, infer-
 for the goal-directed robot, each followed by the via-point imitator on the same observation. The worlds
 are spread over every cell alive on the bus (each cell's own trial service, trial/run; one world at a time
 per cell, its train right before its experiments on that cell, so a world's results do not depend on which
-cell ran it); with no cell alive it starts a local stack (like `mirrorfield demo`) and takes it down after.
+cell ran it); with no cell alive it starts a local stack (like `mirrorfield demo`, in DIR/stack) and takes it
+down after (also on SIGTERM or Ctrl-C; a stack left by a killed campaign is taken down when it resumes).
 When the goal-directed robot fails a trial, the planner's goal-posture sets on the true scene
 (planner.act.prepare_act, full knowledge) say whether the robot can do that goal in that world at all
 (logged once per world and goal); rows of a world it cannot do are reported as infeasible, not as failures.
@@ -26,6 +27,7 @@ import argparse
 import asyncio
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -268,6 +270,7 @@ def run(args: argparse.Namespace) -> int:
     progress = Progress(left + trains)  # + one train per world whose experiments need its links
     env, started = None, False
     failed: list[int] = []
+    signal.signal(signal.SIGTERM, _interrupt)  # a terminated campaign still takes its local stack down
     try:
         if left:
             args.wait = 3.0  # s to find the cells on the bus
@@ -310,6 +313,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def _cells_or_stack(out: Path, progress: Progress) -> dict | None:
     """None when a trial service is alive on the bus already; else start a local stack (its env)."""
     from services.commands import demo
@@ -330,6 +337,7 @@ def _cells_or_stack(out: Path, progress: Progress) -> dict | None:
     run_dir = out / "stack"
     run_dir.mkdir(parents=True, exist_ok=True)
     env = demo.stack_env(run_dir, paced=False)
+    demo.down(env)  # a stack a killed campaign left behind in this directory (no-op when there is none)
     progress.say(f"campaign: no cell on the bus; starting a local stack (router :{env['MF_ROUTER_PORT']}) in {run_dir}")
     demo.up(run_dir, env, only=(*demo.STACK, "trial"))
     os.environ.update(env)
