@@ -133,6 +133,7 @@ async def _campaign(args, log: cmp.Log, progress: Progress) -> list[int]:
     from bus.errors import BusError, RemoteError
     from bus.session import open_bus
     from services.commands.topic import tool_config
+    from twin.scenario import ScenarioError
 
     failed: list[int] = []
     async with open_bus(tool_config(BusConfig.from_env()), service="campaign", alive=False) as bus:
@@ -153,7 +154,7 @@ async def _campaign(args, log: cmp.Log, progress: Progress) -> list[int]:
                 index = queue.get_nowait()
                 try:
                     await _world(bus, cell, index, args, log, trained, progress)
-                except (RemoteError, BusError) as exc:
+                except (RemoteError, BusError, ScenarioError) as exc:
                     trained.pop(cell, None)
                     failed.append(index)
                     progress.say(f"campaign: world {index} on {cell} could not run: {exc}")
