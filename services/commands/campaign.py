@@ -193,7 +193,7 @@ def plot(summary: dict, lines: list[dict], path: Path) -> None:
     ax.set_xticks(range(len(exps)), exps, rotation=15)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success rate (95 % Wilson)")
-    ax.set_title(f"{summary['worlds']} worlds")
+    ax.set_title(f"{summary['worlds']} worlds, {summary['trials']} trial rows")
     ax.legend()
     ax = axes[1]
     labels, bottoms = [], None
@@ -216,7 +216,9 @@ def plot(summary: dict, lines: list[dict], path: Path) -> None:
     for r in lines:
         if r.get("scene_error_cm") is not None:
             per_world[r["world"]] = max(per_world.get(r["world"], 0.0), r["scene_error_cm"])
-    ax.bar(list(per_world), list(per_world.values()))
+    ax.bar(list(per_world), list(per_world.values()), width=0.8)
+    if len(per_world) <= 30:
+        ax.set_xticks(list(per_world))
     ax.axhline(cmp.SCENE_TOLERANCE_CM, color="k", linestyle="--", linewidth=1, label="perception tolerance")
     ax.set_xlabel("world")
     ax.set_ylabel("vision vs truth, max (cm)")
@@ -307,6 +309,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         print(format_table(summary))
+        fails = cmp.failures(lines)
+        if fails:
+            print("\nfailures:")
+            for f in fails:
+                print(f"  world {f['world']:>3} {f['experiment']:<14} {f['robot']:<14} {f['class']:<11} {f['reason']}")
         print(f"\n{summary['worlds']} worlds, {summary['trials']} trial rows in {out} (summary.png, failures.json)")
     if failed:
         print(f"mirrorfield campaign: worlds {failed} could not run (run it again to resume)", file=sys.stderr)

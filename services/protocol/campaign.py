@@ -245,7 +245,7 @@ def summarize(lines: list[dict]) -> dict:
         if r.get("scene_error_cm") is not None:
             per_world[r["world"]] = max(per_world.get(r["world"], 0.0), r["scene_error_cm"])
     errs = np.array(sorted(per_world.values()))
-    scene = {"worlds": len(errs)}
+    scene = {"worlds": len(errs), "per_world": {str(w): e for w, e in sorted(per_world.items())}}
     if len(errs):
         scene.update(p50=round(float(np.percentile(errs, 50)), 2), p95=round(float(np.percentile(errs, 95)), 2),
                      max=round(float(errs.max()), 2))
