@@ -84,10 +84,13 @@ async def _world(bus, cell: str, index: int, args, log: cmp.Log, trained: dict, 
     from bus.messages import ExperimentReport, RunExperiment
     from twin.scenario import dumps
 
+    done = log.done()
+    todo = [e for e in args.experiment_list if (index, e) not in done]
+    if not todo:
+        return
     world = await asyncio.to_thread(cmp.draw_world, args.seed, index)
     if not any(r.get("kind") == "world" and r["world"] == index for r in log.lines):
         log.add([{"kind": "world", "world": index, "scenario": dumps(world)}])
-    done = log.done()
 
     async def feasible(facts: dict) -> dict:
         goal = facts["demonstration"]["goal"]
@@ -100,9 +103,6 @@ async def _world(bus, cell: str, index: int, args, log: cmp.Log, trained: dict, 
             log.add([line])
         return {goal: line}
 
-    todo = [e for e in args.experiment_list if (index, e) not in done]
-    if not todo:
-        return
     key = Keys(cell).trial_run
     text = dumps(world)
 
