@@ -24,7 +24,8 @@ copy was not seen), decision (no complete decision, or one that cannot reach the
 plan (the decision was right, the planner found no way, or the imitator's path had no inverse
 kinematics), physics (planned and executed, and the object did not end on the goal without collisions).
 A world the robot cannot do even with full knowledge (no goal posture for the goal's act on the true
-scene, `feasible` False) is reported as such and left out of the rates.
+scene, `feasible` False; asked only where the goal-directed robot failed) is reported as such and left
+out of both robots' rates.
 """
 
 from __future__ import annotations
