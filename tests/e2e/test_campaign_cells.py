@@ -1,6 +1,6 @@
 """`mirrorfield campaign` over cells on a real bus: killed and resumed it loses nothing, and one cell or two
 give the same per-world results. The cells are stand-ins (tests/e2e/fake_cell.py) whose answers depend only
-on the world and the experiment; the real stack's campaign is tests/e2e/test_campaign_stack.py."""
+on the world and the experiment; the real stack's campaign is in tests/e2e/test_stack.py."""
 
 import json
 import os

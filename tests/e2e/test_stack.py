@@ -19,7 +19,7 @@ from services.telemetry.sink import Telemetry, TelemetryConfig
 from twin.scenario import default
 
 pytestmark = [pytest.mark.slow, pytest.mark.render, pytest.mark.timeout(1500)]
-SERVICES = {"twin", "camera", "tracking", "cognition", "planner"}
+SERVICES = {"twin", "camera", "tracking", "cognition", "planner", "trial"}
 
 
 @pytest.fixture(scope="module")
@@ -91,6 +91,28 @@ def test_the_experiment_command_prints_the_contract_json(rows, stack):
     for phase in ("start:", "demonstration", "decision: low FG+BT", "executed:", "result:"):
         assert any(phase in line for line in progress), (phase, proc.stderr)
     assert all(line.endswith(" s)") and "(ETA " in line for line in progress), proc.stderr
+
+
+def test_the_campaigns_quick_form_runs_a_randomized_world_on_this_cell(rows, stack, tmp_path):
+    """`mirrorfield campaign --worlds 1 --seed 1 --json`, copy-means only, through this stack's trial service
+    (the full quick form, 20 worlds and every experiment, is in the issue's note, not in CI)."""
+    out = tmp_path / "campaign"
+    proc = subprocess.run([sys.executable, "-m", "services.cli", "campaign", "--worlds", "1", "--seed", "1",
+                           "--experiments", "copy-means", "--out", str(out), "--no-stack", "--json"],
+                          env=stack["env"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "1 cell(s): cell0" in proc.stderr and "campaign:" in proc.stderr  # the progress bar
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    robot = summary["table"]["copy-means"]["goal-directed"]
+    assert (robot["success"], robot["trials"]) == (1, 1) and 0.0 < robot["wilson_low"] < 1.0
+    assert summary["table"]["copy-means"]["via-point"]["trials"] == 1
+    assert summary["scene_error_cm_p95"] is not None and summary["scene_error_cm_p95"] < 2.0
+    lines = [json.loads(x) for x in (out / "trials.jsonl").read_text().splitlines()]
+    world = next(r for r in lines if r.get("kind") == "world")
+    assert world["world"] == 0 and "[render]" in world["scenario"]  # a drawn world, not the default
+    vp = next(r for r in lines if r.get("robot") == "via-point")
+    assert vp["facts"]["copied"]["via_points"] > 10  # the imitator followed the tracked hand path
+    assert (out / "summary.png").exists() and (out / "failures.json").exists()
 
 
 def test_the_saved_recording_holds_every_service_part(rows, stack):
