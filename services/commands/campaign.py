@@ -286,10 +286,6 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:  # noqa: BLE001 - one line for the user; the log keeps what was done
         while isinstance(exc, ExceptionGroup) and len(exc.exceptions) == 1:
             exc = exc.exceptions[0]
-        if os.environ.get("MF_DEBUG"):
-            import traceback
-
-            traceback.print_exception(exc)
         progress.close()
         print(f"mirrorfield campaign: {type(exc).__name__}: {exc} (resume: run it again; done so far in {out})",
               file=sys.stderr)
