@@ -40,7 +40,7 @@ from bus.config import BusConfig
 from bus.errors import BadMessage, BusConfigError, BusError
 from bus.inbox import Queue
 from bus.keys import check_expr, parse
-from bus.messages import Ack, FrameAck, TrialStart
+from bus.messages import FrameAck, TrialStart
 from bus.session import Bus, open_bus
 from services.commands.topic import tool_config
 
@@ -188,6 +188,6 @@ async def replay(config: BusConfig, records: list[Record], speed: float = 1.0, k
 
 async def _trial_start(bus: Bus, weights: str, alive: set[str]) -> None:
     start = TrialStart(trial=1, experiment="replay", weights=weights)
-    for service, key in (("tracking", bus.keys.tracking_trial), ("cognition", bus.keys.cognition_trial)):
-        if service in alive:
-            await bus.request(key, start, Ack, timeout=10.0)
+    for service, name in (("tracking", "tracking_trial"), ("cognition", "cognition_trial")):
+        if service in alive:  # each service answers with its own reply type (bus.registry)
+            await bus.request(getattr(bus.keys, name), start, registry.BY_NAME[name].reply, timeout=10.0)

@@ -109,14 +109,20 @@ def test_replaying_into_tracking_and_cognition_gives_the_recorded_decisions(stac
     stack["first"] = (decisions, evidence)
     final = decisions[-1] if decisions else None
     assert final is not None and (final.goal, final.grip, final.transport, final.complete) == ("high", "PG", "AT", True)
-    assert decisions == recorded("cognition/decision", Decision), "decisions differ from the recording; " + REGENERATE
+    assert without_incarnation(decisions) == without_incarnation(recorded("cognition/decision", Decision)), (
+        "decisions differ from the recording; " + REGENERATE)
     assert evidence == recorded("evidence", Evidence), "evidence differs from the recording; " + REGENERATE
+
+
+def without_incarnation(decisions: list[Decision]) -> list[Decision]:
+    """Decisions less `incarnation`, which names the cognition process that made them."""
+    return [dataclasses.replace(d, incarnation="") for d in decisions]
 
 
 def without_trial_number(decisions: list[Decision]) -> list[Decision]:
     """Decisions less `trial`, cognition's count of observations since it started (the first replay runs on a
-    fresh cognition, as the recording did, so there it matches too)."""
-    return [dataclasses.replace(d, trial=0) for d in decisions]
+    fresh cognition, as the recording did, so there it matches too), and less `incarnation`."""
+    return [dataclasses.replace(d, trial=0, incarnation="") for d in decisions]
 
 
 def test_a_second_replay_paced_in_sim_time_decides_the_same_again(stack):
@@ -159,8 +165,8 @@ def test_call_prints_the_reply_of_a_queryable(stack):
 
 
 @pytest.mark.parametrize("args, code, kind, error", [
-    (["cognition/trial", "--json", '{"trial": 9, "experiment": "x", "weights": "links"}'], 1, "internal",
-     "CognitionError"),
+    (["cognition/trial", "--json", '{"trial": 9, "experiment": "x", "weights": "links"}'], 1, "no-links",
+     "NoLinks"),
     (["twin/reset"], 1, "timeout", "BusTimeout"),  # no twin: nobody answers
     (["cognition/trial", "--json", '{"trial": -1, "experiment": "x"}'], 2, "bad-request", "BadRequest"),
     (["cognition/trial", "--json", "[1]"], 2, "bad-request", "BadRequest"),
