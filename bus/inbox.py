@@ -13,6 +13,9 @@ zenoh's thread to the loop (`Staging`) has the same bounds, so a loop that is bu
 most twice them. When an inbox that held more than TRIM_AFTER_BYTES or TRIM_AFTER_ITEMS drains, freed memory goes back to
 the system (bus.malloc.trim), so a flood leaves no lasting footprint.
 
+`consume(inbox, handler)` runs a handler per message and survives its exceptions (counted in
+`stats.failed`, logged through a rate limit): a service's consumer loops use it.
+
 Messages are decoded in the consumer's task when it takes them (a skipped frame is never decoded). A bad
 payload is counted (per subscription in `stats.bad`, per key in the bus's `bad_counts`), logged through a
 rate limit with bounded memory (bus.ratelog: the key and the source are the sender's choice) and dropped;
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import inspect
 import logging
 import threading
 from collections.abc import Callable
@@ -105,7 +109,8 @@ class Stats:
     delivered: int = 0   # handed to the consumer (decoded and valid)
     bad: int = 0         # failed to decode or validate, dropped
     skipped: int = 0     # Latest: replaced by a newer message before delivery
-    overflowed: int = 0  # Queue: dropped because the queue was full
+    overflowed: int = 0  # dropped because the inbox (or its hand-off) was over its bounds
+    failed: int = 0      # consume(): the handler raised on it
 
 
 class BadInputLog:
@@ -159,6 +164,32 @@ class Staging:
             dropped = dict(self._dropped) if self._dropped else {}
             self._dropped.clear()
             return items, dropped
+
+
+_handler_log = RateLimitedLog(log)
+
+
+async def consume(inbox: Inbox, handler: Callable[..., Any], *, items: bool = False) -> None:
+    """Call `handler(msg)` (awaited if it returns an awaitable) for every message of `inbox` until it is
+    closed; with items=True `handler(key, msg)` for each of `inbox.items()` (wildcards, raw payloads). An
+    exception from the handler is counted in `inbox.stats.failed`, logged through a rate limit and the next
+    message is handled: one message a service cannot handle never ends its task group."""
+    source = inbox.items() if items else _single(inbox)
+    async for key, msg in source:
+        try:
+            result = handler(key, msg) if items else handler(msg)
+            if inspect.isawaitable(result):
+                await result
+        except Exception as exc:  # noqa: BLE001 - the service goes on with the next message
+            inbox.stats.failed += 1
+            _handler_log.warn((inbox.key, type(exc).__name__), "subscription %s: the handler failed on a %s "
+                              "(%d so far): %s: %s", inbox.key, type(msg).__name__, inbox.stats.failed,
+                              type(exc).__name__, str(exc)[:300])
+
+
+async def _single(inbox: Inbox):
+    async for msg in inbox:
+        yield None, msg
 
 
 def _expire(waiter: asyncio.Future) -> None:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from bus.inbox import Latest, Queue
+from bus.inbox import Latest, Queue, consume
 from bus.messages import CameraInfo, Frame
 
 
@@ -134,13 +134,13 @@ async def relay(bus) -> None:
     """Source "bus": the twin service's rendered frames and true infos, republished as this camera's."""
     keys = bus.keys
 
-    async def frames() -> None:
-        async for frame in bus.subscribe(keys.twin_frames, Frame, Queue(10000)):
-            await bus.publish(keys.camera_frame(frame.camera), frame, block=True)
+    async def frames() -> None:  # consume(): a message that cannot be relayed never ends the service
+        await consume(bus.subscribe(keys.twin_frames, Frame, Queue(10000)),
+                      lambda frame: bus.publish(keys.camera_frame(frame.camera), frame, block=True))
 
     async def infos() -> None:
-        async for info in bus.subscribe(keys.twin_infos, CameraInfo, Latest()):
-            await bus.publish(keys.camera_info(info.camera), info)
+        await consume(bus.subscribe(keys.twin_infos, CameraInfo, Latest()),
+                      lambda info: bus.publish(keys.camera_info(info.camera), info))
 
     async with asyncio.TaskGroup() as tg:
         tg.create_task(frames())

@@ -52,7 +52,7 @@ import numpy as np
 
 from bus.errors import BadMessage
 from bus.files import write_atomic
-from bus.inbox import Queue
+from bus.inbox import Queue, consume
 from bus.messages import (Decision, Evidence, FieldSnapshot, Message, Reinforcement, Scene, TrialStart,
                           TrialStarted, decode, encode)
 from cognition.errors import CognitionError, NoLinks, UnreadableLinks, WeightsFileError
@@ -352,9 +352,9 @@ async def serve(bus, service: CognitionService, telemetry=None) -> None:
             if telemetry is not None:
                 log_out[type(out)](telemetry, out)
 
-    async def pump(key: str, msg_type: type[Message]) -> None:
-        async for msg in bus.subscribe(key, msg_type, Queue(10000)):
-            await take(msg)
+    async def pump(key: str, msg_type: type[Message]) -> None:  # a failing message never ends the service
+        # 1000: evidence comes at 10 a second and takes well under 1 ms; only a flood fills it (oldest dropped)
+        await consume(bus.subscribe(key, msg_type, Queue(1000)), take)
 
     async def pump_tracking() -> None:
         """Scene and Evidence through one subscription, so in the order tracking published them (a trial's
@@ -363,16 +363,20 @@ async def serve(bus, service: CognitionService, telemetry=None) -> None:
         recorded demonstration, `mirrorfield replay`)."""
         types = {keys.tracking_scene: Scene, keys.tracking_evidence: Evidence}
         every_tracking_key = keys.tracking_scene.rsplit("/", 1)[0] + "/*"  # mf/<cell>/tracking/*
-        async for key, (payload, source) in bus.subscribe(every_tracking_key, None, Queue(10000)).items():
+
+        async def on_item(key: str, raw: tuple[bytes, str]) -> None:
+            payload, source = raw
             msg_type = types.get(key)
             if msg_type is None:  # tracking's other keys (frame acks)
-                continue
+                return
             try:
                 msg = decode(msg_type, payload)
             except BadMessage as exc:
                 bus.bad_input.record(key, source, exc)
-                continue
+                return
             await take(msg)
+
+        await consume(bus.subscribe(every_tracking_key, None, Queue(1000)), on_item, items=True)
 
     async def start_trial(req: TrialStart) -> TrialStarted:
         return service.start_trial(req)

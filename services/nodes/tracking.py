@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from bus.errors import BadMessage
-from bus.inbox import Latest
+from bus.inbox import Latest, consume
 from bus.messages import (Ack, CalibrateStereo, CameraInfo, CheckerboardShown, Evidence, Frame, FrameAck, RobotState, Scene,
                           SceneQuery, StereoCalibrated, TrialStart, decode)
 from bus.semantic import image_size
@@ -259,45 +259,50 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
     types = {keys.camera_frames.rsplit("/", 1)[0]: Frame, keys.camera_infos.rsplit("/", 1)[0]: CameraInfo}
     state_inbox = bus.subscribe(keys.twin_state, RobotState, Latest())  # only the current activity matters
 
-    async def camera_messages():
-        async for key, (payload, source) in camera_inbox.items():
-            msg_type = types.get(key.rsplit("/", 1)[0])
-            if msg_type is None:
-                continue
-            try:
-                yield decode(msg_type, payload)
-            except BadMessage as exc:
-                bus.bad_input.record(key, source, exc)
+    async def on_camera(key: str, raw: tuple[bytes, str]) -> None:
+        payload, source = raw
+        msg_type = types.get(key.rsplit("/", 1)[0])
+        if msg_type is None:
+            return
+        try:
+            msg = decode(msg_type, payload)
+        except BadMessage as exc:
+            bus.bad_input.record(key, source, exc)
+            return
+        if isinstance(msg, CameraInfo):
+            infos[msg.camera] = msg
+            tracker.set_infos(infos)
+        else:
+            await on_frame(msg)
 
-    async def watch_activity() -> None:
-        async for state in state_inbox:
-            tracker.set_activity(state.activity)
+    async def watch_activity() -> None:  # consume(): a message the tracker cannot take never ends the service
+        await consume(state_inbox, lambda state: tracker.set_activity(state.activity))
+
+    published = None  # the scene last published (a new one after each TrialStart)
 
     async def track() -> None:
-        published = None  # the scene last published (a new one after each TrialStart)
-        async for frame in camera_messages():
-            if isinstance(frame, CameraInfo):
-                infos[frame.camera] = frame
-                tracker.set_infos(infos)
-                continue
-            evidence = tracker.push(frame)
-            if tracker.counters["received"] % 100 == 0:
-                log.info("frames: %s", dict(tracker.counters))
-            if tracker.scene is not None and tracker.scene is not published:
-                published = tracker.scene
-                await bus.publish(keys.tracking_scene, scene_message(tracker.scene, frame.t))
-            if evidence is not None:
-                await bus.publish(keys.tracking_evidence, evidence)
-                if telemetry is not None and tracker.last is not None:
-                    from services.telemetry import recording
+        await consume(camera_inbox, on_camera, items=True)
 
-                    obs, left, right = tracker.last
-                    for side, (name, rgb) in enumerate(zip(tracker.cameras, (left, right))):
-                        recording.log_camera_image(telemetry, name, evidence.t, rgb, obs, side)
-                    recording.log_verdicts(telemetry, evidence)
-            if frame.camera == tracker.cameras[-1]:  # both of this index seen: an unpaced twin may go on
-                await bus.publish(keys.frame_ack("tracking"), FrameAck(t=frame.t, consumer="tracking",
-                                                                       index=frame.index))
+    async def on_frame(frame: Frame) -> None:
+        nonlocal published
+        evidence = tracker.push(frame)
+        if tracker.counters["received"] % 100 == 0:
+            log.info("frames: %s", dict(tracker.counters))
+        if tracker.scene is not None and tracker.scene is not published:
+            published = tracker.scene
+            await bus.publish(keys.tracking_scene, scene_message(tracker.scene, frame.t))
+        if evidence is not None:
+            await bus.publish(keys.tracking_evidence, evidence)
+            if telemetry is not None and tracker.last is not None:
+                from services.telemetry import recording
+
+                obs, left, right = tracker.last
+                for side, (name, rgb) in enumerate(zip(tracker.cameras, (left, right))):
+                    recording.log_camera_image(telemetry, name, evidence.t, rgb, obs, side)
+                recording.log_verdicts(telemetry, evidence)
+        if frame.camera == tracker.cameras[-1]:  # both of this index seen: an unpaced twin may go on
+            await bus.publish(keys.frame_ack("tracking"), FrameAck(t=frame.t, consumer="tracking",
+                                                                   index=frame.index))
 
     async with asyncio.TaskGroup() as tg:
         tg.create_task(watch_activity())

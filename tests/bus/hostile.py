@@ -54,6 +54,9 @@ def arrays(draw) -> np.ndarray:
 big = st.one_of(st.integers(0, 1 << 20).map(lambda n: "x" * n), st.integers(0, 1 << 20).map(lambda n: b"\0" * n),
                 st.integers(0, 20_000).map(lambda n: [0] * n), st.integers(0, 2_000).map(lambda n: {str(i): i for i in range(n)}))
 deep = st.just(_DEEP)
+# values that escaped decoding as ValueError / RecursionError before issue 10 (an array's truth value, the
+# repr of a deep value in an error text), and the well-typed values that broke receivers
+KNOWN = [np.zeros(2), np.array([1, 1]), _DEEP, "a/b", "x" * 5000, math.nan, [math.nan] * 3, {"v": np.zeros(2)}]
 hostile = st.recursive(st.one_of(scalars, arrays(), big, deep),
                        lambda inner: st.one_of(st.lists(inner, max_size=4),
                                                st.dictionaries(st.text(max_size=8), inner, max_size=4)),
@@ -72,12 +75,25 @@ def pack_with_deep(obj, depth: int, as_map: bool) -> bytes:
     return payload.replace(msgpack.packb(_DEEP), _deep_bytes(depth, as_map))
 
 
+def known_payloads(cls: type[Message]) -> list[bytes]:
+    """Every KNOWN value in every entry ("v", "t" and each field) of a valid `cls`, the deep ones 1000
+    levels deep: the adversarial cases sent exhaustively before hypothesis explores."""
+    names = ["v", "t"] + [f.name for f in dataclasses.fields(cls) if f.name != "t"]
+    out = []
+    for name in names:
+        for value in KNOWN:
+            data = _to_map(example(cls))
+            data[name] = value
+            out.append(pack_with_deep(data, 1000, False))
+    return out
+
+
 @st.composite
 def payloads(draw, cls: type[Message]) -> bytes:
     """One hostile payload for `cls`."""
     valid = example(cls)
     how = draw(st.sampled_from(["random", "truncated", "replace", "replace", "replace", "drop", "extra",
-                                "version", "not-a-map"]))
+                                "version", "not-a-map", "known", "known"]))
     if how == "random":
         return draw(st.binary(max_size=256))
     if how == "truncated":
@@ -91,6 +107,8 @@ def payloads(draw, cls: type[Message]) -> bytes:
         data.pop(draw(st.sampled_from(names)))
     elif how == "extra":
         data[draw(st.sampled_from(["extra", "", "v2", "x" * 100]))] = draw(hostile)
+    elif how == "known":  # the payloads that used to kill services (issue 10), on any entry
+        data[draw(st.sampled_from(names))] = draw(st.sampled_from(KNOWN))
     elif how == "version":
         data["v"] = draw(st.one_of(scalars, arrays(), st.just([1, 1]), st.just({"v": 1})))
     else:

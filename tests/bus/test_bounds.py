@@ -131,3 +131,24 @@ def test_image_sizes_are_read_from_png_and_jpeg_headers():
                            ("jpeg", _png(4, 4)), ("jpeg", b"\xff\xd8\xff\xe0\x00\x01")]:
         with pytest.raises(BadMessage, match="Frame"):
             image_size(encoding, data)
+
+
+@pytest.mark.asyncio
+async def test_consume_survives_a_handler_that_raises_and_counts_it(caplog):
+    from bus.inbox import consume
+
+    inbox = _inbox(Queue())
+    seen = []
+
+    async def handler(msg):
+        if msg.step == 2:
+            raise KeyError("a name the service cannot take")
+        seen.append(msg.step)
+
+    for step in range(5):
+        inbox.push(_item(step))
+    inbox.close()  # what arrived before close is still handled, then consume returns
+    with caplog.at_level(logging.WARNING, logger="bus"):
+        await consume(inbox, handler)
+    assert seen == [0, 1, 3, 4] and inbox.stats.failed == 1
+    assert "handler failed on a Clock" in caplog.text and "KeyError" in caplog.text

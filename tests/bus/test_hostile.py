@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from bus import codec
 from bus.errors import BadMessage
 from bus.messages import REGISTRY, CameraInfo, Clock, Evidence, Frame, Scene, Stage, Trajectory, decode
-from tests.bus.hostile import fuzz_examples, pack_with_deep, payloads
+from tests.bus.hostile import fuzz_examples, known_payloads, pack_with_deep, payloads
 
 TYPES = sorted((name, cls) for name, cls in REGISTRY.items() if cls.__module__ == "bus.messages")
 
@@ -34,6 +34,12 @@ def _decode_or_bad(cls, payload: bytes):
 @given(data=__import__("hypothesis").strategies.data())
 def test_any_payload_decodes_or_is_a_bad_message(name, cls, data):
     _decode_or_bad(cls, data.draw(payloads(cls)))
+
+
+@pytest.mark.parametrize("name, cls", TYPES, ids=[n for n, _ in TYPES])
+def test_the_known_attacks_on_every_entry_are_bad_messages(name, cls):
+    for payload in known_payloads(cls):  # a known value may be valid where it goes ("x" * 5000 as a str)
+        _decode_or_bad(cls, payload)
 
 
 @pytest.mark.parametrize("payload, match", [

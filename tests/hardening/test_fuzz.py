@@ -2,7 +2,8 @@
 sent through the router to the real processes; afterwards every service has the same pid and answers a
 legitimate request (issue 10, deliverable 1).
 
-Streams get the payload as a put; queryables as a request, which must always be answered: a payload that
+Per key: the known attacks on every entry of the message (tests/bus/hostile.py KNOWN), then hypothesis's
+payloads. Streams get the payload as a put; queryables as a request, which must always be answered: a payload that
 does not decode as the key's request type gets an ErrorReply of kind bad-request (a valid one may run; its
 caller gives up after QUERY_TIMEOUT_S and the handler is cancelled). CI runs FUZZ_EXAMPLES payloads per
 key; MF_FUZZ_EXAMPLES=N runs more (figures in the issue's note).
@@ -21,7 +22,7 @@ from bus.errors import BadMessage, BusTimeout, ErrorKind, RemoteError
 from bus.keys import Keys
 from bus.messages import (Ack, ErrorReply, Frame, PlanReply, PlanRequest, Reset, TrialStart, TrialStarted, decode,
                           encode)
-from tests.bus.hostile import fuzz_examples, payloads
+from tests.bus.hostile import fuzz_examples, known_payloads, payloads
 from tests.hardening.conftest import SERVICES
 from tests.hardening.probe import pids
 
@@ -85,9 +86,26 @@ def test_hostile_payloads_never_kill_or_silence_a_service(topic, stack, probe, b
         elif not ok:
             assert decode(ErrorReply, reply).kind in ErrorKind._value2member_map_
 
+    for payload in known_payloads(topic.message):  # the adversarial cases, exhaustively, then hypothesis
+        send.hypothesis.inner_test(payload)
     send()
     probe.flush()
+    round_trips(probe, set(topic.users) | {topic.owner})  # the services have taken what was sent by then
     assert pids(stack["run_dir"]) == before, f"a service restarted while fuzzing {key}"
+
+
+def round_trips(probe, services: set[str]) -> None:
+    """One harmless request to each of `services` that serves one, answered after what was sent before."""
+    keys = probe.bus.keys
+    calls = {"cognition": (keys.cognition_trial, TrialStart(trial=0, experiment="fuzz", weights="keep"), TrialStarted),
+             "tracking": (keys.tracking_trial, TrialStart(trial=0, experiment="fuzz"), Ack),
+             "twin": (keys.twin_reset, Reset(), Ack)}
+    for service in sorted(services & calls.keys()):
+        key, msg, reply = calls[service]
+        try:
+            probe.request(key, msg, reply, 60.0)
+        except (RemoteError, BusTimeout):
+            pass  # the pid check that follows says whether the service is still the same process
 
 
 def test_every_service_kept_its_pid_and_answers_a_legitimate_request(stack, probe, before):
