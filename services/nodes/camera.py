@@ -135,7 +135,8 @@ async def relay(bus) -> None:
     keys = bus.keys
 
     async def frames() -> None:  # consume(): a message that cannot be relayed never ends the service
-        await consume(bus.subscribe(keys.twin_frames, Frame, Queue(10000)),
+        # a relay holds little: an unpaced twin waits for acks 2 frames ahead, a paced one sends 20 a second
+        await consume(bus.subscribe(keys.twin_frames, Frame, Queue(100, max_bytes=8 * 1024 * 1024)),
                       lambda frame: bus.publish(keys.camera_frame(frame.camera), frame, block=True))
 
     async def infos() -> None:

@@ -24,7 +24,7 @@ def stack(tmp_path_factory):
     saved = dict(os.environ)
     os.environ.update(env)
     try:
-        demo.up(run_dir, env, only=("router", "rerun", "trial"))  # trial depends on every other service
+        demo.up(run_dir, env, only=("router", "rerun", *SERVICES))
         yield {"run_dir": run_dir, "env": env}
     finally:
         demo.down(env)
