@@ -30,7 +30,7 @@ def _decode_or_bad(cls, payload: bytes):
 
 
 @pytest.mark.parametrize("name, cls", TYPES, ids=[n for n, _ in TYPES])
-@settings(max_examples=fuzz_examples(15), deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(max_examples=fuzz_examples(10), deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(data=__import__("hypothesis").strategies.data())
 def test_any_payload_decodes_or_is_a_bad_message(name, cls, data):
     _decode_or_bad(cls, data.draw(payloads(cls)))

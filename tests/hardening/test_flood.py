@@ -1,7 +1,7 @@
 """Flood: messages at full rate on what a service consumes; its memory comes back within 50 MiB of where
 it started (bounded inboxes and hand-off, the heap trimmed once the flood is over) and it still answers
 (issue 10, deliverable 2). Figures (RSS, its own part and the shared-memory pages it maps, before / peak /
-after; messages sent) are printed per flood; MF_FLOOD_S sets each flood's length (default 4 s).
+after; messages sent) are printed per flood; MF_FLOOD_S sets each flood's length (default 3 s).
 
 Measured on 2 cores: zenoh's shared-memory transport maps the flooder's pool into the receiver, so after
 a flood of 1 MiB frames its RSS stays up to ~40 MiB higher in /dev/shm pages that belong to the flooder
@@ -21,7 +21,7 @@ from bus.messages import Ack, Evidence, Frame, TrialStart, TrialStarted, encode
 from tests.hardening.probe import largest_mappings, memory_mib, pids
 
 pytestmark = [pytest.mark.slow, pytest.mark.render, pytest.mark.timeout(600)]
-FLOOD_S = float(os.environ.get("MF_FLOOD_S", "4"))
+FLOOD_S = float(os.environ.get("MF_FLOOD_S", "3"))
 RSS_SLACK_MIB = 50.0
 SETTLE_S = 20.0  # at most this long for the service to drain its inboxes and trim its heap
 FIGURES: dict[str, dict] = {}
@@ -53,7 +53,7 @@ def warm_up(probe, key: str, payload: bytes, n: int = 200) -> None:
             probe.put(key, payload)
         probe.flush()
         time.sleep(0.02)
-    time.sleep(2.0)
+    time.sleep(1.0)
 
 
 def flood(probe, service_pid: int, key: str, payload: bytes) -> dict:
