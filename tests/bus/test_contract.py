@@ -228,8 +228,10 @@ async def test_close_is_idempotent_and_ends_iteration(pair):
 async def test_closed_bus_withdraws_its_health_token(pair):
     assert "beta" in await pair.a.alive()
     await pair.b.close()
-    await pair.settle()
-    assert "beta" not in await pair.a.alive()
+    deadline = asyncio.get_running_loop().time() + 5.0
+    while "beta" in await pair.a.alive():  # a condition, not a sleep: the withdrawal crosses the router
+        assert asyncio.get_running_loop().time() < deadline, "the token of a closed bus is still alive after 5 s"
+        await asyncio.sleep(0.02)
 
 
 @dataclass(frozen=True, kw_only=True)
