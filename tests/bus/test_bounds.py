@@ -152,3 +152,22 @@ async def test_consume_survives_a_handler_that_raises_and_counts_it(caplog):
         await consume(inbox, handler)
     assert seen == [0, 1, 3, 4] and inbox.stats.failed == 1
     assert "handler failed on a Clock" in caplog.text and "KeyError" in caplog.text
+
+
+@pytest.mark.asyncio
+async def test_consume_items_passes_each_key_and_survives_too():
+    from bus.inbox import consume
+
+    inbox = Inbox("mf/c/*", None, Queue(), lambda item: item, BadInputLog(), lambda: None)
+    got = []
+
+    def handler(key, raw):
+        if key == "mf/c/b":
+            raise ValueError("no")
+        got.append((key, raw[1]))
+
+    for key in ("mf/c/a", "mf/c/b", "mf/c/a"):
+        inbox.push((key, b"x", "peer"))
+    inbox.close()
+    await consume(inbox, handler, items=True)
+    assert got == [("mf/c/a", "peer"), ("mf/c/a", "peer")] and inbox.stats.failed == 1
