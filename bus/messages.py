@@ -446,15 +446,27 @@ class Evidence(Message):
 
 @dataclass(frozen=True, kw_only=True)
 class Scene(Message):
-    """The configuration structure measured by vision (m, world frame); a target not seen is absent."""
+    """The configuration structure measured by vision (m, world frame); a target not seen is absent.
 
+    What the planner plans on (services/nodes/planner.py turns it into planner.workspace.Workspace):
+    the deck's front and back along x, each pillar's footprint, the bar's underside and top, each
+    target's footprint centre, size and surface height, the object's centre and size."""
+
+    VERSION: ClassVar[int] = 2  # 2: deck, pillars, target_sizes, object_size, bar
     bridge_position: list[float]  # centre of the bar, x, y
     bar_height: float  # underside above the table
     bar_top: float
     targets: Annotated[dict[Annotated[str, KeyChunk()], list[float]], MaxLen(MAX_TARGETS)]  # "high" -> [x, y, h]
-    object_position: list[float] | None
+    object_position: list[float] | None  # the object's centre, x, y, z
     object_color: Annotated[str, MaxLen(NAME_MAX_CHARS)] | None
     markers_seen: Annotated[int, Range(0, None)]
+    deck: Annotated[list[float], MaxLen(2)] = dataclasses.field(default_factory=list)  # [front, back] along x
+    pillars: Annotated[dict[Annotated[str, KeyChunk()], list[float]], MaxLen(2)] = dataclasses.field(
+        default_factory=dict)  # left | right -> footprint [x0, y0, x1, y1]
+    target_sizes: Annotated[dict[Annotated[str, KeyChunk()], list[float]], MaxLen(MAX_TARGETS)] = dataclasses.field(
+        default_factory=dict)  # name -> [sx, sy] footprint
+    object_size: Annotated[list[float], MaxLen(3)] | None = None  # [sx, sy, sz] extents of the object's box
+    bar: bool = True  # the bar is there (not perceived yet: the robot's bridge has its bar)
 
     def validate(self) -> None:
         if len(self.bridge_position) != 2:
@@ -465,6 +477,14 @@ class Scene(Message):
         for name, value in self.targets.items():
             if len(value) != 3:
                 raise BadMessage(f"Scene.targets[{name!r}]: expected [x, y, height], got {len(value)} values")
+        if len(self.deck) not in (0, 2):
+            raise BadMessage(f"Scene.deck: expected [front, back], got {len(self.deck)} values")
+        for field_name, want, what in (("pillars", 4, "[x0, y0, x1, y1]"), ("target_sizes", 2, "[sx, sy]")):
+            for name, value in getattr(self, field_name).items():
+                if len(value) != want:
+                    raise BadMessage(f"Scene.{field_name}[{name!r}]: expected {what}, got {len(value)} values")
+        if self.object_size is not None and len(self.object_size) != 3:
+            raise BadMessage(f"Scene.object_size: expected [sx, sy, sz], got {len(self.object_size)} values")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -512,14 +532,16 @@ class FieldSnapshot(Message):
 
 @dataclass(frozen=True, kw_only=True)
 class PlanRequest(Message):
-    """Request on planner/plan (covert planning): move the object of `scenario` (TOML text, empty = the
-    embedded default) from its start to target `goal` with `grip` and `transport`, the arm starting at
-    `start` (A1..A6, rad); `t` is the sim time of the request. With `reinforce` the planner publishes R(t)
-    on planner/reinforcement: Reinforcement(r=1, t) when the plan reaches the goal posture, then r=0 at
-    t + its learning window (sim time), so cognition integrates learning over that window. Reply: PlanReply."""
+    """Request on planner/plan (covert planning): move the object of the perceived `scene` (tracking's
+    Scene of this trial: the planner never sees a scenario) from its start to target `goal` with `grip`
+    and `transport`, the arm starting at `start` (A1..A6, rad); `t` is the sim time of the request. With
+    `reinforce` the planner publishes R(t) on planner/reinforcement: Reinforcement(r=1, t) when the plan
+    reaches the goal posture, then r=0 at t + its learning window (sim time), so cognition integrates
+    learning over that window. Reply: PlanReply."""
 
+    VERSION: ClassVar[int] = 2  # 2: `scene` (perceived) replaces `scenario` (the scenario file's text)
     start: Annotated[np.ndarray, Array("float64", (6,))]
-    scenario: Annotated[str, MaxLen(SCENARIO_MAX_CHARS)] = ""
+    scene: Scene
     goal: Annotated[str, MaxLen(NAME_MAX_CHARS)]
     grip: Literal["PG", "FG"]
     transport: Literal["AT", "BT"]

@@ -7,7 +7,8 @@ is the reinforcement signal for the cognition; an unreachable goal is a failure,
 (only malformed arguments raise PlannerInputError). The hand's joints are not planned: the trajectory
 carries the grip and when the hand closes and opens, and the twin runs the grip's synergy.
 
-Phases and their constraints (scene S = table, bridge, targets; O = the object at its start):
+The act is planned in a `Workspace` (planner/workspace.py): the scene as perception reported it, never
+a scenario file. Phases and their constraints (scene S = table, bridge, targets; O = the object at its start):
   reach     start -> pre-grasp     hand open, S + O, no primitive        (posture network)
   approach  pre-grasp -> grasp     hand open, S (the hand meets the object), straight
   close     dwell CLOSE_S at the grasp
@@ -22,25 +23,40 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from planner.collision import scene_from
 from planner.constraint import Constraint, interpolate, motion_valid
 from planner.errors import PlannerInputError
-from planner.goals import grasp_holds, offset_paths, posture_sets
+from planner.goals import PostureSet, grasp_holds, offset_paths, posture_sets
 from planner.grasp import APPROACH, LIFT, UP, approach_direction, check_grip, flange_rotations
 from planner.network import PostureNetwork
 from planner.primitive import check_primitive
 from planner.robot import RobotModel
 from planner.search import Budget, connect
 from planner.trajectory import path_length, segment_durations, shortcut
-from twin import layout
-from twin.scenario import Scenario
+from planner.workspace import Workspace, check
 
 CLOSE_S = 0.8  # s the hand takes to close (the twin's synergy)
 OPEN_S = 0.5
 MAX_FAMILIES = 2  # hand orientations tried for the transport, best first
+
+
+class Segment(NamedTuple):
+    """One phase of a Trajectory: its name and its first and last waypoint index."""
+
+    name: str
+    first: int
+    last: int
+
+
+class Phase(NamedTuple):
+    """One phase of a planned act: its joint path (P, 6) rad and the Constraint it was checked under."""
+
+    path: np.ndarray
+    constraint: Constraint
 
 
 @dataclass
@@ -49,7 +65,7 @@ class Trajectory:
 
     times: np.ndarray
     q: np.ndarray
-    segments: list[tuple[str, int, int]]  # phase name, first and last waypoint index
+    segments: list[Segment]
     grip: str
     close_at: float  # s: the hand starts closing (arrived at the grasp)
     close_s: float
@@ -67,7 +83,7 @@ class PlanResult:
     reason: str
     trajectory: Trajectory | None = None
     telemetry: dict = field(default_factory=dict)
-    phases: dict = field(default_factory=dict)  # phase -> (path (P, 6), Constraint), for checks
+    phases: dict[str, Phase] = field(default_factory=dict)  # phase name -> Phase, for checks
 
 
 def _fail(reason: str, tele: dict, t0: float) -> PlanResult:
@@ -75,11 +91,15 @@ def _fail(reason: str, tele: dict, t0: float) -> PlanResult:
     return PlanResult(False, reason, None, tele)
 
 
-def _check_inputs(model: RobotModel, scenario: Scenario, start, grip, primitive, goal) -> np.ndarray:
+def _check_inputs(model: RobotModel, ws: Workspace, start, grip, primitive, goal) -> np.ndarray:
     check_grip(grip)
     check_primitive(primitive)
-    if goal not in scenario.targets:
-        raise PlannerInputError(f"goal: expected one of {', '.join(scenario.targets)}, got {goal!r}")
+    if not isinstance(ws, Workspace):
+        raise PlannerInputError(f"workspace: expected a planner.workspace.Workspace, got {type(ws).__name__}")
+    check(ws)
+    if goal not in ws.targets:
+        known = ", ".join(sorted(ws.targets)) or "none (no target was perceived)"
+        raise PlannerInputError(f"goal: expected one of {known}, got {goal!r}")
     q = np.asarray(start, float)
     if q.shape != (model.dof,) or not np.all(np.isfinite(q)):
         raise PlannerInputError(f"start: expected a finite ({model.dof},) posture in rad, got {np.shape(start)}")
@@ -89,11 +109,30 @@ def _check_inputs(model: RobotModel, scenario: Scenario, start, grip, primitive,
     return q
 
 
+@dataclass(frozen=True)
+class Family:
+    """The grasps of one hand orientation at X1 (P_G1): the hold (where the object sits in the hand),
+    the reach-side approach paths (pre-grasp -> grasp, (P, n, 6)) and the lift paths (grasp -> lift)."""
+
+    grasp: PostureSet
+    approaches: np.ndarray
+    lifts: np.ndarray
+
+
+@dataclass(frozen=True)
+class PlacePlan:
+    """A family with the place postures that go with it: lowering paths (pre-place -> place, (Q, n, 6))
+    and retreat paths (place -> back), row for row."""
+
+    family: Family
+    lowers: np.ndarray
+    retreats: np.ndarray
+
+
 @dataclass
 class Prepared:
     """The IK phase of an act: per hand orientation, the approach and lift paths at X1 and the lowering
-    and retreat paths at the goal (or why there are none). `plans` rows are
-    (hold set, approach paths, lift paths, lowering paths, retreat paths), best first."""
+    and retreat paths at the goal (or why there are none); `plans` best first."""
 
     ok: bool
     reason: str
@@ -101,19 +140,19 @@ class Prepared:
     c_reach: Constraint
     c_open: Constraint
     carry: object  # hold -> the transport Constraint
-    plans: list
+    plans: list[PlacePlan]
 
 
-def prepare_act(model: RobotModel, scenario: Scenario, grip: str, primitive: str, goal: str,
+def prepare_act(model: RobotModel, ws: Workspace, grip: str, primitive: str, goal: str,
                 bar: bool | None = None) -> Prepared:
     """Goal posture sets and the straight phases of an act (no network search)."""
     tele: dict = {"grip": grip, "primitive": primitive, "goal": goal}
-    s_free = scene_from(scenario, bar, object_at=None)
-    s_reach = scene_from(scenario, bar, object_at="start")
+    s_free = scene_from(ws, bar, object_at=None)
+    s_reach = scene_from(ws, bar, object_at="start")
     c_reach = Constraint(model, s_reach, "open", None)
     c_open = Constraint(model, s_free, "open", None)
-    size = np.asarray(scenario.object.size, float)
-    x1 = layout.object_start(scenario)
+    size = np.asarray(ws.object_size, float)
+    x1 = ws.object_start()
     rots, holds = grasp_holds(model, grip, x1, size)
 
     def carry(h):
@@ -137,8 +176,8 @@ def prepare_act(model: RobotModel, scenario: Scenario, grip: str, primitive: str
         keep = [i for i in np.nonzero(ok1 & ok2)[0]
                 if c_reach.valid(back[i, -1])[0] and _path_ok(c_open, back[i]) and _path_ok(carry(ps.held), up[i])]
         if keep:
-            families.append((ps, back[keep][:, ::-1], up[keep]))
-    tele["grasp_postures"] = int(sum(len(f[1]) for f in families))
+            families.append(Family(ps, back[keep][:, ::-1], up[keep]))
+    tele["grasp_postures"] = int(sum(len(f.approaches) for f in families))
     if not families:
         if sum(ps.solved for ps in grasps) == 0:
             return no(f"the object at X1 is out of reach for {grip}")
@@ -148,14 +187,14 @@ def prepare_act(model: RobotModel, scenario: Scenario, grip: str, primitive: str
         return no(f"no collision-free approach or lift for {grip} at the object")
 
     # --- place at the goal (P_G2 / P_G3) with its pre-place and retreat neighbours
-    target = layout.place_position(scenario, goal)
+    target = ws.place_position(goal)
     place_rots = flange_rotations(model, grip, target)
     plans, place_rejected, solved = [], {}, 0
-    flat_holds = [f[0].held for f in families for _ in place_rots]
+    flat_holds = [f.grasp.held for f in families for _ in place_rots]
     flat_rots = np.concatenate([place_rots for _ in families])
     all_sets = posture_sets(model, grip, target, flat_holds, flat_rots, carry)  # one batched IK
-    for n, (ps, approach_paths, lift_paths) in enumerate(families):
-        c_carry = carry(ps.held)
+    for n, fam in enumerate(families):
+        c_carry = carry(fam.grasp.held)
         sets = all_sets[n * len(place_rots):(n + 1) * len(place_rots)]
         lowers, retreats = [], []
         for s in sets:
@@ -177,8 +216,8 @@ def prepare_act(model: RobotModel, scenario: Scenario, grip: str, primitive: str
                     lowers.append(up[i][::-1])
                     retreats.append(back[i])
         if lowers:
-            plans.append((ps, approach_paths, lift_paths, np.array(lowers), np.array(retreats)))
-    tele["place_postures"] = int(sum(len(p[3]) for p in plans))
+            plans.append(PlacePlan(fam, np.array(lowers), np.array(retreats)))
+    tele["place_postures"] = int(sum(len(p.lowers) for p in plans))
     if not plans:
         if solved == 0:
             return no(f"target {goal} is out of reach for {grip}")
@@ -186,31 +225,32 @@ def prepare_act(model: RobotModel, scenario: Scenario, grip: str, primitive: str
         return no(f"no collision-free place posture for {grip} at target {goal}: {why}")
 
     # --- transport on the posture network, then the reach to the chosen grasp
-    plans.sort(key=lambda p: -len(p[3]))
+    plans.sort(key=lambda p: -len(p.lowers))
     return Prepared(True, "ok", tele, c_reach, c_open, carry, plans)
 
 
-def plan_act(model: RobotModel, net: PostureNetwork, scenario: Scenario, start: np.ndarray, grip: str,
+def plan_act(model: RobotModel, net: PostureNetwork, ws: Workspace, start: np.ndarray, grip: str,
              primitive: str, goal: str, bar: bool | None = None, budget: Budget = Budget()) -> PlanResult:
-    """Plan the act of moving the object from its start to target `goal` with `grip` and `primitive`
-    ("AT" | "BT" | "direct"); `bar` overrides whether the bar is there for the robot."""
+    """Plan the act of moving the object of workspace `ws` from its start to target `goal` with `grip`
+    and `primitive` ("AT" | "BT" | "direct"); `bar` overrides whether the bar is there for the robot."""
     t0 = time.perf_counter()
-    q0 = _check_inputs(model, scenario, start, grip, primitive, goal)
-    prep = prepare_act(model, scenario, grip, primitive, goal, bar)
+    q0 = _check_inputs(model, ws, start, grip, primitive, goal)
+    prep = prepare_act(model, ws, grip, primitive, goal, bar)
     tele = dict(prep.telemetry, network_size=net.size)
     if not prep.ok:
         return _fail(prep.reason, tele, t0)
     c_reach, c_open, carry, plans = prep.c_reach, prep.c_open, prep.carry, prep.plans
     last = ""
-    for ps, approach_paths, lift_paths, lowers, retreats in plans[:MAX_FAMILIES]:
-        c_carry = carry(ps.held)
-        mt = connect(net, c_carry, lift_paths[:, -1], lowers[:, 0], budget)
+    for pp in plans[:MAX_FAMILIES]:
+        fam = pp.family
+        c_carry = carry(fam.grasp.held)
+        mt = connect(net, c_carry, fam.lifts[:, -1], pp.lowers[:, 0], budget)
         tele["transport"] = mt.telemetry
         if not mt.ok:
             last = f"no {primitive} transport path for {grip} to target {goal}: {mt.reason}"
             continue
         i, j = mt.start_index, mt.goal_index
-        mr = connect(net, c_reach, q0, approach_paths[i, :1], budget)
+        mr = connect(net, c_reach, q0, fam.approaches[i, :1], budget)
         tele["reach"] = mr.telemetry
         if not mr.ok:
             last = f"no path from the start to the pre-grasp for {grip}: {mr.reason}"
@@ -218,17 +258,17 @@ def plan_act(model: RobotModel, net: PostureNetwork, scenario: Scenario, start: 
         reach = shortcut(mr.path, c_reach, seed=budget.seed)
         transport = shortcut(mt.path, c_carry, seed=budget.seed)
         phases = {
-            "reach": (reach, c_reach),
-            "approach": (approach_paths[i], c_open),
-            "lift": (lift_paths[i], c_carry),
-            "transport": (transport, c_carry),
-            "lower": (lowers[j], c_carry),
-            "retreat": (retreats[j], c_open),
+            "reach": Phase(reach, c_reach),
+            "approach": Phase(fam.approaches[i], c_open),
+            "lift": Phase(fam.lifts[i], c_carry),
+            "transport": Phase(transport, c_carry),
+            "lower": Phase(pp.lowers[j], c_carry),
+            "retreat": Phase(pp.retreats[j], c_open),
         }
         traj = _timed(model, phases, grip)
         tele.update(wavefront_reach=mt.telemetry.get("wavefront_reach", 0),
                     path_nodes=int(len(mt.path)), path_len=path_length(transport),
-                    act_path_len=float(sum(path_length(p) for p, _ in phases.values())),
+                    act_path_len=float(sum(path_length(p.path) for p in phases.values())),
                     duration_s=traj.duration, network_size=mt.telemetry.get("network_size", net.size))
         tele["plan_ms"] = 1e3 * (time.perf_counter() - t0)
         return PlanResult(True, "ok", traj, tele, phases)
@@ -248,7 +288,7 @@ def _first_bad(c: Constraint, path: np.ndarray) -> str:
     return "valid"
 
 
-def _timed(model: RobotModel, phases: dict, grip: str) -> Trajectory:
+def _timed(model: RobotModel, phases: dict[str, Phase], grip: str) -> Trajectory:
     qs, times, segments = [], [0.0], []
     t = 0.0
     close_at = open_at = 0.0
@@ -262,7 +302,7 @@ def _timed(model: RobotModel, phases: dict, grip: str) -> Trajectory:
             t += float(d)
             qs.append(q)
             times.append(t)
-        segments.append((name, first, len(qs) - 1))
+        segments.append(Segment(name, first, len(qs) - 1))
 
     def dwell(seconds: float, name: str) -> float:
         nonlocal t
@@ -270,15 +310,15 @@ def _timed(model: RobotModel, phases: dict, grip: str) -> Trajectory:
         t += seconds
         qs.append(qs[-1])
         times.append(t)
-        segments.append((name, len(qs) - 2, len(qs) - 1))
+        segments.append(Segment(name, len(qs) - 2, len(qs) - 1))
         return at
 
-    add(phases["reach"][0], "reach")
-    add(phases["approach"][0], "approach")
+    add(phases["reach"].path, "reach")
+    add(phases["approach"].path, "approach")
     close_at = dwell(CLOSE_S, "close")
-    add(phases["lift"][0], "lift")
-    add(phases["transport"][0], "transport")
-    add(phases["lower"][0], "lower")
+    add(phases["lift"].path, "lift")
+    add(phases["transport"].path, "transport")
+    add(phases["lower"].path, "lower")
     open_at = dwell(OPEN_S, "open")
-    add(phases["retreat"][0], "retreat")
+    add(phases["retreat"].path, "retreat")
     return Trajectory(np.array(times), np.array(qs), segments, grip, close_at, CLOSE_S, open_at, OPEN_S)

@@ -1,10 +1,17 @@
 """The collision model: arm capsules, hand boxes and a held object against the scene's boxes (P_O).
 
-The scene comes from twin/layout.py (the same boxes the twin builds its bodies from). Tests run on
+The scene comes from the planner's Workspace (planner/workspace.py: perceived furniture grown by the
+perception margin, the cell's table, the object). Tests run on
 forward-kinematic frames (M, 7, 4, 4), vectorised over postures. Margins (why): the robot's shapes get
 ROBOT_MARGIN = 5 mm of clearance (tracking error of the twin's PD drives); a held object is tested
 with OBJECT_MARGIN = -2 mm, so resting on the table or a target at the grasp and the place is contact,
-not collision. There is no self-collision test; the joint limits keep the arm from folding into itself.
+not collision.
+
+Self-collision (issue 11): the hand and the carried object against the arm's own links. The joint
+limits keep the arm from folding into itself, but not a carried object or the hand from swinging into
+the base column or the upper arm: a transport that passed the object by the robot's base knocked it
+out of the hand (the shifted-scene FG + BT failure). SELF_PAIRS are tested (capsule against oriented
+box, exact) with ROBOT_MARGIN; the forearm only against the carried object (the hand is fixed to it).
 """
 
 from __future__ import annotations
@@ -13,14 +20,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.geometry import capsules_hit_boxes, obbs_hit_boxes
+from planner.geometry import capsules_hit_boxes, capsules_hit_obbs, obbs_hit_boxes
 from planner.grasp import Hold
 from planner.robot import RobotModel
-from twin import layout
-from twin.scenario import Scenario
+from planner.workspace import TABLE_EXTENT, Box, Workspace
 
 ROBOT_MARGIN = 0.005
 OBJECT_MARGIN = -0.002
+SELF_PAIRS = (  # (robot box, arm capsule) pairs that may meet; the others are joined or cannot reach
+    *(("object", c) for c in ("base", "upper_arm", "forearm")),
+    *((h, c) for h in ("palm", "thumb", "fingers") for c in ("base", "upper_arm")),
+)
 
 
 @dataclass(frozen=True)
@@ -45,24 +55,24 @@ class Scene:
         return repr((self.names, np.round(self.lo, 6).tolist(), np.round(self.hi, 6).tolist()))
 
 
-def scene_from(scenario: Scenario, bar: bool | None = None, object_at: str | None = "start") -> Scene:
-    """The planner's scene for a scenario: layout.obstacles, plus the object standing at its start
-    (object_at="start"), on a target (its name) or not at all (None)."""
-    boxes = list(layout.obstacles(scenario, bar))
+def scene_from(ws: Workspace, bar: bool | None = None, object_at: str | None = "start") -> Scene:
+    """The planner's scene for a workspace: its obstacles (bar as `bar` says, else as perceived), plus
+    the object standing at its start (object_at="start"), on a target (its name) or not at all (None)."""
+    ws = ws.with_bar(bar)
+    boxes = list(ws.obstacles())
     if object_at is not None:
         # the hand closes on the object: clearance to it is zero rather than ROBOT_MARGIN
-        o = layout.object_box(scenario, None if object_at == "start" else object_at)
-        half = tuple(max(h - ROBOT_MARGIN, 1e-4) for h in o.half_size)
-        boxes.append(layout.Box(o.name, o.kind, o.center, half))
-    b = scenario.bridge
-    bx, by = b.position
-    (ty0, ty1) = layout.TABLE_EXTENT[1]  # the primitives judge the whole crossing plane, pillars or not
-    present = b.bar if bar is None else bar
+        o = ws.object_box(None if object_at == "start" else object_at)
+        c, half = np.add(o.lower, o.upper) / 2, np.subtract(o.upper, o.lower) / 2
+        half = np.maximum(half - ROBOT_MARGIN, 1e-4)
+        boxes.append(Box(o.name, o.kind, tuple(c - half), tuple(c + half)))
+    b, m = ws.bridge, ws.margin
+    (ty0, ty1) = TABLE_EXTENT[1]  # the primitives judge the whole crossing plane, pillars or not
     return Scene(
         names=tuple(x.name for x in boxes), kinds=tuple(x.kind for x in boxes),
-        lo=np.array([x.lower for x in boxes]), hi=np.array([x.upper for x in boxes]),
-        bar=present, bar_height=b.bar_height, bar_top=b.bar_height + b.thickness,
-        footprint=(bx - b.depth / 2, bx + b.depth / 2, ty0, ty1),
+        lo=np.array([x.lower for x in boxes], float), hi=np.array([x.upper for x in boxes], float),
+        bar=b.bar, bar_height=b.bar_height - m, bar_top=b.bar_top + m,
+        footprint=(b.deck[0] - m, b.deck[1] + m, ty0, ty1),
     )
 
 
@@ -128,10 +138,33 @@ def contacts(scene: Scene, b: Bodies) -> dict[str, np.ndarray]:
     return out
 
 
+def self_contacts(b: Bodies) -> dict[tuple[str, str], np.ndarray]:
+    """(robot box, arm capsule) -> (M,) overlaps of the hand and the carried object with the arm."""
+    out = {}
+    for box_name, cap_name in SELF_PAIRS:
+        if box_name not in b.box_names or cap_name not in b.cap_names:
+            continue
+        i, j = b.box_names.index(box_name), b.cap_names.index(cap_name)
+        p0, p1, r = b.cap_p0[j], b.cap_p1[j], float(b.cap_r[j])
+        c, half = b.box_c[i], b.box_half[i]
+        # cheap exact rejection: the box's bounding sphere is farther than the radius from the segment
+        d = p1 - p0
+        t = np.clip(np.einsum("mi,mi->m", c - p0, d) / np.maximum(np.einsum("mi,mi->m", d, d), 1e-12), 0.0, 1.0)
+        far = np.linalg.norm(c - (p0 + t[:, None] * d), axis=1) > r + np.linalg.norm(half) + ROBOT_MARGIN
+        hit = np.zeros(len(c), bool)
+        near = np.nonzero(~far)[0]
+        if near.size:
+            hit[near] = capsules_hit_obbs(p0[near], p1[near], r + ROBOT_MARGIN, c[near], b.box_rot[i][near], half)
+        out[(box_name, cap_name)] = hit
+    return out
+
+
 def in_collision(scene: Scene, b: Bodies) -> np.ndarray:
-    """(M,) True where any shape overlaps any scene box: membership of P_O."""
-    hits = contacts(scene, b)
-    return np.any([h.any(axis=1) for h in hits.values()], axis=0)
+    """(M,) True where any shape overlaps any scene box, or the hand or the carried object meets the
+    arm: membership of P_O."""
+    hits = [h.any(axis=1) for h in contacts(scene, b).values()]
+    hits += list(self_contacts(b).values())
+    return np.any(hits, axis=0)
 
 
 def first_contact(scene: Scene, b: Bodies, index: int) -> str | None:
@@ -140,4 +173,7 @@ def first_contact(scene: Scene, b: Bodies, index: int) -> str | None:
         ks = np.nonzero(h[index])[0]
         if ks.size:
             return f"{name} hits {scene.names[ks[0]]}"
+    for (box_name, cap_name), h in self_contacts(b).items():
+        if h[index]:
+            return f"{box_name} hits the robot's {cap_name}"
     return None

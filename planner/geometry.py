@@ -1,6 +1,6 @@
 """Exact overlap tests of capsules and oriented boxes against axis-aligned boxes, vectorised.
 
-The scene (twin/layout.py) is axis-aligned boxes; the robot is capsules (arm links) and oriented boxes
+The scene (planner/workspace.py) is axis-aligned boxes; the robot is capsules (arm links) and oriented boxes
 (hand, carried object). Every function takes M robot shapes and K scene boxes and returns an (M, K) bool
 array, True where they overlap. A `margin` (m) inflates the scene boxes (negative shrinks them, which
 lets a carried object rest on its support without counting as a collision).
@@ -48,10 +48,15 @@ def capsules_hit_boxes(p0: np.ndarray, p1: np.ndarray, radius: np.ndarray | floa
     mi, ki = np.nonzero(grown)
     if mi.size == 0:
         return out
-    a, d, r = p0[mi], (p1 - p0)[mi], radius[mi]
-    blo, bhi = lo[ki], hi[ki]
+    out[mi, ki] = segment_box_distance2(p0[mi], p1[mi] - p0[mi], lo[ki], hi[ki]) <= radius[mi] ** 2
+    return out
+
+
+def segment_box_distance2(a: np.ndarray, d: np.ndarray, blo: np.ndarray, bhi: np.ndarray) -> np.ndarray:
+    """Squared distance (P,) from segments a + t d, t in [0, 1] (P, 3), to boxes [blo, bhi] (P, 3), pairwise."""
     # squared distance to a convex set along a line is convex in t: golden-section search finds its min
-    left, right = np.zeros(mi.size), np.ones(mi.size)
+    n = len(a)
+    left, right = np.zeros(n), np.ones(n)
     x1 = right - _GOLDEN * (right - left)
     x2 = left + _GOLDEN * (right - left)
     f1 = point_box_distance2(a + x1[:, None] * d, blo, bhi)
@@ -67,9 +72,19 @@ def capsules_hit_boxes(p0: np.ndarray, p1: np.ndarray, radius: np.ndarray | floa
         x1, x2 = nx1, nx2
     t = (left + right) / 2
     best = np.minimum(np.minimum(f1, f2), point_box_distance2(a + t[:, None] * d, blo, bhi))
-    best = np.minimum(best, np.minimum(point_box_distance2(a, blo, bhi), point_box_distance2(a + d, blo, bhi)))
-    out[mi, ki] = best <= r * r
-    return out
+    return np.minimum(best, np.minimum(point_box_distance2(a, blo, bhi), point_box_distance2(a + d, blo, bhi)))
+
+
+def capsules_hit_obbs(p0: np.ndarray, p1: np.ndarray, radius: float, center: np.ndarray, rot: np.ndarray,
+                      half: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """Pairwise: capsule i (segment p0[i]-p1[i] (M, 3), `radius`) against oriented box i (centre (M, 3),
+    rotation (M, 3, 3) with the box axes as columns, half sizes (M, 3) or (3,)): (M,) bool. Exact: in
+    the box's own frame it is an axis-aligned box, and the capsule a segment with a radius."""
+    half = np.broadcast_to(np.asarray(half, float), center.shape) + margin
+    inv = np.swapaxes(rot, 1, 2)
+    a = (inv @ (p0 - center)[:, :, None])[..., 0]
+    b = (inv @ (p1 - center)[:, :, None])[..., 0]
+    return segment_box_distance2(a, b - a, -half, half) <= radius * radius
 
 
 def _world_cross(v: np.ndarray) -> np.ndarray:

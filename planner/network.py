@@ -3,7 +3,7 @@
 Sampling (why): uniform joint samples mostly hold the hand in the air behind or above the robot, so
 half of the nodes are drawn uniformly in SAMPLE_BOX and half are kept only when the flange lies in the
 work volume over the table in front of the robot (WORK_BOX), where all acts happen; nodes whose arm or
-open hand cut the table are dropped (the table is the same in every scenario, twin/layout.py). The
+open hand cut the table are dropped (the cell's table is the same in every scene, planner/workspace.py). The
 graph itself (k nearest neighbours among the nodes valid for one query, w = exp(-d), d the Euclidean
 joint distance) is built per query by planner/search.py, because P_O and P_F5 differ per phase.
 
@@ -28,15 +28,14 @@ from planner.collision import Scene, bodies, in_collision
 from planner.errors import NetworkCacheError, PlannerInputError
 from planner.kinematics import fk
 from planner.robot import RobotModel
-from twin import layout
-from twin.scenario import Scenario
+from planner.workspace import table_box
 
 log = logging.getLogger(__name__)
 
 DEG = math.pi / 180.0
 SAMPLE_BOX = np.array([[-120, 120], [-170, 30], [-60, 156], [-185, 185], [-120, 120], [-180, 180]]) * DEG
 WORK_BOX = np.array([[0.15, 0.95], [-0.50, 0.50], [0.0, 0.45]])  # flange x, y, z (m)
-FORMAT = 1
+FORMAT = 2  # 2: nodes whose open hand meets the base or the upper arm are dropped too
 
 
 @dataclass(frozen=True)
@@ -72,8 +71,8 @@ class PostureNetwork:
 
 
 def _table_scene() -> Scene:
-    t = layout.table(Scenario())
-    return Scene(("table",), ("table",), t.lower[None], t.upper[None], False, 0.0, 0.0, (0.0, 0.0, 0.0, 0.0))
+    t = table_box()
+    return Scene(("table",), ("table",), np.array([t.lower]), np.array([t.upper]), False, 0.0, 0.0, (0.0, 0.0, 0.0, 0.0))
 
 
 def build(model: RobotModel, params: NetworkParams = NetworkParams()) -> PostureNetwork:

@@ -12,7 +12,8 @@ Collision shapes enclose the URDF's link bodies (twin/assets/make_urdf.py, ARM_L
 - boxes fixed to a link: the elbow housing (link_3), the wrist (link_5), flange and hand adapter;
 - the hand: boxes in F that enclose the URDF's fingers in each hand state: the palm (URDF box); the
   thumb standing out of the palm face near the wrist (0.112 m long); and the three fingers, straight
-  when "open" (OPEN synergy, bent 0.1 rad back) or curled down in front of the object when "closed".
+  when "open" (OPEN synergy, bent 0.1 rad back) or curled down in front of the object when "closed",
+  their tips then back under the palm beside the object ("fingertips").
 """
 
 from __future__ import annotations
@@ -110,6 +111,10 @@ HAND_SHAPES = {
         PALM,
         box("thumb", (0.020, -0.012, -0.130), (0.100, 0.012, -_PZ)),
         box("fingers", (PALM_X[1], -_PY, -0.110), (PALM_X[1] + 0.038, _PY, _PZ)),
+        # the distal phalanges curl back under the palm, beside the held object (measured in the twin:
+        # PG tips at x 0.069-0.106, z -0.108 to -0.084; FG tips at x 0.052-0.107, z -0.100 to -0.041);
+        # without this box a PG placed behind the deck touched the bar's back edge with a fingertip
+        box("fingertips", (0.050, -_PY, -0.112), (PALM_X[1], _PY, -0.040)),
     ),
 }
 HAND_STATES = tuple(HAND_SHAPES)

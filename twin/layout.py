@@ -1,7 +1,10 @@
 """The scene description: a scenario turned into named boxes in the world frame.
 
-Pure numpy (no SAPIEN). This is the *one* geometry the twin builds its bodies from and the planner tests
-collisions against (ARCHITECTURE.md section 5), so the same scenario yields the same world in both.
+Pure numpy (no SAPIEN). This is the geometry the twin builds its bodies from. The planner does not read
+it: it plans on what tracking perceived (planner/workspace.py); `workspace_of` gives the planner the
+scenario's truth instead, for tests and for the full-knowledge oracle (what a robot that knew the world
+exactly could do). The table is the robot cell's fixed furniture, defined once in planner/workspace.py
+(the robot knows the table it is bolted to as it knows its own kinematics) and built here from it.
 """
 
 from __future__ import annotations
@@ -10,11 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner import workspace as ws
 from twin.scenario import Scenario
 
-TABLE_TOP = 0.0
-TABLE_THICKNESS = 0.04
-TABLE_EXTENT = ((-0.35, 1.05), (-0.60, 0.60))  # x range, y range (m)
+TABLE_TOP = ws.TABLE_TOP
+TABLE_THICKNESS = ws.TABLE_THICKNESS
+TABLE_EXTENT = ws.TABLE_EXTENT  # x range, y range (m)
 PAD_THICKNESS = 0.004  # a target of height 0 is a thin coloured pad on the table
 
 
@@ -105,3 +109,20 @@ def object_start(scenario: Scenario) -> np.ndarray:
 def obstacles(scenario: Scenario, bar: bool | None = None) -> list[Box]:
     """Every fixed box a moving arm, hand or carried object may collide with."""
     return [table(scenario), *bridge(scenario, bar), *targets(scenario)]
+
+
+def workspace_of(scenario: Scenario, bar: bool | None = None, margin: float = 0.0) -> ws.Workspace:
+    """The planner's Workspace with the scenario's true geometry (no perception error: margin 0 by
+    default). Not the trial path's: there the planner gets tracking's estimate (services/nodes/planner.py)."""
+    b = scenario.bridge
+    present = b.bar if bar is None else bar
+    pillars = {}
+    for box in bridge(scenario, bar=False):
+        side = box.name.removeprefix("pillar_")
+        pillars[side] = (float(box.lower[0]), float(box.lower[1]), float(box.upper[0]), float(box.upper[1]))
+    (bx, _), top = b.position, b.bar_height + b.thickness
+    targets = {name: ws.Target(tuple(t.position), surface_height(scenario, name), tuple(t.size))
+               for name, t in scenario.targets.items()}
+    return ws.Workspace(object_position=tuple(scenario.object.position), object_size=tuple(scenario.object.size),
+                        bridge=ws.Bridge((bx - b.depth / 2, bx + b.depth / 2), pillars, b.bar_height, top, present),
+                        targets=targets, margin=margin)

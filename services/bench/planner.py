@@ -31,6 +31,7 @@ from planner.act import prepare_act
 from planner.constraint import Constraint, motion_valid
 from planner.search import Budget, connect
 from planner.trajectory import path_length, shortcut
+from twin import layout
 from twin import scenario as scn
 from twin.scenario import ScenarioError
 
@@ -185,12 +186,12 @@ def measure(quick: bool = False) -> dict:
     rows = []
     for i, sc in enumerate(scenes(n)):
         grip, prim, goal = TASKS[i % 2]
-        prep = prepare_act(model, sc, grip, prim, goal)
+        prep = prepare_act(model, layout.workspace_of(sc), grip, prim, goal)
         row = {"scene": i, "task": f"{grip}+{prim}->{goal}", "prepared": prep.ok}
         if prep.ok:
-            ps, _, lifts, lowers, _ = prep.plans[0]
-            c = prep.carry(ps.held)
-            starts, goals = lifts[:, -1], lowers[:, 0]
+            best = prep.plans[0]
+            c = prep.carry(best.family.grasp.held)
+            starts, goals = best.family.lifts[:, -1], best.lowers[:, 0]
             t = time.perf_counter()
             mt = connect(net, c, starts, goals, Budget())
             path = shortcut(mt.path, c) if mt.ok else None

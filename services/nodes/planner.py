@@ -1,12 +1,15 @@
 """The planner service: covert planning on request (planner/plan), R(t) for cognition, plan telemetry.
 
 `PlannerService` is the logic (no bus): `plan(PlanRequest) -> Answer` runs planner.act.plan_act on the
-request's scenario and returns the PlanReply (the twin-ready Trajectory or a reason a person can read),
+request's perceived scene (tracking's Scene, turned into planner.workspace.Workspace by
+`workspace_from_scene`; the planner never reads a scenario) and returns the PlanReply (the twin-ready
+Trajectory or a reason a person can read),
 the reinforcement to publish and the telemetry. R(t) (Reinforcement on planner/reinforcement, sim time):
 when a reinforced plan reaches the goal posture, r = 1 at the request's t and r = 0 at t + the learning
 window (cognition.trials.TrialTiming.learning, 0.5 s), so cognition learns over that window; a failed
 plan publishes r = 0 at t with the reason as its note. A malformed request (unknown goal, a start posture
-outside the joint limits, a scenario that does not parse) fails the request: the bus answers ErrorReply.
+outside the joint limits, a scene without the object or the bridge) fails the request: the bus answers
+ErrorReply naming the field. A goal whose target was not perceived is a failed plan (R = 0), not an error.
 
 The posture network is built once and cached (MF_PLANNER_CACHE, default var/planner); MF_PLANNER_NODES
 (default 3000) sets its size. Planning runs in a worker thread so the bus stays responsive.
@@ -24,13 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bus.messages import PlanReply, PlanRequest, PlanTelemetry, Reinforcement, Trajectory
+from bus.messages import PlanReply, PlanRequest, PlanTelemetry, Reinforcement, Scene, Trajectory
 from cognition.trials import TrialTiming
 from planner import network, robot
 from planner.act import PlanResult, plan_act
 from planner.errors import PlannerInputError
-from twin import scenario as scn
-from twin.scenario import ScenarioError
+from planner.workspace import Bridge, Target, Workspace
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +60,30 @@ class Answer:
     telemetry: PlanTelemetry | None = None
 
 
+def _need(value, n: int, what: str) -> tuple[float, ...]:
+    if value is None or len(value) != n:
+        raise PlannerInputError(f"scene.{what}: expected {n} numbers (m), got {value!r}")
+    return tuple(float(v) for v in value)
+
+
+def workspace_from_scene(scene: Scene) -> Workspace:
+    """The planner's Workspace from tracking's Scene (PlannerInputError naming a missing or bad field).
+
+    Sizes the Scene leaves out fall back to nothing: without the object's position and size, the deck
+    and both pillars there is nothing to plan on, and the request fails naming the field."""
+    obj = _need(scene.object_position, 3, "object_position (the object was not seen)")
+    size = _need(scene.object_size, 3, "object_size")
+    deck = _need(scene.deck, 2, "deck")
+    pillars = {side: _need(scene.pillars.get(side), 4, f"pillars.{side}") for side in ("left", "right")}
+    targets = {}
+    for name, t in scene.targets.items():
+        x, y, h = _need(t, 3, f"targets.{name}")
+        targets[name] = Target((x, y), h, _need(scene.target_sizes.get(name), 2, f"target_sizes.{name}"))
+    return Workspace(object_position=obj[:2], object_size=size,
+                     bridge=Bridge(deck, pillars, float(scene.bar_height), float(scene.bar_top), bool(scene.bar)),
+                     targets=targets)
+
+
 def trajectory_message(result: PlanResult, t: float) -> Trajectory:
     traj = result.trajectory
     return Trajectory(t=t, times=traj.times, q=traj.q, grip=traj.grip, t_close=traj.close_at,
@@ -73,11 +99,13 @@ class PlannerService:
         self.plans = 0
 
     def plan(self, req: PlanRequest) -> Answer:
-        try:
-            sc = scn.loads(req.scenario) if req.scenario.strip() else scn.default()
-        except ScenarioError as exc:
-            raise PlannerInputError(f"scenario: {exc}") from exc
-        result = plan_act(self.model, self.net, sc, np.asarray(req.start, float), req.grip, req.transport, req.goal)
+        ws = workspace_from_scene(req.scene)
+        if req.goal not in ws.targets and req.goal in ("high", "low"):
+            result = PlanResult(False, f"target {req.goal} was not perceived (its marker was not seen)",
+                                telemetry={"plan_ms": 0.0})
+        else:
+            result = plan_act(self.model, self.net, ws, np.asarray(req.start, float), req.grip, req.transport,
+                              req.goal)
         self.plans += 1
         tele = {k: v for k, v in result.telemetry.items() if isinstance(v, (int, float, str, bool))}
         reply = PlanReply(t=req.t, ok=result.ok, reason=result.reason,
@@ -89,7 +117,7 @@ class PlannerService:
                      Reinforcement(t=req.t + self.config.learning_window, r=0.0, goal=req.goal, note="window over")]
             else:
                 r = [Reinforcement(t=req.t, r=0.0, goal=req.goal, note=result.reason)]
-        path = result.phases["transport"][0] if result.ok else np.zeros((0, 6))
+        path = result.phases["transport"].path if result.ok else np.zeros((0, 6))
         telemetry = PlanTelemetry(t=req.t, grip=req.grip, transport=req.transport, goal=req.goal, ok=result.ok,
                                   reason=result.reason, network_size=int(result.telemetry.get("network_size", 0)),
                                   wavefront_reach=int(result.telemetry.get("wavefront_reach", 0)),

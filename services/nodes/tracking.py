@@ -66,10 +66,15 @@ def rig_from_infos(left: CameraInfo, right: CameraInfo) -> StereoRig:
 
 
 def scene_message(s: SceneEstimate, t: float) -> Scene:
+    """The estimate as the bus carries it: what the planner plans on (planner.workspace via
+    services/nodes/planner.py) and cognition reads its targets from."""
     return Scene(t=t, bridge_position=list(s.bridge_position), bar_height=s.bar_height, bar_top=s.bar_top,
                  targets={g: [*v.position, v.height] for g, v in s.targets.items()},
                  object_position=None if s.object_position is None else list(s.object_position),
-                 object_color=s.object_color, markers_seen=s.markers_seen)
+                 object_color=s.object_color, markers_seen=s.markers_seen, deck=list(s.bridge_x),
+                 pillars={side: list(p) for side, p in s.pillars.items()},
+                 target_sizes={g: list(s.target_size) for g in s.targets},
+                 object_size=None if s.object_size is None else list(s.object_size))
 
 
 @dataclass(frozen=True)

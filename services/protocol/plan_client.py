@@ -1,7 +1,9 @@
 """Covert planning over the bus, as the trial and the via-point imitator ask for it (planner/plan).
 
-`plan(bus, scenario, start, goal, grip, transport, ...) -> PlanOutcome`: the planner's verdict (ok and a
+`plan(bus, scene, start, goal, grip, transport, ...) -> PlanOutcome`: the planner's verdict (ok and a
 reason a person can read) and, on success, the twin's Trajectory message ready for twin/execute.
+`scene` is what tracking perceived in this trial (the Scene message): the planner plans on that and
+never on the scenario file (issue 11); `perceived_scene` gets it from tracking when the trial has none.
 `reinforce` says whether the planner may publish R(t) for this request (the goal-directed robot's covert
 planning does; the via-point imitator's copy must not teach cognition anything).
 """
@@ -13,8 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bus.errors import BusError, RemoteError
-from bus.messages import Trajectory
-from twin.scenario import Scenario, dumps
+from bus.messages import Scene, SceneQuery, Trajectory
 
 
 class PlanUnavailable(RuntimeError):
@@ -30,11 +31,25 @@ class PlanOutcome:
     telemetry: dict = field(default_factory=dict)
 
 
-async def plan(bus, scenario: Scenario, start: np.ndarray, goal: str, grip: str, transport: str, *,
+class NoScene(PlanUnavailable):
+    """Tracking has no scene estimate for this trial (the markers or the object were not seen)."""
+
+
+async def perceived_scene(bus, timeout: float = 10.0) -> Scene:
+    """Tracking's current Scene (tracking/scene_query); NoScene when it has none."""
+    try:
+        return await bus.request(bus.keys.tracking_scene_query, SceneQuery(), Scene, timeout=timeout)
+    except (RemoteError, BusError) as exc:
+        raise NoScene(f"no perceived scene from {bus.keys.tracking_scene_query}: {exc}") from exc
+
+
+async def plan(bus, scene: Scene, start: np.ndarray, goal: str, grip: str, transport: str, *,
                t: float = 0.0, timeout: float = 60.0, reinforce: bool = True) -> PlanOutcome:
     from bus.messages import PlanReply, PlanRequest
 
-    req = PlanRequest(t=t, scenario=dumps(scenario), start=np.asarray(start, float), goal=goal, grip=grip,
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene: expected the perceived bus.messages.Scene, got {type(scene).__name__}")
+    req = PlanRequest(t=t, scene=scene, start=np.asarray(start, float), goal=goal, grip=grip,
                       transport=transport, reinforce=reinforce)
     try:
         reply = await bus.request(bus.keys.planner_plan, req, PlanReply, timeout=timeout)

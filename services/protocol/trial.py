@@ -345,10 +345,14 @@ class Trial:
         """Covert planning with the decision (the planner publishes R(t) for cognition), then execution."""
         wall = time.perf_counter()
         obs, t_plan = rec.observation, self.sim_t
-        try:
+        try:  # the planner plans on what tracking perceived in this trial, never on the scenario (issue 11)
+            if obs.scene is None:
+                obs.scene = await self.guarded("asking tracking for its scene", plan_client.perceived_scene(self.bus))
             rec.plan = await self.guarded("covert planning", plan_client.plan(
-                self.bus, rec.scenario, self.start_posture(), d.goal, d.grip, d.transport, t=t_plan,
+                self.bus, obs.scene, self.start_posture(), d.goal, d.grip, d.transport, t=t_plan,
                 timeout=self.timeouts.plan, reinforce=True))
+        except plan_client.NoScene as exc:
+            rec.plan = plan_client.PlanOutcome(False, f"perception: {exc}")
         except plan_client.PlanUnavailable as exc:
             raise TrialError(str(exc)) from exc
         rec.walls["plan"] = time.perf_counter() - wall

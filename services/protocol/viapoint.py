@@ -201,8 +201,12 @@ async def imitate(trial, rec) -> ViaPointRecord:
         from planner.collision import scene_from
 
         model = robot.load_or_default()
-        # its own body against the scene the goal-directed robot plans in (services/protocol/plan_client.py)
-        scene = scene_from(rec.scenario, object_at=None)
+        from services.nodes.planner import workspace_from_scene
+        from services.protocol import plan_client
+
+        # its own body against the scene the goal-directed robot plans in: what tracking perceived (issue 11)
+        perceived = rec.observation.scene or await plan_client.perceived_scene(trial.bus)
+        scene = scene_from(workspace_from_scene(perceived), object_at=None)
         result = await asyncio.to_thread(follow.follow_act, model, path.grip, object_size(rec), path.approach,
                                          path.carried, path.withdraw, trial.start_posture(), scene)
         if not result.ok:

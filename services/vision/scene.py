@@ -15,7 +15,7 @@ edge it would be 2.5 cm under the robot-side cameras' line of sight over the dec
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -54,7 +54,8 @@ class TargetEstimate:
 
 @dataclass(frozen=True)
 class SceneEstimate:
-    """bridge: centre of the bar (x, y), bar underside and top heights; object centre; targets."""
+    """bridge: centre of the bar (x, y), bar underside and top heights, the deck along x, the pillars'
+    footprints (x0, y0, x1, y1); object centre and size; targets (footprint centre, size, surface)."""
 
     bridge_position: tuple[float, float]
     bar_top: float
@@ -65,6 +66,9 @@ class SceneEstimate:
     object_color: str | None
     markers_seen: int
     object_color_confidence: float = 0.0
+    pillars: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)  # left | right
+    target_size: tuple[float, float] = (0.10, 0.10)
+    object_size: tuple[float, float, float] | None = None
 
     @property
     def missing(self) -> tuple[str, ...]:
@@ -113,15 +117,17 @@ def object_color(blobs: list[dict[str, list]], colors: tuple[str, ...]) -> tuple
 
 
 def estimate_scene(markers: np.ndarray, apparatus: Apparatus, object_position: np.ndarray | None = None,
-                   object_color: str | None = None, color_confidence: float = 0.0) -> SceneEstimate:
-    """A scene from the triangulated markers (m) and, if seen, the object's centre and colour.
+                   object_color: str | None = None, color_confidence: float = 0.0,
+                   object_size: tuple[float, float, float] | None = None) -> SceneEstimate:
+    """A scene from the triangulated markers (m) and, if seen, the object's centre, size and colour
+    (the apparatus's object size when `object_size` is not measured).
 
     A target whose marker was not seen is missing from `targets` (and listed in `missing`).
     """
     m = identify_markers(markers)
     ap = apparatus
     pillars = np.vstack([m["pillar_left"], m["pillar_right"]])
-    front = float(pillars[:, 0].mean())
+    front = float(pillars[:, 0].mean()) + ap.marker_thickness / 2  # the patch stands proud of the face
     top = float(pillars[:, 2].mean() + ap.below_top)
     targets = {}
     for name in ("high", "low"):
@@ -133,8 +139,12 @@ def estimate_scene(markers: np.ndarray, apparatus: Apparatus, object_position: n
             (float(p[0] + (dx if name == "low" else -dx)), float(p[1] + ap.inset - ap.target_size[1] / 2)),
             float(p[2] - ap.marker_thickness / 2))
     obj = None if object_position is None else tuple(float(v) for v in object_position)
+    half = ap.pillar_width / 2  # each pillar marker is centred on its pillar's front face
+    feet = {side: (front, float(m[f"pillar_{side}"][1] - half), front + ap.bridge_depth, float(m[f"pillar_{side}"][1] + half))
+            for side in ("left", "right")}
     return SceneEstimate(
         bridge_position=(front + ap.bridge_depth / 2, float(pillars[:, 1].mean())),
         bar_top=top, bar_height=top - ap.bar_thickness, bridge_x=(front, front + ap.bridge_depth),
         targets=targets, object_position=obj, object_color=object_color, markers_seen=len(markers),
-        object_color_confidence=color_confidence)
+        object_color_confidence=color_confidence, pillars=feet, target_size=tuple(ap.target_size),
+        object_size=None if obj is None else tuple(object_size or ap.object_size))

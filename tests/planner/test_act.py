@@ -16,7 +16,7 @@ from planner.collision import bodies
 from planner.trajectory import sample
 from twin import layout, scenario
 
-SCENE = scenario.default()
+SCENE = layout.workspace_of(scenario.default())  # the truth, margin 0 (the perceived path: test_perceived.py)
 CASES = {
     "FG+BT low": ("FG", "BT", "low", None),
     "PG+AT high": ("PG", "AT", "high", None),
@@ -78,7 +78,7 @@ def test_at_path_stays_above_the_bar(model, plans):
     x0, x1, y0, y1 = scene.footprint
     over = (obj[:, 0] > x0) & (obj[:, 0] < x1) & (obj[:, 1] > y0) & (obj[:, 1] < y1)
     assert over.any()  # it crosses the bridge ...
-    half = SCENE.object.size[2] / 2
+    half = SCENE.object_size[2] / 2
     assert np.all(obj[over, 2] - half > scene.bar_top)  # ... with the object's bottom above the bar
 
 
@@ -112,14 +112,14 @@ def test_the_object_is_grasped_at_x1_and_placed_on_the_target(model, plans):
     _, c = result.phases["transport"]
     grasp_q = result.phases["lift"][0][0]
     place_q = result.phases["lower"][0][-1]
-    for q, want in ((grasp_q, layout.object_start(SCENE)), (place_q, layout.place_position(SCENE, "high"))):
+    for q, want in ((grasp_q, SCENE.object_start()), (place_q, SCENE.place_position("high"))):
         f = fk(model, q[None])[0, -1]
         np.testing.assert_allclose(f[:3, :3] @ c.held.center + f[:3, 3], want, atol=1e-3)
 
 
 def test_an_unreachable_target_is_a_clear_failure(model, net):
     far = dataclasses.replace(SCENE, targets={**SCENE.targets, "high": dataclasses.replace(
-        SCENE.targets["high"], position=(1.6, 0.0))})  # not validated: the planner must cope anyway
+        SCENE.targets["high"], position=(1.6, 0.0))})  # a perceived target the arm cannot reach
     result = plan_act(model, net, far, robot.HOME, "PG", "AT", "high")
     assert not result.ok
     assert result.reason == "target high is out of reach for PG"
@@ -133,3 +133,5 @@ def test_malformed_requests_raise():
         plan_act(model, net, SCENE, robot.HOME, "PG", "AT", "middle")
     with pytest.raises(PlannerInputError, match="A2"):
         plan_act(model, net, SCENE, np.array([0, 1.0, 0, 0, 0, 0]), "PG", "AT", "high")
+    with pytest.raises(PlannerInputError, match="workspace"):
+        plan_act(model, net, scenario.default(), robot.HOME, "PG", "AT", "high")  # a scenario is not a plan input

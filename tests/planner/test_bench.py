@@ -7,7 +7,7 @@ from planner.collision import scene_from
 from planner.constraint import Constraint
 from planner.robot import HOME
 from services.bench import planner as bench_planner
-from twin import scenario
+from twin import layout, scenario
 
 pytest.importorskip("ompl")
 DEG = np.pi / 180
@@ -15,7 +15,7 @@ DEG = np.pi / 180
 
 @pytest.fixture(scope="module")
 def free(model):
-    return Constraint(model, scene_from(scenario.default(), object_at=None), "open", None)
+    return Constraint(model, scene_from(layout.workspace_of(scenario.default()), object_at=None), "open", None)
 
 
 def test_rrtconnect_and_prm_solve_an_open_query(free):

@@ -9,7 +9,7 @@ from planner.constraint import Constraint, interpolate, motion_valid
 from planner.errors import PlannerInputError
 from planner.robot import HOME
 from planner.search import Budget, connect
-from twin import scenario
+from twin import layout, scenario
 
 DEG = np.pi / 180
 LEFT = np.array([60, -60, 100, 0, 40, 0]) * DEG
@@ -18,7 +18,7 @@ RIGHT = np.array([-60, -60, 100, 0, 40, 0]) * DEG
 
 @pytest.fixture(scope="module")
 def free(model):
-    return Constraint(model, scene_from(scenario.default(), object_at=None), "open", None)
+    return Constraint(model, scene_from(layout.workspace_of(scenario.default()), object_at=None), "open", None)
 
 
 def test_path_joins_start_and_a_goal_and_is_densely_valid(model, net, free):

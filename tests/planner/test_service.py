@@ -9,7 +9,12 @@ from bus.errors import RemoteError
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import PlanReply, PlanRequest, PlanTelemetry, Reinforcement
 from planner.robot import HOME
-from services.nodes.planner import PlannerConfig, PlannerService, serve
+from services.nodes.planner import PlannerConfig, PlannerService, serve, workspace_from_scene
+from tests.scenes import scene_message_of
+from twin import layout
+from twin.scenario import default
+
+SCENE = scene_message_of(default())  # what a perfect tracker publishes
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +46,7 @@ async def _exchange(service, req: PlanRequest):
 
 @pytest.mark.asyncio
 async def test_a_successful_plan_replies_with_a_trajectory_and_reinforces_over_the_window(service):
-    req = PlanRequest(t=3.0, start=HOME, goal="high", grip="PG", transport="AT")
+    req = PlanRequest(t=3.0, start=HOME, scene=SCENE, goal="high", grip="PG", transport="AT")
     reply, rs, tele = await _exchange(service, req)
     assert reply.ok and reply.reason == "ok"
     traj = reply.trajectory
@@ -54,7 +59,7 @@ async def test_a_successful_plan_replies_with_a_trajectory_and_reinforces_over_t
 
 @pytest.mark.asyncio
 async def test_a_failed_plan_is_a_reason_and_r_zero(service):
-    req = PlanRequest(t=1.0, start=HOME, goal="low", grip="PG", transport="BT")
+    req = PlanRequest(t=1.0, start=HOME, scene=SCENE, goal="low", grip="PG", transport="BT")
     reply, rs, tele = await _exchange(service, req)
     assert not reply.ok and reply.trajectory is None
     assert "no collision-free place posture for PG at target low" in reply.reason
@@ -64,16 +69,50 @@ async def test_a_failed_plan_is_a_reason_and_r_zero(service):
 
 @pytest.mark.asyncio
 async def test_no_reinforcement_when_not_asked(service):
-    req = PlanRequest(t=1.0, start=HOME, goal="low", grip="PG", transport="BT", reinforce=False)
+    req = PlanRequest(t=1.0, start=HOME, scene=SCENE, goal="low", grip="PG", transport="BT", reinforce=False)
     _, rs, _ = await _exchange(service, req)
     assert rs == []
 
 
 @pytest.mark.asyncio
 async def test_a_malformed_request_is_an_error_reply_naming_it(service):
-    req = PlanRequest(t=0.0, start=np.array([0, 2.0, 0, 0, 0, 0]), goal="high", grip="PG", transport="AT")
+    req = PlanRequest(t=0.0, start=np.array([0, 2.0, 0, 0, 0, 0]), scene=SCENE, goal="high", grip="PG",
+                      transport="AT")
     with pytest.raises(RemoteError, match="A2"):
         await _exchange(service, req)
-    req = PlanRequest(t=0.0, start=HOME, scenario="seed = -1", goal="high", grip="PG", transport="AT")
-    with pytest.raises(RemoteError, match="seed"):
+    unseen = scene_message_of(default(), object_position=None)
+    req = PlanRequest(t=0.0, start=HOME, scene=unseen, goal="high", grip="PG", transport="AT")
+    with pytest.raises(RemoteError, match="object_position"):
         await _exchange(service, req)
+
+
+@pytest.mark.asyncio
+async def test_a_goal_whose_target_was_not_perceived_is_a_failed_plan(service):
+    scene = scene_message_of(default())
+    hidden = scene_message_of(default(), targets={"low": scene.targets["low"]},
+                              target_sizes={"low": scene.target_sizes["low"]})
+    req = PlanRequest(t=2.0, start=HOME, scene=hidden, goal="high", grip="PG", transport="AT")
+    reply, rs, _ = await _exchange(service, req)
+    assert not reply.ok and "target high was not perceived" in reply.reason
+    assert [(r.t, r.r) for r in rs] == [(2.0, 0.0)]
+
+
+def test_the_workspace_is_the_perceived_scene_grown_by_the_margin():
+    ws = workspace_from_scene(SCENE)
+    truth = layout.workspace_of(default())
+    assert ws.object_position == truth.object_position and ws.object_size == truth.object_size
+    assert ws.bridge == truth.bridge and ws.targets == truth.targets
+    assert ws.margin > 0  # perception error: the planner keeps its distance (planner/workspace.py)
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("deck", [], "scene.deck"),
+    ("pillars", {"left": [0.5, 0.18, 0.62, 0.22]}, "pillars.right"),
+    ("object_size", None, "object_size"),
+    ("target_sizes", {}, "target_sizes.high"),
+], ids=["no deck", "one pillar", "no object size", "no target sizes"])
+def test_a_scene_missing_what_the_planner_needs_is_refused_naming_the_field(field, value, match):
+    from planner.errors import PlannerInputError
+
+    with pytest.raises(PlannerInputError, match=match):
+        workspace_from_scene(scene_message_of(default(), **{field: value}))

@@ -1,0 +1,166 @@
+"""The planner's own description of the workspace: what it plans around, as perception reported it.
+
+The planner never reads a scenario file (issue 11): the trial hands it tracking's Scene estimate, which
+services/nodes/planner.py turns into a `Workspace`; tests and the full-knowledge oracle build one from a
+scenario with twin.layout.workspace_of. A Workspace holds the object (start centre x, y and size), the
+bridge (deck along x, the pillars' footprints, the bar's underside and top, whether the bar is there),
+the targets (footprint centre and size, surface height) and the safety margin the planner keeps to
+the perceived furniture.
+
+The table is not perceived: it is the robot cell's fixed furniture (the robot is bolted to it at the
+origin, table top z = 0 defines the world frame), known to the robot as its own kinematics are. Its box
+lives here (TABLE_*), and twin/layout.py builds the twin's table from these numbers, so there is one
+definition and the planner needs nothing from twin/.
+
+PERCEPTION_MARGIN (why 8 mm): tracking's scene estimate was measured against the truth over 24
+perturbed scenes (`python -m services.bench.scene_error`, 640 x 480, the checkerboard-calibrated rig;
+figures in that module's docstring): the worst error of a furniture coordinate the planner uses (deck
+front/back, pillar faces, bar underside and top, target footprint centres and surfaces) was
+SCENE_ERROR_MAX_M. Every perceived obstacle box is grown by PERCEPTION_MARGIN (that worst error rounded up,
+plus 2 mm) on each side, so a plan that clears the estimate clears the truth. The target surfaces are
+not raised (the object is put down on them; an error there is a drop or a push of a few mm, which the
+release absorbs), and neither is the bar's underside lowered below what the F5 primitive BT allows: BT
+already keeps the hand ROBOT_MARGIN under it, and the band it judges is widened by the margin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from planner.errors import PlannerInputError
+
+TABLE_TOP = 0.0
+TABLE_THICKNESS = 0.04
+TABLE_EXTENT = ((-0.35, 1.05), (-0.60, 0.60))  # x range, y range (m): the cell's table, robot base at 0
+SCENE_ERROR_MAX_M = 0.006  # measured worst furniture coordinate error (services/bench/scene_error.py)
+PERCEPTION_MARGIN = 0.008  # m kept to every perceived furniture face (see the module docstring)
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned obstacle box: lower and upper corners (m, world frame), a name and a kind
+    (table | pillar | bar | target | object)."""
+
+    name: str
+    kind: str
+    lower: tuple[float, float, float]
+    upper: tuple[float, float, float]
+
+    def grown(self, margin: float, top: bool = True) -> "Box":
+        """The box grown by `margin` m on each side (its top too unless `top` is False)."""
+        lo = np.subtract(self.lower, margin)
+        hi = np.add(self.upper, [margin, margin, margin if top else 0.0])
+        return Box(self.name, self.kind, tuple(lo.tolist()), tuple(hi.tolist()))
+
+
+@dataclass(frozen=True)
+class Target:
+    """A place target: footprint centre (x, y) and size (sx, sy), surface height above the table (m)."""
+
+    position: tuple[float, float]
+    height: float
+    size: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Bridge:
+    """The bridge: the deck from x0 to x1 (m), pillar footprints (x0, y0, x1, y1) keyed left (+y) and
+    right, the bar's underside `bar_height` and its top `bar_top` (m), and whether the bar is there."""
+
+    deck: tuple[float, float]
+    pillars: dict[str, tuple[float, float, float, float]]
+    bar_height: float
+    bar_top: float
+    bar: bool = True
+
+    @property
+    def span(self) -> tuple[float, float]:
+        """The y range between the pillars' inner faces (m)."""
+        return self.pillars["right"][3], self.pillars["left"][1]
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Everything the planner plans around, with the safety margin it keeps to the furniture (m)."""
+
+    object_position: tuple[float, float]
+    object_size: tuple[float, float, float]
+    bridge: Bridge
+    targets: dict[str, Target] = field(default_factory=dict)
+    margin: float = PERCEPTION_MARGIN
+
+    def __post_init__(self) -> None:
+        check(self)
+
+    def with_bar(self, present: bool | None) -> "Workspace":
+        return self if present is None else replace(self, bridge=replace(self.bridge, bar=bool(present)))
+
+    def object_start(self) -> np.ndarray:
+        """The object's centre where it stands (m)."""
+        return np.array([*self.object_position, TABLE_TOP + self.object_size[2] / 2])
+
+    def place_position(self, goal: str) -> np.ndarray:
+        """Where the object's centre is once placed on target `goal` (m)."""
+        t = self.targets[goal]
+        return np.array([*t.position, t.height + self.object_size[2] / 2])
+
+    def object_box(self, at: str | None = None) -> Box:
+        """The object standing at its start, or resting on target `at`."""
+        c = self.object_start() if at is None else self.place_position(at)
+        half = np.asarray(self.object_size) / 2
+        return Box("object", "object", tuple((c - half).tolist()), tuple((c + half).tolist()))
+
+    def obstacles(self) -> list[Box]:
+        """The table, the pillars, the bar when it is there, the targets; furniture grown by the margin."""
+        (x0, x1), (y0, y1) = TABLE_EXTENT
+        out = [Box("table", "table", (x0, y0, TABLE_TOP - TABLE_THICKNESS), (x1, y1, TABLE_TOP))]
+        b, m = self.bridge, self.margin
+        for side, (px0, py0, px1, py1) in sorted(b.pillars.items()):
+            out.append(Box(f"pillar_{side}", "pillar", (px0, py0, TABLE_TOP), (px1, py1, b.bar_top)).grown(m))
+        if b.bar:
+            ry, ly = b.span
+            out.append(Box("bar", "bar", (b.deck[0], ry, b.bar_height), (b.deck[1], ly, b.bar_top)).grown(m))
+        for name, t in sorted(self.targets.items()):
+            (tx, ty), (sx, sy) = t.position, t.size
+            box = Box(f"target_{name}", "target", (tx - sx / 2, ty - sy / 2, TABLE_TOP), (tx + sx / 2, ty + sy / 2, t.height))
+            out.append(box.grown(m, top=False))
+        return out
+
+
+def table_box() -> Box:
+    (x0, x1), (y0, y1) = TABLE_EXTENT
+    return Box("table", "table", (x0, y0, TABLE_TOP - TABLE_THICKNESS), (x1, y1, TABLE_TOP))
+
+
+def _finite(values, n: int, what: str) -> None:
+    a = np.asarray(values, float)
+    if a.shape != (n,) or not np.isfinite(a).all():
+        raise PlannerInputError(f"{what}: expected {n} finite numbers (m), got {values!r}")
+
+
+def check(w: Workspace) -> Workspace:
+    """Validate at the boundary: shapes, finite numbers, positive sizes, a bar above the object."""
+    _finite(w.object_position, 2, "object_position")
+    _finite(w.object_size, 3, "object_size")
+    if min(w.object_size) <= 0:
+        raise PlannerInputError(f"object_size: extents must be positive, got {w.object_size}")
+    b = w.bridge
+    _finite(b.deck, 2, "bridge.deck")
+    if b.deck[1] <= b.deck[0]:
+        raise PlannerInputError(f"bridge.deck: the back {b.deck[1]} must lie behind the front {b.deck[0]}")
+    if set(b.pillars) != {"left", "right"}:
+        raise PlannerInputError(f"bridge.pillars: expected left and right, got {sorted(b.pillars)}")
+    for side, p in b.pillars.items():
+        _finite(p, 4, f"bridge.pillars.{side}")
+    if not 0 < b.bar_height < b.bar_top:
+        raise PlannerInputError(f"bridge: need 0 < bar_height < bar_top, got {b.bar_height}, {b.bar_top}")
+    for name, t in w.targets.items():
+        _finite(t.position, 2, f"targets.{name}.position")
+        _finite(t.size, 2, f"targets.{name}.size")
+        if not np.isfinite(t.height) or t.height < -0.01 or min(t.size) <= 0:
+            raise PlannerInputError(f"targets.{name}: height {t.height} m, size {t.size} m")
+    if not 0.0 <= w.margin <= 0.05:
+        raise PlannerInputError(f"margin: {w.margin} m is outside [0, 0.05] m")
+    return w

@@ -1,0 +1,98 @@
+"""The planner's own workspace: built from a perceived scene, grown by the perception margin, no twin.
+
+planner/ plans on planner.workspace.Workspace only (issue 11): these pin down its boxes against the
+twin's bodies (the same world when the estimate is exact), the margin, the boundary checks, and that
+no module of planner/ imports twin/ (so nothing of a scenario can reach the planner by import).
+"""
+
+import ast
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner import geometry, workspace
+from planner.collision import ROBOT_MARGIN, scene_from
+from planner.errors import PlannerInputError
+from twin import layout
+from twin.scenario import default
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_no_planner_module_imports_twin():
+    bad = []
+    for path in sorted((ROOT / "planner").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            bad += [f"{path.name}: {n}" for n in names if n == "twin" or n.startswith(("twin.", "services"))]
+    assert bad == []
+
+
+def test_the_exact_workspace_is_the_twins_world():
+    """Margin 0 and the truth: the planner's boxes are the twin's bodies, the table included."""
+    s = default()
+    scene = scene_from(layout.workspace_of(s), object_at=None)
+    for box in layout.obstacles(s):
+        i = scene.names.index(box.name)
+        np.testing.assert_allclose(scene.lo[i], box.lower, atol=1e-12)
+        np.testing.assert_allclose(scene.hi[i], box.upper, atol=1e-12)
+    assert len(scene.names) == len(layout.obstacles(s))
+
+
+def test_the_margin_grows_the_furniture_but_not_the_target_surfaces():
+    m = 0.01
+    exact = scene_from(layout.workspace_of(s := default()), object_at=None)
+    grown = scene_from(layout.workspace_of(s, margin=m), object_at=None)
+    for name in ("pillar_left", "bar"):
+        i = exact.names.index(name)
+        np.testing.assert_allclose(grown.lo[i], exact.lo[i] - m)
+        np.testing.assert_allclose(grown.hi[i], exact.hi[i] + m)
+    i = exact.names.index("target_low")
+    np.testing.assert_allclose(grown.lo[i][:2], exact.lo[i][:2] - m)
+    assert grown.hi[i][2] == exact.hi[i][2]  # the object is put down on it: not raised
+    j = exact.names.index("table")
+    np.testing.assert_allclose(grown.hi[j], exact.hi[j])  # the cell's table is not perceived
+    assert grown.bar_height == pytest.approx(exact.bar_height - m)  # BT keeps under the grown bar
+    assert grown.footprint[0] == pytest.approx(exact.footprint[0] - m)
+
+
+def test_the_object_at_its_start_and_on_a_target():
+    ws = layout.workspace_of(default())
+    np.testing.assert_allclose(ws.object_start(), layout.object_start(default()))
+    np.testing.assert_allclose(ws.place_position("high"), layout.place_position(default(), "high"))
+    box = scene_from(ws, object_at="low")
+    i = box.names.index("object")
+    assert box.lo[i][2] == pytest.approx(layout.surface_height(default(), "low") + ROBOT_MARGIN)
+
+
+@pytest.mark.parametrize("change, match", [
+    (lambda w: dataclasses.replace(w, object_size=(0.05, 0.0, 0.08)), "object_size"),
+    (lambda w: dataclasses.replace(w, object_position=(np.nan, 0.0)), "object_position"),
+    (lambda w: dataclasses.replace(w, bridge=dataclasses.replace(w.bridge, deck=(0.6, 0.5))), "deck"),
+    (lambda w: dataclasses.replace(w, bridge=dataclasses.replace(w.bridge, pillars={})), "pillars"),
+    (lambda w: dataclasses.replace(w, bridge=dataclasses.replace(w.bridge, bar_top=0.1)), "bar_height"),
+    (lambda w: dataclasses.replace(w, margin=0.2), "margin"),
+], ids=["flat object", "nan position", "deck backwards", "no pillars", "bar top under its underside", "margin"])
+def test_a_malformed_workspace_is_refused_naming_what(change, match):
+    with pytest.raises(PlannerInputError, match=match):
+        change(layout.workspace_of(default()))
+
+
+def test_capsule_against_oriented_box_hand_computed():
+    rot45 = np.array([[np.cos(np.pi / 4), -np.sin(np.pi / 4), 0], [np.sin(np.pi / 4), np.cos(np.pi / 4), 0], [0, 0, 1]])
+    c = np.zeros((3, 3))
+    rot = np.stack([np.eye(3), rot45, rot45])
+    half = np.array([0.1, 0.1, 0.1])
+    # a vertical segment at x = 0.15: 0.05 from the face of the unrotated cube, 0.15 - 0.1414 from the
+    # rotated cube's edge; at x = 0.25 it clears the rotated cube's edge (0.1414) by more than 0.06
+    p0 = np.array([[0.15, 0.0, -1.0], [0.15, 0.0, -1.0], [0.25, 0.0, -1.0]])
+    p1 = p0 + [0.0, 0.0, 2.0]
+    assert geometry.capsules_hit_obbs(p0, p1, 0.06, c, rot, half).tolist() == [True, True, False]
+    assert geometry.capsules_hit_obbs(p0, p1, 0.04, c, rot, half).tolist() == [False, True, False]
+
+
+def test_the_table_is_defined_once():
+    assert layout.TABLE_EXTENT is workspace.TABLE_EXTENT and layout.TABLE_THICKNESS == workspace.TABLE_THICKNESS
