@@ -48,7 +48,7 @@ __all__ = ["Message", "encode", "decode", "AllowNaN", "Array", "Range", "KeyChun
            "Clock", "Frame", "CameraInfo", "Ack", "ErrorReply", "Ping"]
 
 DEFAULT_MAX_BYTES = 8 * 1024 * 1024
-# a scenario's TOML text (Stage, PlanRequest, RunExperiment): the embedded default is about 1 KiB; twin and
+# a scenario's TOML text (Stage, RunExperiment): the embedded default is about 1 KiB; twin and
 # planner parse it in their loop, so it is capped far below MAX_BYTES
 SCENARIO_MAX_CHARS = 64 * 1024
 NAME_MAX_CHARS = 64  # labels a peer chooses (experiment names, target names)

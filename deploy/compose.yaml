@@ -147,7 +147,8 @@ services:
     command: [mirrorfield, serve, tracking]
     environment:
       <<: *bus-env
-      MF_STEREO_CALIBRATION: ${MF_STEREO_CALIBRATION:-}  # e.g. ../var/calibration/stereo.npz: kept across runs
+      # calibrated from the twin's checkerboard at first start, kept across runs, redone when the cameras change
+      MF_STEREO_CALIBRATION: ${MF_STEREO_CALIBRATION:-../var/calibration/stereo.npz}
     healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, tracking]}
     depends_on:
       router: {condition: service_healthy, required: false}

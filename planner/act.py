@@ -186,8 +186,33 @@ def prepare_act(model: RobotModel, ws: Workspace, grip: str, primitive: str, goa
             return no(f"no collision-free grasp posture for {grip} at the object: {why}")
         return no(f"no collision-free approach or lift for {grip} at the object")
 
-    # --- place at the goal (P_G2 / P_G3) with its pre-place and retreat neighbours
-    target = ws.place_position(goal)
+    # --- place at the goal (P_G2 / P_G3) with its pre-place and retreat neighbours: the target's
+    # centre first, points off it only when the centre has no place posture
+    plans, place_rejected, solved = [], {}, 0
+    for target in ws.place_positions(goal):
+        plans, rejected, n = _place_plans(model, grip, target, families, carry, c_open)
+        solved += n
+        for k, v in rejected.items():
+            place_rejected[k] = place_rejected.get(k, 0) + v
+        if plans:
+            tele["place_offset_m"] = float(np.linalg.norm(target - ws.place_position(goal)))
+            break
+    tele["place_postures"] = int(sum(len(p.lowers) for p in plans))
+    if not plans:
+        if solved == 0:
+            return no(f"target {goal} is out of reach for {grip}")
+        why = max(place_rejected, key=place_rejected.get) if place_rejected else "no valid pre-place or retreat"
+        return no(f"no collision-free place posture for {grip} at target {goal}: {why}")
+
+    # --- transport on the posture network, then the reach to the chosen grasp
+    plans.sort(key=lambda p: -len(p.lowers))
+    return Prepared(True, "ok", tele, c_reach, c_open, carry, plans)
+
+
+def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: list[Family], carry,
+                 c_open: Constraint) -> tuple[list[PlacePlan], dict, int]:
+    """Place postures putting the object's centre at `target` for each family (one batched IK), with
+    their checked lowering and retreat paths; also why the others were rejected and how many IK solved."""
     place_rots = flange_rotations(model, grip, target)
     plans, place_rejected, solved = [], {}, 0
     flat_holds = [f.grasp.held for f in families for _ in place_rots]
@@ -217,16 +242,7 @@ def prepare_act(model: RobotModel, ws: Workspace, grip: str, primitive: str, goa
                     retreats.append(back[i])
         if lowers:
             plans.append(PlacePlan(fam, np.array(lowers), np.array(retreats)))
-    tele["place_postures"] = int(sum(len(p.lowers) for p in plans))
-    if not plans:
-        if solved == 0:
-            return no(f"target {goal} is out of reach for {grip}")
-        why = max(place_rejected, key=place_rejected.get) if place_rejected else "no valid pre-place or retreat"
-        return no(f"no collision-free place posture for {grip} at target {goal}: {why}")
-
-    # --- transport on the posture network, then the reach to the chosen grasp
-    plans.sort(key=lambda p: -len(p.lowers))
-    return Prepared(True, "ok", tele, c_reach, c_open, carry, plans)
+    return plans, place_rejected, solved
 
 
 def plan_act(model: RobotModel, net: PostureNetwork, ws: Workspace, start: np.ndarray, grip: str,

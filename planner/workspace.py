@@ -106,6 +106,18 @@ class Workspace:
         t = self.targets[goal]
         return np.array([*t.position, t.height + self.object_size[2] / 2])
 
+    def place_positions(self, goal: str) -> list[np.ndarray]:
+        """Where the object's centre may be put down on `goal`, best first: the footprint's centre, then
+        moved along x and y by the slack the footprint leaves with the object wholly on it and the
+        margin kept (a target 10 cm square, a 5 cm object, the 8 mm margin: 1.7 cm). Why: right behind
+        the deck or under it the centre may leave the hand no room, a point 1-2 cm off often does."""
+        centre = self.place_position(goal)
+        t = self.targets[goal]
+        d = (min(t.size) - max(self.object_size[:2])) / 2 - self.margin
+        if d < 0.002:
+            return [centre]
+        return [centre, *(centre + np.array([dx, dy, 0.0]) for dx, dy in ((-d, 0), (d, 0), (0, -d), (0, d)))]
+
     def object_box(self, at: str | None = None) -> Box:
         """The object standing at its start, or resting on target `at`."""
         c = self.object_start() if at is None else self.place_position(at)

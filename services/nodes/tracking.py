@@ -9,10 +9,18 @@ stop it: each kind is counted in `counters` (dropped: a pair never completed bec
 arrived; empty: zero bytes; wrong_size: not the camera's announced size; corrupt: not a decodable image).
 
 `main()` wires it to the bus: frames in (every message, queued), Evidence and Scene out, the scene as a
-queryable, stereo calibration on request (tracking/calibration: the twin's checkerboard views, stored
-at MF_STEREO_CALIBRATION when set). The twin's activity comes from twin/state (latest only): frames of an execution are ignored.
-Environment: MF_STEREO_CALIBRATION (an .npz written by services.vision.stereo.StereoRig.save; without
-it the cameras' announced CameraInfo is used), MF_CAMERAS ("left,right").
+queryable, stereo calibration on request (tracking/calibration: the twin's checkerboard views). The
+twin's activity comes from twin/state (latest only): frames of an execution are ignored.
+
+Calibration at first start (`ensure_calibrated`, before the service declares itself alive, so no trial
+runs on an uncalibrated rig): once both cameras' CameraInfo arrived, the calibration stored at
+MF_STEREO_CALIBRATION is reused when it was made for this camera set-up (the fingerprint of the infos,
+services.vision.calibration.camera_fingerprint); otherwise the twin shows its checkerboard, the rig is
+calibrated from those views and stored with the fingerprint. A camera set-up that changes while running
+(another fingerprint announced) is calibrated again. Triangulation always uses the calibrated rig; the
+cameras' announced true parameters are used only with MF_TRACKING_TRUE_CAMERAS=1 (for tests).
+Environment: MF_STEREO_CALIBRATION (default var/calibration/stereo.npz), MF_TRACKING_TRUE_CAMERAS,
+MF_CAMERAS ("left,right").
 """
 
 from __future__ import annotations
@@ -80,22 +88,29 @@ def scene_message(s: SceneEstimate, t: float) -> Scene:
 @dataclass(frozen=True)
 class TrackingConfig:
     cameras: tuple[str, str] = ("left", "right")
-    calibration: str | None = None
+    calibration: str | None = "var/calibration/stereo.npz"
+    true_cameras: bool = False  # triangulate with the announced CameraInfo (tests only), no calibration
 
     @staticmethod
-    def from_env() -> "TrackingConfig":
-        names = tuple(os.environ.get("MF_CAMERAS", "left,right").split(","))
+    def from_env(env=None) -> "TrackingConfig":
+        env = os.environ if env is None else env
+        names = tuple(env.get("MF_CAMERAS", "left,right").split(","))
         if len(names) != 2 or not all(names):
             raise ValueError(f"MF_CAMERAS: expected two camera names 'left,right', got {names!r}")
-        return TrackingConfig(names, os.environ.get("MF_STEREO_CALIBRATION") or None)
+        true = env.get("MF_TRACKING_TRUE_CAMERAS", "0").strip().lower()
+        if true not in ("0", "1", "true", "false", ""):
+            raise ValueError(f"MF_TRACKING_TRUE_CAMERAS: expected 0 or 1, got {true!r}")
+        return TrackingConfig(names, env.get("MF_STEREO_CALIBRATION") or TrackingConfig.calibration,
+                              true in ("1", "true"))
 
 
 class FrameTracker:
     """Pairs, decodes and tracks stereo frames; `push(frame)` returns an Evidence when a pair completes."""
 
     def __init__(self, rig: StereoRig | None, apparatus: Apparatus = Apparatus(),
-                 cameras: tuple[str, str] = ("left", "right")) -> None:
-        self.rig, self.apparatus, self.cameras = rig, apparatus, cameras
+                 cameras: tuple[str, str] = ("left", "right"), true_cameras: bool = False) -> None:
+        self.rig, self.apparatus, self.cameras, self.true_cameras = rig, apparatus, cameras, true_cameras
+        self.infos: dict[str, CameraInfo] = {}
         self.segmenter = palette_segmenter()
         self.counters: Counter[str] = Counter()
         self.scene: SceneEstimate | None = None
@@ -112,8 +127,18 @@ class FrameTracker:
         self.activity = activity
 
     def set_infos(self, infos: dict[str, CameraInfo]) -> None:
-        if self.rig is None and all(c in infos for c in self.cameras):
+        """The cameras' announced infos; their true parameters become the rig only with `true_cameras`."""
+        self.infos = dict(infos)
+        if self.true_cameras and self.rig is None and all(c in infos for c in self.cameras):
             self.rig = rig_from_infos(infos[self.cameras[0]], infos[self.cameras[1]])
+
+    def fingerprint(self) -> str | None:
+        """The camera set-up's fingerprint once both cameras announced themselves, else None."""
+        from services.vision.calibration import camera_fingerprint
+
+        if not all(c in self.infos for c in self.cameras):
+            return None
+        return camera_fingerprint([self.infos[c] for c in self.cameras])
 
     def reset(self) -> None:
         """Forget the scene and the demonstration (a new trial)."""
@@ -226,6 +251,56 @@ async def calibrate_from_twin(bus, tracker: FrameTracker, req: CalibrateStereo, 
     return report
 
 
+def twin_request(tracker: FrameTracker, n: int = 12) -> CalibrateStereo:
+    """The CalibrateStereo the operator of the twin sends: the reference board pose's corners in the
+    world (the fixture) and where the pair is mounted (services.vision.twin_calibration.twin_reference)."""
+    from services.vision.twin_calibration import twin_reference
+    from twin.cameras import StereoRig as TwinRig
+
+    info = tracker.infos[tracker.cameras[0]]
+    corners, eye = twin_reference(TwinRig(width=info.width, height=info.height, names=tracker.cameras))
+    return CalibrateStereo(n=n, reference_corners=corners, approx_left_position=eye)
+
+
+async def ensure_calibrated(bus, tracker: FrameTracker, path: str | None, wait_s: float = 120.0,
+                            tries: int = 3) -> str:
+    """A calibrated rig for the current camera set-up: "true cameras" (the test option), "reused" (the
+    stored calibration matches the fingerprint) or "calibrated" (from the twin's checkerboard, stored
+    at `path`). VisionError when the cameras never announce themselves or calibration keeps failing."""
+    from bus.errors import BusError, RemoteError
+    from services.vision.calibration import stored_rig, with_fingerprint
+
+    if tracker.true_cameras:
+        return "true cameras"
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + wait_s
+    while (fp := tracker.fingerprint()) is None:  # noqa: ASYNC110 - the infos arrive on their own task
+        if loop.time() > deadline:
+            raise VisionError(f"no CameraInfo from {', '.join(tracker.cameras)} in {wait_s:.0f} s: cannot calibrate")
+        await asyncio.sleep(0.1)
+    rig = stored_rig(path, fp) if path else None
+    if rig is not None:
+        tracker.rig = rig
+        tracker.reset()
+        log.info("stereo calibration %s reused (camera set-up %s, %.3f px)", path, fp, rig.rms_px)
+        return "reused"
+    for attempt in range(1, tries + 1):
+        try:
+            report = await calibrate_from_twin(bus, tracker, twin_request(tracker))
+            break
+        except (VisionError, RemoteError, BusError) as exc:  # e.g. the twin busy: try again shortly
+            if attempt == tries:
+                raise VisionError(f"stereo calibration failed {tries} times: {exc}") from exc
+            log.warning("stereo calibration attempt %d failed: %s", attempt, exc)
+            await asyncio.sleep(2.0)
+    tracker.rig = with_fingerprint(report.rig, fp)
+    if path:
+        tracker.rig.save(path)
+    log.info("stereo calibration for camera set-up %s: %.3f px over %d views, stored at %s", fp,
+             report.rms_px, report.views_used, path)
+    return "calibrated"
+
+
 async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetry=None) -> None:
     """Run `tracker` on a bus (real or fake) until cancelled; a calibration is stored at `save_to`; each
     tracked pair with its blobs and verdicts goes to `telemetry` (services/telemetry/recording.py) when given."""
@@ -241,11 +316,15 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
         return Ack(note=f"trial {req.trial}: scene and demonstration forgotten")
 
     async def calibrate(req: CalibrateStereo) -> StereoCalibrated:
+        from services.vision.calibration import with_fingerprint
+
         report = await calibrate_from_twin(bus, tracker, req)
         saved = ""
+        if tracker.fingerprint() is not None:
+            tracker.rig = with_fingerprint(tracker.rig, tracker.fingerprint())
         if save_to:
             try:
-                report.rig.save(save_to)  # through bus.files: temporary file, fsync, rename
+                tracker.rig.save(save_to)  # through bus.files: temporary file, fsync, rename
                 saved = save_to
             except OSError as exc:  # the rig is in use all the same; the caller sees saved == ""
                 log.error("calibration not saved to %s: %s (in use until the service stops)", save_to, exc)
@@ -275,8 +354,10 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
             bus.bad_input.record(key, source, exc)
             return
         if isinstance(msg, CameraInfo):
+            nonlocal recalibrating
             infos[msg.camera] = msg
             tracker.set_infos(infos)
+            recalibrating = recalibrate_if_changed(recalibrating)
         else:
             await on_frame(msg)
 
@@ -284,6 +365,17 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
         await consume(state_inbox, lambda state: tracker.set_activity(state.activity))
 
     published = None  # the scene last published (a new one after each TrialStart)
+    recalibrating: asyncio.Task | None = None  # a calibration for a changed camera set-up
+
+    def recalibrate_if_changed(task: asyncio.Task | None) -> asyncio.Task | None:
+        """Another camera set-up announced than the rig was calibrated for: calibrate again."""
+        fp, rig = tracker.fingerprint(), tracker.rig
+        stale = fp is not None and rig is not None and rig.meta.get("fingerprint") not in (None, fp)
+        if stale and not tracker.true_cameras and (task is None or task.done()):
+            log.info("the camera set-up changed (%s -> %s): recalibrating", rig.meta.get("fingerprint"), fp)
+            tracker.rig = None
+            return asyncio.create_task(ensure_calibrated(bus, tracker, save_to))
+        return task
 
     async def track() -> None:
         await consume(camera_inbox, on_camera, items=True)
@@ -336,11 +428,15 @@ async def main() -> None:
     from services.telemetry.sink import Telemetry
 
     config = TrackingConfig.from_env()
-    rig = load_calibration(config.calibration)
+    tracker = FrameTracker(None, cameras=config.cameras, true_cameras=config.true_cameras)
     with Telemetry.from_env("tracking") as telemetry:
-        async with open_bus(service="tracking") as bus:
-            await serve(bus, FrameTracker(rig, cameras=config.cameras), save_to=config.calibration,
-                        telemetry=telemetry)
+        async with open_bus(service="tracking", alive=False) as bus:
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(serve(bus, tracker, save_to=config.calibration, telemetry=telemetry))
+                how = await ensure_calibrated(bus, tracker, config.calibration)
+                log.info("stereo rig: %s", how)
+                token = bus.declare_alive()  # only now: no trial may run on an uncalibrated rig
+                log.debug("alive: %s", token)
 
 
 if __name__ == "__main__":

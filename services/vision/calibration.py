@@ -7,11 +7,19 @@ lies at a known place in the world (e.g. flat on the table against a fixture). C
 the pair in the world frame. A planar grid is symmetric under a half turn, so the reference view has two
 consistent world poses; `approx_left_position` (where the left camera is mounted, known to a few
 decimetres) picks the right one.
+
+The stack calibrates once and keeps the result (services/nodes/tracking.py): `camera_fingerprint` names
+a camera set-up (each camera's name, resolution, nominal intrinsics and mounting pose as its CameraInfo
+announces them, rounded to 0.1 px and 1 mm), `stored_rig` reuses a stored calibration only when it was
+made for that fingerprint, so changing a camera (another resolution, lens or mount) recalibrates.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+import logging
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -19,6 +27,7 @@ import numpy as np
 from services.vision.errors import BadImage, CalibrationError
 from services.vision.stereo import PinholeCamera, StereoRig
 
+log = logging.getLogger(__name__)
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 60, 1e-4)
 MIN_VIEWS = 4  # below this the focal length and the principal point are poorly constrained
 
@@ -136,3 +145,36 @@ def _anchor(world: np.ndarray, px: np.ndarray, K: np.ndarray, d: np.ndarray, app
     if best is None:
         raise CalibrationError("solvePnP failed on the reference view")
     return best[1]
+
+
+def camera_fingerprint(infos) -> str:
+    """A short digest of the camera set-up from the cameras' announced infos (anything with `camera`,
+    `width`, `height`, `K`, `distortion`, `pose`), order-independent."""
+    h = hashlib.sha256()
+    for info in sorted(infos, key=lambda i: i.camera):
+        h.update(repr((info.camera, int(info.width), int(info.height), np.round(np.asarray(info.K, float), 1).tolist(),
+                       np.round(np.asarray(info.distortion, float), 4).tolist(),
+                       np.round(np.asarray(info.pose, float), 3).tolist())).encode())
+    return h.hexdigest()[:16]
+
+
+def stored_rig(path: str | Path, fingerprint: str) -> StereoRig | None:
+    """The calibration stored at `path` if it was made for the camera set-up `fingerprint`, else None
+    (no file, another set-up, or an unreadable file: each logged)."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    try:
+        rig = StereoRig.load(path)
+    except CalibrationError as exc:
+        log.warning("ignoring the stored calibration: %s", exc)
+        return None
+    if rig.meta.get("fingerprint") != fingerprint:
+        log.info("stored calibration %s is for camera set-up %s, the cameras are now %s: recalibrating",
+                 path, rig.meta.get("fingerprint"), fingerprint)
+        return None
+    return rig
+
+
+def with_fingerprint(rig: StereoRig, fingerprint: str) -> StereoRig:
+    return replace(rig, meta={**rig.meta, "fingerprint": fingerprint})

@@ -122,6 +122,7 @@ class StereoRig:
             arrays |= {f"{side}_K": cam.K, f"{side}_distortion": cam.distortion,
                        f"{side}_pose": cam.world_from_cam, f"{side}_size": np.array([cam.width, cam.height]),
                        f"{side}_name": np.array(cam.name)}
+        arrays |= {f"meta_{k}": np.array(str(v)) for k, v in self.meta.items()}  # e.g. the cameras' fingerprint
         save_npz(path, rms_px=np.array(self.rms_px), **arrays)  # temporary file, fsync, rename (bus.files)
 
     @staticmethod
@@ -130,6 +131,7 @@ class StereoRig:
             with np.load(Path(path), allow_pickle=False) as z:
                 cams = [PinholeCamera(str(z[f"{s}_name"]), z[f"{s}_K"], z[f"{s}_distortion"], z[f"{s}_pose"],
                                       int(z[f"{s}_size"][0]), int(z[f"{s}_size"][1])) for s in ("left", "right")]
-                return StereoRig(cams[0], cams[1], float(z["rms_px"]))
+                meta = {k.removeprefix("meta_"): str(z[k]) for k in z.files if k.startswith("meta_")}
+                return StereoRig(cams[0], cams[1], float(z["rms_px"]), meta)
         except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as exc:  # EOFError: an empty file
             raise CalibrationError(f"cannot read a stereo calibration from {path}: {exc}") from exc
