@@ -66,13 +66,13 @@ def scene_from(ws: Workspace, bar: bool | None = None, object_at: str | None = "
         c, half = np.add(o.lower, o.upper) / 2, np.subtract(o.upper, o.lower) / 2
         half = np.maximum(half - ROBOT_MARGIN, 1e-4)
         boxes.append(Box(o.name, o.kind, tuple(c - half), tuple(c + half)))
-    b, m = ws.bridge, ws.margin
+    b, m = ws.bridge, ws.margins
     (ty0, ty1) = TABLE_EXTENT[1]  # the primitives judge the whole crossing plane, pillars or not
     return Scene(
         names=tuple(x.name for x in boxes), kinds=tuple(x.kind for x in boxes),
         lo=np.array([x.lower for x in boxes], float), hi=np.array([x.upper for x in boxes], float),
-        bar=b.bar, bar_height=b.bar_height - m, bar_top=b.bar_top + m,
-        footprint=(b.deck[0] - m, b.deck[1] + m, ty0, ty1),
+        bar=b.bar, bar_height=b.bar_height - m.bar_z, bar_top=b.bar_top + m.bar_z,
+        footprint=(b.deck[0] - m.deck_x, b.deck[1] + m.deck_x, ty0, ty1),
     )
 
 

@@ -12,15 +12,18 @@ origin, table top z = 0 defines the world frame), known to the robot as its own 
 lives here (TABLE_*), and twin/layout.py builds the twin's table from these numbers, so there is one
 definition and the planner needs nothing from twin/.
 
-PERCEPTION_MARGIN (why 8 mm): tracking's scene estimate was measured against the truth over 24
-perturbed scenes (`python -m services.bench.scene_error`, 640 x 480, the checkerboard-calibrated rig;
-figures in that module's docstring): the worst error of a furniture coordinate the planner uses (deck
-front/back, pillar faces, bar underside and top, target footprint centres and surfaces) was
-SCENE_ERROR_MAX_M. Every perceived obstacle box is grown by PERCEPTION_MARGIN (that worst error rounded up,
-plus 2 mm) on each side, so a plan that clears the estimate clears the truth. The target surfaces are
-not raised (the object is put down on them; an error there is a drop or a push of a few mm, which the
-release absorbs), and neither is the bar's underside lowered below what the F5 primitive BT allows: BT
-already keeps the hand ROBOT_MARGIN under it, and the band it judges is widened by the margin.
+Margins (why these numbers): tracking's scene estimate was measured against the truth over 24
+perturbed worlds (`python -m services.bench.scene_error --worlds 24 --seed 1`: 640 x 480, the rig
+calibrated from the twin's checkerboard at 0.21 px; the module's docstring has the run). Worst errors:
+deck front/back (x) 1.7 mm, bar underside/top (z) 2.1 mm, pillar inner faces (y) 4.6 mm, target
+footprint centres (x, y) 6.8 mm, target surfaces (z) 6.8 mm (p95 of all furniture coordinates 3.4 mm).
+Each perceived face is moved out by the worst error of its coordinate rounded up to the next half
+millimetre (PERCEPTION_MARGINS), so a plan that clears the estimate clears the truth. Per face, not one
+number: FG + BT to the default low target has 7.5-8 mm to spare between forearm and bar beyond the 5 mm
+ROBOT_MARGIN (it plans with the bar lowered by 2.5 mm, not by 3 mm), so one 7 mm margin for all
+would make the paper's infer-goal act impossible; the bar's own estimate is good to 2.1 mm. The target surfaces are
+not raised: the object is put down on them (a surface seen too high is a drop of a few mm, too low a
+push the object's -2 mm margin and the PD drives absorb); the table is not perceived at all.
 """
 
 from __future__ import annotations
@@ -34,8 +37,27 @@ from planner.errors import PlannerInputError
 TABLE_TOP = 0.0
 TABLE_THICKNESS = 0.04
 TABLE_EXTENT = ((-0.35, 1.05), (-0.60, 0.60))  # x range, y range (m): the cell's table, robot base at 0
-SCENE_ERROR_MAX_M = 0.006  # measured worst furniture coordinate error (services/bench/scene_error.py)
-PERCEPTION_MARGIN = 0.008  # m kept to every perceived furniture face (see the module docstring)
+
+
+@dataclass(frozen=True)
+class Margins:
+    """How far (m) the planner moves each perceived face out: the deck's front and back (x), the bar's
+    underside and top (z), the pillars' faces (y), the targets' footprint edges (x, y)."""
+
+    deck_x: float = 0.0
+    bar_z: float = 0.0
+    pillar_y: float = 0.0
+    target_xy: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("deck_x", "bar_z", "pillar_y", "target_xy"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 0.05):
+                raise PlannerInputError(f"margins.{name}: {v!r} m is outside [0, 0.05] m")
+
+
+EXACT = Margins()  # the truth (tests, the full-knowledge oracle)
+PERCEPTION_MARGINS = Margins(deck_x=0.002, bar_z=0.0025, pillar_y=0.005, target_xy=0.007)  # module docstring
 
 
 @dataclass(frozen=True)
@@ -48,10 +70,10 @@ class Box:
     lower: tuple[float, float, float]
     upper: tuple[float, float, float]
 
-    def grown(self, margin: float, top: bool = True) -> "Box":
-        """The box grown by `margin` m on each side (its top too unless `top` is False)."""
-        lo = np.subtract(self.lower, margin)
-        hi = np.add(self.upper, [margin, margin, margin if top else 0.0])
+    def grown(self, x: float, y: float, z: float, top: bool = True) -> "Box":
+        """The box grown by x, y, z m on each side along each axis (its top too unless `top` is False)."""
+        lo = np.subtract(self.lower, [x, y, z])
+        hi = np.add(self.upper, [x, y, z if top else 0.0])
         return Box(self.name, self.kind, tuple(lo.tolist()), tuple(hi.tolist()))
 
 
@@ -83,13 +105,13 @@ class Bridge:
 
 @dataclass(frozen=True)
 class Workspace:
-    """Everything the planner plans around, with the safety margin it keeps to the furniture (m)."""
+    """Everything the planner plans around, with the margins it keeps to the perceived furniture."""
 
     object_position: tuple[float, float]
     object_size: tuple[float, float, float]
     bridge: Bridge
     targets: dict[str, Target] = field(default_factory=dict)
-    margin: float = PERCEPTION_MARGIN
+    margins: Margins = PERCEPTION_MARGINS
 
     def __post_init__(self) -> None:
         check(self)
@@ -109,11 +131,11 @@ class Workspace:
     def place_positions(self, goal: str) -> list[np.ndarray]:
         """Where the object's centre may be put down on `goal`, best first: the footprint's centre, then
         moved along x and y by the slack the footprint leaves with the object wholly on it and the
-        margin kept (a target 10 cm square, a 5 cm object, the 8 mm margin: 1.7 cm). Why: right behind
+        margin kept (a target 10 cm square, a 5 cm object, the 7 mm margin: 1.8 cm). Why: right behind
         the deck or under it the centre may leave the hand no room, a point 1-2 cm off often does."""
         centre = self.place_position(goal)
         t = self.targets[goal]
-        d = (min(t.size) - max(self.object_size[:2])) / 2 - self.margin
+        d = (min(t.size) - max(self.object_size[:2])) / 2 - self.margins.target_xy
         if d < 0.002:
             return [centre]
         return [centre, *(centre + np.array([dx, dy, 0.0]) for dx, dy in ((-d, 0), (d, 0), (0, -d), (0, d)))]
@@ -125,19 +147,20 @@ class Workspace:
         return Box("object", "object", tuple((c - half).tolist()), tuple((c + half).tolist()))
 
     def obstacles(self) -> list[Box]:
-        """The table, the pillars, the bar when it is there, the targets; furniture grown by the margin."""
-        (x0, x1), (y0, y1) = TABLE_EXTENT
-        out = [Box("table", "table", (x0, y0, TABLE_TOP - TABLE_THICKNESS), (x1, y1, TABLE_TOP))]
-        b, m = self.bridge, self.margin
+        """The table, the pillars, the bar when it is there, the targets; furniture grown by the margins."""
+        out = [table_box()]
+        b, m = self.bridge, self.margins
         for side, (px0, py0, px1, py1) in sorted(b.pillars.items()):
-            out.append(Box(f"pillar_{side}", "pillar", (px0, py0, TABLE_TOP), (px1, py1, b.bar_top)).grown(m))
+            box = Box(f"pillar_{side}", "pillar", (px0, py0, TABLE_TOP), (px1, py1, b.bar_top))
+            out.append(box.grown(m.deck_x, m.pillar_y, m.bar_z))
         if b.bar:
             ry, ly = b.span
-            out.append(Box("bar", "bar", (b.deck[0], ry, b.bar_height), (b.deck[1], ly, b.bar_top)).grown(m))
+            box = Box("bar", "bar", (b.deck[0], ry, b.bar_height), (b.deck[1], ly, b.bar_top))
+            out.append(box.grown(m.deck_x, m.pillar_y, m.bar_z))
         for name, t in sorted(self.targets.items()):
             (tx, ty), (sx, sy) = t.position, t.size
             box = Box(f"target_{name}", "target", (tx - sx / 2, ty - sy / 2, TABLE_TOP), (tx + sx / 2, ty + sy / 2, t.height))
-            out.append(box.grown(m, top=False))
+            out.append(box.grown(m.target_xy, m.target_xy, 0.0, top=False))
         return out
 
 
@@ -173,6 +196,6 @@ def check(w: Workspace) -> Workspace:
         _finite(t.size, 2, f"targets.{name}.size")
         if not np.isfinite(t.height) or t.height < -0.01 or min(t.size) <= 0:
             raise PlannerInputError(f"targets.{name}: height {t.height} m, size {t.size} m")
-    if not 0.0 <= w.margin <= 0.05:
-        raise PlannerInputError(f"margin: {w.margin} m is outside [0, 0.05] m")
+    if not isinstance(w.margins, Margins):
+        raise PlannerInputError(f"margins: expected planner.workspace.Margins, got {type(w.margins).__name__}")
     return w

@@ -3,7 +3,8 @@
 The object is carried by friction only: the hand closes along its grip synergy (twin.hand) and the
 physics decides whether the object comes along, slips or falls. The outcome is what the physics says:
 where the object came to rest (which target, by the layout's footprints and surface heights, or none),
-which robot links touched the bridge or the targets (and whether the carried object hit the bridge),
+which robot links touched the bridge or the targets (and whether the carried object hit the bridge or
+the robot's own arm: ARM_LINKS, e.g. "object/link_1" when a transport swung it into the base column),
 the simulated duration and the worst PD tracking error.
 
 `Execution` advances step by step (the twin service publishes progress and frames in between);
@@ -37,6 +38,7 @@ from twin.scenario import Scenario
 
 
 INTERPOLATIONS = ("pchip", "min-jerk")
+ARM_LINKS = ("base_link", "link_1", "link_2", "link_3", "link_4", "link_5")  # not the flange nor the hand
 MIN_JERK_PEAK = 1.875  # peak / mean speed of a minimum-jerk segment
 # The caps every receiver of a Trajectory shares (bus.messages.Trajectory: 60 s, 2048 waypoints; the
 # planner's trajectories last 5-15 s through tens of via postures), enforced here too for trajectories
@@ -163,7 +165,7 @@ class Outcome:
     placed_at: str | None  # "high" | "low" | None
     object_position: tuple[float, float, float]
     upright: bool
-    collisions: int  # distinct robot-link/obstacle pairs in contact, plus carried-object/bridge pairs
+    collisions: int  # distinct robot-link/obstacle pairs in contact, plus carried-object/bridge and /arm pairs
     contacts: tuple[str, ...]  # those pairs, "link/obstacle", sorted
     duration: float  # simulated seconds from the first waypoint until the object rested
     max_tracking_error: float  # worst |q - q_ref| of an arm joint along the trajectory (rad)
@@ -234,6 +236,7 @@ class Execution:
         names = _obstacle_names(self.scenario)
         self._obstacles = {e for e in self.scene.entities if e.name in names}
         self._bridge = {e for e in self._obstacles if e.name in _bridge_names(self.scenario)}
+        self._arm = {e for e in self._robot_entities if e.name in ARM_LINKS}
         self._body = self.obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
         self._pairs: set[str] = set()
         self._max_error = 0.0
@@ -290,7 +293,7 @@ class Execution:
             a, b = contact.bodies[0].entity, contact.bodies[1].entity
             for mover, other in ((a, b), (b, a)):
                 hit = (mover in self._robot_entities and other in self._obstacles) or (
-                    mover is self.obj and other in self._bridge)
+                    mover is self.obj and (other in self._bridge or other in self._arm))
                 if hit and any(np.any(p.impulse != 0) for p in contact.points):
                     self._pairs.add(f"{mover.name}/{other.name}")
 

@@ -111,8 +111,8 @@ def obstacles(scenario: Scenario, bar: bool | None = None) -> list[Box]:
     return [table(scenario), *bridge(scenario, bar), *targets(scenario)]
 
 
-def workspace_of(scenario: Scenario, bar: bool | None = None, margin: float = 0.0) -> ws.Workspace:
-    """The planner's Workspace with the scenario's true geometry (no perception error: margin 0 by
+def workspace_of(scenario: Scenario, bar: bool | None = None, margins: ws.Margins = ws.EXACT) -> ws.Workspace:
+    """The planner's Workspace with the scenario's true geometry (no perception error: no margins by
     default). Not the trial path's: there the planner gets tracking's estimate (services/nodes/planner.py)."""
     b = scenario.bridge
     present = b.bar if bar is None else bar
@@ -125,4 +125,4 @@ def workspace_of(scenario: Scenario, bar: bool | None = None, margin: float = 0.
                for name, t in scenario.targets.items()}
     return ws.Workspace(object_position=tuple(scenario.object.position), object_size=tuple(scenario.object.size),
                         bridge=ws.Bridge((bx - b.depth / 2, bx + b.depth / 2), pillars, b.bar_height, top, present),
-                        targets=targets, margin=margin)
+                        targets=targets, margins=margins)

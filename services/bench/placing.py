@@ -56,13 +56,6 @@ def perturbed(base: scn.Scenario, rng: np.random.Generator, tries: int = 100) ->
     raise ScenarioError(f"no valid perturbed world in {tries} draws")
 
 
-def _perceived(scenario: scn.Scenario, rig_cache: dict):
-    """Tracking's scene estimate from one stereo pair of the staged world (the calibrated rig)."""
-    from services.vision.bench_scene import estimate_world
-
-    return estimate_world(scenario, rig_cache)
-
-
 def run_act(model, net, scenario: scn.Scenario, grip: str, transport: str, goal: str, workspace) -> dict:
     from planner.act import plan_act
     from twin import execution as ex
@@ -106,10 +99,23 @@ def main(argv: list[str] | None = None) -> int:
         acts.append((grip, transport, goal))
     model = robot.load_or_default()
     net = network.load_or_build(model, network.NetworkParams(), args.cache)
-    rows, rig_cache = [], {}
+    rows = []
+    perceiver = None
+    if not args.truth:
+        from services.bench.scene_error import Perceiver
+
+        perceiver = Perceiver()
     for w in range(args.worlds):
         s = perturbed(scn.default(), np.random.default_rng(args.seed * 1000 + w))
-        ws = layout.workspace_of(s) if args.truth else _perceived(s, rig_cache)
+        try:
+            ws = layout.workspace_of(s) if args.truth else perceiver.workspace(s)
+        except Exception as exc:  # noqa: BLE001 - vision that cannot estimate the world is a perception failure
+            for grip, transport, goal in acts:
+                row = {"world": w, "act": f"{grip}+{transport}:{goal}", "plan_ok": False,
+                       "reason": f"perception: {exc}", "success": False}
+                rows.append(row)
+                print(json.dumps(row), file=sys.stderr, flush=True)
+            continue
         for grip, transport, goal in acts:
             row = {"world": w} | run_act(model, net, s, grip, transport, goal, ws)
             rows.append(row)

@@ -270,14 +270,15 @@ async def ensure_calibrated(bus, tracker: FrameTracker, path: str | None, wait_s
     from bus.errors import BusError, RemoteError
     from services.vision.calibration import stored_rig, with_fingerprint
 
-    if tracker.true_cameras:
-        return "true cameras"
     loop = asyncio.get_running_loop()
     deadline = loop.time() + wait_s
     while (fp := tracker.fingerprint()) is None:  # noqa: ASYNC110 - the infos arrive on their own task
         if loop.time() > deadline:
             raise VisionError(f"no CameraInfo from {', '.join(tracker.cameras)} in {wait_s:.0f} s: cannot calibrate")
         await asyncio.sleep(0.1)
+    if tracker.true_cameras:
+        tracker.set_infos(tracker.infos)
+        return "true cameras"
     rig = stored_rig(path, fp) if path else None
     if rig is not None:
         tracker.rig = rig

@@ -11,9 +11,10 @@ import pytest
 
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import (Ack, Decision, DemoDone, Evidence, Outcome, PlanReply, PlanRequest, PlayDemo, Reinforcement,
-                          Reset, Stage, Trajectory, TrialEvent, TrialStart, TrialStarted)
+                          Reset, SceneQuery, Stage, Trajectory, TrialEvent, TrialStart, TrialStarted)
 from cognition import errors as cognition_errors
 from services.protocol.trial import NoLinks, ServiceFault, Trial, Timeouts, UnreadableLinks
+from tests.scenes import scene_message_of
 from twin.scenario import default
 
 FAST = Timeouts(quiet=0.1, settle_max=2.0)
@@ -35,6 +36,10 @@ class Stack:
         bus.serve(k.twin_demo, PlayDemo, self.demo)
         bus.serve(k.planner_plan, PlanRequest, self.plan)
         bus.serve(k.twin_execute, Trajectory, self.execute)
+        bus.serve(k.tracking_scene_query, SceneQuery, self.scene)
+
+    async def scene(self, req):  # tracking's estimate (a perfect one: the default world)
+        return scene_message_of(default())
 
     def ack(self, name):
         async def handler(req):

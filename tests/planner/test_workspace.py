@@ -42,21 +42,38 @@ def test_the_exact_workspace_is_the_twins_world():
     assert len(scene.names) == len(layout.obstacles(s))
 
 
-def test_the_margin_grows_the_furniture_but_not_the_target_surfaces():
-    m = 0.01
+def test_the_margins_grow_each_face_by_its_own_error_but_not_the_target_surfaces():
+    m = workspace.Margins(deck_x=0.001, bar_z=0.002, pillar_y=0.003, target_xy=0.004)
     exact = scene_from(layout.workspace_of(s := default()), object_at=None)
-    grown = scene_from(layout.workspace_of(s, margin=m), object_at=None)
+    grown = scene_from(layout.workspace_of(s, margins=m), object_at=None)
     for name in ("pillar_left", "bar"):
         i = exact.names.index(name)
-        np.testing.assert_allclose(grown.lo[i], exact.lo[i] - m)
-        np.testing.assert_allclose(grown.hi[i], exact.hi[i] + m)
+        np.testing.assert_allclose(grown.lo[i], exact.lo[i] - [0.001, 0.003, 0.002])
+        np.testing.assert_allclose(grown.hi[i], exact.hi[i] + [0.001, 0.003, 0.002])
     i = exact.names.index("target_low")
-    np.testing.assert_allclose(grown.lo[i][:2], exact.lo[i][:2] - m)
+    np.testing.assert_allclose(grown.lo[i][:2], exact.lo[i][:2] - 0.004)
     assert grown.hi[i][2] == exact.hi[i][2]  # the object is put down on it: not raised
     j = exact.names.index("table")
     np.testing.assert_allclose(grown.hi[j], exact.hi[j])  # the cell's table is not perceived
-    assert grown.bar_height == pytest.approx(exact.bar_height - m)  # BT keeps under the grown bar
-    assert grown.footprint[0] == pytest.approx(exact.footprint[0] - m)
+    assert grown.bar_height == pytest.approx(exact.bar_height - 0.002)  # BT keeps under the grown bar
+    assert grown.footprint[0] == pytest.approx(exact.footprint[0] - 0.001)
+
+
+def test_the_perception_margins_cover_the_measured_errors():
+    """The figures of services/bench/scene_error.py (24 worlds), as planner/workspace.py states them."""
+    worst_mm = {"deck_x": 1.7, "bar_z": 2.1, "pillar_y": 4.6, "target_xy": 6.8}
+    for name, err in worst_mm.items():
+        assert 1e3 * getattr(workspace.PERCEPTION_MARGINS, name) >= err
+
+
+def test_place_points_stay_on_the_footprint_centre_first():
+    ws = layout.workspace_of(default(), margins=workspace.Margins(target_xy=0.007))
+    pts = ws.place_positions("high")
+    np.testing.assert_allclose(pts[0], ws.place_position("high"))
+    t = ws.targets["high"]
+    for p in pts:  # the object wholly on the target, the margin kept
+        assert np.all(np.abs(p[:2] - t.position) + 0.025 <= np.asarray(t.size) / 2 - 0.007 + 1e-9)
+    assert len(pts) == 5 and len({tuple(np.round(p, 6)) for p in pts}) == 5
 
 
 def test_the_object_at_its_start_and_on_a_target():
@@ -74,7 +91,7 @@ def test_the_object_at_its_start_and_on_a_target():
     (lambda w: dataclasses.replace(w, bridge=dataclasses.replace(w.bridge, deck=(0.6, 0.5))), "deck"),
     (lambda w: dataclasses.replace(w, bridge=dataclasses.replace(w.bridge, pillars={})), "pillars"),
     (lambda w: dataclasses.replace(w, bridge=dataclasses.replace(w.bridge, bar_top=0.1)), "bar_height"),
-    (lambda w: dataclasses.replace(w, margin=0.2), "margin"),
+    (lambda w: workspace.Margins(bar_z=0.2), "bar_z"),
 ], ids=["flat object", "nan position", "deck backwards", "no pillars", "bar top under its underside", "margin"])
 def test_a_malformed_workspace_is_refused_naming_what(change, match):
     with pytest.raises(PlannerInputError, match=match):

@@ -1,0 +1,107 @@
+"""The trial path plans on what tracking perceived, never on the scenario (issue 11).
+
+The trial runs on the in-memory bus with the real PlannerService; the twin, tracking and cognition are
+stand-ins. Tracking reports a world that differs from the staged scenario (everything 3 cm further
+along x and the object 4 cm to the side): the plan must grasp where tracking saw the object and place
+where it saw the target, and the planner's request must hold no scenario at all.
+"""
+
+import asyncio
+import dataclasses
+
+import numpy as np
+import pytest
+
+from bus.fake import FakeNetwork, open_fake_bus
+from bus.messages import (Ack, Decision, DemoDone, Outcome, PlanRequest, PlayDemo, Reset, Scene, SceneQuery, Stage,
+                          Trajectory, TrialStart)
+from planner.kinematics import fk
+from services.nodes.planner import PlannerConfig, PlannerService
+from services.nodes.planner import serve as serve_planner
+from services.protocol.trial import Timeouts, Trial
+from tests.scenes import scene_message_of
+from twin.scenario import default
+
+FAST = Timeouts(quiet=0.1, settle_max=2.0)
+
+
+def _seen_world():
+    """The world tracking reports: not the staged scenario."""
+    s = default()
+    moved = dataclasses.replace(
+        s, object=dataclasses.replace(s.object, position=(s.object.position[0] + 0.03, s.object.position[1] + 0.04)),
+        bridge=dataclasses.replace(s.bridge, position=(s.bridge.position[0] + 0.03, s.bridge.position[1])),
+        targets={g: dataclasses.replace(t, position=(t.position[0] + 0.03, t.position[1])) for g, t in s.targets.items()})
+    return moved
+
+
+class StandIns:
+    def __init__(self, bus, scene: Scene):
+        self.bus, self.scene, self.requests, self.executed = bus, scene, [], []
+        k = bus.keys
+        for key, typ in ((k.twin_stage, Stage), (k.twin_reset, Reset), (k.tracking_trial, TrialStart),
+                         (k.cognition_trial, TrialStart)):
+            bus.serve(key, typ, self.ack)
+        bus.serve(k.twin_demo, PlayDemo, self.demo)
+        bus.serve(k.twin_execute, Trajectory, self.execute)
+        bus.serve(k.tracking_scene_query, SceneQuery, self.query)
+
+    async def ack(self, req):
+        return Ack()
+
+    async def query(self, req):
+        return self.scene
+
+    async def demo(self, req):
+        k = self.bus.keys
+        await self.bus.publish(k.tracking_scene, self.scene)
+        await self.bus.publish(k.cognition_decision, Decision(
+            t=1.4, goal="low", grip="FG", transport="BT", chain="FG-BT", t_goal=1.4, t_grip=1.2, t_transport=1.3,
+            t_chain=1.25, complete=True))
+        return DemoDone(t=2.0, duration=1.5, placed_at="low", frames=20)
+
+    async def execute(self, req: Trajectory):
+        self.executed.append(req)
+        return Outcome(t=9.0, placed_at="low", object_position=np.zeros(3), upright=True, collisions=0,
+                       contacts=[], duration=5.0, max_tracking_error=0.01)
+
+
+@pytest.mark.asyncio
+async def test_the_planner_plans_on_the_perceived_scene_and_gets_no_scenario(model, net):
+    seen = scene_message_of(_seen_world())
+    service = PlannerService(PlannerConfig(), net=net)
+    got: list[PlanRequest] = []
+    original = service.plan
+
+    def spy(req):
+        got.append(req)
+        return original(req)
+
+    service.plan = spy
+    network = FakeNetwork()
+    async with open_fake_bus(network, service="stack") as sb, open_fake_bus(network, service="planner") as pb, \
+            open_fake_bus(network, service="trial") as tb:
+        stand = StandIns(sb, seen)
+        planner = asyncio.create_task(serve_planner(pb, service))
+        try:
+            await asyncio.sleep(0)
+            staged = default().with_demonstration(grip="FG", transport="BT", goal="low", occlusion="after-grasp")
+            rec = await Trial(tb, timeouts=FAST).run("infer-goal", staged, weights="links")
+        finally:
+            planner.cancel()
+            await asyncio.gather(planner, return_exceptions=True)
+    assert rec.plan is not None and rec.plan.ok, rec.plan
+    (req,) = got
+    assert "scenario" not in {f.name for f in dataclasses.fields(PlanRequest)}
+    assert req.scene == seen  # exactly what tracking published, nothing of the staged scenario
+    # the executed trajectory grasps where tracking saw the object and places on the target it saw
+    traj = stand.executed[0]
+    closed = traj.q[np.searchsorted(traj.times, traj.t_close)]
+    opened = traj.q[np.searchsorted(traj.times, traj.t_open)]
+    held = model.grasp["FG"]  # T_F<-G: G's origin is the held object's centre
+    grasp = (fk(model, closed[None])[0, -1] @ held)[:3, 3]
+    place = (fk(model, opened[None])[0, -1] @ held)[:3, 3]
+    assert np.linalg.norm(grasp[:2] - np.array(seen.object_position[:2])) < 0.01
+    assert np.linalg.norm(grasp[:2] - np.array(default().object.position)) > 0.04
+    low = np.array(seen.targets["low"][:2])
+    assert np.linalg.norm(place[:2] - low) < 0.03  # on the seen target (its centre or a point near it)
