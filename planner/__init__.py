@@ -6,8 +6,10 @@ numpy and scipy only (no zenoh, no SAPIEN). Modules, one idea each:
   ik           damped-least-squares inverse kinematics from many seeds (sets of goal postures)
   grasp        PG / FG hand orientation sets and where the object sits in the hand
   goals        goal posture sets P_G1 (object), P_G2 / P_G3 (targets), straight Cartesian moves
+  workspace    what the planner plans around: the perceived scene (object, bridge, targets), the
+               cell's table, the perception margins (never a scenario: planner/ imports no twin/)
   geometry     exact capsule / oriented-box overlap tests against axis-aligned boxes
-  collision    the scene from twin/layout.py and the forbidden set P_O
+  collision    the workspace's boxes and the forbidden set P_O (scene and self-collision)
   primitive    the F5 transport primitives AT / BT as the compatible set P_F5
   constraint   validity of postures and dense validity of motions (P_F5 minus P_O)
   network      the posture network: sampling, on-disk cache

@@ -11,7 +11,7 @@ import numpy as np
 
 from services.vision.classify import Classification, ClassifierParams, StreamClassifier
 from services.vision.observe import StereoObservation, StereoObserver
-from services.vision.scene import Apparatus, SceneEstimate, estimate_scene, object_color
+from services.vision.scene import Apparatus, SceneEstimate, estimate_scene, object_color, object_height
 from services.vision.segmentation import Segmenter, model_from_rgb
 from services.vision.stereo import StereoRig
 from twin.scenario import COLORS as _OBJECT_PALETTE
@@ -33,11 +33,23 @@ def palette_segmenter(min_area: int = 4) -> Segmenter:
 
 def scene_from_frame(rig: StereoRig, segmenter: Segmenter, left: np.ndarray, right: np.ndarray,
                      apparatus: Apparatus, t: float = 0.0) -> SceneEstimate:
-    """The scene from one stereo pair with the object at rest (NotVisible without the pillar markers)."""
-    color, share = object_color([segmenter.blobs(left), segmenter.blobs(right)], OBJECT_COLORS)
+    """The scene from one stereo pair with the object at rest (NotVisible without the pillar markers).
+
+    The object: its centre (x, y) from the triangulated blob, its height from its top edge
+    (services.vision.scene.object_height), its footprint from the apparatus; its centre's z is then
+    half its height (it stands on the table)."""
+    bl, br = segmenter.blobs(left), segmenter.blobs(right)
+    color, share = object_color([bl, br], OBJECT_COLORS)
     targets = {"object": color} if color else {}
     obs = StereoObserver(rig, segmenter, targets).observe(t, left, right)
-    return estimate_scene(obs.markers, apparatus, obs.position("object") if color else None, color, share)
+    position, size = obs.position("object") if color else None, None
+    if position is not None and bl.get(color) and br.get(color):
+        height = object_height(rig, segmenter.masks(left)[color], segmenter.masks(right)[color],
+                               bl[color][0].bbox, br[color][0].bbox)
+        if 0.01 < height < 0.4:  # else a blob that is not the standing object: keep the apparatus's
+            size = (*apparatus.object_size[:2], height)
+            position = np.array([position[0], position[1], height / 2])
+    return estimate_scene(obs.markers, apparatus, position, color, share, size)
 
 
 @dataclass

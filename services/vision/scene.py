@@ -116,6 +116,30 @@ def object_color(blobs: list[dict[str, list]], colors: tuple[str, ...]) -> tuple
     return best, area[best] / total
 
 
+def top_point(mask: np.ndarray, bbox: tuple[int, int, int, int], rows: int = 2) -> np.ndarray:
+    """The image point (x, y) px of a blob's top edge: the mean column of its mask pixels in the
+    `rows` topmost rows of its bounding box (x, y, w, h), at their mean row."""
+    x, y, w, h = bbox
+    window = mask[y:y + min(rows, h), x:x + w] > 0
+    ys, xs = np.nonzero(window)
+    if len(xs) == 0:
+        raise NotVisible("the object's blob has no pixels in its top rows")
+    return np.array([x + xs.mean(), y + ys.mean()])
+
+
+def object_height(rig, left_mask: np.ndarray, right_mask: np.ndarray, left_bbox, right_bbox) -> float:
+    """The object's height above the table (m) from its top edge in both views.
+
+    Why the top edge: the rig looks down on the table from the robot's side, so the topmost pixels of
+    the object's silhouette are its top face's far edge in both views (the cameras are 12 cm apart,
+    seeing the same edge), a stereo correspondence whose triangulated z is the top itself; the blob's
+    centroid, a mix of top and side faces, is not. Measured over 24 perturbed worlds: see
+    services/bench/scene_error.py (object_size_z).
+    """
+    pl, pr = top_point(left_mask, left_bbox), top_point(right_mask, right_bbox)
+    return float(rig.triangulate(pl[None], pr[None])[0, 2])
+
+
 def estimate_scene(markers: np.ndarray, apparatus: Apparatus, object_position: np.ndarray | None = None,
                    object_color: str | None = None, color_confidence: float = 0.0,
                    object_size: tuple[float, float, float] | None = None) -> SceneEstimate:

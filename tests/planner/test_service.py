@@ -11,6 +11,7 @@ from bus.messages import PlanReply, PlanRequest, PlanTelemetry, Reinforcement
 from planner.robot import HOME
 from services.nodes.planner import PlannerConfig, PlannerService, serve, workspace_from_scene
 from tests.scenes import scene_message_of
+from planner.workspace import PERCEPTION_MARGINS
 from twin import layout
 from twin.scenario import default
 
@@ -102,7 +103,7 @@ def test_the_workspace_is_the_perceived_scene_grown_by_the_margin():
     truth = layout.workspace_of(default())
     assert ws.object_position == truth.object_position and ws.object_size == truth.object_size
     assert ws.bridge == truth.bridge and ws.targets == truth.targets
-    assert ws.margin > 0  # perception error: the planner keeps its distance (planner/workspace.py)
+    assert ws.margins == PERCEPTION_MARGINS  # perception error: the planner keeps its distance
 
 
 @pytest.mark.parametrize("field, value, match", [
