@@ -105,3 +105,30 @@ async def test_the_planner_plans_on_the_perceived_scene_and_gets_no_scenario(mod
     assert np.linalg.norm(grasp[:2] - np.array(default().object.position)) > 0.04
     low = np.array(seen.targets["low"][:2])
     assert np.linalg.norm(place[:2] - low) < 0.03  # on the seen target (its centre or a point near it)
+
+
+class Blind(StandIns):
+    """Tracking that never estimated a scene (the markers were not seen): nothing published, the
+    query answered with an error, as services/nodes/tracking.py does."""
+
+    async def query(self, req):
+        raise RuntimeError("no scene estimated yet (no stereo pair with the markers in view)")
+
+    async def demo(self, req):
+        await self.bus.publish(self.bus.keys.cognition_decision, Decision(
+            t=1.4, goal="low", grip="FG", transport="BT", chain="FG-BT", t_goal=1.4, t_grip=1.2, t_transport=1.3,
+            t_chain=1.25, complete=True))
+        return DemoDone(t=2.0, duration=1.5, placed_at="low", frames=20)
+
+
+@pytest.mark.asyncio
+async def test_without_a_perceived_scene_the_robot_does_not_plan_and_says_why():
+    asked = []
+    network = FakeNetwork()
+    async with open_fake_bus(network, service="stack") as sb, open_fake_bus(network, service="trial") as tb:
+        Blind(sb, scene_message_of(default()))
+        sb.serve(sb.keys.planner_plan, PlanRequest, lambda req: asked.append(req))
+        rec = await Trial(tb, timeouts=FAST).run("infer-goal", default(), weights="links")
+    assert asked == [] and rec.plan is not None and not rec.plan.ok
+    assert rec.plan.reason.startswith("perception:") and "no scene estimated" in rec.plan.reason
+    assert rec.outcome is None and not rec.success
