@@ -44,12 +44,23 @@ def scene_from_frame(rig: StereoRig, segmenter: Segmenter, left: np.ndarray, rig
     obs = StereoObserver(rig, segmenter, targets).observe(t, left, right)
     position, size = obs.position("object") if color else None, None
     if position is not None and bl.get(color) and br.get(color):
-        height = object_height(rig, segmenter.masks(left)[color], segmenter.masks(right)[color],
-                               bl[color][0].bbox, br[color][0].bbox)
-        if 0.01 < height < 0.4:  # else a blob that is not the standing object: keep the apparatus's
+        height = object_height(rig, position[:2], apparatus.object_size[:2], _top_row(segmenter, left, color,
+                               bl[color][0].bbox), _top_row(segmenter, right, color, br[color][0].bbox))
+        if 0.011 < height < 0.299:  # else not the standing object (or cut off): keep the apparatus's
             size = (*apparatus.object_size[:2], height)
             position = np.array([position[0], position[1], height / 2])
     return estimate_scene(obs.markers, apparatus, position, color, share, size)
+
+
+def _top_row(segmenter: Segmenter, image: np.ndarray, color: str, bbox) -> int:
+    """The first image row of a blob's colour, from the raw labels: the cleaned blob's opening shaves
+    the thin tip of the silhouette's top corner (about a pixel, which is 2-3 mm of height)."""
+    x, y, w, h = bbox
+    y0 = max(0, y - 3)
+    labels, _ = segmenter.labels(image[y0:y + h, x:x + w])
+    k = [m.name for m in segmenter.models].index(color) + 1
+    rows = np.nonzero((labels == k).any(axis=1))[0]
+    return int(y0 + rows[0]) if len(rows) else int(y)
 
 
 @dataclass

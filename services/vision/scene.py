@@ -116,28 +116,27 @@ def object_color(blobs: list[dict[str, list]], colors: tuple[str, ...]) -> tuple
     return best, area[best] / total
 
 
-def top_point(mask: np.ndarray, bbox: tuple[int, int, int, int], rows: int = 2) -> np.ndarray:
-    """The image point (x, y) px of a blob's top edge: the mean column of its mask pixels in the
-    `rows` topmost rows of its bounding box (x, y, w, h), at their mean row."""
-    x, y, w, h = bbox
-    window = mask[y:y + min(rows, h), x:x + w] > 0
-    ys, xs = np.nonzero(window)
-    if len(xs) == 0:
-        raise NotVisible("the object's blob has no pixels in its top rows")
-    return np.array([x + xs.mean(), y + ys.mean()])
+HEIGHTS = np.arange(0.010, 0.300, 0.0002)  # candidate object heights (m), 0.2 mm apart
 
 
-def object_height(rig, left_mask: np.ndarray, right_mask: np.ndarray, left_bbox, right_bbox) -> float:
-    """The object's height above the table (m) from its top edge in both views.
+def object_height(rig, centre_xy, footprint, left_top_row: int, right_top_row: int) -> float:
+    """The object's height above the table (m): the height whose top face, projected into each view,
+    reaches up to the row where the object's silhouette begins (its blob's bounding-box top).
 
-    Why the top edge: the rig looks down on the table from the robot's side, so the topmost pixels of
-    the object's silhouette are its top face's far edge in both views (the cameras are 12 cm apart,
-    seeing the same edge), a stereo correspondence whose triangulated z is the top itself; the blob's
-    centroid, a mix of top and side faces, is not. Measured over 24 perturbed worlds: see
-    services/bench/scene_error.py (object_size_z).
-    """
-    pl, pr = top_point(left_mask, left_bbox), top_point(right_mask, right_bbox)
-    return float(rig.triangulate(pl[None], pr[None])[0, 2])
+    Why: the rig looks down on the table from the robot's side, so the silhouette's top is the top
+    face's farthest corner; with the object's centre (x, y) known to about a millimetre from the
+    triangulated blob and its footprint from the apparatus, that row is a monotonic function of the
+    height in each calibrated view. A pixel is the object's when its centre is inside the silhouette,
+    so the continuous top lies half a pixel above the first row. Both views' answers are averaged.
+    Measured over 24 perturbed worlds: services/bench/scene_error.py (object_size_z)."""
+    (cx, cy), (sx, sy) = centre_xy, footprint
+    corners = np.array([[cx + dx * sx / 2, cy + dy * sy / 2] for dx in (-1, 1) for dy in (-1, 1)])
+    pts = np.concatenate([np.c_[corners, np.full(4, h)] for h in HEIGHTS])
+    out = []
+    for cam, row in ((rig.left, left_top_row), (rig.right, right_top_row)):
+        top = cam.project(pts)[:, 1].reshape(len(HEIGHTS), 4).min(axis=1)  # image y falls as h grows
+        out.append(float(HEIGHTS[np.argmin(np.abs(top - (row - 0.5)))]))
+    return float(np.mean(out))
 
 
 def estimate_scene(markers: np.ndarray, apparatus: Apparatus, object_position: np.ndarray | None = None,
