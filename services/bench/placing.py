@@ -12,8 +12,14 @@ to the other side of the transport axis with probability 1/2 (y mirrored about t
 the object's extents scaled by U(0.9, 1.1) (each of x, y; the height by U(0.9, 1.1)); the bar's
 underside at U(0.155, 0.175) m. Draws the scenario validator refuses are drawn again.
 
-Figures (07:55 UTC, 2-core machine shared with seven other sessions, plan on the truth, 16 worlds seed 1):
-see the issue's closing note (the report of the session that wrote this module).
+Measured (issue 11, `--worlds 16 --seed 1`; success / trials, plan failures in brackets), planning on
+the truth (--truth): before the fixes FG+BT:low 7/16 (7) with 2 objects left on no target (knocked out
+of the hand by the robot's own base column), PG+AT:high 9/16 (1) with 6 fingertip contacts with the bar;
+after them FG+BT:low 11/16 (5), PG+AT:high 16/16 (0), no physical failure. Planning on perception (the
+default): FG+BT:low 7/16 (9), PG+AT:high 13/16 (3), again no physical failure: what the margins cost.
+The plan failures are geometric (a low target more than about 1 cm deeper under the deck than its
+centre, a bar under 0.158 m, a target within about 3 cm of a pillar: the forearm or thumb hits bar or
+pillar), reported with their reason.
 """
 
 from __future__ import annotations
