@@ -94,7 +94,7 @@ async def test_the_true_camera_parameters_only_when_asked_for(twin_frames, tmp_p
 def test_the_option_is_read_from_the_environment():
     assert TrackingConfig.from_env({"MF_TRACKING_TRUE_CAMERAS": "1"}).true_cameras
     assert not TrackingConfig.from_env({}).true_cameras
-    assert TrackingConfig.from_env({}).calibration == "var/tracking/stereo.npz"
+    assert TrackingConfig.from_env({}).calibration == "var/calibration/stereo.npz"
     with pytest.raises(ValueError, match="MF_TRACKING_TRUE_CAMERAS"):
         TrackingConfig.from_env({"MF_TRACKING_TRUE_CAMERAS": "maybe"})
 
