@@ -116,7 +116,11 @@ def test_every_service_kept_its_pid_and_answers_a_legitimate_request(stack, prob
     start = TrialStart(trial=1, experiment="fuzz", weights="naive")
     assert isinstance(probe.request(keys.tracking_trial, start, Ack, 30.0), Ack)
     assert isinstance(probe.request(keys.cognition_trial, start, TrialStarted, 30.0), TrialStarted)
-    plan = PlanRequest(t=0.0, start=np.zeros(6), goal="high", grip="PG", transport="AT", reinforce=False)
+    from tests.scenes import scene_message_of
+    from twin.scenario import default
+
+    plan = PlanRequest(t=0.0, start=np.zeros(6), scene=scene_message_of(default()), goal="high", grip="PG",
+                       transport="AT", reinforce=False)
     try:
         assert isinstance(probe.request(keys.planner_plan, plan, PlanReply, 120.0), PlanReply)
     except RemoteError as exc:  # an answer naming what was wrong is an answer (e.g. a start outside limits)
