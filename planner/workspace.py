@@ -19,11 +19,13 @@ deck front/back (x) 1.7 mm, bar underside/top (z) 2.1 mm, pillar inner faces (y)
 footprint centres (x, y) 6.8 mm, target surfaces (z) 6.8 mm (p95 of all furniture coordinates 3.4 mm).
 Each perceived face is moved out by the worst error of its coordinate rounded up to the next half
 millimetre (PERCEPTION_MARGINS), so a plan that clears the estimate clears the truth. Per face, not one
-number: FG + BT to the default low target has 7.5-8 mm to spare between forearm and bar beyond the 5 mm
-ROBOT_MARGIN (it plans with the bar lowered by 2.5 mm, not by 3 mm), so one 7 mm margin for all
-would make the paper's infer-goal act impossible; the bar's own estimate is good to 2.1 mm. The target surfaces are
-not raised: the object is put down on them (a surface seen too high is a drop of a few mm, too low a
-push the object's -2 mm margin and the PD drives absorb); the table is not perceived at all.
+number: FG + BT to the default low target has only 2.5-3 mm between forearm and bar beyond the 5 mm
+ROBOT_MARGIN (it plans with the bar lowered by 2.5 mm, not by 3 mm), so one 7 mm margin for all would
+make the paper's infer-goal act impossible; the bar's own estimate is good to 2.1 mm. The target
+surfaces are not raised: the object is put down on them (a surface seen too high is a drop of a few
+mm, too low a push the object's -2 mm margin and the PD drives absorb); the table is not perceived at
+all, and neither is whether the bar is there (Bridge.bar: tracking reports the robot's bridge with its
+bar, as in every experiment of the paper).
 """
 
 from __future__ import annotations
