@@ -17,11 +17,14 @@ perturbed worlds (`python -m services.bench.scene_error --worlds 24 --seed 1`: 6
 calibrated from the twin's checkerboard at 0.21 px; the module's docstring has the run). Worst errors:
 deck front/back (x) 1.7 mm, bar underside/top (z) 2.1 mm, pillar inner faces (y) 4.6 mm, target
 footprint centres (x, y) 6.8 mm, target surfaces (z) 6.8 mm (p95 of all furniture coordinates 3.4 mm).
-Each perceived face is moved out by the worst error of its coordinate rounded up to the next half
-millimetre (PERCEPTION_MARGINS), so a plan that clears the estimate clears the truth. Per face, not one
-number: FG + BT to the default low target has only 2.5-3 mm between forearm and bar beyond the 5 mm
-ROBOT_MARGIN (it plans with the bar lowered by 2.5 mm, not by 3 mm), so one 7 mm margin for all would
-make the paper's infer-goal act impossible; the bar's own estimate is good to 2.1 mm. The target
+The planner already keeps ROBOT_MARGIN (5 mm, planner/collision.py) to every face for the PD drives'
+tracking error; the perception error is independent of it, so the clearance kept to a perceived face
+is the root sum of squares of the two, sqrt(ROBOT_MARGIN^2 + e^2), with e the worst measured error of
+that coordinate rounded up to the next half millimetre: each face moves out by that minus ROBOT_MARGIN
+(PERCEPTION_MARGINS: deck 0.4 mm, bar 0.6 mm, pillars 2.1 mm, targets 3.6 mm). Why not the plain sum
+(7.5 mm under the bar): FG + BT to the default low target has only 1.5-2 mm to spare between forearm
+and bar beyond ROBOT_MARGIN on the perceived default scene, so summed worst cases would make the paper's
+infer-goal act impossible although both allowances are worst cases that do not coincide. The target
 surfaces are not raised: the object is put down on them (a surface seen too high is a drop of a few
 mm, too low a push the object's -2 mm margin and the PD drives absorb); the table is not perceived at
 all, and neither is whether the bar is there (Bridge.bar: tracking reports the robot's bridge with its
@@ -59,7 +62,16 @@ class Margins:
 
 
 EXACT = Margins()  # the truth (tests, the full-knowledge oracle)
-PERCEPTION_MARGINS = Margins(deck_x=0.002, bar_z=0.0025, pillar_y=0.005, target_xy=0.007)  # module docstring
+ROBOT_MARGIN = 0.005  # = planner.collision.ROBOT_MARGIN (collision imports this module, not the reverse)
+SCENE_ERRORS = {"deck_x": 0.002, "bar_z": 0.0025, "pillar_y": 0.005, "target_xy": 0.007}  # worst, rounded up
+
+
+def beyond_robot_margin(error: float) -> float:
+    """How far (m) to move a perceived face out so the clearance to it is sqrt(ROBOT_MARGIN^2 + error^2)."""
+    return float(np.hypot(ROBOT_MARGIN, error) - ROBOT_MARGIN)
+
+
+PERCEPTION_MARGINS = Margins(**{k: beyond_robot_margin(e) for k, e in SCENE_ERRORS.items()})  # docstring
 
 
 @dataclass(frozen=True)
@@ -133,7 +145,7 @@ class Workspace:
     def place_positions(self, goal: str) -> list[np.ndarray]:
         """Where the object's centre may be put down on `goal`, best first: the footprint's centre, then
         moved along x and y by the slack the footprint leaves with the object wholly on it and the
-        margin kept (a target 10 cm square, a 5 cm object, the 7 mm margin: 1.8 cm). Why: right behind
+        margin kept (a target 10 cm square, a 5 cm object, the 3.6 mm margin: 2.1 cm). Why: right behind
         the deck or under it the centre may leave the hand no room, a point 1-2 cm off often does."""
         centre = self.place_position(goal)
         t = self.targets[goal]

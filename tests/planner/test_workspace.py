@@ -59,15 +59,21 @@ def test_the_margins_grow_each_face_by_its_own_error_but_not_the_target_surfaces
     assert grown.footprint[0] == pytest.approx(exact.footprint[0] - 0.001)
 
 
-def test_the_perception_margins_cover_the_measured_errors():
-    """The figures of services/bench/scene_error.py (24 worlds), as planner/workspace.py states them."""
+def test_the_perception_margins_follow_the_measured_errors():
+    """The figures of services/bench/scene_error.py (24 worlds), combined with the robot's margin."""
+    from planner.collision import ROBOT_MARGIN
+
+    assert workspace.ROBOT_MARGIN == ROBOT_MARGIN
     worst_mm = {"deck_x": 1.7, "bar_z": 2.1, "pillar_y": 4.6, "target_xy": 6.8}
     for name, err in worst_mm.items():
-        assert 1e3 * getattr(workspace.PERCEPTION_MARGINS, name) >= err
+        assert 1e3 * workspace.SCENE_ERRORS[name] >= err
+        clearance = ROBOT_MARGIN + getattr(workspace.PERCEPTION_MARGINS, name)
+        assert clearance == pytest.approx(np.hypot(ROBOT_MARGIN, workspace.SCENE_ERRORS[name]))
+    assert workspace.beyond_robot_margin(0.0) == 0.0
 
 
 def test_place_points_stay_on_the_footprint_centre_first():
-    ws = layout.workspace_of(default(), margins=workspace.Margins(target_xy=0.007))
+    ws = layout.workspace_of(default(), margins=workspace.Margins(target_xy=0.007))  # 1.8 cm of slack
     pts = ws.place_positions("high")
     np.testing.assert_allclose(pts[0], ws.place_position("high"))
     t = ws.targets["high"]
