@@ -4,8 +4,11 @@ The scene comes from the planner's Workspace (planner/workspace.py: perceived fu
 perception margin, the cell's table, the object). Tests run on
 forward-kinematic frames (M, 7, 4, 4), vectorised over postures. Margins (why): the robot's shapes get
 ROBOT_MARGIN = 5 mm of clearance (tracking error of the twin's PD drives); a held object is tested
-with OBJECT_MARGIN = -2 mm, so resting on the table or a target at the grasp and the place is contact,
-not collision.
+with OBJECT_MARGIN = -2 mm against its supports (SUPPORTS: table, targets), so resting on them at the
+grasp and the place is contact, not collision; against the bridge it keeps CARRIED_MARGIN = 10 mm: a
+PG-held object swings in the pinch during a transport (measured in the twin: tilted 6.5 deg, its lower
+corner 9 mm off the rigid hold), and with -2 mm a PG + AT planned on the perceived default scene clipped
+the back edge of a pillar's top with the object's swinging corner.
 
 Self-collision (issue 11): the hand and the carried object against the arm's own links. The joint
 limits keep the arm from folding into itself, but not a carried object or the hand from swinging into
@@ -27,6 +30,8 @@ from planner.workspace import TABLE_EXTENT, Box, Workspace
 
 ROBOT_MARGIN = 0.005
 OBJECT_MARGIN = -0.002
+SUPPORTS = ("table", "target")  # what a carried object may rest on (OBJECT_MARGIN)
+CARRIED_MARGIN = 0.010  # m a carried object keeps to everything else: it swings in the hand (see above)
 SELF_PAIRS = (  # (robot box, arm capsule) pairs that may meet; the others are joined or cannot reach
     *(("object", c) for c in ("base", "upper_arm", "forearm")),
     *((h, c) for h in ("palm", "thumb", "fingers") for c in ("base", "upper_arm")),
@@ -133,8 +138,13 @@ def contacts(scene: Scene, b: Bodies) -> dict[str, np.ndarray]:
         return {n: np.zeros((m, 0), bool) for n in (*b.cap_names, *b.box_names)}
     for i, name in enumerate(b.cap_names):
         out[name] = capsules_hit_boxes(b.cap_p0[i], b.cap_p1[i], b.cap_r[i], scene.lo, scene.hi, ROBOT_MARGIN)
+    support = np.isin(np.array(scene.kinds), SUPPORTS)[:, None]
     for i, name in enumerate(b.box_names):
-        out[name] = obbs_hit_boxes(b.box_c[i], b.box_rot[i], b.box_half[i], scene.lo, scene.hi, b.box_margin[i])
+        if b.box_margin[i] == OBJECT_MARGIN:  # the carried object: its supports by contact, the rest kept clear
+            m = np.where(support, OBJECT_MARGIN, CARRIED_MARGIN)
+            out[name] = obbs_hit_boxes(b.box_c[i], b.box_rot[i], b.box_half[i], scene.lo - m, scene.hi + m, 0.0)
+        else:
+            out[name] = obbs_hit_boxes(b.box_c[i], b.box_rot[i], b.box_half[i], scene.lo, scene.hi, b.box_margin[i])
     return out
 
 
