@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bus.fake import FakeNetwork, open_fake_bus
-from bus.messages import Ack, Calibrate, CameraInfo
+from bus.messages import Calibrate, CameraInfo, CheckerboardShown
 from services.nodes import camera, tracking
 from services.nodes.tracking import FrameTracker, TrackingConfig
 from services.vision.calibration import camera_fingerprint, stored_rig, with_fingerprint
@@ -29,12 +29,12 @@ class Twin:
         self.bus, self.frames, self.shown = bus, twin_frames, 0
         bus.serve(bus.keys.twin_calibrate, Calibrate, self.show_board)
 
-    async def show_board(self, req: Calibrate) -> Ack:
+    async def show_board(self, req: Calibrate) -> CheckerboardShown:
         self.shown += 1
         for k, (a, b) in enumerate(zip(self.frames["calib_left"][:req.n], self.frames["calib_right"][:req.n])):
             await self.bus.publish(self.bus.keys.camera_frame("left"), camera.encode_frame("left", 100 + k, 0.0, a))
             await self.bus.publish(self.bus.keys.camera_frame("right"), camera.encode_frame("right", 100 + k, 0.0, b))
-        return Ack(note=f"checkerboard frames 100..{100 + req.n - 1}")
+        return CheckerboardShown(first=100, last=100 + req.n - 1)
 
 
 async def _start(twin_frames, path, true_cameras=False):
