@@ -14,7 +14,7 @@ import pytest
 
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import (Ack, Decision, DemoDone, Outcome, PlanRequest, PlayDemo, Reset, Scene, SceneQuery, Stage,
-                          Trajectory, TrialStart)
+                          Trajectory, TrialStart, TrialStarted)
 from planner.kinematics import fk
 from services.nodes.planner import PlannerConfig, PlannerService
 from services.nodes.planner import serve as serve_planner
@@ -39,15 +39,18 @@ class StandIns:
     def __init__(self, bus, scene: Scene):
         self.bus, self.scene, self.requests, self.executed = bus, scene, [], []
         k = bus.keys
-        for key, typ in ((k.twin_stage, Stage), (k.twin_reset, Reset), (k.tracking_trial, TrialStart),
-                         (k.cognition_trial, TrialStart)):
+        for key, typ in ((k.twin_stage, Stage), (k.twin_reset, Reset), (k.tracking_trial, TrialStart)):
             bus.serve(key, typ, self.ack)
+        bus.serve(k.cognition_trial, TrialStart, self.cognition)
         bus.serve(k.twin_demo, PlayDemo, self.demo)
         bus.serve(k.twin_execute, Trajectory, self.execute)
         bus.serve(k.tracking_scene_query, SceneQuery, self.query)
 
     async def ack(self, req):
         return Ack()
+
+    async def cognition(self, req: TrialStart):
+        return TrialStarted(trial=req.trial, links="naive", incarnation="one")
 
     async def query(self, req):
         return self.scene
@@ -57,7 +60,7 @@ class StandIns:
         await self.bus.publish(k.tracking_scene, self.scene)
         await self.bus.publish(k.cognition_decision, Decision(
             t=1.4, goal="low", grip="FG", transport="BT", chain="FG-BT", t_goal=1.4, t_grip=1.2, t_transport=1.3,
-            t_chain=1.25, complete=True))
+            t_chain=1.25, complete=True, incarnation="one"))
         return DemoDone(t=2.0, duration=1.5, placed_at="low", frames=20)
 
     async def execute(self, req: Trajectory):
@@ -117,7 +120,7 @@ class Blind(StandIns):
     async def demo(self, req):
         await self.bus.publish(self.bus.keys.cognition_decision, Decision(
             t=1.4, goal="low", grip="FG", transport="BT", chain="FG-BT", t_goal=1.4, t_grip=1.2, t_transport=1.3,
-            t_chain=1.25, complete=True))
+            t_chain=1.25, complete=True, incarnation="one"))
         return DemoDone(t=2.0, duration=1.5, placed_at="low", frames=20)
 
 
