@@ -52,9 +52,10 @@ def oracle(world, goal: str) -> dict:
     the true scene with the robot's bar? {"ok", "reason"}."""
     from planner import robot
     from planner.act import prepare_act
+    from twin.layout import workspace_of
 
     grip, transport = cmp.GOAL_ACT[goal]
-    p = prepare_act(robot.load_or_default(), world, grip, transport, goal)
+    p = prepare_act(robot.load_or_default(), workspace_of(world), grip, transport, goal)  # the truth, no margins
     return {"ok": bool(p.ok), "reason": "" if p.ok else f"no goal posture with full knowledge: {p.reason}"}
 
 
