@@ -10,6 +10,7 @@ import pytest
 from bus.messages import Evidence
 from planner import follow, robot
 from planner.collision import scene_from
+from twin.layout import workspace_of
 from planner.robot import HOME
 from services.protocol.viapoint import demonstrated_path
 from twin import demo_plan, layout
@@ -70,7 +71,7 @@ def model():
 
 def test_the_arm_follows_the_seen_pg_path_without_touching_the_scene(model):
     p = demonstrated_path(track(PG_HIGH))
-    scene = scene_from(PG_HIGH, object_at=None)
+    scene = scene_from(workspace_of(PG_HIGH), object_at=None)
     r = follow.follow_act(model, "PG", PG_HIGH.object.size, p.approach, p.carried, p.withdraw, HOME, scene)
     assert r.ok, r.reason
     tr = r.trajectory
@@ -83,9 +84,9 @@ def test_the_arm_follows_the_seen_pg_path_without_touching_the_scene(model):
 def test_copying_the_fg_path_the_human_took_without_the_bar_drives_the_hand_into_the_robots_bar(model):
     sc = default().with_demonstration(grip="FG", transport="AT", goal="high", bar=False)
     p = demonstrated_path(track(sc))
-    scene = scene_from(sc, object_at=None)  # the robot's bar is there
+    scene = scene_from(workspace_of(sc), object_at=None)  # the robot's bar is there
     r = follow.follow_act(model, "FG", sc.object.size, p.approach, p.carried, p.withdraw, HOME, scene)
     assert r.ok  # it has IK: the copy is executed, and runs into the bar (the twin's physics, test_stack)
     from planner.act import prepare_act
 
-    assert not prepare_act(model, sc, "FG", "AT", "high").ok  # no collision-free FG place posture exists
+    assert not prepare_act(model, workspace_of(sc), "FG", "AT", "high").ok  # no collision-free FG place posture exists
