@@ -24,7 +24,7 @@ from pathlib import Path
 
 from bus.config import BusConfig
 from bus.inbox import Queue
-from bus.messages import Ack, Decision, DemoDone, FrameAck, PlayDemo, Reset, Stage, TrialStart
+from bus.messages import Ack, Decision, DemoDone, FrameAck, PlayDemo, Reset, Stage, TrialStart, TrialStarted
 from bus.session import open_bus
 from services.commands import demo
 from services.commands.record import record
@@ -49,7 +49,7 @@ async def demonstrate(out: Path) -> None:
         await bus.request(k.twin_reset, Reset(), Ack, timeout=60)
         start = TrialStart(trial=1, experiment="fixture", weights="naive")
         await bus.request(k.tracking_trial, start, Ack, timeout=10)
-        await bus.request(k.cognition_trial, start, Ack, timeout=10)
+        await bus.request(k.cognition_trial, start, TrialStarted, timeout=10)
         done = await bus.request(k.twin_demo, PlayDemo(), DemoDone, timeout=300)
         first = (await acks.recv(timeout=60)).index  # the demonstration's first stereo frame
         newest = first

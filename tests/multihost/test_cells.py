@@ -23,7 +23,7 @@ from bus import codec
 from bus.config import BusConfig
 from bus.errors import RemoteError
 from bus.inbox import Queue
-from bus.messages import Ack, TrialStart
+from bus.messages import TrialStart, TrialStarted
 from bus.session import open_bus
 from tests.deploy.launcher_helpers import free_port
 
@@ -106,7 +106,7 @@ def cells(tmp_path_factory):
                 for cell in CELLS:
                     key = f"mf/{cell}/cognition/trial"
                     try:
-                        await bus.request(key, TrialStart(trial=99, experiment="check", weights="links"), Ack,
+                        await bus.request(key, TrialStart(trial=99, experiment="check", weights="links"), TrialStarted,
                                           timeout=10.0)
                         links[cell] = "loaded"
                     except RemoteError as exc:
