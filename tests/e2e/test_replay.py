@@ -45,16 +45,42 @@ def stack(tmp_path_factory):
     run_dir.mkdir()
     env = demo.stack_env(run_dir, paced=False)
     env["MF_CELL"] = f"replay{uuid.uuid4().hex[:6]}"  # a cell of its own: nothing else can leak in
-    up = subprocess.run([sys.executable, "-m", "services.cli", "up", "-d", "--only", STACK, "--no-deps",
-                         "--run-dir", str(run_dir), "--wait-timeout", "180"], env=env, cwd=REPO,
-                        capture_output=True, text=True, timeout=300)
+    # No twin to calibrate from: tracking takes the recorded cameras' parameters (the explicit test option)
+    # and declares itself alive once it has them, so the recorded CameraInfo is announced while `up` waits.
+    env["MF_TRACKING_TRUE_CAMERAS"] = "1"
+    up = subprocess.Popen([sys.executable, "-m", "services.cli", "up", "-d", "--only", STACK, "--no-deps",
+                           "--run-dir", str(run_dir), "--wait-timeout", "180"], env=env, cwd=REPO,
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    asyncio.run(announce_recorded_cameras(env, up))
+    out, err = up.communicate(timeout=300)
     try:
-        assert up.returncode == 0, up.stdout + up.stderr
+        assert up.returncode == 0, out + err
         state = json.loads(next((run_dir / "launcher").glob("*.json")).read_text())
         assert set(state["selected"]) == set(STACK.split(","))  # --no-deps: no camera, no twin
         yield {"env": env, "run_dir": run_dir}
     finally:
         demo.down(env)
+
+
+async def announce_recorded_cameras(env, up: subprocess.Popen) -> None:
+    """Publish the recording's CameraInfo (as the absent camera service would) until `up` has returned."""
+    from bus.keys import Keys
+    from bus.messages import CameraInfo
+
+    _, records = read(FIXTURE)
+    infos = {r.key.rsplit("/", 1)[1]: decode(CameraInfo, r.payload) for r in records if "/camera/info/" in r.key}
+    keys = Keys(env["MF_CELL"])
+    config = BusConfig(cell=env["MF_CELL"], mode="client",
+                       connect=(f"tcp/127.0.0.1:{env['MF_ROUTER_PORT']}",))
+    while up.poll() is None:
+        try:
+            async with open_bus(config, service="camera-stand-in", alive=False) as bus:
+                while up.poll() is None:
+                    for camera, info in infos.items():
+                        await bus.publish(keys.camera_info(camera), info)
+                    await asyncio.sleep(0.5)
+        except Exception:  # noqa: BLE001 - the router is not up yet: try again
+            await asyncio.sleep(0.5)
 
 
 def mf(env, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
