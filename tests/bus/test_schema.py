@@ -47,9 +47,8 @@ def test_nested_types_are_referenced_once():
 
 
 def test_from_json_builds_arrays_bytes_and_nested_messages():
-    req = from_json(m.PlanRequest, {"start": [0, 0.1, 0, 0, 0, 0], "goal": "high", "grip": "PG", "transport": "AT",
-                                    "t": 2})
-    assert req.start.dtype == np.float64 and req.start[1] == 0.1 and req.t == 2.0
+    traj = from_json(m.Trajectory, {"times": [0, 1], "q": [[0, 0.1, 0, 0, 0, 0], [0] * 6], "t": 2})
+    assert traj.q.dtype == np.float64 and traj.q[0, 1] == 0.1 and traj.t == 2.0
     frame = from_json(m.Frame, {"t": 0, "camera": "l", "index": 1, "encoding": "png", "data": "aGk=", "width": 1,
                                 "height": 1})
     assert frame.data == b"hi"
@@ -78,8 +77,8 @@ def test_from_json_names_what_is_wrong(data, says):
 
 
 def test_from_json_rejects_a_ragged_array_and_bad_base64():
-    with pytest.raises(BadMessage, match="PlanRequest.start"):
-        from_json(m.PlanRequest, {"start": [[0], [0, 1]], "goal": "high", "grip": "PG", "transport": "AT", "t": 0})
+    with pytest.raises(BadMessage, match="Trajectory.q"):
+        from_json(m.Trajectory, {"times": [0, 1], "q": [[0], [0, 1]], "t": 0})
     with pytest.raises(BadMessage, match="base64"):
         from_json(m.Frame, {"t": 0, "camera": "l", "index": 1, "encoding": "png", "data": "***", "width": 1,
                             "height": 1})
