@@ -53,6 +53,7 @@ DEFAULT_MAX_BYTES = 8 * 1024 * 1024
 SCENARIO_MAX_CHARS = 64 * 1024
 NAME_MAX_CHARS = 64  # labels a peer chooses (experiment names, target names)
 MAX_TARGETS = 8  # targets of a Scene: the bridge paradigm has two; PFC holds a few goals at most
+MAX_ACTS = 8  # grasp-and-place acts in one demonstrated sequence (issue 16: the paper's next step has two)
 REGISTRY: dict[str, type[Message]] = {}  # class name -> type, every message type defined anywhere
 
 
@@ -436,6 +437,9 @@ class Evidence(Message):
     color_confidence: Annotated[float, Range(0.0, 1.0)]
     hand: list[float] | None  # world position (m) this frame, None when not seen
     object: list[float] | None
+    # Sequences (issue 16): which act of the demonstration (0-based) these verdicts are about; vision opens
+    # act k + 1 when the hand grasps another object. `color` is that act's object.
+    act: Annotated[int, Range(0, MAX_ACTS - 1)] = 0
 
     def validate(self) -> None:
         for name in ("hand", "object"):
@@ -515,6 +519,10 @@ class Decision(Message):
     trial: Annotated[int, Range(0, None)] = 0
     ambiguous: tuple[str, ...] = ()  # categories holding two peaks at once (then their label is None)
     incarnation: str = ""  # the deciding cognition's bus session (TrialStarted.incarnation)
+    # Sequences (issue 16): the act (0-based) this decision is for, and the object (its colour) it moves;
+    # None where the fields name no object (a single-act trial needs none: there is one object).
+    act: Annotated[int, Range(0, MAX_ACTS - 1)] = 0
+    object: Annotated[str, MaxLen(NAME_MAX_CHARS)] | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -602,6 +610,7 @@ class TrialStart(Message):
     weights: Literal["naive", "links", "keep"] = "keep"
     persist: bool = False
     overwrite: bool = False  # persist even over a links file that cannot be read (else kind UnreadableLinks)
+    acts: Annotated[int, Range(1, MAX_ACTS)] = 1  # how many grasp-and-place acts the trial's task has (issue 16)
 
 
 @dataclass(frozen=True, kw_only=True)
