@@ -10,8 +10,9 @@ Both are bounded in bytes as well as in count (`max_bytes` of undelivered payloa
 most `max_keys` keys of a wildcard, a peer choosing the keys): beyond a bound the oldest undelivered
 message goes, counted in `stats.overflowed` and per key in the bus's `drop_counts`. The hand-off from
 zenoh's thread to the loop (`Staging`) has the same bounds, so a loop that is busy for a while holds at
-most twice them. When an inbox that held more than TRIM_AFTER_BYTES or TRIM_AFTER_ITEMS drains, freed memory goes back to
-the system (bus.malloc.trim), so a flood leaves no lasting footprint.
+most twice them. When an inbox that held more than TRIM_AFTER_BYTES or TRIM_AFTER_ITEMS (or skipped or shed that much, or
+whose hand-off overflowed) drains, freed memory goes back to the system (bus.malloc.trim), so a flood
+leaves no lasting footprint.
 
 `consume(inbox, handler)` runs a handler per message and survives its exceptions (counted in
 `stats.failed`, logged through a rate limit): a service's consumer loops use it.
@@ -223,7 +224,10 @@ class Inbox(Generic[M]):
         self._items: collections.deque[tuple[Any, int]] = collections.deque()
         self._slots: dict[str, tuple[Any, int]] = {}  # Latest: key -> (newest item, its size)
         self._bytes = 0  # payload bytes waiting
-        self._held = 0  # most bytes waiting since the inbox was last empty
+        # the flood footprint since the inbox was last empty: the most bytes waiting, plus every byte skipped
+        # (Latest) or shed; a Latest inbox holds one frame per key, so under a flood of large frames only the
+        # skipped ones show what went through zenoh's and the hand-off's buffers (freed, not yet trimmed)
+        self._held = 0
         self._waiter: asyncio.Future[None] | None = None
         self._closed = False
 
@@ -239,6 +243,7 @@ class Inbox(Generic[M]):
             if old is not None:
                 self.stats.skipped += 1  # re-inserted below: delivery order follows arrival of the newest
                 self._bytes -= old[1]
+                self._held += old[1]  # a skipped message was a backlog too (its buffers are freed memory now)
             self._slots[key] = (item, size)
         else:
             self._items.append((item, size))
@@ -258,6 +263,7 @@ class Inbox(Generic[M]):
         for key, n in counts.items():
             self.stats.received += n
             self._count_drop(key, n)
+        self._held = max(self._held, TRIM_AFTER_BYTES)  # the hand-off overflowed: a flood, trim once drained
 
     def _shed(self) -> None:
         """Drop the oldest undelivered items until both bounds hold (the newest item always stays unless it
@@ -274,6 +280,7 @@ class Inbox(Generic[M]):
                     break
                 item, size = self._items.popleft()
             self._bytes -= size
+            self._held += size  # shed under a flood: its footprint counts towards the trim
             self._count_drop(str(self._extract(item)[0]))
 
     def _count_drop(self, key: str, n: int = 1) -> None:

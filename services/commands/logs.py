@@ -16,6 +16,7 @@ import argparse
 import datetime as dt
 import heapq
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -59,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
         names = pick_services(run_dir, order, args.services)
         colour = (sys.stdout.isatty() and not os.environ.get("NO_COLOR")) if args.color is None else args.color
         printer = Printer(sys.stdout, names, colour, args.timestamps)
+        if args.follow:
+            stop_on_signals()  # before the first line: whoever sees output may Ctrl-C at once
         for name, t, text in merged(run_dir, names, since, args.tail):
             printer.line(name, t, text)
         if args.follow:
@@ -179,6 +182,18 @@ def follow(run_dir: Path, names: list[str], printer: Printer, state_file: Path, 
         if not up:
             return
         time.sleep(FOLLOW_POLL_S)
+
+
+def stop_on_signals() -> None:
+    """Ctrl-C (SIGINT) and SIGTERM end a follow (exit 130). Installed on purpose: a process started in the
+    background of a non-interactive shell inherits SIGINT *ignored* and Python keeps it so, which would leave
+    a follower started by a script or a test deaf to the Ctrl-C that ends compose's `logs -f`."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
 
 
 def _size(path: Path) -> int:

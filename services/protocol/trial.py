@@ -73,12 +73,16 @@ KINDS: dict[ErrorKind, type[TrialError]] = {ErrorKind.NO_LINKS: NoLinks, ErrorKi
 class Monitor:
     """The liveliness of `services` during one trial: `fault` resolves to the first one that vanishes.
 
+    A service is watched from the moment the liveliness watch reports it alive (the watch starts with the
+    tokens alive now), so no one-off liveliness query (which a loaded machine can answer late or partly)
+    decides what is watched; a service never seen alive (the router of a fake bus) is never blamed.
     A router that goes away takes every token with it: a loss while the router's own token is gone (or
     no liveliness answer comes at all) is blamed on the router, not on whichever token zenoh reported first.
     """
 
     def __init__(self, bus, services: set[str]) -> None:
         self.bus, self.services = bus, set(services)
+        self.seen: set[str] = set()  # the watched services reported alive during this trial
         self.fault: asyncio.Future[tuple[str, str]] = asyncio.get_running_loop().create_future()
         self._watch = bus.watch_alive()
         self._task = asyncio.create_task(self._run())
@@ -89,14 +93,18 @@ class Monitor:
             now = await self.bus.alive(0.5)
         except BusError:
             now = set()
-        gone = self.services - now
+        gone = self.seen - now
         return None if not gone else "router" if "router" in gone else sorted(gone)[0]
 
     async def _run(self) -> None:
         async for service, alive in self._watch:
-            if service in self.services and not alive and not self.fault.done():
+            if service not in self.services:
+                continue
+            if alive:
+                self.seen.add(service)
+            elif service in self.seen and not self.fault.done():
                 blamed = service
-                if "router" in self.services and service != "router":
+                if "router" in self.seen and service != "router":
                     blamed = "router" if await self.missing() == "router" else service
                 if not self.fault.done():
                     self.fault.set_result((blamed, "died"))
@@ -286,8 +294,7 @@ class Trial:
         `overwrite` lets a persisting trial replace an unreadable links file."""
         self.count += 1
         rec = TrialRecord(self.count, experiment, scenario, Observation())
-        alive = await self.bus.alive(1.0)
-        self.monitor = Monitor(self.bus, {s for s in (*SERVICES, "router") if s in alive})
+        self.monitor = Monitor(self.bus, {*SERVICES, "router"})
         try:
             await self._stage(rec, scenario, experiment, weights, persist, overwrite)
             watch = self._watch(rec.observation)  # subscribed now, before the demonstration is asked for

@@ -39,6 +39,36 @@ def stack(tmp_path_factory):
                 os.kill(pid, signal.SIGKILL)
 
 
+# How long a restart may take before a test fails: only a bound on failure, each wait ends as soon as its
+# condition holds. A SIGKILLed service's restart is end_group (its child's SIGTERM), the backoff (<= 1 s),
+# a Python start with zenoh and the first health check: ~2 s idle, past 15 s on a 2-core machine at load 20
+# (what made these tests fail in a loaded full run).
+RESTART_WINDOW_S = 90.0
+
+
+async def token_gone_after_sigkill(env: dict[str, str], service: str, pid: int) -> float:
+    """SIGKILL `pid` and return the seconds until `service`'s token is reported gone, watched from one
+    session opened beforehand (so the figure is zenoh's, not a new session's start-up under load)."""
+    from bus.config import BusConfig
+    from bus.session import open_bus
+
+    async with open_bus(BusConfig.from_env(env), service="watcher", alive=False) as bus:
+        watch = bus.watch_alive()
+        try:
+            async with asyncio.timeout(RESTART_WINDOW_S):
+                async for name, alive in watch:  # starts with those alive now
+                    if name == service and alive:
+                        break
+                os.kill(pid, signal.SIGKILL)
+                killed = time.monotonic()
+                async for name, alive in watch:
+                    if name == service and not alive:
+                        return time.monotonic() - killed
+        finally:
+            watch.close()
+    raise AssertionError(f"the watch ended before {service}'s token went")
+
+
 def bus_env(stack) -> dict[str, str]:
     env = stack["env"]
     return {"MF_CELL": env["MFT_CELL"], "MF_ZENOH_MODE": "client",
@@ -144,7 +174,6 @@ def test_rerun_hub_records_into_the_run_directory(stack):
     assert (stack["run_dir"] / "run.rrd").exists()
 
 
-@pytest.mark.xfail(reason="issue 10: in one full CI run the launcher did not bring a SIGKILLed service back to healthy within the window (passes alone and in subsets; race not found yet)", strict=False)
 def test_sigkilled_on_failure_service_is_restarted_and_its_group_ended(stack):
     env = stack["env"]
     before = read_state(env)["services"]["steady"]
@@ -153,22 +182,19 @@ def test_sigkilled_on_failure_service_is_restarted_and_its_group_ended(stack):
     assert running(child)
     os.kill(before["pid"], signal.SIGKILL)
     after = wait_for(lambda: (s := read_state(env)["services"]["steady"])["pid"] != before["pid"]
-                     and s["healthy"] and s, 15, "steady to come back")
+                     and s["healthy"] and s, RESTART_WINDOW_S, "steady to come back")
     assert after["restarts"] == before["restarts"] + 1
     assert not running(child), "the killed leader's child survived in its process group"
     assert "steady" in asyncio.run(alive_now(bus_env(stack)))
 
 
-@pytest.mark.xfail(reason="issue 10: in one full CI run the launcher did not bring a SIGKILLed service back to healthy within the window (passes alone and in subsets; race not found yet)", strict=False)
 def test_sigkilled_service_leaves_the_alive_set_and_status_reports_it_down(stack):
     env = stack["env"]
     pid = read_state(env)["services"]["fragile"]["pid"]
     assert "fragile" in asyncio.run(alive_now(bus_env(stack)))
-    os.kill(pid, signal.SIGKILL)
-    killed = time.monotonic()
-    wait_for(lambda: "fragile" not in asyncio.run(alive_now(bus_env(stack), timeout=0.5)), 5,
-             "fragile to leave the alive set")
-    assert time.monotonic() - killed < 3.0
+    assert asyncio.run(token_gone_after_sigkill(bus_env(stack), "fragile", pid)) < 3.0
+    wait_for(lambda: "fragile" not in asyncio.run(alive_now(bus_env(stack), timeout=0.5)), RESTART_WINDOW_S,
+             "fragile to leave the alive set of a fresh session too")
     code, report = status_json(stack)
     assert code == 1
     assert report["services"]["fragile"]["health"] == "down"
@@ -185,20 +211,18 @@ def test_restart_no_service_is_not_restarted(stack):
     assert (stack["run_dir"] / "fragile.starts").read_text() == "1"
 
 
-@pytest.mark.xfail(reason="issue 10: in one full CI run the launcher did not bring a SIGKILLed service back to healthy within the window (passes alone and in subsets; race not found yet)", strict=False)
 def test_always_restarts_the_router_and_services_come_back_on_the_bus(stack):
     env = stack["env"]
     before = read_state(env)["services"]["router"]
     os.kill(before["pid"], signal.SIGKILL)
     after = wait_for(lambda: (s := read_state(env)["services"]["router"])["pid"] != before["pid"]
-                     and s["healthy"] and s, 15, "the router to come back")
+                     and s["healthy"] and s, RESTART_WINDOW_S, "the router to come back")
     assert after["restarts"] == before["restarts"] + 1
     # zenoh clients reconnect to the new router and declare their tokens again
-    wait_for(lambda: {"steady", "flaky"} <= set(asyncio.run(alive_now(bus_env(stack), timeout=0.5))), 15,
+    wait_for(lambda: {"steady", "flaky"} <= set(asyncio.run(alive_now(bus_env(stack), timeout=0.5))), RESTART_WINDOW_S,
              "steady and flaky to be alive through the new router")
 
 
-@pytest.mark.xfail(reason="issue 10: in one full CI run the launcher did not bring a SIGKILLed service back to healthy within the window (passes alone and in subsets; race not found yet)", strict=False)
 def test_down_leaves_no_process_behind(stack):
     env = stack["env"]
     pids = stack_pids(read_state(env))

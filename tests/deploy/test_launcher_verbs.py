@@ -150,9 +150,26 @@ def test_restart_replaces_the_process_and_logs_follow_it(stack):
                  "the stop in steady's log")
     finally:
         follower.send_signal(signal.SIGINT)
-        followed, _ = follower.communicate(timeout=10)
+        followed, _ = follower.communicate(timeout=30)
     assert "steady   | [launcher" in followed and "stopped on request" in followed
     assert f"started pid {after['pid']}" in followed
+
+
+def test_logs_follow_stops_on_ctrl_c_even_when_started_with_sigint_ignored(stack):
+    # A background job of a non-interactive shell (a script, CI) inherits SIGINT ignored; `logs -f` still
+    # ends on Ctrl-C, as compose's does (it installs the handler itself).
+    follower = subprocess.Popen([sys.executable, "-m", "services.cli", "logs", "--file", str(TEST_COMPOSE), "-f",
+                                 "--tail", "1", "steady"], env=stack["env"], cwd=REPO, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        assert follower.stdout.readline().startswith("steady   | ")  # the last line: it is following now
+        follower.send_signal(signal.SIGINT)
+        follower.communicate(timeout=30)
+    finally:
+        if follower.poll() is None:
+            follower.kill()
+    assert follower.returncode == 130
 
 
 def test_stop_leaves_the_service_down_and_start_brings_it_back(stack):

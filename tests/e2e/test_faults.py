@@ -82,7 +82,6 @@ SERVICES = ["cognition", "tracking", "camera", "planner", "router", "twin"]
 
 
 @pytest.mark.asyncio
-@pytest.mark.xfail(reason="issue 10: in one full CI run the launcher did not bring a SIGKILLed service back to healthy within the window (passes alone and in subsets; race not found yet)", strict=False)
 async def test_a_service_killed_mid_trial_fails_the_trial_naming_it_and_the_step(stack):
     restart_s = {}
     async with open_bus(service="fault-test", alive=False) as bus:
