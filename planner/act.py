@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from planner.collision import scene_from
-from planner.constraint import Constraint, interpolate, motion_valid
+from planner.constraint import Constraint, first_invalid, paths_valid
 from planner.errors import PlannerInputError
 from planner.goals import PostureSet, grasp_holds, offset_paths, posture_sets
 from planner.grasp import APPROACH, LIFT, UP, approach_direction, check_grip, flange_rotations
@@ -165,17 +165,16 @@ def prepare_act(model: RobotModel, ws: Workspace, grip: str, primitive: str, goa
     grasps = posture_sets(model, grip, x1, holds, rots, carry)
     families = []
     rejected: dict = {}
-    for ps in grasps:
+    paths = _offsets(model, grip, grasps)
+    for ps, (back, ok1, up, ok2) in zip(grasps, paths):
         for k, v in ps.rejected.items():
             rejected[k] = rejected.get(k, 0) + v
         if len(ps.q) == 0:
             continue
-        approach = approach_direction(model, grip, ps.rot_f)
-        back, ok1 = offset_paths(model, ps.q, -APPROACH * approach)  # grasp -> pre-grasp
-        up, ok2 = offset_paths(model, ps.q, LIFT * UP)  # grasp -> lift
-        keep = [i for i in np.nonzero(ok1 & ok2)[0]
-                if c_reach.valid(back[i, -1])[0] and _path_ok(c_open, back[i]) and _path_ok(carry(ps.held), up[i])]
-        if keep:
+        cand = np.nonzero(ok1 & ok2)[0]  # the checks batched over every candidate (constraint.paths_valid)
+        fine = c_reach.valid(back[cand, -1]) & paths_valid(c_open, back[cand]) & paths_valid(carry(ps.held), up[cand])
+        keep = cand[fine]
+        if len(keep):
             families.append(Family(ps, back[keep][:, ::-1], up[keep]))
     tele["grasp_postures"] = int(sum(len(f.approaches) for f in families))
     if not families:
@@ -218,31 +217,51 @@ def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: lis
     flat_holds = [f.grasp.held for f in families for _ in place_rots]
     flat_rots = np.concatenate([place_rots for _ in families])
     all_sets = posture_sets(model, grip, target, flat_holds, flat_rots, carry)  # one batched IK
+    all_paths = _offsets(model, grip, all_sets)  # place -> retreat, place -> pre-place
     for n, fam in enumerate(families):
         c_carry = carry(fam.grasp.held)
         sets = all_sets[n * len(place_rots):(n + 1) * len(place_rots)]
         lowers, retreats = [], []
-        for s in sets:
+        for s, (back, ok2, up, ok1) in zip(sets, all_paths[n * len(place_rots):(n + 1) * len(place_rots)]):
             solved += s.solved
             for k, v in s.rejected.items():
                 place_rejected[k] = place_rejected.get(k, 0) + v
             if len(s.q) == 0:
                 continue
-            up, ok1 = offset_paths(model, s.q, LIFT * UP)  # place -> pre-place
-            back, ok2 = offset_paths(model, s.q, -APPROACH * approach_direction(model, grip, s.rot_f))
-            for i in np.nonzero(ok1 & ok2)[0]:
-                if not _path_ok(c_carry, up[i]):
-                    key = f"lowering onto the target: {_first_bad(c_carry, up[i])}"
-                    place_rejected[key] = place_rejected.get(key, 0) + 1
-                elif not _path_ok(c_open, back[i]):
-                    key = f"retreat with the open hand: {_first_bad(c_open, back[i])}"
-                    place_rejected[key] = place_rejected.get(key, 0) + 1
-                else:
-                    lowers.append(up[i][::-1])
-                    retreats.append(back[i])
+            cand = np.nonzero(ok1 & ok2)[0]  # lowering checked first, the retreat only where it passed
+            lowering = paths_valid(c_carry, up[cand])
+            retreat = np.zeros(len(cand), bool)
+            retreat[lowering] = paths_valid(c_open, back[cand[lowering]])
+            why = dict(zip(cand[~lowering], (f"lowering onto the target: {w}"
+                                             for w in first_invalid(c_carry, up[cand[~lowering]]))))
+            why.update(zip(cand[lowering & ~retreat], (f"retreat with the open hand: {w}"
+                                                       for w in first_invalid(c_open, back[cand[lowering & ~retreat]]))))
+            for i in sorted(why):  # counted in candidate order: the most frequent reason, ties to the first
+                place_rejected[why[i]] = place_rejected.get(why[i], 0) + 1
+            for i in cand[lowering & retreat]:
+                lowers.append(up[i][::-1])
+                retreats.append(back[i])
         if lowers:
             plans.append(PlacePlan(fam, np.array(lowers), np.array(retreats)))
     return plans, place_rejected, solved
+
+
+def _offsets(model: RobotModel, grip: str, sets: list[PostureSet]) -> list[tuple]:
+    """For each posture set: (back, ok_back, up, ok_up), the straight moves of its postures APPROACH
+    back along the approach direction (grasp -> pre-grasp, place -> retreat) and LIFT up (grasp -> lift,
+    place -> pre-place), from goals.offset_paths; one batched IK per step for all the sets' postures
+    (each posture's path is what its own call would give: the IK rows are independent)."""
+    q = np.concatenate([s.q for s in sets]) if sets else np.zeros((0, model.dof))
+    back_dir = np.concatenate([np.tile(-APPROACH * approach_direction(model, grip, s.rot_f), (len(s.q), 1))
+                               for s in sets]) if sets else np.zeros((0, 3))
+    back, ok_back = offset_paths(model, q, back_dir)
+    up, ok_up = offset_paths(model, q, LIFT * UP)
+    out, i = [], 0
+    for s in sets:
+        j = i + len(s.q)
+        out.append((back[i:j], ok_back[i:j], up[i:j], ok_up[i:j]))
+        i = j
+    return out
 
 
 def plan_act(model: RobotModel, net: PostureNetwork, ws: Workspace, start: np.ndarray, grip: str,
@@ -289,19 +308,6 @@ def plan_act(model: RobotModel, net: PostureNetwork, ws: Workspace, start: np.nd
         tele["plan_ms"] = 1e3 * (time.perf_counter() - t0)
         return PlanResult(True, "ok", traj, tele, phases)
     return _fail(last, tele, t0)
-
-
-def _path_ok(c: Constraint, path: np.ndarray) -> bool:
-    """Every posture valid and every step between them densely valid."""
-    return bool(c.valid(path).all()) and all(motion_valid(c, a, b) for a, b in zip(path[:-1], path[1:]))
-
-
-def _first_bad(c: Constraint, path: np.ndarray) -> str:
-    for a, b in zip(path[:-1], path[1:]):
-        for q in interpolate(a, b):
-            if not c.valid(q)[0]:
-                return c.why(q)
-    return "valid"
 
 
 def _timed(model: RobotModel, phases: dict[str, Phase], grip: str) -> Trajectory:

@@ -68,3 +68,44 @@ def interpolate(a: np.ndarray, b: np.ndarray, step: float = DENSE_STEP) -> np.nd
 
 def motion_valid(c: Constraint, a: np.ndarray, b: np.ndarray, step: float = DENSE_STEP) -> bool:
     return bool(c.valid(interpolate(a, b, step)).all())
+
+
+def dense_paths(paths: np.ndarray, step: float = DENSE_STEP) -> tuple[np.ndarray, np.ndarray]:
+    """Every posture `motion_valid` would test along each polyline of `paths` (P, L, 6), in path order,
+    all at once: (points (N, 6), owner (N,) the path each belongs to). Segment by segment the points are
+    bit for bit those of `interpolate` (t = k * (1 / n), the last exactly 1, as np.linspace makes
+    them), so a batched check decides exactly what the segment-by-segment one does."""
+    paths = np.asarray(paths, float)
+    p, length, dof = paths.shape
+    if p == 0 or length == 0:
+        return np.empty((0, dof)), np.empty(0, np.int64)
+    if length == 1:
+        return paths[:, 0].copy(), np.arange(p)
+    a, b = paths[:, :-1].reshape(-1, dof), paths[:, 1:].reshape(-1, dof)
+    n = np.maximum(1, np.ceil(np.abs(b - a) @ LEVER / step).astype(np.int64))  # (S,) steps per segment
+    seg = np.repeat(np.arange(len(n)), n + 1)
+    k = np.arange(len(seg)) - np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
+    t = k * (1.0 / n[seg])
+    t[k == n[seg]] = 1.0
+    points = a[seg] + t[:, None] * (b[seg] - a[seg])
+    return points, seg // (length - 1)
+
+
+def paths_valid(c: Constraint, paths: np.ndarray, step: float = DENSE_STEP) -> np.ndarray:
+    """(P,) True where every posture of path p and every straight step between them is densely valid
+    (what `c.valid(path).all()` and `motion_valid` on each step say), in one vectorised test."""
+    paths = np.asarray(paths, float)
+    points, owner = dense_paths(paths, step)
+    bad = np.bincount(owner[~c.valid(points)], minlength=len(paths)) if len(points) else np.zeros(len(paths))
+    return bad == 0
+
+
+def first_invalid(c: Constraint, paths: np.ndarray, step: float = DENSE_STEP) -> list[str]:
+    """For each path of `paths` (P, L, 6): why its first failing posture (in path order, densely) fails,
+    or "valid"; one vectorised validity test for all of them."""
+    points, owner = dense_paths(paths, step)
+    bad = np.nonzero(~c.valid(points))[0] if len(points) else np.zeros(0, np.int64)
+    first: dict[int, int] = {}
+    for i in bad[::-1]:  # descending, so the earliest failure of each path is written last
+        first[int(owner[i])] = int(i)
+    return [c.why(points[first[p]]) if p in first else "valid" for p in range(len(paths))]

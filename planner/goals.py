@@ -66,12 +66,13 @@ def grasp_holds(model: RobotModel, grip: str, center: np.ndarray, size: np.ndarr
 
 def offset_paths(model: RobotModel, q: np.ndarray, offset: np.ndarray, step: float = 0.01,
                  params: IKParams = IKParams()) -> tuple[np.ndarray, np.ndarray]:
-    """Straight Cartesian moves of the flange from postures q (P, 6) by `offset` (3,) m, orientation
-    kept: IK at poses `step` m apart, each seeded at the previous one, so the joint path follows the
-    line (a joint-space straight segment between the ends could dip by centimetres).
+    """Straight Cartesian moves of the flange from postures q (P, 6) by `offset` (3,) m, or one offset
+    per posture (P, 3) of one length (one batched IK per step for them all), orientation kept: IK at
+    poses `step` m apart, each seeded at the previous one, so the joint path follows the line (a
+    joint-space straight segment between the ends could dip by centimetres).
     Returns (paths (P, n + 1, 6) starting at q, ok (P,))."""
     q = np.atleast_2d(q)
-    n = max(1, int(np.ceil(np.linalg.norm(offset) / step)))
+    n = max(1, int(np.ceil(max((np.linalg.norm(o) for o in np.atleast_2d(offset)), default=0.0) / step)))
     out = np.empty((len(q), n + 1, q.shape[1]))
     out[:, 0] = q
     ok = np.ones(len(q), bool)
