@@ -171,10 +171,42 @@ def self_contacts(b: Bodies) -> dict[tuple[str, str], np.ndarray]:
 
 def in_collision(scene: Scene, b: Bodies) -> np.ndarray:
     """(M,) True where any shape overlaps any scene box, or the hand or the carried object meets the
-    arm: membership of P_O."""
-    hits = [h.any(axis=1) for h in contacts(scene, b).values()]
-    hits += list(self_contacts(b).values())
-    return np.any(hits, axis=0)
+    arm: membership of P_O. The same tests as `contacts` and `self_contacts` (which name the shapes
+    for reasons), with the shapes of one kind stacked into one call each: the planner's hot path."""
+    m = b.cap_p0.shape[1]
+    hit = np.zeros(m, bool)
+    if scene.lo.shape[0]:
+        c = len(b.cap_names)
+        caps = capsules_hit_boxes(b.cap_p0.reshape(-1, 3), b.cap_p1.reshape(-1, 3), np.repeat(b.cap_r, m),
+                                  scene.lo, scene.hi, ROBOT_MARGIN)
+        hit |= caps.reshape(c, m, -1).any(axis=(0, 2))
+        robot = np.nonzero(b.box_margin != OBJECT_MARGIN)[0]
+        for margin in np.unique(b.box_margin[robot]):  # one call per margin (all ROBOT_MARGIN today)
+            use = robot[b.box_margin[robot] == margin]
+            half = np.repeat(b.box_half[use], m, axis=0)
+            boxes = obbs_hit_boxes(b.box_c[use].reshape(-1, 3), b.box_rot[use].reshape(-1, 3, 3), half,
+                                   scene.lo, scene.hi, float(margin))
+            hit |= boxes.reshape(len(use), m, -1).any(axis=(0, 2))
+        support = np.isin(np.array(scene.kinds), SUPPORTS)[:, None]
+        for i in np.nonzero(b.box_margin == OBJECT_MARGIN)[0]:  # the carried object (see `contacts`)
+            mg = np.where(support, OBJECT_MARGIN, CARRIED_MARGIN)
+            hit |= obbs_hit_boxes(b.box_c[i], b.box_rot[i], b.box_half[i], scene.lo - mg, scene.hi + mg, 0.0).any(axis=1)
+    pairs = [(b.box_names.index(x), b.cap_names.index(y)) for x, y in SELF_PAIRS
+             if x in b.box_names and y in b.cap_names]
+    if pairs:
+        i, j = np.array(pairs).T
+        p0, p1 = b.cap_p0[j].reshape(-1, 3), b.cap_p1[j].reshape(-1, 3)
+        r = np.repeat(b.cap_r[j], m)
+        c, half = b.box_c[i].reshape(-1, 3), np.repeat(b.box_half[i], m, axis=0)
+        d = p1 - p0
+        t = np.clip(np.einsum("mi,mi->m", c - p0, d) / np.maximum(np.einsum("mi,mi->m", d, d), 1e-12), 0.0, 1.0)
+        far = np.linalg.norm(c - (p0 + t[:, None] * d), axis=1) > r + np.linalg.norm(half, axis=1) + ROBOT_MARGIN
+        near = np.nonzero(~far)[0]
+        if near.size:
+            self_hit = capsules_hit_obbs(p0[near], p1[near], r[near] + ROBOT_MARGIN, c[near],
+                                         b.box_rot[i].reshape(-1, 3, 3)[near], half[near])
+            hit[near[self_hit] % m] = True
+    return hit
 
 
 def first_contact(scene: Scene, b: Bodies, index: int) -> str | None:

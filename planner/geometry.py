@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-_GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
-_GOLDEN_STEPS = 40  # interval shrinks to 0.618**40 = 4e-9 of the segment length
-
 
 def point_box_distance2(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Squared distance from points p (..., 3) to boxes [lo, hi] (..., 3), broadcasting."""
@@ -53,31 +50,35 @@ def capsules_hit_boxes(p0: np.ndarray, p1: np.ndarray, radius: np.ndarray | floa
 
 
 def segment_box_distance2(a: np.ndarray, d: np.ndarray, blo: np.ndarray, bhi: np.ndarray) -> np.ndarray:
-    """Squared distance (P,) from segments a + t d, t in [0, 1] (P, 3), to boxes [blo, bhi] (P, 3), pairwise."""
-    # squared distance to a convex set along a line is convex in t: golden-section search finds its min
+    """Squared distance (P,) from segments a + t d, t in [0, 1] (P, 3), to boxes [blo, bhi] (P, 3), pairwise.
+
+    Exact, in closed form: along the segment the squared distance is a convex piecewise quadratic whose
+    pieces end where the segment crosses one of the box's six face planes (t = (bound - a) / d). On each
+    piece the same axes lie outside the box, so its minimum is the stationary point of their sum of
+    squares, clipped to the piece; the least of the seven pieces' minima is the distance. (A golden-section
+    search did the same in 40 iterations of ~10 array operations each: this is ~20 operations in all.)"""
     n = len(a)
-    left, right = np.zeros(n), np.ones(n)
-    x1 = right - _GOLDEN * (right - left)
-    x2 = left + _GOLDEN * (right - left)
-    f1 = point_box_distance2(a + x1[:, None] * d, blo, bhi)
-    f2 = point_box_distance2(a + x2[:, None] * d, blo, bhi)
-    for _ in range(_GOLDEN_STEPS):
-        move = f1 > f2  # the minimum lies right of x1
-        left = np.where(move, x1, left)
-        right = np.where(move, right, x2)
-        nx1 = np.where(move, x2, right - _GOLDEN * (right - left))
-        nx2 = np.where(move, left + _GOLDEN * (right - left), x1)
-        nf = point_box_distance2(a + np.where(move, nx2, nx1)[:, None] * d, blo, bhi)
-        f1, f2 = np.where(move, f2, nf), np.where(move, nf, f1)
-        x1, x2 = nx1, nx2
-    t = (left + right) / 2
-    best = np.minimum(np.minimum(f1, f2), point_box_distance2(a + t[:, None] * d, blo, bhi))
-    return np.minimum(best, np.minimum(point_box_distance2(a, blo, bhi), point_box_distance2(a + d, blo, bhi)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = np.concatenate([(blo - a) / d, (bhi - a) / d], axis=1)  # (P, 6) where the planes are crossed
+    cross = np.where(np.isfinite(cross), np.clip(cross, 0.0, 1.0), 0.0)  # parallel axes: no crossing
+    knots = np.sort(np.concatenate([np.zeros((n, 1)), cross, np.ones((n, 1))], axis=1), axis=1)  # (P, 8)
+    t0, t1 = knots[:, :-1], knots[:, 1:]  # (P, 7) pieces
+    p = a[:, None, :] + ((t0 + t1) / 2)[..., None] * d[:, None, :]  # each piece's midpoint (P, 7, 3)
+    below, above = p < blo[:, None, :], p > bhi[:, None, :]
+    bound = np.where(below, blo[:, None, :], bhi[:, None, :])
+    dd = np.where(below | above, d[:, None, :], 0.0)  # only the axes outside the box on that piece
+    num = -np.einsum("pki,pki->pk", dd, a[:, None, :] - bound)
+    den = np.einsum("pki,pki->pk", dd, dd)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(den > 0.0, num / den, t0)
+    t = np.clip(t, t0, t1)
+    f = point_box_distance2(a[:, None, :] + t[..., None] * d[:, None, :], blo[:, None, :], bhi[:, None, :])
+    return f.min(axis=1)
 
 
 def capsules_hit_obbs(p0: np.ndarray, p1: np.ndarray, radius: float, center: np.ndarray, rot: np.ndarray,
                       half: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """Pairwise: capsule i (segment p0[i]-p1[i] (M, 3), `radius`) against oriented box i (centre (M, 3),
+    """Pairwise: capsule i (segment p0[i]-p1[i] (M, 3), `radius` (scalar or (M,))) against oriented box i (centre (M, 3),
     rotation (M, 3, 3) with the box axes as columns, half sizes (M, 3) or (3,)): (M,) bool. Exact: in
     the box's own frame it is an axis-aligned box, and the capsule a segment with a radius."""
     half = np.broadcast_to(np.asarray(half, float), center.shape) + margin
