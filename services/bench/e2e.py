@@ -14,8 +14,12 @@ Keys:
                              (frame_interval_ms), camera relay + tracking (frame_to_evidence_ms), cognition
                              (evidence_to_decision_ms: the evidence that completed the decision to the
                              decision), the fields' own time (decision_model_s: sim s from the classifiable
-                             grasp to the decision), planner (plan_ms), twin execution (execute_wall_s),
-                             staging (stage_wall_s)
+                             grasp to the decision), planner (plan_ms: the whole act, reach + transport +
+                             place, as each trial got it, median and max; planned_ms_cold: what computing it
+                             took where it was not remembered; memo_hits of plans), the demonstration
+                             step's wall (demonstration_wall_s), twin execution (execute_wall_s), staging
+                             (stage_wall_s)
+    load_average             the 1-min load average before and after the run (the figures depend on it)
 Measured (2 shared cores, load average ~5.5 from other work, 2026-12-13): protocol_wall_s 114,
 trial_wall_s 20.4, observe_to_decision_ms 437 (infer-goal; the fields need ~2 frames of sim time after
 the grasp and an unpaced frame costs ~195 ms), decisive_frame_to_decision_ms 80, frame_to_evidence_ms 49,
@@ -58,6 +62,19 @@ def _latencies(rec) -> dict:
             "evidence_to_decision_ms": e2d, "decision_model_s": model_s, "decisive_frame_to_decision_ms": decisive}
 
 
+def _planner(records) -> dict:
+    """The planner's whole act (reach, transport, place) per request: plan_ms as the trial got it (a
+    remembered act costs ~0: services/nodes/planner.PlanMemo), planned_ms what planning took when it was
+    computed (the cold figure), and the wall of the trial's plan step (request, reply, R(t))."""
+    plans = [r.plan for r in records if r.plan is not None]
+    cold = [p.telemetry.get("planned_ms", p.plan_ms) for p in plans if not p.telemetry.get("memo")]
+    return {"plan_ms": _median(p.plan_ms for p in plans),
+            "plan_ms_max": None if not plans else round(max(p.plan_ms or 0.0 for p in plans), 1),
+            "planned_ms_cold": _median(cold), "planned_ms_cold_max": round(max(cold), 1) if cold else None,
+            "memo_hits": sum(1 for p in plans if p.telemetry.get("memo")), "plans": len(plans),
+            "plan_wall_s": _median(r.walls.get("plan") for r in records)}
+
+
 async def _protocol(scenario):
     from services.commands import demo
 
@@ -69,6 +86,7 @@ def measure(quick: bool = False) -> dict:
     from services.commands import demo
     from twin.scenario import default
 
+    load_before = os.getloadavg()[0]
     run_dir = new_run_dir("bench-e2e")
     env = demo.stack_env(run_dir, paced=False)
     env["MF_RERUN"] = "off"  # the benchmark times the protocol, not the recording
@@ -105,15 +123,16 @@ def measure(quick: bool = False) -> dict:
                      for r in experiments},
         "breakdown": {
             "twin": {"frame_interval_ms": _median(x["frame_interval_ms"] for x in lat),
+                     "demonstration_wall_s": _median(r.walls.get("demonstration") for r in records),
                      "execute_wall_s": _median(r.walls.get("execute") for r in records),
                      "stage_wall_s": _median(r.walls.get("stage") for r in records)},
             "camera+tracking": {"frame_to_evidence_ms": _median(x["frame_to_evidence_ms"] for x in lat)},
             "cognition": {"evidence_to_decision_ms": _median(x["evidence_to_decision_ms"] for x in lat),
                           "decision_model_s": _median(x["decision_model_s"] for x in lat)},
-            "planner": {"plan_ms": _median(r.plan.plan_ms for r in records if r.plan is not None),
-                        "plan_wall_s": _median(r.walls.get("plan") for r in records)},
+            "planner": _planner(records),
         },
         "stack_up_s": round(up_s, 1),
         "cores": os.cpu_count(),
+        "load_average": [round(load_before, 1), round(os.getloadavg()[0], 1)],  # 1-min, before and after
         "run_dir": str(Path(run_dir)),
     }

@@ -28,8 +28,9 @@ from pathlib import Path
 
 STACK = ("router", "rerun", "twin", "camera", "tracking", "cognition", "planner")
 FRAME_SIZE = "640x480"  # vision needs >= 480 px width to see the 1.6 cm markers (services/vision/scene.py)
-EXEC_FPS = "2"  # unpaced, the robot's own act is rendered at 2 frames per sim second: vision ignores those frames
-# (tracking watches the twin's activity) and rendering them was half of each trial's wall time
+EXEC_FPS = "0.5"  # unpaced, the robot's own act is rendered at 0.5 frames per sim second: vision ignores those
+# frames (tracking watches the twin's activity), the recording draws the arm from twin/state at 25 Hz, and each
+# stereo pair costs ~60 ms of a core (2 fps made 19 pairs of a 9 s act, a tenth of the protocol's wall)
 
 
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:

@@ -13,6 +13,14 @@ ErrorReply naming the field. A goal whose target was not perceived is a failed p
 
 The posture network is built once and cached (MF_PLANNER_CACHE, default var/planner); MF_PLANNER_NODES
 (default 3000) sets its size. Planning runs in a worker thread so the bus stays responsive.
+
+Acts already planned are remembered (PlanMemo, the last MF_PLANNER_MEMO requests, default 32; 0 turns
+it off): plan_act is a pure function of the workspace, the start posture, grip, transport and goal (and
+of the network, fixed for the service's life), so a request that repeats all of them exactly gets the
+same PlanResult without planning again. The paper's protocol asks for the same act on the same perceived
+scene again and again (PG + AT to high in train, copy-means and goal-override), and a campaign plays that
+protocol in every world. The reply says so: telemetry `memo` true, `plan_ms` this request's own time,
+`planned_ms` what planning it took when it was computed.
 """
 
 from __future__ import annotations
@@ -22,6 +30,8 @@ import contextlib
 import logging
 import os
 import sys
+import time
+from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -42,15 +52,55 @@ class PlannerConfig:
     cache_dir: str = "var/planner"
     nodes: int = 3000
     learning_window: float = TrialTiming.learning  # s of sim time R stays 1 after a successful plan
+    memo: int = 32  # acts remembered (PlanMemo); 0: plan every request anew
 
     @staticmethod
     def from_env(env: Mapping[str, str] | None = None) -> "PlannerConfig":
         env = os.environ if env is None else env
-        try:
-            nodes = int(env.get("MF_PLANNER_NODES", "3000"))
-        except ValueError:
-            raise ValueError(f"MF_PLANNER_NODES: expected an integer, got {env.get('MF_PLANNER_NODES')!r}") from None
-        return PlannerConfig(env.get("MF_PLANNER_CACHE", PlannerConfig.cache_dir), nodes)
+        numbers = {}
+        for key, default in (("MF_PLANNER_NODES", "3000"), ("MF_PLANNER_MEMO", "32")):
+            try:
+                numbers[key] = int(env.get(key, default))
+            except ValueError:
+                raise ValueError(f"{key}: expected an integer, got {env.get(key)!r}") from None
+        if numbers["MF_PLANNER_MEMO"] < 0:
+            raise ValueError(f"MF_PLANNER_MEMO: expected 0 or more, got {numbers['MF_PLANNER_MEMO']}")
+        return PlannerConfig(env.get("MF_PLANNER_CACHE", PlannerConfig.cache_dir), numbers["MF_PLANNER_NODES"],
+                             memo=numbers["MF_PLANNER_MEMO"])
+
+
+class PlanMemo:
+    """The last `size` PlanResults by their exact inputs (least recently used goes first).
+
+    The key is the inputs' exact values: the Workspace's repr (frozen dataclasses of floats, whose repr
+    round-trips), the start posture's bytes, grip, transport and goal; a scene that differs in any bit
+    is planned anew. Hits and misses are counted."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._items: OrderedDict[tuple, PlanResult] = OrderedDict()
+        self.hits = self.misses = 0
+
+    @staticmethod
+    def key(ws: Workspace, start: np.ndarray, grip: str, transport: str, goal: str) -> tuple:
+        return repr(ws), np.asarray(start, float).tobytes(), grip, transport, goal
+
+    def get(self, key: tuple) -> PlanResult | None:
+        found = self._items.get(key)
+        if found is None:
+            self.misses += 1
+            return None
+        self._items.move_to_end(key)
+        self.hits += 1
+        return found
+
+    def put(self, key: tuple, result: PlanResult) -> None:
+        if self.size <= 0:
+            return
+        self._items[key] = result
+        self._items.move_to_end(key)
+        while len(self._items) > self.size:
+            self._items.popitem(last=False)
 
 
 @dataclass
@@ -97,17 +147,27 @@ class PlannerService:
         self.net = net or network.load_or_build(self.model, network.NetworkParams(nodes=config.nodes),
                                                 config.cache_dir)
         self.plans = 0
+        self.memo = PlanMemo(config.memo)
 
     def plan(self, req: PlanRequest) -> Answer:
+        t0 = time.perf_counter()
         ws = workspace_from_scene(req.scene)
+        memo = False
         if req.goal not in ws.targets and req.goal in ("high", "low"):
             result = PlanResult(False, f"target {req.goal} was not perceived (its marker was not seen)",
                                 telemetry={"plan_ms": 0.0})
         else:
-            result = plan_act(self.model, self.net, ws, np.asarray(req.start, float), req.grip, req.transport,
-                              req.goal)
+            key = PlanMemo.key(ws, req.start, req.grip, req.transport, req.goal)
+            result = self.memo.get(key)
+            memo = result is not None
+            if result is None:  # bad input raises PlannerInputError here (never remembered)
+                result = plan_act(self.model, self.net, ws, np.asarray(req.start, float), req.grip, req.transport,
+                                  req.goal)
+                self.memo.put(key, result)
         self.plans += 1
         tele = {k: v for k, v in result.telemetry.items() if isinstance(v, (int, float, str, bool))}
+        tele.update(memo=memo, planned_ms=float(tele.get("plan_ms", 0.0)),
+                    plan_ms=1e3 * (time.perf_counter() - t0) if memo else float(tele.get("plan_ms", 0.0)))
         reply = PlanReply(t=req.t, ok=result.ok, reason=result.reason,
                           trajectory=trajectory_message(result, req.t) if result.ok else None, telemetry=tele)
         r: list[Reinforcement] = []
@@ -121,7 +181,7 @@ class PlannerService:
         telemetry = PlanTelemetry(t=req.t, grip=req.grip, transport=req.transport, goal=req.goal, ok=result.ok,
                                   reason=result.reason, network_size=int(result.telemetry.get("network_size", 0)),
                                   wavefront_reach=int(result.telemetry.get("wavefront_reach", 0)),
-                                  plan_ms=float(result.telemetry.get("plan_ms", 0.0)), path=np.asarray(path, float))
+                                  plan_ms=float(tele["plan_ms"]), path=np.asarray(path, float))
         return Answer(reply, r, telemetry)
 
 
