@@ -1,0 +1,130 @@
+"""The planner's fast paths decide exactly what the plain tests decide (issue 15: the act in 300 ms).
+
+- segment_box_distance2 in closed form against a densely sampled segment and a bounded scalar minimiser;
+- in_collision (shapes stacked into one call per kind) against contacts + self_contacts, shape by shape;
+- paths_valid / first_invalid (every path's dense postures in one test) against motion_valid per step;
+- offset_paths with one offset per posture (one IK for all) against one call per posture;
+- PlanMemo: a repeated request is answered from memory with the same result, any change plans anew.
+"""
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+
+from planner import collision
+from planner.act import prepare_act
+from planner.constraint import first_invalid, interpolate, motion_valid, paths_valid
+from planner.geometry import point_box_distance2, segment_box_distance2
+from planner.goals import offset_paths
+from planner.grasp import APPROACH, approach_direction
+from planner.kinematics import fk
+from twin import layout, scenario
+
+WS = layout.workspace_of(scenario.default())
+
+
+@pytest.fixture(scope="module")
+def prepared(model):
+    return prepare_act(model, WS, "FG", "BT", "low")
+
+
+def test_segment_box_distance_is_the_exact_minimum():
+    rng = np.random.default_rng(3)
+    n = 400
+    a = rng.uniform(-1, 1, (n, 3))
+    d = rng.uniform(-1, 1, (n, 3)) * rng.choice([0.0, 1.0, 1.0], (n, 3))  # some axis-parallel segments
+    d[:5] = 0.0  # points
+    lo = rng.uniform(-0.5, 0.0, (n, 3))
+    hi = lo + rng.uniform(0.0, 0.5, (n, 3))
+    got = segment_box_distance2(a, d, lo, hi)
+    t = np.linspace(0.0, 1.0, 2001)
+    sampled = point_box_distance2(a[:, None] + t[None, :, None] * d[:, None], lo[:, None], hi[:, None]).min(axis=1)
+    assert np.all(got <= sampled + 1e-12)  # never above any point of the segment
+    for i in range(0, n, 20):
+        f = lambda s, i=i: float(point_box_distance2(a[i] + s * d[i], lo[i], hi[i]))  # noqa: E731
+        best = minimize_scalar(f, bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-12}).fun
+        assert got[i] == pytest.approx(min(best, f(0.0), f(1.0)), abs=1e-12)
+    assert (got == 0).any() and (got > 0).any()
+
+
+def test_in_collision_is_the_union_of_every_named_contact(model, prepared):
+    rng = np.random.default_rng(0)
+    frames = fk(model, rng.uniform(model.lower, model.upper, (3000, 6)))
+    constraints = [prepared.c_reach, prepared.c_open, prepared.carry(prepared.plans[0].family.grasp.held)]
+    for c in constraints:
+        b = collision.bodies(model, frames, c.hand, c.held)
+        plain = np.any([h.any(axis=1) for h in collision.contacts(c.scene, b).values()]
+                       + list(collision.self_contacts(b).values()), axis=0)
+        fast = collision.in_collision(c.scene, b)
+        assert np.array_equal(fast, plain)
+        assert fast.any() and not fast.all()
+
+
+def test_batched_path_checks_decide_what_the_step_by_step_checks_decide(model, prepared):
+    c = prepared.carry(prepared.plans[0].family.grasp.held)
+    rng = np.random.default_rng(1)
+    good = prepared.plans[0].lowers  # checked valid lowering paths
+    noisy = good + rng.normal(0.0, 0.3, good.shape)  # many of them collide now
+    paths = np.clip(np.concatenate([good, noisy]), model.lower, model.upper)
+    got = paths_valid(c, paths)
+    want = np.array([c.valid(p).all() and all(motion_valid(c, a, b) for a, b in zip(p[:-1], p[1:])) for p in paths])
+    assert np.array_equal(got, want) and want.any() and not want.all()
+    reasons = first_invalid(c, paths)
+    for p, ok, why in zip(paths, want, reasons):
+        dense = np.concatenate([interpolate(a, b) for a, b in zip(p[:-1], p[1:])])
+        bad = np.nonzero(~c.valid(dense))[0]
+        assert why == ("valid" if ok else c.why(dense[bad[0]]))
+
+
+def test_offset_paths_batched_equal_one_call_per_posture(model, prepared):
+    fam = prepared.plans[:2]
+    q = np.concatenate([p.family.grasp.q for p in fam])
+    offsets = np.concatenate([np.tile(-APPROACH * approach_direction(model, "FG", p.family.grasp.rot_f),
+                                      (len(p.family.grasp.q), 1)) for p in fam])
+    paths, ok = offset_paths(model, q, offsets)
+    for i in range(len(q)):
+        one, one_ok = offset_paths(model, q[i:i + 1], offsets[i])
+        assert np.array_equal(paths[i], one[0]) and ok[i] == one_ok[0]
+
+
+def test_a_repeated_request_is_answered_from_memory_and_a_changed_one_is_planned(net, tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    from bus.messages import PlanRequest
+    from planner.robot import HOME
+    from services.nodes.planner import PlannerConfig, PlannerService
+    from tests.scenes import scene_message_of
+
+    scene = scene_message_of(scenario.default())
+    service = PlannerService(PlannerConfig(cache_dir=str(tmp_path), memo=4), net=net)
+    req = PlanRequest(t=1.0, scene=scene, start=HOME.copy(), goal="high", grip="PG", transport="AT")
+    first, again = service.plan(req), service.plan(replace(req, t=2.0))
+    assert first.reply.ok and not first.reply.telemetry["memo"] and again.reply.telemetry["memo"]
+    assert np.array_equal(first.reply.trajectory.q, again.reply.trajectory.q)
+    assert again.reply.trajectory.t == 2.0 and again.reinforcement[0].t == 2.0  # this request's own time
+    assert again.reply.telemetry["planned_ms"] == first.reply.telemetry["plan_ms"]
+    assert again.reply.telemetry["plan_ms"] < first.reply.telemetry["plan_ms"]
+    from planner.act import PlanResult
+    from services.nodes import planner as node
+
+    calls = []  # from here on the planning itself is not what is tested: count what reaches plan_act
+    monkeypatch.setattr(node, "plan_act", lambda *a, **k: calls.append(a) or PlanResult(False, "stub", None, {"plan_ms": 5.0}))
+    moved = replace(scene, object_position=tuple(np.add(scene.object_position, (0.001, 0.0, 0.0))))
+    assert not service.plan(replace(req, scene=moved)).reply.telemetry["memo"]  # another scene: planned anew
+    assert not service.plan(replace(req, start=HOME + 0.01)).reply.telemetry["memo"]
+    assert not service.plan(replace(req, grip="FG", transport="BT", goal="low")).reply.telemetry["memo"]
+    assert service.plan(replace(req, scene=moved)).reply.telemetry["memo"] and len(calls) == 3
+    assert (service.memo.hits, service.memo.misses) == (2, 4)
+    service.plan(replace(req, goal="low"))  # a fifth act: the least recently used (the first) is forgotten
+    assert not service.plan(req).reply.telemetry["memo"] and len(calls) == 5
+    off = PlannerService(PlannerConfig(cache_dir=str(tmp_path), memo=0), net=net)
+    assert not any(off.plan(req).reply.telemetry["memo"] for _ in range(2)) and len(calls) == 7
+
+
+def test_the_memo_size_is_checked():
+    from services.nodes.planner import PlannerConfig
+
+    assert PlannerConfig.from_env({"MF_PLANNER_MEMO": "0"}).memo == 0
+    for bad in ("many", "-1"):
+        with pytest.raises(ValueError, match="MF_PLANNER_MEMO"):
+            PlannerConfig.from_env({"MF_PLANNER_MEMO": bad})
