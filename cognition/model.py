@@ -9,6 +9,8 @@ window of Eq. 3 while R > 0 (u_bar is frozen when R rises: the relaxed state).
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 import os
 from collections.abc import Sequence
@@ -111,6 +113,16 @@ class Model:
 
     def decision(self) -> Decision:
         return self.readout.decision()
+
+    def fork(self) -> "Model":
+        """A model in this one's exact state (fields, inputs, links, learning, noise generator, clock), whose
+        future is this one's bit for bit, for looking ahead without touching this one. Not copy.deepcopy:
+        the engine's work buffers are views of one another, which a deep copy would cut apart (its copy
+        then integrates differently); here a fresh model keeps its own views and every array is copied
+        into it in place."""
+        other = Model(self.params, dtype=self.engine.dtype)
+        _copy_state(other, self, set())
+        return other
 
     def reset_activity(self) -> None:
         """Between trials: every field back to rest, evidence, cue and R cleared; learning and task kept."""
@@ -304,3 +316,33 @@ class Model:
         self.goal_counts = load_weights(path, self.weights)
         self._rewire()
         self._update_inputs()
+
+
+def _copy_state(dst, src, seen: set[int]) -> None:
+    """Copy `src`'s attributes into `dst` (the same class): arrays in place (dst's views stay views),
+    frozen dataclasses shared, objects and dicts of objects recursively, anything else deep-copied."""
+    for name, value in vars(src).items():
+        mine = getattr(dst, name, None)
+        if value is mine:
+            continue
+        if isinstance(value, np.ndarray):
+            if isinstance(mine, np.ndarray) and mine.shape == value.shape and mine.dtype == value.dtype:
+                np.copyto(mine, value)
+            else:
+                setattr(dst, name, value.copy())
+        elif dataclasses.is_dataclass(value) and not isinstance(value, type) and value.__dataclass_params__.frozen:
+            setattr(dst, name, value)  # immutable
+        elif isinstance(value, dict) and isinstance(mine, dict) and mine.keys() == value.keys():
+            for key, item in value.items():
+                if hasattr(item, "__dict__") and type(mine[key]) is type(item):
+                    _copy_state(mine[key], item, seen)
+                elif isinstance(item, np.ndarray) and isinstance(mine[key], np.ndarray) and mine[key].shape == item.shape:
+                    np.copyto(mine[key], item)
+                else:
+                    mine[key] = copy.deepcopy(item)
+        elif hasattr(value, "__dict__") and type(mine) is type(value) and not isinstance(value, type) \
+                and id(value) not in seen:
+            seen.add(id(value))
+            _copy_state(mine, value, seen)
+        else:
+            setattr(dst, name, copy.deepcopy(value))

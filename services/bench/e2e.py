@@ -48,7 +48,7 @@ def _latencies(rec) -> dict:
     arrivals = sorted(obs.frames.items())
     intervals = [1e3 * (b[1] - a[1]) for a, b in zip(arrivals, arrivals[1:]) if b[0] == a[0] + 1]
     f2e = [1e3 * (w - obs.frames[e.index]) for w, e in ev if e.index in obs.frames]
-    done = next(((w, d) for w, d in obs.decisions if d.complete), None)
+    done = next(((w, d) for w, d in obs.held() if d.complete), None)
     e2d = model_s = decisive = None
     if done is not None:
         before = [(w, e) for w, e in ev if w <= done[0]]

@@ -62,6 +62,7 @@ from cognition.params import ModelParams
 from cognition.recording import SnapshotWriter
 
 log = logging.getLogger(__name__)
+MAX_LOOKAHEAD_S = 0.5  # s of sim time a decision may be published ahead (frames come every 0.1 s; see lookahead)
 RETRY_SAVE_S = 5.0  # a failed links save is tried again this often (s, wall) until it succeeds
 
 
@@ -71,6 +72,7 @@ class CognitionConfig:
     snapshot_period: float = 0.05
     max_gap: float = 5.0
     snapshot_file: str = ""
+    lookahead: bool = True  # publish a completing decision one evidence period early (CognitionService.lookahead)
 
     @staticmethod
     def from_env(env: Mapping[str, str] | None = None) -> "CognitionConfig":
@@ -83,8 +85,11 @@ class CognitionConfig:
         if not hz > 0 or not gap > 0:
             raise ValueError(f"MF_COGNITION_SNAPSHOT_HZ and MF_COGNITION_MAX_GAP must be > 0, got {hz}, {gap}")
         default_snapshots = str(Path(env["MF_RUN_DIR"]) / "cognition" / "fields.msgpack") if env.get("MF_RUN_DIR") else ""
+        lookahead = env.get("MF_COGNITION_LOOKAHEAD", "1")
+        if lookahead not in ("0", "1"):
+            raise ValueError(f"MF_COGNITION_LOOKAHEAD: expected 0 or 1, got {lookahead!r}")
         return CognitionConfig(env.get("MF_COGNITION_WEIGHTS", CognitionConfig.weights_path), 1.0 / hz, gap,
-                               env.get("MF_COGNITION_SNAPSHOTS", default_snapshots))
+                               env.get("MF_COGNITION_SNAPSHOTS", default_snapshots), lookahead == "1")
 
 
 class CognitionService:
@@ -107,6 +112,7 @@ class CognitionService:
         self._last_snapshot = -np.inf
         self._last_decision = None
         self._last_index = -1
+        self._last_evidence: tuple[int, float] | None = None  # (index, sim time) of the previous Evidence (lookahead)
         self._logged: set[str] = set()
         settings = self._restore_settings()
         naive = settings is not None and settings.weights == "naive"
@@ -215,6 +221,7 @@ class CognitionService:
         self._offset = t - self.model.t
         self._last_decision = None
         self._last_snapshot = -np.inf
+        self._last_evidence = None
         log.info("trial %d: new observation (%s)", self.trial, why)
 
     def start_trial(self, req: TrialStart) -> TrialStarted:
@@ -264,7 +271,51 @@ class CognitionService:
         if self._last_decision is None or _labels(decision) != _labels(self._last_decision):
             self._last_decision = decision
             out.append(decision)
+        if isinstance(msg, Evidence):
+            out += self.lookahead(msg)
         return out
+
+    def lookahead(self, ev: Evidence) -> list[Decision]:
+        """The decision the model will hold when the next Evidence arrives, published now if it completes one.
+
+        Between two frames the model integrates the last evidence's inputs, held (`_advance` steps to the
+        next evidence's time before applying it), so right after evidence k its state at t_k + period is
+        already determined; with frames every `period` s of sim time (the last two evidences, consecutive
+        indices) that is the state evidence k + 1 will find. A fork of the model (Model.fork: the same
+        state, the same future bit for bit) is stepped there exactly as `_advance` will step the model
+        (the same chunks, no snapshots). When its decision completes one that is not complete yet, that
+        Decision (sim time t_k + period, crossing times its own) goes out now, one frame of wall time
+        before evidence k + 1 could bring it: the pipeline then waits for one frame fewer after the
+        grasp (issue 15). The model itself is untouched: at evidence k + 1 it reaches the same state and,
+        the labels being the same, publishes nothing new; were they different (a Reinforcement or Scene
+        in between, which the fork could not see) it publishes its own as always. Only while the decision
+        is incomplete (a completion comes early, never a later change of mind) and for periods up to
+        MAX_LOOKAHEAD_S. After the last frame of a demonstration no evidence k + 1 comes: such a Decision
+        is timed after the last evidence, which is how the trial tells it apart (services/protocol/
+        trial.Observation.held)."""
+        prev, self._last_evidence = self._last_evidence, (ev.index, ev.t)
+        last = self._last_decision
+        if (not self.config.lookahead or prev is None or prev[0] != ev.index - 1 or self._offset is None
+                or (last is not None and last.complete)):
+            return []  # only between consecutive frames (a skipped one would make the period a guess)
+        period = ev.t - prev[1]
+        if not 0.0 < period <= MAX_LOOKAHEAD_S:
+            return []
+        ahead = self.model.fork()
+        target, last_snap = ev.t + period - self._offset, self._last_snapshot
+        while target - ahead.t > 1e-9:  # _advance's chunks, so the fork's steps are the model's
+            next_snap = last_snap + self.config.snapshot_period
+            ahead.step(min(target, max(next_snap, ahead.t + ahead.params.dt)) - ahead.t)
+            if ahead.t >= next_snap - 1e-9:
+                last_snap = ahead.t
+            if ahead.t < target and target - ahead.t < ahead.params.dt:
+                break
+        decision = self.decision(ahead)
+        if not decision.complete:
+            return []
+        self.counters["lookahead_decisions"] += 1
+        self._last_decision = decision
+        return [decision]
 
     def _scene(self, msg: Scene) -> None:
         goals = [Goal(label, float(pos[2]), 1.0 / len(msg.targets)) for label, pos in sorted(msg.targets.items())
@@ -297,14 +348,16 @@ class CognitionService:
             log.info("learning event over: weights saved to %s", self.config.weights_path)
 
     # -- outputs
-    def decision(self) -> Decision:
-        d = self.model.decision()
+    def decision(self, model: Model | None = None) -> Decision:
+        """The decision of the model (or of `model`, a fork: lookahead) as a Decision in sim time."""
+        model = self.model if model is None else model
+        d = model.decision()
         off = self._offset or 0.0
 
         def sim(t):
             return None if t is None else t + off
 
-        return Decision(t=self.sim_time(), goal=d.goal, grip=d.grip, transport=d.transport, chain=d.chain,
+        return Decision(t=model.t + off, goal=d.goal, grip=d.grip, transport=d.transport, chain=d.chain,
                         t_goal=sim(d.t_goal), t_grip=sim(d.t_grip), t_transport=sim(d.t_transport),
                         t_chain=sim(d.t_chain), complete=d.complete, trial=self.trial,
                         ambiguous=tuple(d.ambiguous), incarnation=self.incarnation)

@@ -158,13 +158,21 @@ class Observation:
                     out[k] = label
         return out
 
+    def held(self) -> list[tuple[float, Decision]]:
+        """The decisions cognition held up to the last evidence seen. Cognition publishes a completing
+        decision one frame early (services/nodes/cognition.CognitionService.lookahead); one timed after
+        the last evidence is the state a next frame would have found, and none came."""
+        end = max((ev.t for _, ev in self.evidence), default=None)
+        return [(w, d) for w, d in self.decisions if end is None or d.t <= end + 1e-6]
+
     def decision(self) -> Decision | None:
-        return self.decisions[-1][1] if self.decisions else None
+        held = self.held()
+        return held[-1][1] if held else None
 
     def observe_to_decision_ms(self) -> float | None:
         """Wall ms from the frame in which the grasp first became classifiable to the complete decision."""
         first = next(((w, ev) for w, ev in self.evidence if ev.grip_visible and ev.grip is not None), None)
-        done = next((w for w, d in self.decisions if d.complete), None)
+        done = next((w for w, d in self.held() if d.complete), None)
         if first is None or done is None:
             return None
         start = self.frames.get(first[1].index, first[0])
