@@ -19,6 +19,8 @@ Keys:
                              took where it was not remembered; memo_hits of plans), the demonstration
                              step's wall (demonstration_wall_s), twin execution (execute_wall_s), staging
                              (stage_wall_s)
+    decision_streams         per trial, a digest of its Decision stream in sim time (`decision_stream`): two
+                             runs (or MF_COGNITION_LOOKAHEAD=0 and 1) decided the same when they are equal
     load_average             the 1-min load average before and after the run (the figures depend on it)
 Measured (2 shared cores, load average ~5.5 from other work, 2026-12-13): protocol_wall_s 114,
 trial_wall_s 20.4, observe_to_decision_ms 437 (infer-goal; the fields need ~2 frames of sim time after
@@ -31,6 +33,7 @@ changes nothing but is accepted (the protocol is the benchmark).
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import os
 import statistics
 import time
@@ -60,6 +63,14 @@ def _latencies(rec) -> dict:
         model_s = max(times) - first.t if first is not None and times else None
     return {"frame_interval_ms": _median(intervals), "frame_to_evidence_ms": _median(f2e),
             "evidence_to_decision_ms": e2d, "decision_model_s": model_s, "decisive_frame_to_decision_ms": decisive}
+
+
+def decision_stream(rec) -> str:
+    """A digest of the trial's Decision stream in sim time (every decision cognition held up to the last
+    evidence: its sim time, labels, crossing times; not its incarnation): equal digests, equal streams."""
+    rows = [(d.t, d.goal, d.grip, d.transport, d.chain, d.t_goal, d.t_grip, d.t_transport, d.t_chain, d.complete)
+            for _, d in rec.observation.held()]
+    return hashlib.sha256(repr(rows).encode()).hexdigest()[:16]
 
 
 def _planner(records) -> dict:
@@ -118,6 +129,7 @@ def measure(quick: bool = False) -> dict:
         "anchor_trial_sim_s": _median(sims),
         "slowdown": None if not sims else round(statistics.median(trial_walls) / statistics.median(sims), 2),
         "successes": {r.experiment: r.success for r in experiments},
+        "decision_streams": [f"{r.experiment}:{decision_stream(r)}" for r in records],
         "outcomes": {r.experiment: r.report()["outcome"] | {"decision": r.report()["decision"],
                                                            "contacts": list(r.outcome.contacts) if r.outcome else []}
                      for r in experiments},

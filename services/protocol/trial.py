@@ -132,6 +132,7 @@ class Observation:
     frames: dict[int, float] = field(default_factory=dict)  # stereo index -> first wall arrival
     reinforcement: list[tuple[float, Reinforcement]] = field(default_factory=list)
     act_start: float | None = None  # sim time of the first demonstration Progress
+    demo_end: float | None = None  # sim time the demonstration ended (DemoDone.t), once it has
     scene: Scene | None = None  # tracking's scene of this trial
     last_change: float = field(default_factory=time.perf_counter)
     changed: asyncio.Event = field(default_factory=asyncio.Event)  # set at every arrival (waits wake on it)
@@ -159,11 +160,14 @@ class Observation:
         return out
 
     def held(self) -> list[tuple[float, Decision]]:
-        """The decisions cognition held up to the last evidence seen. Cognition publishes a completing
-        decision one frame early (services/nodes/cognition.CognitionService.lookahead); one timed after
-        the last evidence is the state a next frame would have found, and none came."""
-        end = max((ev.t for _, ev in self.evidence), default=None)
-        return [(w, d) for w, d in self.decisions if end is None or d.t <= end + 1e-6]
+        """The decisions cognition held while the demonstration played. Cognition publishes a completing
+        decision one frame early (services/nodes/cognition.CognitionService.lookahead): one timed after
+        both the demonstration's end (`demo_end`) and the last evidence is the state a next frame would have
+        found, and none came; it is not one the model held."""
+        if self.demo_end is None:
+            return list(self.decisions)
+        last = max((ev.t for _, ev in self.evidence), default=-float("inf"))
+        return [(w, d) for w, d in self.decisions if d.t <= max(self.demo_end, last) + 1e-6]
 
     def decision(self) -> Decision | None:
         held = self.held()
@@ -335,7 +339,7 @@ class Trial:
         wall = time.perf_counter()
         await self.event(rec, "demonstration", "playing")
         rec.demo = await self._request("playing the demonstration", k.twin_demo, PlayDemo(), DemoDone, to.demo)
-        self.sim_t = rec.demo.t
+        self.sim_t = rec.observation.demo_end = rec.demo.t
         step = "waiting for cognition's decision"
         rec.decision = await self.guarded(step, self._settled(rec.observation))
         self.check_incarnation(step, rec.observation)

@@ -71,10 +71,13 @@ def test_the_trial_reads_what_the_model_held_at_the_last_evidence(tmp_path):
     messages = [scene(0.0), *demonstration(0.0, "PG", "AT", "high")]
     ahead, _ = _stream(tmp_path, True, messages)
     cut = next(i for i, d in ahead if d.complete)  # the evidence ends right where the early decision came
-    obs = Observation()
+    obs = Observation(demo_end=messages[cut].t)  # the demonstration ended with that frame
     obs.evidence = [(float(m.t), m) for m in messages[1:cut + 1]]
     obs.decisions = [(float(d.t), d) for i, d in ahead if i <= cut]
     assert obs.decisions[-1][1].complete and not obs.decision().complete
     assert obs.observe_to_decision_ms() is None
     obs.evidence.append((0.0, messages[cut + 1]))  # the next frame did come: now it is the decision
+    assert obs.decision().complete
+    obs.evidence.pop()
+    obs.demo_end = None  # before the demonstration's end is known every decision counts
     assert obs.decision().complete
