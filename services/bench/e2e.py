@@ -19,6 +19,7 @@ Keys:
                              took where it was not remembered; memo_hits of plans), the demonstration
                              step's wall (demonstration_wall_s), twin execution (execute_wall_s), staging
                              (stage_wall_s)
+    evidence_after_grasp     per experiment: evidences that arrived after the grasp's before the decision
     decision_streams         per trial, a digest of its Decision stream in sim time (`decision_stream`): two
                              runs (or MF_COGNITION_LOOKAHEAD=0 and 1) decided the same when they are equal
     load_average             the 1-min load average before and after the run (the figures depend on it)
@@ -63,6 +64,17 @@ def _latencies(rec) -> dict:
         model_s = max(times) - first.t if first is not None and times else None
     return {"frame_interval_ms": _median(intervals), "frame_to_evidence_ms": _median(f2e),
             "evidence_to_decision_ms": e2d, "decision_model_s": model_s, "decisive_frame_to_decision_ms": decisive}
+
+
+def evidence_after_grasp(rec) -> int | None:
+    """How many evidences after the one that made the grasp classifiable arrived before the complete
+    decision did: what the fields needed beyond the grasp, in frames (cognition's lookahead saves one)."""
+    obs = rec.observation
+    first = next((ev for _, ev in obs.evidence if ev.grip_visible and ev.grip is not None), None)
+    done = next((w for w, d in obs.held() if d.complete), None)
+    if first is None or done is None:
+        return None
+    return sum(1 for w, ev in obs.evidence if ev.index > first.index and w <= done)
 
 
 def decision_stream(rec) -> str:
@@ -125,6 +137,7 @@ def measure(quick: bool = False) -> dict:
         "trial_wall_s": _median(trial_walls),
         "observe_to_decision_ms": None if o2d.get("infer-goal") is None else round(o2d["infer-goal"], 1),
         "observe_to_decision": {k: None if v is None else round(v, 1) for k, v in o2d.items()},
+        "evidence_after_grasp": {r.experiment: evidence_after_grasp(r) for r in experiments},
         "decisive_frame_to_decision_ms": _median(x["decisive_frame_to_decision_ms"] for x in lat),
         "anchor_trial_sim_s": _median(sims),
         "slowdown": None if not sims else round(statistics.median(trial_walls) / statistics.median(sims), 2),
