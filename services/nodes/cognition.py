@@ -13,7 +13,9 @@ timestamps (sim time; never the wall clock), so its decisions do not depend on m
   the persisted file, or kept; `persist` says whether this trial's learning events are saved. The reply
   (TrialStarted) carries the service's incarnation, which every Decision repeats.
 It emits a Decision whenever the decision changes and a FieldSnapshot at most every snapshot period of sim
-time. A message the model refuses (an unknown label, a target height PFC cannot hold) is counted in
+time; a decision that the next frame's evidence will find complete is emitted one frame early, from a fork
+of the model stepped to that frame's time (`CognitionService.lookahead`, MF_COGNITION_LOOKAHEAD: the same
+Decision stream in sim time, one frame of wall time sooner). A message the model refuses (an unknown label, a target height PFC cannot hold) is counted in
 `counters` and dropped; undecodable payloads are counted by the bus. Nothing stops the service.
 
 Nothing learned is lost:
@@ -32,7 +34,8 @@ them and the decision), which `mirrorfield figures --run RUN_DIR` draws Figs. 4-
 Environment: MF_COGNITION_WEIGHTS (default var/cognition/weights.npz), MF_COGNITION_SNAPSHOT_HZ (default
 20, per second of sim time), MF_COGNITION_MAX_GAP (default 5 s: a longer jump in sim time, or one backwards,
 starts a new observation instead of integrating across it), MF_COGNITION_SNAPSHOTS (the snapshot file;
-default $MF_RUN_DIR/cognition/fields.msgpack when MF_RUN_DIR is set, else none; "" for none).
+default $MF_RUN_DIR/cognition/fields.msgpack when MF_RUN_DIR is set, else none; "" for none),
+MF_COGNITION_LOOKAHEAD (default 1; 0: decisions only at evidence).
 """
 
 from __future__ import annotations
