@@ -14,8 +14,15 @@ Keys:
                              (frame_interval_ms), camera relay + tracking (frame_to_evidence_ms), cognition
                              (evidence_to_decision_ms: the evidence that completed the decision to the
                              decision), the fields' own time (decision_model_s: sim s from the classifiable
-                             grasp to the decision), planner (plan_ms), twin execution (execute_wall_s),
-                             staging (stage_wall_s)
+                             grasp to the decision), planner (plan_ms: the whole act, reach + transport +
+                             place, as each trial got it, median and max; planned_ms_cold: what computing it
+                             took where it was not remembered; memo_hits of plans), the demonstration
+                             step's wall (demonstration_wall_s), twin execution (execute_wall_s), staging
+                             (stage_wall_s)
+    evidence_after_grasp     per experiment: evidences that arrived after the grasp's before the decision
+    decision_streams         per trial, a digest of its Decision stream in sim time (`decision_stream`): two
+                             runs (or MF_COGNITION_LOOKAHEAD=0 and 1) decided the same when they are equal
+    load_average             the 1-min load average before and after the run (the figures depend on it)
 Measured (2 shared cores, load average ~5.5 from other work, 2026-12-13): protocol_wall_s 114,
 trial_wall_s 20.4, observe_to_decision_ms 437 (infer-goal; the fields need ~2 frames of sim time after
 the grasp and an unpaced frame costs ~195 ms), decisive_frame_to_decision_ms 80, frame_to_evidence_ms 49,
@@ -27,6 +34,7 @@ changes nothing but is accepted (the protocol is the benchmark).
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import os
 import statistics
 import time
@@ -44,7 +52,7 @@ def _latencies(rec) -> dict:
     arrivals = sorted(obs.frames.items())
     intervals = [1e3 * (b[1] - a[1]) for a, b in zip(arrivals, arrivals[1:]) if b[0] == a[0] + 1]
     f2e = [1e3 * (w - obs.frames[e.index]) for w, e in ev if e.index in obs.frames]
-    done = next(((w, d) for w, d in obs.decisions if d.complete), None)
+    done = next(((w, d) for w, d in obs.held() if d.complete), None)
     e2d = model_s = decisive = None
     if done is not None:
         before = [(w, e) for w, e in ev if w <= done[0]]
@@ -58,6 +66,38 @@ def _latencies(rec) -> dict:
             "evidence_to_decision_ms": e2d, "decision_model_s": model_s, "decisive_frame_to_decision_ms": decisive}
 
 
+def evidence_after_grasp(rec) -> int | None:
+    """How many evidences after the one that made the grasp classifiable arrived before the complete
+    decision did: what the fields needed beyond the grasp, in frames (cognition's lookahead saves one)."""
+    obs = rec.observation
+    first = next((ev for _, ev in obs.evidence if ev.grip_visible and ev.grip is not None), None)
+    done = next((w for w, d in obs.held() if d.complete), None)
+    if first is None or done is None:
+        return None
+    return sum(1 for w, ev in obs.evidence if ev.index > first.index and w <= done)
+
+
+def decision_stream(rec) -> str:
+    """A digest of the trial's Decision stream in sim time (every decision cognition held up to the last
+    evidence: its sim time, labels, crossing times; not its incarnation): equal digests, equal streams."""
+    rows = [(d.t, d.goal, d.grip, d.transport, d.chain, d.t_goal, d.t_grip, d.t_transport, d.t_chain, d.complete)
+            for _, d in rec.observation.held()]
+    return hashlib.sha256(repr(rows).encode()).hexdigest()[:16]
+
+
+def _planner(records) -> dict:
+    """The planner's whole act (reach, transport, place) per request: plan_ms as the trial got it (a
+    remembered act costs ~0: services/nodes/planner.PlanMemo), planned_ms what planning took when it was
+    computed (the cold figure), and the wall of the trial's plan step (request, reply, R(t))."""
+    plans = [r.plan for r in records if r.plan is not None]
+    cold = [p.telemetry.get("planned_ms", p.plan_ms) for p in plans if not p.telemetry.get("memo")]
+    return {"plan_ms": _median(p.plan_ms for p in plans),
+            "plan_ms_max": None if not plans else round(max(p.plan_ms or 0.0 for p in plans), 1),
+            "planned_ms_cold": _median(cold), "planned_ms_cold_max": round(max(cold), 1) if cold else None,
+            "memo_hits": sum(1 for p in plans if p.telemetry.get("memo")), "plans": len(plans),
+            "plan_wall_s": _median(r.walls.get("plan") for r in records)}
+
+
 async def _protocol(scenario):
     from services.commands import demo
 
@@ -69,6 +109,7 @@ def measure(quick: bool = False) -> dict:
     from services.commands import demo
     from twin.scenario import default
 
+    load_before = os.getloadavg()[0]
     run_dir = new_run_dir("bench-e2e")
     env = demo.stack_env(run_dir, paced=False)
     env["MF_RERUN"] = "off"  # the benchmark times the protocol, not the recording
@@ -96,24 +137,27 @@ def measure(quick: bool = False) -> dict:
         "trial_wall_s": _median(trial_walls),
         "observe_to_decision_ms": None if o2d.get("infer-goal") is None else round(o2d["infer-goal"], 1),
         "observe_to_decision": {k: None if v is None else round(v, 1) for k, v in o2d.items()},
+        "evidence_after_grasp": {r.experiment: evidence_after_grasp(r) for r in experiments},
         "decisive_frame_to_decision_ms": _median(x["decisive_frame_to_decision_ms"] for x in lat),
         "anchor_trial_sim_s": _median(sims),
         "slowdown": None if not sims else round(statistics.median(trial_walls) / statistics.median(sims), 2),
         "successes": {r.experiment: r.success for r in experiments},
+        "decision_streams": [f"{r.experiment}:{decision_stream(r)}" for r in records],
         "outcomes": {r.experiment: r.report()["outcome"] | {"decision": r.report()["decision"],
                                                            "contacts": list(r.outcome.contacts) if r.outcome else []}
                      for r in experiments},
         "breakdown": {
             "twin": {"frame_interval_ms": _median(x["frame_interval_ms"] for x in lat),
+                     "demonstration_wall_s": _median(r.walls.get("demonstration") for r in records),
                      "execute_wall_s": _median(r.walls.get("execute") for r in records),
                      "stage_wall_s": _median(r.walls.get("stage") for r in records)},
             "camera+tracking": {"frame_to_evidence_ms": _median(x["frame_to_evidence_ms"] for x in lat)},
             "cognition": {"evidence_to_decision_ms": _median(x["evidence_to_decision_ms"] for x in lat),
                           "decision_model_s": _median(x["decision_model_s"] for x in lat)},
-            "planner": {"plan_ms": _median(r.plan.plan_ms for r in records if r.plan is not None),
-                        "plan_wall_s": _median(r.walls.get("plan") for r in records)},
+            "planner": _planner(records),
         },
         "stack_up_s": round(up_s, 1),
         "cores": os.cpu_count(),
+        "load_average": [round(load_before, 1), round(os.getloadavg()[0], 1)],  # 1-min, before and after
         "run_dir": str(Path(run_dir)),
     }
