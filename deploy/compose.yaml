@@ -29,7 +29,8 @@
 #     MF_BUS_INSECURE (1 allows tcp beyond loopback);
 #   the telemetry hub: MF_RERUN_BIND (127.0.0.1) where it listens, MF_RERUN_HOST (127.0.0.1) where services
 #     send, MF_RERUN_PORT (9876), MF_RERUN (hub | file | off),
-#     MF_RERUN_MEMORY_LIMIT (512MB: what the hub buffers for late viewers);
+#     MF_RERUN_MEMORY_LIMIT (512MB: what the hub buffers for late viewers), MF_RERUN_SAVER_LIMIT (128MB: the
+#     saver's RSS before it rolls to the recording's next segment, run.1.rrd, ...);
 #   the launcher rotates each service's log at MF_LOG_MAX_BYTES (20 MiB), keeping MF_LOG_BACKUPS (3) older files.
 # Relative paths are relative to this directory, which is also the working directory in the image.
 
@@ -98,13 +99,14 @@ services:
   rerun:
     <<: *mf-service
     profiles: [stack, hub]
-    # The pip `rerun` is a wrapper around the real binary: the launcher signals the whole process group.
+    # services/telemetry/hub.py: the rerun gRPC proxy (--server-memory-limit bounds what it buffers for
+    # late-joining viewers; it drops the oldest beyond it) and a saver writing everything to the recording,
+    # rolled to run.1.rrd, run.2.rrd, ... past MF_RERUN_SAVER_LIMIT (rerun's --save holds memory in proportion
+    # to what it has written), so the hub stays within the two limits + services.telemetry.hub.HUB_OVERHEAD_MIB.
     # MF_RERUN_BIND: the address other hosts send their telemetry to (the hub has no authentication: bind
-    # it to an address only the deployment's hosts reach). --server-memory-limit bounds what the hub
-    # buffers for late-joining viewers (it drops the oldest buffered data beyond it); --save writes
-    # everything to the recording regardless.
-    command: [rerun, --serve-grpc, --bind, "${MF_RERUN_BIND:-127.0.0.1}", --port, "${MF_RERUN_PORT:-9876}",
-              --server-memory-limit, "${MF_RERUN_MEMORY_LIMIT:-512MB}",
+    # it to an address only the deployment's hosts reach).
+    command: [python, -m, services.telemetry.hub, --bind, "${MF_RERUN_BIND:-127.0.0.1}", --port, "${MF_RERUN_PORT:-9876}",
+              --server-memory-limit, "${MF_RERUN_MEMORY_LIMIT:-512MB}", --saver-rss-limit, "${MF_RERUN_SAVER_LIMIT:-128MB}",
               --save, "${MF_RUN_DIR:-/app/var/runs}/run.rrd"]
     healthcheck:
       test: [CMD, python, -m, deploy.probe, tcp, "${MF_RERUN_BIND:-127.0.0.1}:${MF_RERUN_PORT:-9876}"]

@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import datetime as _dt
+import json
 import os
 import sys
 import time
@@ -89,6 +90,7 @@ class LogSink:
         self.console = console
         self.rotation = rotation
         self.rotations = 0  # files rotated so far
+        self.lines: dict[str, int] = {}  # lines written per service (what a rotation must not lose)
         self.width = max([len(n) for n in names] + [8])
         colour = bool(console is not None and console.isatty()) if colour is None else colour
         self._prefix = colour_prefixes(names, colour, self.width)
@@ -107,6 +109,7 @@ class LogSink:
         now = stamp(time.time())
         out.write(b"".join(now + line + b"\n" for line in lines))
         out.flush()
+        self.lines[name] = self.lines.get(name, 0) + len(lines)
         if self.rotation.max_bytes and out.tell() >= self.rotation.max_bytes:
             self._rotate(name)
         if self.console is not None:
@@ -146,6 +149,12 @@ class LogSink:
             self._emit(name, [pending])
 
     def close(self) -> None:
+        """Close the files and leave `<log_dir>/lines.json`: the lines written per service, which the files
+        (current + backups) hold all of while no backup has been dropped (services/bench/soak.py counts)."""
         for f in self._files.values():
             f.close()
         self._files.clear()
+        if self.lines:
+            with contextlib.suppress(OSError):
+                (self.log_dir / "lines.json").write_text(json.dumps({"lines": self.lines,
+                                                                     "rotations": self.rotations}))

@@ -33,7 +33,8 @@ def test_router_and_hub_are_probed_on_their_configurable_ports():
     c = load(DEPLOY / "compose.yaml", {"MF_ROUTER_PORT": "7500", "MF_RERUN_PORT": "9900", "MF_RUN_DIR": "/r"})
     assert c.services["router"].env["MF_ZENOH_LISTEN"] == "tcp/127.0.0.1:7500"
     assert c.services["router"].healthcheck.target == ("127.0.0.1", "7500")
-    assert c.services["rerun"].command[:6] == ("rerun", "--serve-grpc", "--bind", "127.0.0.1", "--port", "9900")
+    assert c.services["rerun"].command[:7] == ("python", "-m", "services.telemetry.hub", "--bind", "127.0.0.1",
+                                                "--port", "9900")
     assert c.services["rerun"].command[-2:] == ("--save", "/r/run.rrd")
     assert c.services["rerun"].healthcheck.target == ("127.0.0.1", "9900")
     assert c.services["twin"].env["MF_ZENOH_CONNECT"] == "tcp/127.0.0.1:7500"
