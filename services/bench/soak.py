@@ -268,10 +268,48 @@ def write_curve(out: Path, samples: list[dict], summary: dict, trials: list[dict
     with open(out / "soak.csv", "w", newline="") as fh:
         names = sorted({k for s in samples for k in s["rss"]})
         writer = csv.writer(fh)
-        writer.writerow(["wall_s", "trials", "rrd_bytes", "rotated", *[f"{n}_mib" for n in names]])
+        writer.writerow(["wall_s", "trials", "rrd_bytes", "segments", "rotated", *[f"{n}_mib" for n in names]])
         for s in samples:
-            writer.writerow([s["wall"], s["trials"], s["rrd_bytes"], s["rotated"], *[s["rss"].get(n, "") for n in names]])
+            writer.writerow([s["wall"], s["trials"], s["rrd_bytes"], s.get("segments", 1), s["rotated"],
+                             *[s["rss"].get(n, "") for n in names]])
     (out / "soak.json").write_text(json.dumps({"summary": summary, "trials": trials}, indent=1))
+    plot_curve(out / "soak.csv", out / "soak.png", summary)
+
+
+def plot_curve(csv_path: Path, png: Path, summary: dict | None = None) -> None:
+    """soak.png: each service's RSS (MiB) over wall time, the hub's bound dashed, the recording size beside."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(csv_path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return
+    minutes = [float(r["wall_s"]) / 60.0 for r in rows]
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 7), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    for col in [c for c in rows[0] if c.endswith("_mib")]:
+        pts = [(m, float(r[col])) for m, r in zip(minutes, rows) if r[col]]
+        if pts:
+            ax.plot(*zip(*pts), label=col[:-4], lw=1.2)
+    if summary and summary.get("hub_bound_mib"):
+        ax.axhline(summary["hub_bound_mib"], ls="--", c="grey", lw=1,
+                   label=f"hub bound ({summary['hub_memory_limit']} + {summary['hub_saver_limit']} + overhead)")
+    ax.set_ylabel("RSS (MiB, process group)")
+    ax.legend(fontsize=7, ncol=3, loc="upper left")
+    ax.grid(alpha=0.3)
+    ax2.plot(minutes, [int(r["rrd_bytes"]) / 2**20 for r in rows], c="k", lw=1.2)
+    ax2.set_ylabel("recording (MiB)")
+    ax2.set_xlabel("wall time (min)")
+    ax2.grid(alpha=0.3)
+    title = "mirrorfield soak"
+    if summary:
+        title += f": {summary.get('trials')} trials, {summary.get('failed')} failed, {summary.get('minutes')} min"
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
 
 
 def measure(quick: bool = False) -> dict:

@@ -83,11 +83,16 @@ def segments(save: Path) -> list[Path]:
 def read_chunks(save: Path):
     """Every chunk of the recording (all segments), each chunk id once (segments overlap by the proxy's
     buffer). A hub-written segment has no footer: it is streamed (rerun.chunk.RrdReader)."""
+    import warnings
+
     import rerun as rr
 
     seen = set()
     for path in segments(save):
-        for chunk in rr.chunk.RrdReader(path).stream():
+        with warnings.catch_warnings():  # "no footer/manifest": a streamed file is read whole, as it must be
+            warnings.filterwarnings("ignore", message="RRD file has no footer")
+            reader = rr.chunk.RrdReader(path)
+        for chunk in reader.stream():
             if chunk.id in seen:
                 continue
             seen.add(chunk.id)

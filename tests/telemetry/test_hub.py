@@ -1,0 +1,115 @@
+"""services/telemetry/hub.py: the Rerun hub's memory bound (a saver rolled into segments past its RSS
+limit), nothing lost across the segments, a clean stop, and no child left when the supervisor dies."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+
+from services.telemetry import hub
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_sizes_parse_in_rerun_units_and_a_bad_one_is_named():
+    assert hub.parse_bytes("64MB") == 64_000_000 and hub.parse_bytes("1GiB") == 2**30
+    assert hub.parse_bytes("512kb") == 512_000 and hub.parse_bytes("100") == 100
+    for bad in ("lots", "12 parsecs", "", "-5MB"):
+        with pytest.raises(ValueError, match="not a memory size"):
+            hub.parse_bytes(bad)
+    assert hub.hub_bound_bytes("64MB", "128MB") == 192_000_000 + hub.HUB_OVERHEAD_MIB * 2**20
+
+
+def test_a_bad_limit_stops_the_hub_before_anything_starts(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        hub.main(["--save", str(tmp_path / "run.rrd"), "--saver-rss-limit", "lots"])
+    assert exit_.value.code == 2 and "lots" in capsys.readouterr().err
+    assert not (tmp_path / "run.rrd").exists()
+
+
+def test_segments_are_listed_in_the_order_written(tmp_path):
+    save = tmp_path / "run.rrd"
+    assert hub.segments(save) == []
+    for i in range(3):
+        hub.segment_path(save, i).write_bytes(b"x")
+    assert [p.name for p in hub.segments(save)] == ["run.rrd", "run.1.rrd", "run.2.rrd"]
+    hub.segment_path(save, 4).write_bytes(b"x")  # a gap ends the recording's segments
+    assert len(hub.segments(save)) == 3
+
+
+def _start(tmp_path, saver_limit: str) -> tuple[subprocess.Popen, int]:
+    port = hub.free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "services.telemetry.hub", "--port", str(port),
+                             "--server-memory-limit", "4MB", "--saver-rss-limit", saver_limit,
+                             "--save", str(tmp_path / "run.rrd")], cwd=ROOT, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return proc, port
+
+
+def _wait(condition, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if value := condition():
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _children(proc: subprocess.Popen) -> list[psutil.Process]:
+    """The proxy and the saver(s): the rerun processes whose parent is the supervisor."""
+    with_pid = psutil.Process(proc.pid)
+    return [p for p in with_pid.children() if "rerun" in p.name()]
+
+
+def test_the_saver_rolls_past_its_limit_and_the_segments_hold_every_row_once(tmp_path):
+    """A saver limit just above a saver's start-up RSS (~40 MiB) makes it roll within seconds of data."""
+    import rerun as rr
+
+    proc, port = _start(tmp_path, "48MiB")
+    try:
+        _wait(lambda: len(_children(proc)) == 2 and (tmp_path / "run.rrd").exists(), 30, "proxy and saver")
+        rec = rr.RecordingStream("mirrorfield", recording_id="hub-test")
+        rec.connect_grpc(f"rerun+http://127.0.0.1:{port}/proxy")
+        image = np.random.default_rng(0).integers(0, 255, (96, 128, 3), np.uint8)
+        sent = 0
+        deadline = time.monotonic() + 90
+        while len(hub.segments(tmp_path / "run.rrd")) < 3 and time.monotonic() < deadline:
+            for _ in range(20):
+                rec.set_time("sim", duration=sent * 0.01)
+                rec.log("events", rr.TextLog(f"row {sent}"))
+                rec.log("camera/image", rr.Image(image))
+                sent += 1
+            rec.flush()
+            time.sleep(0.05)
+        assert len(hub.segments(tmp_path / "run.rrd")) >= 3, "the saver never rolled"
+        rec.flush()
+        del rec
+        children = _children(proc)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    assert b"saver rolled to run.1.rrd" in proc.stderr.read()
+    rows = sum(c.num_rows for c in hub.read_chunks(tmp_path / "run.rrd") if str(c.entity_path) == "/events")
+    assert rows == sent  # overlapping segments (the proxy's buffer replayed) counted once, nothing missing
+
+
+def test_no_child_outlives_a_killed_supervisor(tmp_path):
+    proc, _port = _start(tmp_path, "128MB")
+    try:
+        children = _wait(lambda: (c := _children(proc)) and len(c) == 2 and c, 30, "proxy and saver")
+        proc.kill()  # SIGKILL: no shutdown of its own; PR_SET_PDEATHSIG ends the children
+        proc.wait(10)
+        _wait(lambda: not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE],
+              10, "the children to end")
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
