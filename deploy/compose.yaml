@@ -29,8 +29,8 @@
 #     MF_BUS_INSECURE (1 allows tcp beyond loopback);
 #   the telemetry hub: MF_RERUN_BIND (127.0.0.1) where it listens, MF_RERUN_HOST (127.0.0.1) where services
 #     send, MF_RERUN_PORT (9876), MF_RERUN (hub | file | off),
-#     MF_RERUN_MEMORY_LIMIT (512MB: what the hub buffers for late viewers), MF_RERUN_SAVER_LIMIT (128MB: the
-#     saver's RSS before it rolls to the recording's next segment, run.1.rrd, ...);
+#     MF_RERUN_MEMORY_LIMIT (512MB: what the hub buffers for late viewers), MF_RERUN_SAVER_LIMIT (auto: the
+#     saver's RSS before it rolls to the recording's next segment, run.1.rrd, ...; at least 80 MiB + the former);
 #   the launcher rotates each service's log at MF_LOG_MAX_BYTES (20 MiB), keeping MF_LOG_BACKUPS (3) older files.
 # Relative paths are relative to this directory, which is also the working directory in the image.
 
@@ -106,7 +106,7 @@ services:
     # MF_RERUN_BIND: the address other hosts send their telemetry to (the hub has no authentication: bind
     # it to an address only the deployment's hosts reach).
     command: [python, -m, services.telemetry.hub, --bind, "${MF_RERUN_BIND:-127.0.0.1}", --port, "${MF_RERUN_PORT:-9876}",
-              --server-memory-limit, "${MF_RERUN_MEMORY_LIMIT:-512MB}", --saver-rss-limit, "${MF_RERUN_SAVER_LIMIT:-128MB}",
+              --server-memory-limit, "${MF_RERUN_MEMORY_LIMIT:-512MB}", --saver-rss-limit, "${MF_RERUN_SAVER_LIMIT:-auto}",
               --save, "${MF_RUN_DIR:-/app/var/runs}/run.rrd"]
     healthcheck:
       test: [CMD, python, -m, deploy.probe, tcp, "${MF_RERUN_BIND:-127.0.0.1}:${MF_RERUN_PORT:-9876}"]

@@ -43,12 +43,13 @@ WARMUP_TRIALS = 3  # train's two trials and the first experiment: caches, shader
 SOAK_LOG_BYTES = 2048
 SOAK_LOG_BACKUPS = 1000  # none dropped in an hour (~1-2 kB per trial and service), so every line is counted
 SOAK_HUB_LIMIT = "64MB"
-SOAK_SAVER_LIMIT = "128MB"  # compose's default: the saver rolls a few times an hour (~6 MiB per experiment)
+SOAK_SAVER_LIMIT = "auto"  # compose's default: 80 MiB + the hub's limit (hub.min_saver_bytes)
 ROTATION = ("copy-means", "infer-goal", "goal-override")
 
 
 def service_rss(state: dict) -> dict[str, float]:
-    """MiB of resident memory per service: its whole process group (as the launcher recorded it)."""
+    """MiB of resident memory per service: its whole process group (as the launcher recorded it) and every
+    descendant of it (the hub's proxy and saver run in process groups of their own)."""
     import psutil
 
     from deploy.launcher.state import group_members
@@ -57,10 +58,18 @@ def service_rss(state: dict) -> dict[str, float]:
     for name, svc in state.get("services", {}).items():
         if not svc.get("pgid"):
             continue
-        total = 0
+        procs: dict[int, psutil.Process] = {}
         for pid in group_members(svc["pgid"], svc.get("create_time")):
             try:
-                total += psutil.Process(pid).memory_info().rss
+                proc = psutil.Process(pid)
+                procs[pid] = proc
+                procs.update((c.pid, c) for c in proc.children(recursive=True))
+            except psutil.Error:
+                pass
+        total = 0
+        for proc in procs.values():
+            try:
+                total += proc.memory_info().rss
             except psutil.Error:
                 pass
         out[name] = round(total / 2**20, 1)
@@ -167,7 +176,7 @@ async def soak(minutes: float, out: Path, quick: bool = False, say=print) -> dic
                 if len(trials) == WARMUP_TRIALS:
                     warm_after = time.monotonic() - t0
             await asyncio.sleep(2.0)  # the last messages reach the counters
-            drops = bus.drop_counts()
+            drops = bus.drop_counts
     finally:
         stop.set()
         await sampler

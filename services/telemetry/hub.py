@@ -11,7 +11,8 @@ stack's hub grew by beyond its limit. The binary has no bound for it, so this mo
   service and late viewer connects to; it is never restarted while the hub runs (a restart would cut the
   services' connections and lose what they send meanwhile);
 - the saver: `rerun --save SEGMENT --bind 127.0.0.1 --port <free> <proxy url>`, a client of the proxy that
-  writes everything it forwards. When its RSS passes `--saver-rss-limit` (S) a new saver starts on the next
+  writes everything it forwards. When its RSS passes `--saver-rss-limit` (S, at least min_saver_bytes(L):
+  `auto`) a new saver starts on the next
   segment (F, then F's stem + `.1.rrd`, `.2.rrd`, ...), and the old one is stopped once the new one has
   written its first bytes (so there is no gap). A new saver is sent the proxy's buffered history as a late
   viewer is, so consecutive segments overlap by up to L of data: the same chunks (same chunk ids) twice,
@@ -45,6 +46,8 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
+SAVER_BASE_MIB = 48  # a saver's RSS at start (39-45 MiB measured)
+ROLL_ROOM_MIB = 32  # what a saver may grow by, at least, before it rolls
 HUB_OVERHEAD_MIB = 160  # proxy base (60-75 MiB measured) + supervisor (~15) + a starting saver (~40) + margin
 CHECK_S = 1.0  # how often the saver's RSS is read: at <= a few MB/s of telemetry it grows < 1 MiB per check
 DRAIN_S = 3.0  # at stop, how long the saver may take to write what the proxy still holds (compose grace: 5 s)
@@ -60,9 +63,28 @@ def parse_bytes(text: str) -> int:
     return int(float(m.group(1)) * _UNITS[m.group(2).upper()])
 
 
+def min_saver_bytes(server_limit: str) -> int:
+    """The least saver limit that cannot roll in a loop: a new saver is sent the proxy's whole buffer (up to
+    the server limit) as it connects and holds about as much again (measured: +16 MiB for a 16 MB buffer),
+    so it must start below its limit with room to grow: base + server limit + ROLL_ROOM_MIB."""
+    return (SAVER_BASE_MIB + ROLL_ROOM_MIB) * 2**20 + parse_bytes(server_limit)
+
+
+def saver_bytes(server_limit: str, saver_limit: str) -> int:
+    """The saver limit in bytes: `auto` is min_saver_bytes; a smaller one is refused, naming both."""
+    least = min_saver_bytes(server_limit)
+    if str(saver_limit).strip().lower() == "auto":
+        return least
+    value = parse_bytes(saver_limit)
+    if value < least:
+        raise ValueError(f"saver limit {saver_limit!r} is below {least / 2**20:.0f} MiB, the least that a saver "
+                         f"started with the proxy's {server_limit!r} buffer stays under (or give 'auto')")
+    return value
+
+
 def hub_bound_bytes(server_limit: str, saver_limit: str) -> int:
     """What the hub's whole resident memory stays within: proxy buffer + saver limit + the fixed overhead."""
-    return parse_bytes(server_limit) + parse_bytes(saver_limit) + HUB_OVERHEAD_MIB * 2**20
+    return parse_bytes(server_limit) + saver_bytes(server_limit, saver_limit) + HUB_OVERHEAD_MIB * 2**20
 
 
 def segment_path(save: Path, index: int) -> Path:
@@ -142,8 +164,7 @@ class Hub:
     def __init__(self, binary: str, bind: str, port: int, server_limit: str, save: Path, saver_limit: str):
         self.binary, self.bind, self.port = binary, bind, port
         self.server_limit, self.save = server_limit, Path(save)
-        self.saver_limit = parse_bytes(saver_limit)
-        parse_bytes(server_limit)  # a bad size fails here, naming it, not inside the binary
+        self.saver_limit = saver_bytes(server_limit, saver_limit)  # a bad size fails here, named
         self.proxy: subprocess.Popen | None = None
         self.saver: subprocess.Popen | None = None
         self.segment = -1
@@ -257,7 +278,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--bind", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=9876)
     parser.add_argument("--server-memory-limit", default="512MB", help="the proxy's buffer for late viewers")
-    parser.add_argument("--saver-rss-limit", default="128MB", help="the saver rolls to a new segment beyond this")
+    parser.add_argument("--saver-rss-limit", default="auto",
+                        help="the saver rolls to a new segment beyond this (auto: the least safe, min_saver_bytes)")
     parser.add_argument("--save", type=Path, required=True, help="the recording (first segment)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")

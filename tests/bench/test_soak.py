@@ -65,3 +65,34 @@ def test_the_curve_is_written_and_plotted(tmp_path):
     assert header == "wall_s,trials,rrd_bytes,segments,rotated,rerun_mib,twin_mib"
     assert (tmp_path / "soak.png").stat().st_size > 10_000
     assert soak.summarise(samples, 20.0)["twin"] == {"min": 302.0, "max": 304.0, "last": 304.0, "drift": 0.007}
+
+
+def test_a_service_s_rss_includes_descendants_in_groups_of_their_own():
+    """The hub's proxy and saver run in sessions of their own: the soak must still count them."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    import psutil
+
+    from deploy.launcher.state import start_time
+
+    code = ("import subprocess, sys, time; subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'],"
+            " start_new_session=True); time.sleep(60)")
+    leader = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+    try:
+        deadline = time.monotonic() + 20
+        while not psutil.Process(leader.pid).children() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        child = psutil.Process(leader.pid).children()[0]
+        assert os.getpgid(child.pid) != leader.pid  # not in the leader's group: only the tree finds it
+        state = {"services": {"hub": {"pgid": leader.pid, "create_time": start_time(leader.pid)}}}
+        counted = soak.service_rss(state)["hub"]
+        leader_only = psutil.Process(leader.pid).memory_info().rss / 2**20
+        assert counted > leader_only + 0.5 * child.memory_info().rss / 2**20  # the child is in the sum
+    finally:
+        for proc in psutil.Process(leader.pid).children():
+            proc.kill()
+        leader.kill()
+        leader.wait()

@@ -23,7 +23,10 @@ def test_sizes_parse_in_rerun_units_and_a_bad_one_is_named():
     for bad in ("lots", "12 parsecs", "", "-5MB"):
         with pytest.raises(ValueError, match="not a memory size"):
             hub.parse_bytes(bad)
-    assert hub.hub_bound_bytes("64MB", "128MB") == 192_000_000 + hub.HUB_OVERHEAD_MIB * 2**20
+    assert hub.hub_bound_bytes("64MB", "256MB") == 320_000_000 + hub.HUB_OVERHEAD_MIB * 2**20
+    assert hub.saver_bytes("64MB", "auto") == hub.min_saver_bytes("64MB") == 64_000_000 + 80 * 2**20
+    with pytest.raises(ValueError, match="below .* MiB"):  # it would roll as soon as it had the proxy's buffer
+        hub.saver_bytes("512MB", "128MB")
 
 
 def test_a_bad_limit_stops_the_hub_before_anything_starts(tmp_path, capsys):
@@ -46,7 +49,7 @@ def test_segments_are_listed_in_the_order_written(tmp_path):
 def _start(tmp_path, saver_limit: str) -> tuple[subprocess.Popen, int]:
     port = hub.free_port()
     proc = subprocess.Popen([sys.executable, "-m", "services.telemetry.hub", "--port", str(port),
-                             "--server-memory-limit", "4MB", "--saver-rss-limit", saver_limit,
+                             "--server-memory-limit", "1MB", "--saver-rss-limit", saver_limit,
                              "--save", str(tmp_path / "run.rrd")], cwd=ROOT, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     return proc, port
@@ -68,10 +71,10 @@ def _children(proc: subprocess.Popen) -> list[psutil.Process]:
 
 
 def test_the_saver_rolls_past_its_limit_and_the_segments_hold_every_row_once(tmp_path):
-    """A saver limit just above a saver's start-up RSS (~40 MiB) makes it roll within seconds of data."""
+    """The least saver limit (81 MiB with a 1 MB proxy buffer) makes it roll within seconds of data."""
     import rerun as rr
 
-    proc, port = _start(tmp_path, "48MiB")
+    proc, port = _start(tmp_path, "auto")
     try:
         _wait(lambda: len(_children(proc)) == 2 and (tmp_path / "run.rrd").exists(), 30, "proxy and saver")
         rec = rr.RecordingStream("mirrorfield", recording_id="hub-test")
