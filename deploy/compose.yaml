@@ -114,7 +114,7 @@ services:
       timeout: 2s
       retries: 3
     restart: on-failure
-    stop_grace_period: 5s
+    stop_grace_period: 15s   # the saver catches up before it stops (services/telemetry/hub.py DRAIN_S)
 
   twin:
     <<: *mf-service

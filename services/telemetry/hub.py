@@ -14,16 +14,19 @@ stack's hub grew by beyond its limit. The binary has no bound for it, so this mo
   writes everything it forwards. When its RSS passes `--saver-rss-limit` (S, at least min_saver_bytes(L):
   `auto`) a new saver starts on the next
   segment (F, then F's stem + `.1.rrd`, `.2.rrd`, ...), and the old one is stopped once the new one has
-  written its first bytes (so there is no gap). A new saver is sent the proxy's buffered history as a late
+  written its first bytes and the old one's file has gone quiet (so there is no gap). A new saver is sent the proxy's buffered history as a late
   viewer is, so consecutive segments overlap by up to L of data: the same chunks (same chunk ids) twice,
   which a viewer's store takes once (`segments()` lists them in order, `read_chunks()` drops repeats).
 
-So the hub's resident memory (this supervisor + proxy + saver(s)) is bounded by L + S + HUB_OVERHEAD_MIB
-(the proxy's own ~60-75 MiB, this process's ~15 MiB, a second saver's ~40 MiB start-up during a roll).
+So the hub's resident memory (this supervisor + proxy + saver(s)) is bounded by 2 L + S + HUB_OVERHEAD_MIB
+(hub_bound_bytes: the proxy's L and own ~60-75 MiB, this process's ~15 MiB, during a roll a second saver's
+~40 MiB start-up and the L it is replayed).
 
 Both children run in process groups of their own, so the launcher's stop signal to the hub's group reaches
 this supervisor alone, which then stops them in order: it waits (up to DRAIN_S) until the saver has
-written what the proxy still holds, stops the saver (SIGINT: it closes its file), then the proxy. They also
+written what it was sent (its file quiet for QUIET_S), stops the saver (SIGINT: it closes its file), then
+the proxy. A rolled-away saver is stopped the same way, once quiet: stopped while behind, it would lose what
+the new saver's replay of the proxy's buffer no longer covers. They also
 get SIGKILL should this supervisor die without that (PR_SET_PDEATHSIG), so nothing outlives the hub.
 """
 
@@ -49,9 +52,13 @@ log = logging.getLogger(__name__)
 SAVER_BASE_MIB = 48  # a saver's RSS at start (39-45 MiB measured)
 ROLL_ROOM_MIB = 32  # what a saver may grow by, at least, before it rolls
 HUB_OVERHEAD_MIB = 160  # proxy base (60-75 MiB measured) + supervisor (~15) + a starting saver (~40) + margin
-CHECK_S = 1.0  # how often the saver's RSS is read: at <= a few MB/s of telemetry it grows < 1 MiB per check
-DRAIN_S = 3.0  # at stop, how long the saver may take to write what the proxy still holds (compose grace: 5 s)
+CHECK_S = 0.5  # how often the saver's RSS is read: at <= a few MB/s of telemetry it grows < 1 MiB per check
+QUIET_S = 1.0  # a saver whose file has not grown for this long has written all it was sent (services flush
+# every BATCH_TICK = 2 s, services/telemetry/sink.py, so a caught-up saver is idle between their batches)
+DRAIN_S = 10.0  # at stop, how long the saver may take to catch up (compose's stop_grace_period: 15 s)
 ROLL_START_S = 10.0  # a new saver must have written its first bytes within this, else the old one is kept
+RETIRE_MAX_S = 30.0  # a rolled-away saver is stopped once quiet or after this: the new saver's replay of the
+# proxy's buffer (L bytes: minutes of a stack's telemetry) plus this covers whatever the old one lagged by
 _UNITS = {"": 1, "B": 1, "KB": 10**3, "MB": 10**6, "GB": 10**9, "KIB": 2**10, "MIB": 2**20, "GIB": 2**30}
 
 
@@ -83,8 +90,9 @@ def saver_bytes(server_limit: str, saver_limit: str) -> int:
 
 
 def hub_bound_bytes(server_limit: str, saver_limit: str) -> int:
-    """What the hub's whole resident memory stays within: proxy buffer + saver limit + the fixed overhead."""
-    return parse_bytes(server_limit) + saver_bytes(server_limit, saver_limit) + HUB_OVERHEAD_MIB * 2**20
+    """What the hub's whole resident memory stays within: 2 L + S + HUB_OVERHEAD_MIB. The proxy holds L
+    (its buffer), the saver up to S; during a roll a second saver holds the replayed L as well."""
+    return 2 * parse_bytes(server_limit) + saver_bytes(server_limit, saver_limit) + HUB_OVERHEAD_MIB * 2**20
 
 
 def segment_path(save: Path, index: int) -> Path:
@@ -169,6 +177,7 @@ class Hub:
         self.saver: subprocess.Popen | None = None
         self.segment = -1
         self.rolls = 0
+        self.retiring: list[_Retiring] = []
         self._stop = threading.Event()
 
     @property
@@ -216,7 +225,8 @@ class Hub:
                 self.rolls += 1
                 log.info("hub: saver rolled to %s (the old one at %.0f MiB)", path.name,
                          rss_bytes(old.pid) / 2**20 if old else 0)
-                _end(old, signal.SIGINT, DRAIN_S)
+                if old is not None:  # it may still be writing what it was sent: stopped once quiet
+                    self.retiring.append(_Retiring(old, segment_path(self.save, self.segment - 1)))
                 return
             time.sleep(0.1)
         log.warning("hub: a new saver did not start writing %s; keeping the old one", path)
@@ -239,25 +249,55 @@ class Hub:
                 self.saver = self.start_saver()
             elif rss_bytes(self.saver.pid) > self.saver_limit:
                 self.roll()
+            self.retire()
         self.shutdown()
         return 0
+
+    def retire(self, force: bool = False) -> None:
+        """Stop the rolled-away savers that have gone quiet (or are past RETIRE_MAX_S, or all when `force`)."""
+        for old in list(self.retiring):
+            if force or old.quiet() or old.age() > RETIRE_MAX_S:
+                if not (force or old.quiet()):
+                    log.warning("hub: a rolled-away saver still writing %s after %.0f s: stopped", old.path.name,
+                                old.age())
+                _end(old.proc, signal.SIGINT, DRAIN_S)
+                self.retiring.remove(old)
 
     def request_stop(self, *_args) -> None:
         self._stop.set()
 
     def shutdown(self) -> None:
-        """Let the saver write what the proxy still holds (its file stops growing), then stop both."""
-        if self.saver is not None and self.saver.poll() is None:
-            path = segment_path(self.save, self.segment)
-            deadline, last, steady = time.monotonic() + DRAIN_S, -1, 0
-            while time.monotonic() < deadline and steady < 3:
-                size = path.stat().st_size if path.exists() else 0
-                steady = steady + 1 if size == last else 0
-                last = size
-                time.sleep(0.2)
-            _end(self.saver, signal.SIGINT, DRAIN_S)
+        """Let the savers write what they were sent (their files stop growing for QUIET_S; at most DRAIN_S),
+        then stop them and the proxy."""
+        waiting = [_Retiring(self.saver, segment_path(self.save, self.segment))] if self.saver else []
+        waiting += self.retiring
+        deadline = time.monotonic() + DRAIN_S
+        while time.monotonic() < deadline and not all(w.quiet() for w in waiting if w.proc.poll() is None):
+            time.sleep(0.1)
+        for w in waiting:
+            _end(w.proc, signal.SIGINT, DRAIN_S)
+        self.retiring.clear()
+        self.saver = None
         if self.proxy is not None:
             _end(self.proxy, signal.SIGTERM, DRAIN_S)
+
+
+class _Retiring:
+    """A saver and its segment, watched until its file stops growing."""
+
+    def __init__(self, proc: subprocess.Popen, path: Path):
+        self.proc, self.path, self.since = proc, path, time.monotonic()
+        self._size, self._changed = -1, time.monotonic()
+
+    def age(self) -> float:
+        return time.monotonic() - self.since
+
+    def quiet(self) -> bool:
+        """True once the file has kept its size for QUIET_S (checked at each call)."""
+        size = self.path.stat().st_size if self.path.exists() else 0
+        if size != self._size:
+            self._size, self._changed = size, time.monotonic()
+        return time.monotonic() - self._changed >= QUIET_S
 
 
 def _end(proc: subprocess.Popen | None, sig: int, grace: float) -> None:

@@ -8,7 +8,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import psutil
 import pytest
 
@@ -23,7 +22,7 @@ def test_sizes_parse_in_rerun_units_and_a_bad_one_is_named():
     for bad in ("lots", "12 parsecs", "", "-5MB"):
         with pytest.raises(ValueError, match="not a memory size"):
             hub.parse_bytes(bad)
-    assert hub.hub_bound_bytes("64MB", "256MB") == 320_000_000 + hub.HUB_OVERHEAD_MIB * 2**20
+    assert hub.hub_bound_bytes("64MB", "256MB") == 384_000_000 + hub.HUB_OVERHEAD_MIB * 2**20
     assert hub.saver_bytes("64MB", "auto") == hub.min_saver_bytes("64MB") == 64_000_000 + 80 * 2**20
     with pytest.raises(ValueError, match="below .* MiB"):  # it would roll as soon as it had the proxy's buffer
         hub.saver_bytes("512MB", "128MB")
@@ -71,38 +70,58 @@ def _children(proc: subprocess.Popen) -> list[psutil.Process]:
 
 
 def test_the_saver_rolls_past_its_limit_and_the_segments_hold_every_row_once(tmp_path):
-    """The least saver limit (81 MiB with a 1 MB proxy buffer) makes it roll within seconds of data."""
+    """A real proxy and savers, run in-process; the roll threshold is lowered below the floor (2 MiB above a
+    saver's start-up RSS) so that rolls come within seconds of data instead of the stack's tens of minutes."""
+    import threading
+
     import rerun as rr
 
-    proc, port = _start(tmp_path, "auto")
+    port = hub.free_port()
+    h = hub.Hub(hub.rerun_binary(), "127.0.0.1", port, "4MB", tmp_path / "run.rrd", "auto")
+    h.saver_limit = 2**40  # until the first saver is up: then 2 MiB above its start-up RSS
+    runner = threading.Thread(target=h.run, daemon=True)
+    runner.start()
     try:
-        _wait(lambda: len(_children(proc)) == 2 and (tmp_path / "run.rrd").exists(), 30, "proxy and saver")
+        _wait(lambda: h.saver is not None and (tmp_path / "run.rrd").exists(), 30, "proxy and saver")
+        time.sleep(0.5)
+        h.saver_limit = hub.rss_bytes(h.saver.pid) + 2 * 2**20
         rec = rr.RecordingStream("mirrorfield", recording_id="hub-test")
         rec.connect_grpc(f"rerun+http://127.0.0.1:{port}/proxy")
-        image = np.random.default_rng(0).integers(0, 255, (96, 128, 3), np.uint8)
         sent = 0
-        deadline = time.monotonic() + 90
-        while len(hub.segments(tmp_path / "run.rrd")) < 3 and time.monotonic() < deadline:
-            for _ in range(20):
+        deadline = time.monotonic() + 60
+        while h.rolls < 2 and time.monotonic() < deadline:
+            for _ in range(400):  # a burst, then a pause: services flush batches every 2 s (sink.BATCH_TICK)
                 rec.set_time("sim", duration=sent * 0.01)
                 rec.log("events", rr.TextLog(f"row {sent}"))
-                rec.log("camera/image", rr.Image(image))
+                for j in range(8):
+                    rec.log(f"joints/j{j}", rr.Scalars(float(sent + j)))
                 sent += 1
             rec.flush()
-            time.sleep(0.05)
-        assert len(hub.segments(tmp_path / "run.rrd")) >= 3, "the saver never rolled"
+            time.sleep(hub.QUIET_S + 0.2)
+        assert h.rolls >= 2, f"the saver never rolled (at {hub.rss_bytes(h.saver.pid) / 2**20:.0f} MiB)"
         rec.flush()
         del rec
-        children = _children(proc)
+        children = [psutil.Process(p.pid) for p in (h.proxy, h.saver)]
+    finally:
+        h.request_stop()
+        runner.join(30)
+    assert not runner.is_alive()
+    assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    assert len(hub.segments(tmp_path / "run.rrd")) >= h.rolls + 1
+    rows = sum(c.num_rows for c in hub.read_chunks(tmp_path / "run.rrd") if str(c.entity_path) == "/events")
+    assert rows == sent  # overlapping segments (the proxy's buffer replayed) counted once, nothing missing
+
+
+def test_the_hub_stops_cleanly_on_sigterm(tmp_path):
+    proc, _port = _start(tmp_path, "auto")
+    try:
+        children = _wait(lambda: (c := _children(proc)) and len(c) == 2 and c, 30, "proxy and saver")
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(30) == 0
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
-    assert b"saver rolled to run.1.rrd" in proc.stderr.read()
-    rows = sum(c.num_rows for c in hub.read_chunks(tmp_path / "run.rrd") if str(c.entity_path) == "/events")
-    assert rows == sent  # overlapping segments (the proxy's buffer replayed) counted once, nothing missing
 
 
 def test_no_child_outlives_a_killed_supervisor(tmp_path):
