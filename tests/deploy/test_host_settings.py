@@ -36,7 +36,7 @@ def test_services_connect_to_their_host_router_and_send_telemetry_to_the_hub_hos
         assert env["MF_ZENOH_CONNECT"] == "tls/10.213.2.1:7600"
         assert env["MF_RERUN_URL"] == "rerun+http://10.213.1.1:9876/proxy"
         assert env["MF_BUS_USER"] == ""  # each logs in as itself
-    assert c.services["rerun"].command[2:4] == ("--bind", "10.213.2.1")
+    assert c.services["rerun"].command[3:5] == ("--bind", "10.213.2.1")
     assert c.bus_env()["MF_BUS_USER"] == "observer"  # the launcher's liveliness watch only reads
 
 
