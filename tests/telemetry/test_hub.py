@@ -48,7 +48,7 @@ def test_segments_are_listed_in_the_order_written(tmp_path):
 def _start(tmp_path, saver_limit: str) -> tuple[subprocess.Popen, int]:
     port = hub.free_port()
     proc = subprocess.Popen([sys.executable, "-m", "services.telemetry.hub", "--port", str(port),
-                             "--server-memory-limit", "1MB", "--saver-rss-limit", saver_limit,
+                             "--server-memory-limit", "16MB", "--saver-rss-limit", saver_limit,
                              "--save", str(tmp_path / "run.rrd")], cwd=ROOT, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     return proc, port
@@ -135,3 +135,53 @@ def test_no_child_outlives_a_killed_supervisor(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+def _log_rows(rec, start: int, n: int) -> int:
+    import rerun as rr
+
+    for i in range(start, start + n):
+        rec.set_time("sim", duration=i * 0.01)
+        rec.log("events", rr.TextLog(f"row {i}"))
+    rec.flush()
+    return start + n
+
+
+def test_a_saver_that_dies_is_replaced_on_the_next_segment_and_nothing_is_lost(tmp_path):
+    import rerun as rr
+
+    proc, port = _start(tmp_path, "auto")
+    try:
+        _wait(lambda: len(_children(proc)) == 2, 30, "proxy and saver")
+        rec = rr.RecordingStream("mirrorfield", recording_id="hub-test")
+        rec.connect_grpc(f"rerun+http://127.0.0.1:{port}/proxy")
+        sent = _log_rows(rec, 0, 500)
+        _wait(lambda: (tmp_path / "run.rrd").stat().st_size > 10_000, 20, "the first rows saved")
+        saver = next(c for c in _children(proc) if "--save" in c.cmdline())
+        saver.kill()
+        _wait(lambda: (tmp_path / "run.1.rrd").exists(), 20, "a new saver on run.1.rrd")
+        sent = _log_rows(rec, sent, 500)
+        time.sleep(hub.QUIET_S)
+        del rec
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert b"the saver exited" in proc.stderr.read()
+    rows = sum(c.num_rows for c in hub.read_chunks(tmp_path / "run.rrd") if str(c.entity_path) == "/events")
+    assert rows == sent  # what the dead saver had not written, the proxy's buffer replayed to the new one
+
+
+def test_a_proxy_that_dies_ends_the_hub_with_an_error_and_its_saver(tmp_path):
+    proc, _port = _start(tmp_path, "auto")
+    try:
+        children = _wait(lambda: (c := _children(proc)) and len(c) == 2 and c, 30, "proxy and saver")
+        next(c for c in children if "--serve-grpc" in c.cmdline()).kill()
+        assert proc.wait(30) == 1  # the launcher's restart policy (on-failure) brings the hub back
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert b"the rerun proxy exited" in proc.stderr.read()
+    _wait(lambda: not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE], 10,
+          "the saver to end")
