@@ -1,33 +1,34 @@
 """The Rerun hub with bounded memory: `python -m services.telemetry.hub --port P --server-memory-limit L --save F`.
 
 Why not `rerun --serve-grpc --server-memory-limit L --save F` (what compose ran before): measured with rerun
-0.41 (tests of the binary alone, a stack-like mix of scalar rows, text and small images at ~1.2 MB/s of
-recording), the gRPC proxy on its own keeps to its limit (16MB: 60 -> 67.5 MiB and flat), but the --save
-path holds on to memory in proportion to what it has written (~0.4-0.5 MiB per MB saved, with or without
-mimalloc's purging), in the proxy's process or in a separate `rerun --save F URL`; that is the 0.3 MiB/s a
-stack's hub grew by beyond its limit. The binary has no bound for it, so this module bounds it:
+0.41, the gRPC proxy on its own keeps to its limit (a stack-like mix of scalar rows, text and small images
+at ~1.2 MB/s of recording, L = 16MB: 60 -> 67.5 MiB and flat), but the --save path holds on to memory in
+proportion to what it has written (0.5 MiB per MB saved for that mix, ~1.5 for a stack's many small chunks;
+the same with mimalloc's purging, MIMALLOC_PURGE_DELAY=0), in the proxy's process or in a separate
+`rerun --save F URL`: that is the ~0.3 MiB/s a stack's hub grew by beyond its limit. The binary has no
+bound for it, so this module bounds it:
 
 - the proxy: `rerun --serve-grpc --bind B --port P --server-memory-limit L` (no --save), the address every
   service and late viewer connects to; it is never restarted while the hub runs (a restart would cut the
   services' connections and lose what they send meanwhile);
 - the saver: `rerun --save SEGMENT --bind 127.0.0.1 --port <free> <proxy url>`, a client of the proxy that
   writes everything it forwards. When its RSS passes `--saver-rss-limit` (S, at least min_saver_bytes(L):
-  `auto`) a new saver starts on the next
-  segment (F, then F's stem + `.1.rrd`, `.2.rrd`, ...), and the old one is stopped once the new one has
-  written its first bytes and the old one's file has gone quiet (so there is no gap). A new saver is sent the proxy's buffered history as a late
-  viewer is, so consecutive segments overlap by up to L of data: the same chunks (same chunk ids) twice,
-  which a viewer's store takes once (`segments()` lists them in order, `read_chunks()` drops repeats).
+  `auto`) it rolls: it is let finish what it was sent (its file quiet for QUIET_S), stopped, and a new
+  saver starts on the next segment (F, then F's stem + `.1.rrd`, `.2.rrd`, ...). The proxy sends a new
+  saver its buffered history as it does a late viewer (the last L bytes: minutes of a stack's telemetry),
+  which covers what the old one had not written and what came in between; so consecutive segments overlap
+  by up to L of data: the same chunks (same chunk ids) twice, which a viewer's store takes once
+  (`segments()` lists the segments in order, `read_chunks()` drops the repeats). A saver that dies is
+  replaced the same way.
 
-So the hub's resident memory (this supervisor + proxy + saver(s)) is bounded by 2 L + S + HUB_OVERHEAD_MIB
-(hub_bound_bytes: the proxy's L and own ~60-75 MiB, this process's ~15 MiB, during a roll a second saver's
-~40 MiB start-up and the L it is replayed).
+So the hub's resident memory (this supervisor + proxy + its one saver) is bounded by L + S + HUB_OVERHEAD_MIB
+(hub_bound_bytes).
 
 Both children run in process groups of their own, so the launcher's stop signal to the hub's group reaches
 this supervisor alone, which then stops them in order: it waits (up to DRAIN_S) until the saver has
 written what it was sent (its file quiet for QUIET_S), stops the saver (SIGINT: it closes its file), then
-the proxy. A rolled-away saver is stopped the same way, once quiet: stopped while behind, it would lose what
-the new saver's replay of the proxy's buffer no longer covers. They also
-get SIGKILL should this supervisor die without that (PR_SET_PDEATHSIG), so nothing outlives the hub.
+the proxy. They also get SIGKILL should this supervisor die without that (PR_SET_PDEATHSIG), so nothing
+outlives the hub. The proxy exiting ends the hub with exit 1 (compose restarts it: on-failure).
 """
 
 from __future__ import annotations
@@ -50,15 +51,16 @@ from pathlib import Path
 log = logging.getLogger(__name__)
 
 SAVER_BASE_MIB = 48  # a saver's RSS at start (39-45 MiB measured)
-ROLL_ROOM_MIB = 32  # what a saver may grow by, at least, before it rolls
-HUB_OVERHEAD_MIB = 160  # proxy base (60-75 MiB measured) + supervisor (~15) + a starting saver (~40) + margin
+REPLAY_FACTOR = 2  # MiB a saver holds per MB it has written or been replayed: 0.5 (images, few big chunks) to
+# ~1.5 (a stack's telemetry, many small chunks) measured; 2 so that a replayed buffer never starts it near S
+ROLL_ROOM_MIB = 64  # what a saver may grow by, at least, after its replay, before it rolls
+HUB_OVERHEAD_MIB = 110  # the proxy's own 60-75 MiB (beyond its buffer L) + this supervisor's ~15 + margin
 CHECK_S = 0.5  # how often the saver's RSS is read: at <= a few MB/s of telemetry it grows < 1 MiB per check
 QUIET_S = 1.0  # a saver whose file has not grown for this long has written all it was sent (services flush
 # every BATCH_TICK = 2 s, services/telemetry/sink.py, so a caught-up saver is idle between their batches)
 DRAIN_S = 10.0  # at stop, how long the saver may take to catch up (compose's stop_grace_period: 15 s)
-ROLL_START_S = 10.0  # a new saver must have written its first bytes within this, else the old one is kept
-RETIRE_MAX_S = 30.0  # a rolled-away saver is stopped once quiet or after this: the new saver's replay of the
-# proxy's buffer (L bytes: minutes of a stack's telemetry) plus this covers whatever the old one lagged by
+ROLL_DRAIN_S = 5.0  # at a roll, how long the old saver may take to go quiet; the new one's replay of the
+# proxy's buffer (L bytes: minutes of a stack's telemetry) covers whatever it still lagged by
 _UNITS = {"": 1, "B": 1, "KB": 10**3, "MB": 10**6, "GB": 10**9, "KIB": 2**10, "MIB": 2**20, "GIB": 2**30}
 
 
@@ -72,9 +74,9 @@ def parse_bytes(text: str) -> int:
 
 def min_saver_bytes(server_limit: str) -> int:
     """The least saver limit that cannot roll in a loop: a new saver is sent the proxy's whole buffer (up to
-    the server limit) as it connects and holds about as much again (measured: +16 MiB for a 16 MB buffer),
-    so it must start below its limit with room to grow: base + server limit + ROLL_ROOM_MIB."""
-    return (SAVER_BASE_MIB + ROLL_ROOM_MIB) * 2**20 + parse_bytes(server_limit)
+    the server limit L) as it connects and holds up to REPLAY_FACTOR times that, so it must start below its
+    limit with room to grow: base + REPLAY_FACTOR x L + ROLL_ROOM_MIB."""
+    return (SAVER_BASE_MIB + ROLL_ROOM_MIB) * 2**20 + REPLAY_FACTOR * parse_bytes(server_limit)
 
 
 def saver_bytes(server_limit: str, saver_limit: str) -> int:
@@ -90,9 +92,10 @@ def saver_bytes(server_limit: str, saver_limit: str) -> int:
 
 
 def hub_bound_bytes(server_limit: str, saver_limit: str) -> int:
-    """What the hub's whole resident memory stays within: 2 L + S + HUB_OVERHEAD_MIB. The proxy holds L
-    (its buffer), the saver up to S; during a roll a second saver holds the replayed L as well."""
-    return 2 * parse_bytes(server_limit) + saver_bytes(server_limit, saver_limit) + HUB_OVERHEAD_MIB * 2**20
+    """What the hub's whole resident memory stays within: L + S + HUB_OVERHEAD_MIB. The proxy holds its
+    buffer L, the one saver (one at a time: a roll stops the old before the next starts) up to S; S is
+    checked each CHECK_S, and a saver grows < 1 MiB in that at a stack's rates."""
+    return parse_bytes(server_limit) + saver_bytes(server_limit, saver_limit) + HUB_OVERHEAD_MIB * 2**20
 
 
 def segment_path(save: Path, index: int) -> Path:
@@ -177,7 +180,6 @@ class Hub:
         self.saver: subprocess.Popen | None = None
         self.segment = -1
         self.rolls = 0
-        self.retiring: list[_Retiring] = []
         self._stop = threading.Event()
 
     @property
@@ -213,28 +215,20 @@ class Hub:
                             str(free_port()), self.url])
 
     def roll(self) -> None:
-        """Start the next saver; once it has written its first bytes, stop the old one."""
-        new = self.start_saver()
+        """Let the saver write what it was sent (its file quiet for QUIET_S, at most ROLL_DRAIN_S), stop it,
+        and start the next one on the next segment: the proxy replays its buffer (the last L bytes) to it as
+        it connects, which covers whatever the old one had not written and what came in between."""
+        old = self.saver
         path = segment_path(self.save, self.segment)
-        deadline = time.monotonic() + ROLL_START_S
-        while time.monotonic() < deadline and not self._stop.is_set():
-            if new.poll() is not None:
-                break
-            if path.exists() and path.stat().st_size > 0:
-                old, self.saver = self.saver, new
-                self.rolls += 1
-                log.info("hub: saver rolled to %s (the old one at %.0f MiB)", path.name,
-                         rss_bytes(old.pid) / 2**20 if old else 0)
-                if old is not None:  # it may still be writing what it was sent: stopped once quiet
-                    self.retiring.append(_Retiring(old, segment_path(self.save, self.segment - 1)))
-                return
+        watch = _Retiring(old, path)
+        deadline = time.monotonic() + ROLL_DRAIN_S
+        while time.monotonic() < deadline and not watch.quiet() and not self._stop.is_set():
             time.sleep(0.1)
-        log.warning("hub: a new saver did not start writing %s; keeping the old one", path)
-        _end(new, signal.SIGINT, 1.0)
-        with contextlib.suppress(OSError):
-            if path.stat().st_size == 0:
-                path.unlink()
-        self.segment -= 1
+        log.info("hub: saver at %.0f MiB: rolling from %s to the next segment", rss_bytes(old.pid) / 2**20,
+                 path.name)
+        _end(old, signal.SIGINT, DRAIN_S)
+        self.saver = self.start_saver()
+        self.rolls += 1
 
     def run(self) -> int:
         self.start_proxy()
@@ -249,19 +243,8 @@ class Hub:
                 self.saver = self.start_saver()
             elif rss_bytes(self.saver.pid) > self.saver_limit:
                 self.roll()
-            self.retire()
         self.shutdown()
         return 0
-
-    def retire(self, force: bool = False) -> None:
-        """Stop the rolled-away savers that have gone quiet (or are past RETIRE_MAX_S, or all when `force`)."""
-        for old in list(self.retiring):
-            if force or old.quiet() or old.age() > RETIRE_MAX_S:
-                if not (force or old.quiet()):
-                    log.warning("hub: a rolled-away saver still writing %s after %.0f s: stopped", old.path.name,
-                                old.age())
-                _end(old.proc, signal.SIGINT, DRAIN_S)
-                self.retiring.remove(old)
 
     def request_stop(self, *_args) -> None:
         self._stop.set()
@@ -269,21 +252,19 @@ class Hub:
     def shutdown(self) -> None:
         """Let the savers write what they were sent (their files stop growing for QUIET_S; at most DRAIN_S),
         then stop them and the proxy."""
-        waiting = [_Retiring(self.saver, segment_path(self.save, self.segment))] if self.saver else []
-        waiting += self.retiring
-        deadline = time.monotonic() + DRAIN_S
-        while time.monotonic() < deadline and not all(w.quiet() for w in waiting if w.proc.poll() is None):
-            time.sleep(0.1)
-        for w in waiting:
-            _end(w.proc, signal.SIGINT, DRAIN_S)
-        self.retiring.clear()
-        self.saver = None
+        if self.saver is not None:
+            watch = _Retiring(self.saver, segment_path(self.save, self.segment))
+            deadline = time.monotonic() + DRAIN_S
+            while time.monotonic() < deadline and self.saver.poll() is None and not watch.quiet():
+                time.sleep(0.1)
+            _end(self.saver, signal.SIGINT, DRAIN_S)
+            self.saver = None
         if self.proxy is not None:
             _end(self.proxy, signal.SIGTERM, DRAIN_S)
 
 
 class _Retiring:
-    """A saver and its segment, watched until its file stops growing."""
+    """A saver and its segment, watched until its file stops growing (at a roll or at stop)."""
 
     def __init__(self, proc: subprocess.Popen, path: Path):
         self.proc, self.path, self.since = proc, path, time.monotonic()

@@ -22,8 +22,8 @@ def test_sizes_parse_in_rerun_units_and_a_bad_one_is_named():
     for bad in ("lots", "12 parsecs", "", "-5MB"):
         with pytest.raises(ValueError, match="not a memory size"):
             hub.parse_bytes(bad)
-    assert hub.hub_bound_bytes("64MB", "256MB") == 384_000_000 + hub.HUB_OVERHEAD_MIB * 2**20
-    assert hub.saver_bytes("64MB", "auto") == hub.min_saver_bytes("64MB") == 64_000_000 + 80 * 2**20
+    assert hub.hub_bound_bytes("64MB", "256MB") == 320_000_000 + hub.HUB_OVERHEAD_MIB * 2**20
+    assert hub.saver_bytes("64MB", "auto") == hub.min_saver_bytes("64MB") == 128_000_000 + 112 * 2**20
     with pytest.raises(ValueError, match="below .* MiB"):  # it would roll as soon as it had the proxy's buffer
         hub.saver_bytes("512MB", "128MB")
 
@@ -102,12 +102,13 @@ def test_the_saver_rolls_past_its_limit_and_the_segments_hold_every_row_once(tmp
         rec.flush()
         del rec
         children = [psutil.Process(p.pid) for p in (h.proxy, h.saver)]
+        assert len([c for c in psutil.Process().children() if "--save" in c.cmdline()]) == 1  # one at a time
     finally:
         h.request_stop()
         runner.join(30)
     assert not runner.is_alive()
     assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
-    assert len(hub.segments(tmp_path / "run.rrd")) >= h.rolls + 1
+    assert len(hub.segments(tmp_path / "run.rrd")) == h.rolls + 1
     rows = sum(c.num_rows for c in hub.read_chunks(tmp_path / "run.rrd") if str(c.entity_path) == "/events")
     assert rows == sent  # overlapping segments (the proxy's buffer replayed) counted once, nothing missing
 
@@ -125,7 +126,7 @@ def test_the_hub_stops_cleanly_on_sigterm(tmp_path):
 
 
 def test_no_child_outlives_a_killed_supervisor(tmp_path):
-    proc, _port = _start(tmp_path, "128MB")
+    proc, _port = _start(tmp_path, "auto")
     try:
         children = _wait(lambda: (c := _children(proc)) and len(c) == 2 and c, 30, "proxy and saver")
         proc.kill()  # SIGKILL: no shutdown of its own; PR_SET_PDEATHSIG ends the children
