@@ -333,7 +333,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=float(os.environ.get("MF_SOAK_MINUTES", "60")))
     parser.add_argument("--out", type=Path, default=Path("var") / "soak" / time.strftime("%Y%m%d-%H%M%S"))
     parser.add_argument("--quick", action="store_true", help="two trials only")
+    parser.add_argument("--replot", type=Path, metavar="DIR", help="redraw DIR/soak.png from its soak.csv/json")
     args = parser.parse_args(argv)
+    if args.replot:
+        summary = json.loads((args.replot / "soak.json").read_text())["summary"]
+        plot_curve(args.replot / "soak.csv", args.replot / "soak.png", summary)
+        return 0
     summary = asyncio.run(soak(args.minutes, args.out.resolve(), args.quick,
                                say=lambda text: print(text, file=sys.stderr, flush=True)))
     print(json.dumps(summary))
