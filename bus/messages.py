@@ -470,7 +470,7 @@ class Scene(Message):
     target_sizes: Annotated[dict[Annotated[str, KeyChunk()], list[float]], MaxLen(MAX_TARGETS)] = dataclasses.field(
         default_factory=dict)  # name -> [sx, sy] footprint
     object_size: Annotated[list[float], MaxLen(3)] | None = None  # [sx, sy, sz] extents of the object's box
-    bar: bool = True  # the bar is there (not perceived yet: the robot's bridge has its bar)
+    bar: bool = True  # the bar was seen on the pillars (services.vision.scene.bar_present)
 
     def validate(self) -> None:
         if len(self.bridge_position) != 2:

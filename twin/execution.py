@@ -151,13 +151,23 @@ def pchip(times: np.ndarray, q: np.ndarray):
     return at
 
 
+TILT_MAX_DEG = 10.0
+"""Most an object may be tilted (its z axis from the vertical, degrees) and still count as placed.
+
+Why 10: a box standing on its bottom face settles within about 1 degree of vertical (the contact offset,
+1 mm over a 5 cm face); one resting on an edge, leaning on the bar, a pillar or a target's rim, or lying
+on its side, is tilted by several degrees to 90. Ten leaves room for settling and catches every one of
+those: an object on the target but tipped over is not placed (issue 11: FG + BT placements that ended
+`upright: False` used to count)."""
+
+
 @dataclass(frozen=True)
 class ExecutionConfig:
     settle_s: float = 1.0  # at most this long after the last waypoint for the object to come to rest (s)
     rest_speed: float = 0.005  # the object rests below this speed (m/s) ...
     rest_hold_s: float = 0.1  # ... for this long (s)
     place_tolerance: float = 0.01  # object bottom to target surface (m)
-    upright_cos: float = float(np.cos(np.deg2rad(15.0)))  # object z axis within 15 deg of vertical
+    upright_cos: float = float(np.cos(np.deg2rad(TILT_MAX_DEG)))  # object z axis within TILT_MAX_DEG of vertical
 
 
 @dataclass(frozen=True)
@@ -190,8 +200,17 @@ def hand_target(traj: Trajectory, t: float, released_from=None) -> np.ndarray | 
     return None
 
 
-def target_at(scenario: Scenario, pose: sapien.Pose, tolerance: float) -> str | None:
-    """The target the object rests on: its centre over the footprint, its lowest corner on the surface."""
+def tilt_deg(pose: sapien.Pose) -> float:
+    """How far the object's z axis is from the vertical (degrees)."""
+    z = pose.to_transformation_matrix()[2, 2]
+    return float(np.degrees(np.arccos(np.clip(z, -1.0, 1.0))))
+
+
+def target_at(scenario: Scenario, pose: sapien.Pose, tolerance: float, tilt_max: float = TILT_MAX_DEG) -> str | None:
+    """The target the object rests on, standing: its centre over the footprint, its lowest corner on the
+    surface (within `tolerance` m) and tilted by at most `tilt_max` degrees (TILT_MAX_DEG); else None."""
+    if tilt_deg(pose) > tilt_max:
+        return None
     half = np.asarray(scenario.object.size) / 2
     corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
     rot = pose.to_transformation_matrix()[:3, :3]

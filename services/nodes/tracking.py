@@ -82,7 +82,7 @@ def scene_message(s: SceneEstimate, t: float) -> Scene:
                  object_color=s.object_color, markers_seen=s.markers_seen, deck=list(s.bridge_x),
                  pillars={side: list(p) for side, p in s.pillars.items()},
                  target_sizes={g: list(s.target_size) for g in s.targets},
-                 object_size=None if s.object_size is None else list(s.object_size))
+                 object_size=None if s.object_size is None else list(s.object_size), bar=s.bar)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 `plan(bus, scene, start, goal, grip, transport, ...) -> PlanOutcome`: the planner's verdict (ok and a
 reason a person can read) and, on success, the twin's Trajectory message ready for twin/execute.
 `scene` is what tracking perceived in this trial (the Scene message): the planner plans on that and
-never on the scenario file (issue 11); `perceived_scene` gets it from tracking when the trial has none.
+never on the scenario file (issue 11); `perceived_scene` gets it from tracking when the trial has none; a scene without the object's position
+or measured size raises NoScene (a perception failure) before the planner is asked.
 `reinforce` says whether the planner may publish R(t) for this request (the goal-directed robot's covert
 planning does; the via-point imitator's copy must not teach cognition anything).
 """
@@ -49,6 +50,9 @@ async def plan(bus, scene: Scene, start: np.ndarray, goal: str, grip: str, trans
 
     if not isinstance(scene, Scene):
         raise TypeError(f"scene: expected the perceived bus.messages.Scene, got {type(scene).__name__}")
+    unmeasured = [f for f in ("object_position", "object_size") if getattr(scene, f) is None]
+    if unmeasured:  # vision saw no object to plan for: a perception failure, not a malformed request
+        raise NoScene(f"the scene has no {' and no '.join(unmeasured)} (the object was not measured)")
     req = PlanRequest(t=t, scene=scene, start=np.asarray(start, float), goal=goal, grip=grip,
                       transport=transport, reinforce=reinforce)
     try:

@@ -10,8 +10,10 @@ trial) it takes the demonstrator's 3-D hand track and the grip vision classified
    APPROACH_M after the release), smoothed (Savitzky-Golay) and thinned to SPACING_M;
 2. the robot's held object follows the hand's displacement: via point c_i = object start + (hand_i -
    hand at the grasp), mapped to the robot's hand by IK with the copied grip (planner.follow);
-3. the trajectory goes to the twin as is (no planner, no obstacle model, no R(t): the copy teaches
-   cognition nothing), and the physics says what happened.
+3. of the IK solutions along the path it takes one whose postures keep its body clear of the scene
+   tracking perceived (the Scene of this trial with the planner's perception margins, never the
+   scenario), but the path itself is never changed; the trajectory goes to the twin as is (no planner,
+   no R(t): the copy teaches cognition nothing), and the physics says what happened.
 Its failures are the paper's: with the act occluded after the grasp there is no path to follow (experiment
 2: "nothing to copy"); copying the FG path that the human took with the bar removed drives the robot's
 side-grasping hand into its own bar (experiment 3: a collision). Thresholds: LIFT_M 3 cm is three times
@@ -134,7 +136,8 @@ class ViaPointRecord:
     path: SeenPath
     ik: str = ""  # why the path has no IK ("" when it has)
     outcome: object | None = None  # bus.messages.Outcome
-    demonstrated_goal: str | None = None
+    demonstrated_goal: str | None = None  # the judge's, after the fact: never given to the imitator
+    unseen: str = ""  # why the perceived scene cannot be followed in ("" when it can)
 
     @property
     def success(self) -> bool:
@@ -144,6 +147,8 @@ class ViaPointRecord:
     def why(self) -> str:
         if not self.path.complete:
             return f"nothing to follow: {self.path.missing}"
+        if self.unseen:
+            return f"perception: {self.unseen}"
         if self.ik:
             return self.ik
         o = self.outcome
@@ -152,10 +157,11 @@ class ViaPointRecord:
         return "" if self.success else f"placed at {o.placed_at if o else None}"
 
     def failure_class(self) -> str | None:
-        """perception (nothing seen to follow), plan (no IK along the path), physics (the twin's verdict)."""
+        """perception (nothing seen to follow, or no usable scene estimate), plan (no IK along the path),
+        physics (the twin's verdict)."""
         if self.success:
             return None
-        if not self.path.complete:
+        if not self.path.complete or self.unseen:
             return "perception"
         return "plan" if self.ik else "physics"
 
@@ -182,32 +188,33 @@ def trajectory_message(traj, t: float):
                       close_s=traj.close_s, open_s=traj.open_s, interpolation="min-jerk")
 
 
-def object_size(rec) -> tuple[float, float, float]:
-    """The object's size as vision knows it (the Scene's, where it carries one), else the apparatus's."""
-    scene = rec.observation.scene
-    size = getattr(scene, "object_size", None) if scene is not None else None
-    return tuple(size) if size is not None else tuple(rec.scenario.object.size)
-
-
 async def imitate(trial, rec) -> ViaPointRecord:
-    """Follow trial record `rec`'s seen demonstration and, when there is a path with IK, execute it."""
+    """Follow trial record `rec`'s seen demonstration and, when there is a path with IK, execute it.
+
+    Everything it acts on is what tracking reported in this trial: the hand path (Evidence), the object's
+    measured size and the scene its own body is checked against (the Scene, as the goal-directed robot
+    plans in it: planner.workspace with the perception margins). `rec.scenario` is the judge's: only
+    the demonstrated goal is read from it, to judge the outcome afterwards."""
     import asyncio
 
     from planner import follow, robot
+    from planner.collision import scene_from
+    from planner.errors import PlannerInputError
+    from services.nodes.planner import workspace_from_scene
+    from services.protocol import plan_client
 
     path = demonstrated_path([ev for _, ev in rec.observation.evidence])
     vp = ViaPointRecord(rec.experiment, path, demonstrated_goal=rec.scenario.demonstration.goal)
     if path.complete:
-        from planner.collision import scene_from
-
+        try:
+            perceived = rec.observation.scene or await plan_client.perceived_scene(trial.bus)
+            workspace = workspace_from_scene(perceived)
+        except (plan_client.NoScene, PlannerInputError) as exc:
+            vp.unseen = str(exc)
+    if path.complete and not vp.unseen:
         model = robot.load_or_default()
-        from services.nodes.planner import workspace_from_scene
-        from services.protocol import plan_client
-
-        # its own body against the scene the goal-directed robot plans in: what tracking perceived (issue 11)
-        perceived = rec.observation.scene or await plan_client.perceived_scene(trial.bus)
-        scene = scene_from(workspace_from_scene(perceived), object_at=None)
-        result = await asyncio.to_thread(follow.follow_act, model, path.grip, object_size(rec), path.approach,
+        scene = scene_from(workspace, object_at=None)
+        result = await asyncio.to_thread(follow.follow_act, model, path.grip, workspace.object_size, path.approach,
                                          path.carried, path.withdraw, trial.start_posture(), scene)
         if not result.ok:
             vp.ik = result.reason

@@ -5,16 +5,23 @@ What the tracking service runs, as plain functions over images so tests and benc
 
 from __future__ import annotations
 
+import contextlib
+import logging
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from services.vision.classify import Classification, ClassifierParams, StreamClassifier
 from services.vision.observe import StereoObservation, StereoObserver
-from services.vision.scene import Apparatus, SceneEstimate, estimate_scene, object_color, object_height
+from services.vision.errors import VisionError
+from services.vision.scene import (Apparatus, SceneEstimate, bar_present, bridge_geometry, estimate_scene, fit_box,
+                                   identify_markers, object_color)
 from services.vision.segmentation import Segmenter, model_from_rgb
 from services.vision.stereo import StereoRig
 from twin.scenario import COLORS as _OBJECT_PALETTE
+
+log = logging.getLogger(__name__)
 
 OBJECT_COLORS = tuple(_OBJECT_PALETTE)
 """The object colours vision reports: the twin's object palette, the one list cognition's CUE field uses too."""
@@ -35,32 +42,49 @@ def scene_from_frame(rig: StereoRig, segmenter: Segmenter, left: np.ndarray, rig
                      apparatus: Apparatus, t: float = 0.0) -> SceneEstimate:
     """The scene from one stereo pair with the object at rest (NotVisible without the pillar markers).
 
-    The object: its centre (x, y) from the triangulated blob, its height from its top edge
-    (services.vision.scene.object_height), its footprint from the apparatus; its centre's z is then
-    half its height (it stands on the table)."""
+    The object: its centre and size measured from its silhouettes in both views
+    (services.vision.scene.fit_box, started from the triangulated blob and the apparatus's nominal
+    size); its centre's z is then half its height (it stands on the table). When no box fits (the
+    silhouette cut off or covered), the object is reported at its triangulated centre with no size,
+    and the planner refuses to plan on it, naming the field. Whether the bar is there: from its top
+    face's grey against the pillar tops' (services.vision.scene.bar_present)."""
     bl, br = segmenter.blobs(left), segmenter.blobs(right)
     color, share = object_color([bl, br], OBJECT_COLORS)
     targets = {"object": color} if color else {}
     obs = StereoObserver(rig, segmenter, targets).observe(t, left, right)
     position, size = obs.position("object") if color else None, None
     if position is not None and bl.get(color) and br.get(color):
-        height = object_height(rig, position[:2], apparatus.object_size[:2], _top_row(segmenter, left, color,
-                               bl[color][0].bbox), _top_row(segmenter, right, color, br[color][0].bbox))
-        if 0.011 < height < 0.299:  # else not the standing object (or cut off): keep the apparatus's
-            size = (*apparatus.object_size[:2], height)
-            position = np.array([position[0], position[1], height / 2])
-    return estimate_scene(obs.markers, apparatus, position, color, share, size)
+        try:
+            outlines = [silhouette_outline(segmenter, img, color, blobs[color][0].bbox)
+                        for img, blobs in ((left, bl), (right, br))]
+            box = fit_box([rig.left, rig.right], outlines, position[:2], apparatus.object_size)
+            size = box.size
+            position = np.array([*box.centre, box.size[2] / 2])
+        except VisionError as exc:
+            log.info("the object's size was not measured: %s", exc)
+    bar = True
+    with contextlib.suppress(VisionError):  # markers not seen: estimate_scene raises NotVisible below
+        m = identify_markers(obs.markers)
+        deck, span, top, pillars = bridge_geometry(m, apparatus)
+        bar, _ = bar_present([rig.left, rig.right], [left, right], deck, span, top, pillars)
+    return estimate_scene(obs.markers, apparatus, position, color, share, size, bar=bar)
 
 
-def _top_row(segmenter: Segmenter, image: np.ndarray, color: str, bbox) -> int:
-    """The first image row of a blob's colour, from the raw labels: the cleaned blob's opening shaves
-    the thin tip of the silhouette's top corner (about a pixel, which is 2-3 mm of height)."""
+def silhouette_outline(segmenter: Segmenter, image: np.ndarray, color: str, bbox) -> np.ndarray:
+    """The boundary pixels (N x 2, x, y) of the largest region of `color` in and just around `bbox`, from
+    the raw labels: the cleaned blob's opening shaves about a pixel off the silhouette's thin corners
+    (2-3 mm of the object's size)."""
     x, y, w, h = bbox
-    y0 = max(0, y - 3)
-    labels, _ = segmenter.labels(image[y0:y + h, x:x + w])
+    x0, y0 = max(0, x - 3), max(0, y - 3)
+    labels, _ = segmenter.labels(image[y0:y + h + 3, x0:x + w + 3])
     k = [m.name for m in segmenter.models].index(color) + 1
-    rows = np.nonzero((labels == k).any(axis=1))[0]
-    return int(y0 + rows[0]) if len(rows) else int(y)
+    mask = (labels == k).astype(np.uint8)
+    n, cc, stats, _ = cv2.connectedComponentsWithStats(mask)
+    if n < 2:
+        raise VisionError(f"no {color} pixels around the object's blob")
+    mask = (cc == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    return max(contours, key=len).reshape(-1, 2).astype(float) + [x0, y0]
 
 
 @dataclass
@@ -83,7 +107,13 @@ class DemonstrationTracker:
 
     def reset(self) -> None:
         self.observer.reset()
-        self.stream = StreamClassifier(self.scene, self.apparatus.object_size[2], self.params)
+        self.stream = StreamClassifier(self.scene, self.object_height, self.params)
+
+    @property
+    def object_height(self) -> float:
+        """The object's height as measured in the scene (the apparatus's nominal one when not measured)."""
+        size = self.scene.object_size
+        return float(size[2]) if size is not None else float(self.apparatus.object_size[2])
 
     def add(self, t: float, left: np.ndarray, right: np.ndarray) -> StereoObservation:
         obs = self.observer.observe(t, left, right)

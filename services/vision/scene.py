@@ -11,12 +11,18 @@ of the other two the higher is the high target.
 
 The high target's marker sits at its back-left corner instead (inset from the back edge): at the front
 edge it would be 2.5 cm under the robot-side cameras' line of sight over the deck's back edge.
+
+What is measured rather than known (issue 11): the object's centre and size (`fit_box`, from its
+silhouettes in both calibrated views; the apparatus's object size is only the fit's starting point) and
+whether the bar lies on the pillars (`bar_present`, from the grey of its top face against the pillar
+tops'). Measured error: services/bench/scene_error.py.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from services.vision.errors import NotVisible  # noqa: F401 (re-exported for callers)
@@ -27,7 +33,10 @@ TABLE_BAND = 0.03  # a target marker this close to the table top is on the low t
 
 @dataclass(frozen=True)
 class Apparatus:
-    """Known sizes of the parts and marker offsets on them (m)."""
+    """Known sizes of the parts and marker offsets on them (m).
+
+    `object_size` is the object's nominal size: only the starting point of its measurement
+    (`fit_box`), never reported as the object's size."""
 
     bridge_depth: float = 0.12  # extent of the bar along x
     bar_thickness: float = 0.02
@@ -40,10 +49,11 @@ class Apparatus:
 
     @staticmethod
     def of(scenario) -> "Apparatus":
-        """The sizes of a twin scenario's parts (sizes only: positions stay unknown to vision)."""
-        b, o = scenario.bridge, scenario.object
+        """The sizes of a twin scenario's furniture (sizes only: positions stay unknown to vision; the
+        object's size is measured, so it keeps the nominal one)."""
+        b = scenario.bridge
         return Apparatus(bridge_depth=b.depth, bar_thickness=b.thickness, pillar_width=b.pillar_width,
-                         target_size=tuple(scenario.targets["high"].size), object_size=tuple(o.size))
+                         target_size=tuple(scenario.targets["high"].size))
 
 
 @dataclass(frozen=True)
@@ -68,7 +78,8 @@ class SceneEstimate:
     object_color_confidence: float = 0.0
     pillars: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)  # left | right
     target_size: tuple[float, float] = (0.10, 0.10)
-    object_size: tuple[float, float, float] | None = None
+    object_size: tuple[float, float, float] | None = None  # measured (fit_box); None when not measured
+    bar: bool = True  # the bar was seen on the pillars (bar_present)
 
     @property
     def missing(self) -> tuple[str, ...]:
@@ -116,42 +127,30 @@ def object_color(blobs: list[dict[str, list]], colors: tuple[str, ...]) -> tuple
     return best, area[best] / total
 
 
-HEIGHTS = np.arange(0.010, 0.300, 0.0002)  # candidate object heights (m), 0.2 mm apart
-
-
-def object_height(rig, centre_xy, footprint, left_top_row: int, right_top_row: int) -> float:
-    """The object's height above the table (m): the height whose top face, projected into each view,
-    reaches up to the row where the object's silhouette begins (its blob's bounding-box top).
-
-    Why: the rig looks down on the table from the robot's side, so the silhouette's top is the top
-    face's farthest corner; with the object's centre (x, y) known to about a millimetre from the
-    triangulated blob and its footprint from the apparatus, that row is a monotonic function of the
-    height in each calibrated view. A pixel is the object's when its centre is inside the silhouette,
-    so the continuous top lies half a pixel above the first row. Both views' answers are averaged.
-    Measured over 24 perturbed worlds: services/bench/scene_error.py (object_size_z)."""
-    (cx, cy), (sx, sy) = centre_xy, footprint
-    corners = np.array([[cx + dx * sx / 2, cy + dy * sy / 2] for dx in (-1, 1) for dy in (-1, 1)])
-    pts = np.concatenate([np.c_[corners, np.full(4, h)] for h in HEIGHTS])
-    out = []
-    for cam, row in ((rig.left, left_top_row), (rig.right, right_top_row)):
-        top = cam.project(pts)[:, 1].reshape(len(HEIGHTS), 4).min(axis=1)  # image y falls as h grows
-        out.append(float(HEIGHTS[np.argmin(np.abs(top - (row - 0.5)))]))
-    return float(np.mean(out))
+def bridge_geometry(m: dict[str, np.ndarray], ap: Apparatus):
+    """From the named markers (`identify_markers`): the deck's front and back along x, the y range
+    between the pillars' inner faces, the bar's top (= the pillars' top) and the pillars' footprints."""
+    pillars = np.vstack([m["pillar_left"], m["pillar_right"]])
+    front = float(pillars[:, 0].mean()) + ap.marker_thickness / 2  # the patch stands proud of the face
+    top = float(pillars[:, 2].mean() + ap.below_top)
+    half = ap.pillar_width / 2  # each pillar marker is centred on its pillar's front face
+    feet = {side: (front, float(m[f"pillar_{side}"][1] - half), front + ap.bridge_depth,
+                   float(m[f"pillar_{side}"][1] + half)) for side in ("left", "right")}
+    return (front, front + ap.bridge_depth), (feet["right"][3], feet["left"][1]), top, feet
 
 
 def estimate_scene(markers: np.ndarray, apparatus: Apparatus, object_position: np.ndarray | None = None,
                    object_color: str | None = None, color_confidence: float = 0.0,
-                   object_size: tuple[float, float, float] | None = None) -> SceneEstimate:
-    """A scene from the triangulated markers (m) and, if seen, the object's centre, size and colour
-    (the apparatus's object size when `object_size` is not measured).
+                   object_size: tuple[float, float, float] | None = None, bar: bool = True) -> SceneEstimate:
+    """A scene from the triangulated markers (m) and, if seen, the object's centre, measured size and
+    colour, and whether the bar was seen (`bar_present`).
 
-    A target whose marker was not seen is missing from `targets` (and listed in `missing`).
+    A target whose marker was not seen is missing from `targets` (and listed in `missing`); an object
+    whose size was not measured has `object_size` None (nothing is assumed in its place).
     """
     m = identify_markers(markers)
     ap = apparatus
-    pillars = np.vstack([m["pillar_left"], m["pillar_right"]])
-    front = float(pillars[:, 0].mean()) + ap.marker_thickness / 2  # the patch stands proud of the face
-    top = float(pillars[:, 2].mean() + ap.below_top)
+    deck, _, top, feet = bridge_geometry(m, ap)
     targets = {}
     for name in ("high", "low"):
         if name not in m:
@@ -162,12 +161,148 @@ def estimate_scene(markers: np.ndarray, apparatus: Apparatus, object_position: n
             (float(p[0] + (dx if name == "low" else -dx)), float(p[1] + ap.inset - ap.target_size[1] / 2)),
             float(p[2] - ap.marker_thickness / 2))
     obj = None if object_position is None else tuple(float(v) for v in object_position)
-    half = ap.pillar_width / 2  # each pillar marker is centred on its pillar's front face
-    feet = {side: (front, float(m[f"pillar_{side}"][1] - half), front + ap.bridge_depth, float(m[f"pillar_{side}"][1] + half))
-            for side in ("left", "right")}
     return SceneEstimate(
-        bridge_position=(front + ap.bridge_depth / 2, float(pillars[:, 1].mean())),
-        bar_top=top, bar_height=top - ap.bar_thickness, bridge_x=(front, front + ap.bridge_depth),
+        bridge_position=(deck[0] + ap.bridge_depth / 2, float((m["pillar_left"][1] + m["pillar_right"][1]) / 2)),
+        bar_top=top, bar_height=top - ap.bar_thickness, bridge_x=deck,
         targets=targets, object_position=obj, object_color=object_color, markers_seen=len(markers),
         object_color_confidence=color_confidence, pillars=feet, target_size=tuple(ap.target_size),
-        object_size=None if obj is None else tuple(object_size or ap.object_size))
+        object_size=None if obj is None or object_size is None else tuple(float(v) for v in object_size), bar=bar)
+
+
+# ---------------------------------------------------------------- the object's box, measured
+
+
+BOUNDARY_INSET_PX = 0.5  # a silhouette's boundary pixel centres lie on average half a pixel inside its edge
+
+
+@dataclass(frozen=True)
+class BoxFit:
+    """The object's box as measured from its silhouettes: centre (x, y) on the table, extents (sx, sy,
+    sz), and the RMS distance (px) of the silhouettes' boundary pixels from the fitted box's outline."""
+
+    centre: tuple[float, float]
+    size: tuple[float, float, float]
+    rms_px: float
+
+
+def box_corners(p: np.ndarray) -> np.ndarray:
+    """The 8 corners (m) of an axis-aligned box standing on the table: p = (cx, cy, sx, sy, sz)."""
+    cx, cy, sx, sy, sz = p
+    return np.array([[cx + i * sx / 2, cy + j * sy / 2, k * sz] for i in (-1, 1) for j in (-1, 1) for k in (0, 1)])
+
+
+def _inside_distance(points: np.ndarray, hull: np.ndarray) -> np.ndarray:
+    """Signed distance (px) of `points` into the convex polygon `hull` (counter-clockwise or not):
+    the smallest distance to an edge's line, positive inside."""
+    a, b = hull, np.roll(hull, -1, axis=0)
+    e = b - a
+    n = np.c_[-e[:, 1], e[:, 0]] / np.linalg.norm(e, axis=1, keepdims=True).clip(1e-9)
+    if np.sum(n * (hull.mean(axis=0) - a), axis=1).mean() < 0:
+        n = -n  # normals point inwards
+    return np.min(points @ n.T - np.sum(a * n, axis=1), axis=1)
+
+
+def fit_box(cameras, outlines: list[np.ndarray], centre_guess, size_guess) -> BoxFit:
+    """The axis-aligned box on the table whose projection's outline passes through each view's
+    silhouette boundary (the object's size measured, not assumed).
+
+    `cameras` are calibrated views (services.vision.stereo.PinholeCamera), `outlines` the boundary
+    pixels of the object's silhouette in each (N x 2, pixel centres). Unknowns: the centre (x, y) and
+    the extents (sx, sy, sz); the box stands on the table (its bottom at z = 0) and is not turned (the
+    scenarios' objects are axis-aligned). Residual of a boundary pixel: its distance into the projected
+    box's convex outline minus BOUNDARY_INSET_PX; a robust loss (soft L1, 1 px) so that a few noisy
+    boundary pixels do not pull the box. Why a silhouette fit: from the rig's oblique view each
+    silhouette is the hexagon of the front, side and top faces, so its corners fix depth, width and
+    height separately (the blob's bounding box alone confuses a deeper box with a taller one), and the
+    two views' outlines together triangulate where the box stands. VisionError when the fit does not
+    converge or leaves an outline more than 1.5 px RMS from the box."""
+    from scipy.optimize import least_squares
+
+    from services.vision.errors import VisionError
+
+    pts = [np.asarray(o, float).reshape(-1, 2) for o in outlines]
+    if any(len(o) < 8 for o in pts):
+        raise VisionError(f"the object's silhouette has too few boundary pixels ({[len(o) for o in pts]})")
+
+    def residuals(p):
+        out = []
+        for cam, o in zip(cameras, pts):
+            uv = cam.project(box_corners(p)).astype(np.float32)
+            hull = cv2.convexHull(uv).reshape(-1, 2).astype(float)
+            out.append(_inside_distance(o, hull) - BOUNDARY_INSET_PX)
+        return np.concatenate(out)
+
+    x0 = np.array([*centre_guess[:2], *size_guess], float)
+    lo = np.r_[x0[:2] - 0.05, 0.005, 0.005, 0.005]
+    hi = np.r_[x0[:2] + 0.05, 0.30, 0.30, 0.30]
+    r = least_squares(residuals, x0, bounds=(lo, hi), loss="soft_l1", f_scale=1.0, x_scale=0.01,
+                      diff_step=1e-4)
+    rms = float(np.sqrt(np.mean(residuals(r.x) ** 2)))
+    if not r.success or rms > 1.5:
+        raise VisionError(f"no box fits the object's silhouettes ({r.message}; {rms:.2f} px RMS)")
+    return BoxFit((float(r.x[0]), float(r.x[1])), tuple(float(v) for v in r.x[2:]), rms)
+
+
+# ---------------------------------------------------------------- is the bar there?
+
+
+BAR_ALBEDO_RATIO = 0.55 / 0.30  # the bar's grey over the pillars' (the apparatus: twin.world BAR_RGB, PILLAR_RGB)
+BAR_RATIO_TOLERANCE = 0.15  # relative; the table seen where the bar would be is 0.42 / 0.30 = 1.4 (-24 %)
+BAR_SEEN_SHARE = 0.5  # the bar is there when more than half of its top face looks like the bar
+
+
+def srgb_to_linear(v: np.ndarray) -> np.ndarray:
+    """8-bit sRGB levels -> linear intensity in [0, 1] (the renderer writes sRGB)."""
+    c = np.asarray(v, float) / 255.0
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def face_samples(lo, hi, z: float, inset: float = 0.01, n: tuple[int, int] = (6, 12)) -> np.ndarray:
+    """A grid of points (m) on the horizontal face from (x0, y0) to (x1, y1) at height z, `inset` m in."""
+    xs = np.linspace(lo[0] + inset, hi[0] - inset, n[0])
+    ys = np.linspace(lo[1] + inset, hi[1] - inset, n[1])
+    g = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
+    return np.c_[g, np.full(len(g), z)]
+
+
+def _levels(cam, image: np.ndarray, points: np.ndarray, patch: int = 2) -> np.ndarray:
+    """The mean grey level (linear) of a (2 patch + 1)^2 window around each point's pixel (NaN outside
+    the image): averaging the window divides the image noise by its side."""
+    uv = np.rint(cam.project(points)).astype(int)
+    h, w = image.shape[:2]
+    grey = srgb_to_linear(image.astype(float).mean(axis=2))
+    out = np.full(len(uv), np.nan)
+    for k, (u, v) in enumerate(uv):
+        if patch <= u < w - patch and patch <= v < h - patch:
+            out[k] = grey[v - patch:v + patch + 1, u - patch:u + patch + 1].mean()
+    return out
+
+
+def bar_present(cameras, images, deck: tuple[float, float], span: tuple[float, float], bar_top: float,
+                pillars: dict[str, tuple[float, float, float, float]]) -> tuple[bool, float]:
+    """Whether the bar lies on the pillars, and the share of its top face that looks like it.
+
+    Where the perceived pillars say the bar's top face would be (the deck from front to back, between
+    the pillars' inner faces, at the pillars' top), each sample's linear grey level is compared with the
+    pillar tops' (same height, same upward normal, so the same light falls on both): the bar's grey over
+    the pillars' is BAR_ALBEDO_RATIO whatever the brightness, while the table seen there instead gives
+    0.42 / 0.30 and the white targets more than 2.6. A sample is the bar's within BAR_RATIO_TOLERANCE;
+    the bar is there when more than BAR_SEEN_SHARE of the samples over both views are."""
+    (x0, x1), (ry, ly) = deck, span
+    bar = face_samples((x0, ry), (x1, ly), bar_top)
+    shares = []
+    for cam, img in zip(cameras, images):
+        ref = np.concatenate([_levels(cam, img, face_samples((p[0], p[1]), (p[2], p[3]), bar_top, 0.008, (4, 2)))
+                              for p in pillars.values()])
+        ref = float(np.nanmedian(ref)) if np.isfinite(ref).any() else np.nan
+        lv = _levels(cam, img, bar)
+        if not np.isfinite(ref) or ref <= 0 or not np.isfinite(lv).any():
+            continue
+        ok = np.abs(lv[np.isfinite(lv)] / ref / BAR_ALBEDO_RATIO - 1.0) <= BAR_RATIO_TOLERANCE
+        shares.append(float(ok.mean()))
+    if not shares:
+        from services.vision.errors import NotVisible
+
+        raise NotVisible("neither view shows where the bar would be")
+    share = float(np.mean(shares))
+    return share > BAR_SEEN_SHARE, share

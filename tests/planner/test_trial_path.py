@@ -135,3 +135,113 @@ async def test_without_a_perceived_scene_the_robot_does_not_plan_and_says_why():
     assert asked == [] and rec.plan is not None and not rec.plan.ok
     assert rec.plan.reason.startswith("perception:") and "no scene estimated" in rec.plan.reason
     assert rec.outcome is None and not rec.success
+
+
+class Demonstrating(StandIns):
+    """Stand-ins whose tracking also reports the demonstrator's hand path in the seen world (a PG + AT to
+    the high target, full view), as services/nodes/tracking.py publishes Evidence."""
+
+    def __init__(self, bus, scene: Scene, evidence):
+        super().__init__(bus, scene)
+        self.evidence = evidence
+
+    async def demo(self, req):
+        k = self.bus.keys
+        await self.bus.publish(k.tracking_scene, self.scene)
+        for ev in self.evidence:
+            await self.bus.publish(k.tracking_evidence, ev)
+        await self.bus.publish(k.cognition_decision, Decision(
+            t=1.4, goal="high", grip="PG", transport="AT", chain="PG-AT", t_goal=1.4, t_grip=1.2, t_transport=1.3,
+            t_chain=1.25, complete=True, incarnation="one"))
+        return DemoDone(t=2.0, duration=1.5, placed_at="high", frames=len(self.evidence))
+
+    async def execute(self, req: Trajectory):
+        self.executed.append(req)
+        return Outcome(t=9.0, placed_at="high", object_position=np.zeros(3), upright=True, collisions=0,
+                       contacts=[], duration=5.0, max_tracking_error=0.01)
+
+
+@pytest.mark.asyncio
+async def test_no_scenario_truth_reaches_the_planner_or_the_via_point_imitator(model, net, monkeypatch):
+    """The trial and its via-point copy run with every way to the scenario's truth trapped
+    (tests/truth_guard.py): the goal-directed robot plans and the imitator checks its own body on what
+    tracking reported, with the object's measured size, which differ from the staged scenario's."""
+    from planner import follow
+    from planner.collision import scene_from
+    from services.nodes.planner import workspace_from_scene
+    from services.protocol import viapoint
+    from tests.e2e.test_viapoint import track
+    from tests.truth_guard import Judged, TruthRead, no_truth
+
+    world = _seen_world()
+    world = dataclasses.replace(world, object=dataclasses.replace(world.object, size=(0.046, 0.054, 0.077)))
+    shown = world.with_demonstration(grip="PG", transport="AT", goal="high")
+    seen, evidence = scene_message_of(world), track(shown)  # built before the tripwire: the stand-ins' truth
+    staged = default().with_demonstration(grip="PG", transport="AT", goal="high")
+    followed = []
+    real_follow = follow.follow_act
+
+    def spy(model_, grip, size, *args):
+        followed.append((size, args[-1]))
+        return real_follow(model_, grip, size, *args)
+
+    monkeypatch.setattr(follow, "follow_act", spy)
+    trapped = no_truth(monkeypatch)
+    assert "twin.scenario.default" in trapped and "twin.layout.workspace_of" in trapped
+    from twin import layout as twin_layout
+    from twin import scenario as twin_scenario
+
+    with pytest.raises(TruthRead):  # the tripwire is armed
+        twin_scenario.default()
+    with pytest.raises(TruthRead):
+        twin_layout.workspace_of(staged)
+    service = PlannerService(PlannerConfig(), net=net)
+    network = FakeNetwork()
+    async with open_fake_bus(network, service="stack") as sb, open_fake_bus(network, service="planner") as pb, \
+            open_fake_bus(network, service="trial") as tb:
+        stand = Demonstrating(sb, seen, evidence)
+        planner = asyncio.create_task(serve_planner(pb, service))
+        try:
+            await asyncio.sleep(0)
+            trial = Trial(tb, timeouts=FAST)
+            rec = await trial.run("copy-means", staged, weights="links")
+            rec.scenario = Judged(staged)  # from here on the judge's goal only
+            vp = await viapoint.imitate(trial, rec)
+        finally:
+            planner.cancel()
+            await asyncio.gather(planner, return_exceptions=True)
+    assert rec.plan is not None and rec.plan.ok, rec.plan
+    assert vp.path.complete and not vp.unseen and not vp.ik, vp.why()
+    assert vp.outcome is not None and len(stand.executed) == 2  # the robot's act, then the copy's
+    (size, body_scene), = followed
+    assert tuple(size) == tuple(seen.object_size) != tuple(staged.object.size)
+    assert body_scene.key() == scene_from(workspace_from_scene(seen), object_at=None).key()
+    # the copy grasps where tracking saw the object, not where the staged scenario has it
+    traj = stand.executed[1]
+    held = model.grasp["PG"]
+    grasp = (fk(model, traj.q[np.searchsorted(traj.times, traj.t_close)][None])[0, -1] @ held)[:3, 3]
+    assert np.linalg.norm(grasp[:2] - np.array(seen.object_position[:2])) < 0.015
+    assert np.linalg.norm(grasp[:2] - np.array(staged.object.position)) > 0.04
+
+
+@pytest.mark.asyncio
+async def test_the_imitator_without_a_measured_object_does_not_copy_and_says_why(monkeypatch):
+    from services.protocol import viapoint
+    from tests.e2e.test_viapoint import track
+    from tests.truth_guard import Judged
+
+    shown = default().with_demonstration(grip="PG", transport="AT", goal="high")
+    seen, evidence = scene_message_of(shown, object_size=None), track(shown)
+    network = FakeNetwork()
+    async with open_fake_bus(network, service="stack") as sb, open_fake_bus(network, service="trial") as tb:
+        stand = Demonstrating(sb, seen, evidence)
+        asked = []
+        sb.serve(sb.keys.planner_plan, PlanRequest, lambda req: asked.append(req))
+        trial = Trial(tb, timeouts=FAST)
+        rec = await trial.run("copy-means", shown, weights="links")
+        rec.scenario = Judged(shown)
+        vp = await viapoint.imitate(trial, rec)
+    assert asked == [] and not rec.plan.ok and rec.plan.reason.startswith("perception:")  # not planned on a guess
+    assert "object_size" in rec.plan.reason
+    assert vp.outcome is None and stand.executed == []
+    assert vp.failure_class() == "perception" and "object_size" in vp.why()

@@ -49,3 +49,26 @@ def test_markers_are_named_by_layout_not_by_order():
     m = identify_markers(pts[::-1])
     assert m["pillar_left"][1] == 0.2 and m["pillar_right"][1] == -0.2
     assert m["high"][2] == 0.12 and m["low"][2] == 0.004
+
+
+def test_the_object_size_is_measured_not_assumed(rig, segmenter, twin_frames):
+    """The nominal size the fit starts from is off by 1 cm in every extent: the estimate is the object's."""
+    wrong = Apparatus(object_size=(0.06, 0.04, 0.09))
+    est = scene_from_frame(rig, segmenter, twin_frames["scene_left"], twin_frames["scene_right"], wrong)
+    assert np.abs(np.subtract(est.object_size, default().object.size)).max() < 0.0015
+    assert np.linalg.norm(np.subtract(est.object_position[:2], default().object.position)) < 0.002
+
+
+def test_the_bar_is_seen_when_it_is_there_and_missed_when_it_is_not(rig, segmenter, twin_frames):
+    assert scene_from_frame(rig, segmenter, twin_frames["scene_left"], twin_frames["scene_right"], Apparatus()).bar
+    _, left, right = twin_frames.demo("FG-AT-high-nobar")  # the demonstrator's bridge: the bar removed
+    est = scene_from_frame(rig, segmenter, left[0], right[0], Apparatus())
+    assert not est.bar
+    assert est.bar_top == pytest.approx(default().bridge.bar_height + default().bridge.thickness, abs=0.005)
+
+
+def test_the_bar_is_seen_at_the_services_resolution(rig, segmenter, twin_frames):
+    """The twin service's 320 x 240 frames (robot in view): the same verdict at half the resolution."""
+    small = rig.scaled(320, 240)
+    est = scene_from_frame(small, segmenter, twin_frames["sim_scene_left"], twin_frames["sim_scene_right"], Apparatus())
+    assert est.bar and est.object_size is not None
