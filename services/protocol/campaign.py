@@ -111,8 +111,10 @@ def draw_world(seed: int, index: int, dist: WorldDistribution = WorldDistributio
 
 
 def scene_error_cm(scene, scenario: Scenario) -> dict | None:
-    """Vision's scene estimate against the truth (cm): object and bridge in x, y; each target in x, y and
-    surface height; the bar's underside; `max` over them. None when there was no estimate."""
+    """Vision's scene estimate against the truth (cm): object and bridge in x, y; the object's size (its
+    worst extent); each target in x, y and surface height; the bar's underside; `max` over them; and
+    whether the bar was seen (`bar_seen`) and wrongly so (`bar_wrong`, against the robot's bridge).
+    None when there was no estimate."""
     if scene is None:
         return None
     from twin import layout
@@ -120,6 +122,8 @@ def scene_error_cm(scene, scenario: Scenario) -> dict | None:
     err = {}
     if scene.object_position is not None:
         err["object"] = float(np.linalg.norm(np.subtract(scene.object_position[:2], scenario.object.position)))
+    if getattr(scene, "object_size", None) is not None:
+        err["object_size"] = float(np.abs(np.subtract(scene.object_size, scenario.object.size)).max())
     err["bridge"] = float(np.linalg.norm(np.subtract(scene.bridge_position[:2], scenario.bridge.position)))
     err["bar_height"] = abs(float(scene.bar_height) - scenario.bridge.bar_height)
     for name, t in scenario.targets.items():
@@ -129,7 +133,9 @@ def scene_error_cm(scene, scenario: Scenario) -> dict | None:
             err[f"target_{name}"] = float(np.linalg.norm(np.subtract(seen[:3], truth)))
     out = {k: round(100.0 * v, 2) for k, v in err.items()}
     out["max"] = max(out.values())
-    out["missing"] = sorted({"object"} - set(err) | {f"target_{n}" for n in scenario.targets} - set(err))
+    out["missing"] = sorted({"object", "object_size"} - set(err) | {f"target_{n}" for n in scenario.targets} - set(err))
+    out["bar_seen"] = bool(getattr(scene, "bar", True))
+    out["bar_wrong"] = out["bar_seen"] != bool(scenario.bridge.bar)  # the robot's bridge, seen before the act
     return out
 
 
@@ -171,8 +177,11 @@ def classify(facts: dict, robot: str = "goal-directed") -> tuple[str | None, str
         if seen[k] is not None and seen[k] != demo[k]:
             return "perception", f"saw {k} {seen[k]} where the demonstration was {demo[k]}"
     scene = facts.get("scene_error_cm")
+    if scene is not None and scene.get("bar_wrong"):
+        seen = scene["bar_seen"]
+        return "perception", f"saw the bar {'there' if seen else 'missing'} where it was {'missing' if seen else 'there'}"
     if scene is not None and scene["max"] > SCENE_TOLERANCE_CM:
-        worst = max((k for k in scene if k not in ("max", "missing")), key=lambda k: scene[k])
+        worst = max((k for k in scene if k not in ("max", "missing", "bar_seen", "bar_wrong")), key=lambda k: scene[k])
         return "perception", f"scene estimate off by {scene['max']:.1f} cm ({worst})"
     if d["goal"] is None:
         return "decision", "no complete decision"

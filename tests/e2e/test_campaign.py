@@ -139,3 +139,15 @@ def test_full_knowledge_says_whether_the_goal_has_goal_postures_on_the_true_scen
     far = replace(far, targets={**far.targets, "low": replace(far.targets["low"], position=(0.56, 0.17))})
     verdict = oracle(far, "low")  # the low target against the pillar: no FG place posture beside it
     assert not verdict["ok"] and verdict["reason"].startswith("no goal posture with full knowledge")
+
+
+def test_a_bar_seen_wrongly_is_a_perception_failure_and_the_object_size_is_scored():
+    from tests.scenes import scene_message_of
+    from twin.scenario import default
+
+    s = default()
+    err = cmp.scene_error_cm(scene_message_of(s, object_size=[0.05, 0.05, 0.09], bar=False), s)
+    assert err["object_size"] == pytest.approx(1.0) and err["bar_wrong"] and not err["bar_seen"]
+    assert cmp.scene_error_cm(scene_message_of(s), s)["bar_wrong"] is False
+    f = facts(success=False, scene_error_cm=err)
+    assert cmp.classify(f) == ("perception", "saw the bar missing where it was there")

@@ -72,3 +72,18 @@ def test_the_bar_is_seen_at_the_services_resolution(rig, segmenter, twin_frames)
     small = rig.scaled(320, 240)
     est = scene_from_frame(small, segmenter, twin_frames["sim_scene_left"], twin_frames["sim_scene_right"], Apparatus())
     assert est.bar and est.object_size is not None
+
+
+def test_tracking_estimates_the_scene_without_reading_the_scenario(rig, twin_frames, monkeypatch):
+    """Tracking as the service runs it (FrameTracker, the nominal Apparatus) with every way to the
+    scenario's truth trapped (tests/truth_guard.py): the scene, object size and bar come from the images."""
+    from services.nodes.tracking import FrameTracker, scene_message
+    from tests.truth_guard import no_truth
+
+    truth = default()
+    tracker = FrameTracker(rig, Apparatus())
+    no_truth(monkeypatch)
+    tracker._pair(0, 0.0, twin_frames["scene_left"], twin_frames["scene_right"])
+    msg = scene_message(tracker.scene, 0.0)
+    assert msg.bar and np.abs(np.subtract(msg.object_size, truth.object.size)).max() < 0.0015
+    assert np.linalg.norm(np.subtract(msg.object_position[:2], truth.object.position)) < 0.002
