@@ -27,8 +27,10 @@ and bar beyond ROBOT_MARGIN on the perceived default scene, so summed worst case
 infer-goal act impossible although both allowances are worst cases that do not coincide. The target
 surfaces are not raised: the object is put down on them (a surface seen too high is a drop of a few
 mm, too low a push the object's -2 mm margin and the PD drives absorb); the table is not perceived at
-all, and neither is whether the bar is there (Bridge.bar: tracking reports the robot's bridge with its
-bar, as in every experiment of the paper).
+all. Whether the bar is there (Bridge.bar) is perceived: tracking tells the bar's top face from what
+lies behind it (services.vision.scene.bar_present), in the robot's bridge, seen before the act. The
+object's size is measured from its silhouettes (services.vision.scene.fit_box, within 1 mm on the
+rendered worlds), so the object's box needs no margin of its own.
 """
 
 from __future__ import annotations
@@ -145,14 +147,19 @@ class Workspace:
     def place_positions(self, goal: str) -> list[np.ndarray]:
         """Where the object's centre may be put down on `goal`, best first: the footprint's centre, then
         moved along x and y by the slack the footprint leaves with the object wholly on it and the
-        margin kept (a target 10 cm square, a 5 cm object, the 3.6 mm margin: 2.1 cm). Why: right behind
-        the deck or under it the centre may leave the hand no room, a point 1-2 cm off often does."""
+        margin kept (a target 10 cm square, a 5 cm object, the 3.6 mm margin: 2.1 cm), then into the
+        footprint's corners (both at once: the slack is the same along each axis). Why: right behind
+        the deck or under it the centre may leave the hand no room, a point 1-2 cm off often does; a
+        target both deep under the deck and near a pillar needs the point moved away from both."""
         centre = self.place_position(goal)
         t = self.targets[goal]
-        d = (min(t.size) - max(self.object_size[:2])) / 2 - self.margins.target_xy
+        dx_, dy_ = ((t.size[i] - self.object_size[i]) / 2 - self.margins.target_xy for i in (0, 1))
+        d = min(dx_, dy_)
         if d < 0.002:
             return [centre]
-        return [centre, *(centre + np.array([dx, dy, 0.0]) for dx, dy in ((-d, 0), (d, 0), (0, -d), (0, d)))]
+        sides = ((-d, 0), (d, 0), (0, -d), (0, d))
+        corners = ((-d, -d), (-d, d), (d, -d), (d, d))
+        return [centre, *(centre + np.array([dx, dy, 0.0]) for dx, dy in (*sides, *corners))]
 
     def object_box(self, at: str | None = None) -> Box:
         """The object standing at its start, or resting on target `at`."""

@@ -79,7 +79,7 @@ def test_place_points_stay_on_the_footprint_centre_first():
     t = ws.targets["high"]
     for p in pts:  # the object wholly on the target, the margin kept
         assert np.all(np.abs(p[:2] - t.position) + 0.025 <= np.asarray(t.size) / 2 - 0.007 + 1e-9)
-    assert len(pts) == 5 and len({tuple(np.round(p, 6)) for p in pts}) == 5
+    assert len(pts) == 9 and len({tuple(np.round(p, 6)) for p in pts}) == 9  # centre, 4 sides, 4 corners
 
 
 def test_the_object_at_its_start_and_on_a_target():
