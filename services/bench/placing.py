@@ -1,6 +1,6 @@
 """Physical robustness of grasp, transport and placing over perturbed scenes (issue 11, deliverable 5).
 
-`python -m services.bench.placing [--worlds N] [--seed S] [--acts FG+BT:low,PG+AT:high] [--truth] [--json]`
+`python -m services.bench.placing [--worlds N] [--only I,J] [--seed S] [--acts FG+BT:low,PG+AT:high] [--truth] [--json]`
 draws N worlds (`perturbed`), plans each act on the planner's workspace (tracking's estimate from one
 rendered stereo pair by default, the scenario's truth with --truth), executes it in the twin's world
 (twin.world.World + the robot, PD drives, friction grasp) and judges the outcome as the trial does (the
@@ -92,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m services.bench.placing", description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", type=int, default=16)
+    ap.add_argument("--only", help="comma-separated world indices to run of the N (e.g. to rerun the failures)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--acts", default="FG+BT:low,PG+AT:high")
     ap.add_argument("--truth", action="store_true", help="plan on the scenario's truth instead of perception")
@@ -111,7 +112,10 @@ def main(argv: list[str] | None = None) -> int:
         from services.bench.scene_error import Perceiver
 
         perceiver = Perceiver()
+    only = None if not args.only else {int(w) for w in args.only.split(",")}
     for w in range(args.worlds):
+        if only is not None and w not in only:
+            continue
         s = perturbed(scn.default(), np.random.default_rng(args.seed * 1000 + w))
         try:
             ws = layout.workspace_of(s) if args.truth else perceiver.workspace(s)

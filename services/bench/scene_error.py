@@ -6,7 +6,9 @@ rig once from the twin's checkerboard (as tracking does at first start), then fo
 exactly as tracking does (services.vision.pipeline.scene_from_frame, the default Apparatus) and compares
 every coordinate the planner uses with the scenario's truth: the deck's front and back (x), the pillars'
 inner faces (y), the bar's underside and top (z), each target's footprint centre (x, y) and surface (z),
-the object's centre (x, y) and size. One JSON line per world on stderr, the summary on stdout.
+the object's centre (x, y) and its measured size (services.vision.scene.fit_box), and whether the bar
+was seen as it is (`bar_wrong` counts the worlds where not). One JSON line per world on stderr, the
+summary on stdout.
 
 Measured (07:58 UTC, 2-core machine shared with seven other sessions; 24 worlds, seed 1): see
 planner/workspace.py (SCENE_ERROR_MAX_M, PERCEPTION_MARGIN) and the issue's closing note.
@@ -82,6 +84,7 @@ def errors(scene, scenario) -> dict[str, float]:
     size = scene.object_size
     for i, axis in enumerate("xyz"):
         e[f"object_size_{axis}"] = float("nan") if size is None else size[i] - truth.object_size[i]
+    e["bar_wrong"] = float(bool(scene.bar) != bool(b.bar))  # 1 where the bar was seen wrongly (counted, not in mm)
     return e
 
 
@@ -108,7 +111,10 @@ def main(argv: list[str] | None = None) -> int:
     ok = [r for r in rows if "failed" not in r]
     keys = sorted({k for r in ok for k in r})
     summary = {}
+    summary["bar_wrong"] = int(sum(r.get("bar_wrong", 0.0) for r in ok))
     for k in keys:
+        if k == "bar_wrong":
+            continue
         v = np.abs([r[k] for r in ok if np.isfinite(r[k])])
         if len(v):
             summary[k] = {"p95_mm": round(1e3 * float(np.percentile(v, 95)), 2), "max_mm": round(1e3 * float(v.max()), 2),

@@ -151,3 +151,14 @@ def test_a_bar_seen_wrongly_is_a_perception_failure_and_the_object_size_is_score
     assert cmp.scene_error_cm(scene_message_of(s), s)["bar_wrong"] is False
     f = facts(success=False, scene_error_cm=err)
     assert cmp.classify(f) == ("perception", "saw the bar missing where it was there")
+
+
+def test_the_scene_error_bench_scores_the_bar_and_the_measured_size():
+    from services.bench.scene_error import errors
+    from tests.scenes import scene_message_of
+    from twin.scenario import default
+
+    s = default()
+    e = errors(scene_message_of(s, object_size=[0.05, 0.052, 0.08], bar=False), s)
+    assert e["bar_wrong"] == 1.0 and e["object_size_y"] == pytest.approx(0.002) and e["deck_front"] == 0.0
+    assert errors(scene_message_of(s), s)["bar_wrong"] == 0.0
