@@ -20,6 +20,17 @@ default): FG+BT:low 7/16 (9), PG+AT:high 13/16 (3), again no physical failure: w
 The plan failures are geometric (a low target more than about 1 cm deeper under the deck than its
 centre, a bar under 0.158 m, a target within about 3 cm of a pillar: the forearm or thumb hits bar or
 pillar), reported with their reason.
+
+Issue 11, second round (11:00 UTC, load 11-17 on the shared 2-core machine, niced; planning on
+perception with the object's size measured by vision, the judge requiring the object standing,
+tilt <= 10 deg): worlds 0-5 of seed 1 before the corner place points FG+BT:low 4/6 (2 plan failures,
+"forearm hits bar" at the place: low targets 2.7-2.8 cm from a pillar, 12-14.5 cm under the deck),
+PG+AT:high 6/6; after them (`--worlds 6 --only 2,3`: the other worlds' plans are unchanged, the centre
+comes first) FG+BT:low 6/6, PG+AT:high 6/6, every object upright. Plan-only on worlds 6-15 (truth with
+the perception margins): two FG+BT:low worlds remain without a place posture, world 7 (bar 0.156 m) and
+world 8 (the low target's back edge 14.3 cm under the deck); with full knowledge (no margins) and a
+finer hand-yaw sampling (15 and 22 yaws up to 120 deg) they stay so: the forearm cannot pass under the
+bar there, which the campaign's full-knowledge oracle reports as infeasible.
 """
 
 from __future__ import annotations
