@@ -1,6 +1,6 @@
 """Physical robustness of grasp, transport and placing over perturbed scenes (issue 11, deliverable 5).
 
-`python -m services.bench.placing [--worlds N] [--seed S] [--acts FG+BT:low,PG+AT:high] [--truth] [--json]`
+`python -m services.bench.placing [--worlds N] [--only I,J] [--seed S] [--acts FG+BT:low,PG+AT:high] [--truth] [--json]`
 draws N worlds (`perturbed`), plans each act on the planner's workspace (tracking's estimate from one
 rendered stereo pair by default, the scenario's truth with --truth), executes it in the twin's world
 (twin.world.World + the robot, PD drives, friction grasp) and judges the outcome as the trial does (the
@@ -20,6 +20,17 @@ default): FG+BT:low 7/16 (9), PG+AT:high 13/16 (3), again no physical failure: w
 The plan failures are geometric (a low target more than about 1 cm deeper under the deck than its
 centre, a bar under 0.158 m, a target within about 3 cm of a pillar: the forearm or thumb hits bar or
 pillar), reported with their reason.
+
+Issue 11, second round (11:00 UTC, load 11-17 on the shared 2-core machine, niced; planning on
+perception with the object's size measured by vision, the judge requiring the object standing,
+tilt <= 10 deg): worlds 0-5 of seed 1 before the corner place points FG+BT:low 4/6 (2 plan failures,
+"forearm hits bar" at the place: low targets 2.7-2.8 cm from a pillar, 12-14.5 cm under the deck),
+PG+AT:high 6/6; after them (`--worlds 6 --only 2,3`: the other worlds' plans are unchanged, the centre
+comes first) FG+BT:low 6/6, PG+AT:high 6/6, every object upright. Plan-only on worlds 6-15 (truth with
+the perception margins): two FG+BT:low worlds remain without a place posture, world 7 (bar 0.156 m) and
+world 8 (the low target's back edge 14.3 cm under the deck); with full knowledge (no margins) and a
+finer hand-yaw sampling (15 and 22 yaws up to 120 deg) they stay so: the forearm cannot pass under the
+bar there, which the campaign's full-knowledge oracle reports as infeasible.
 """
 
 from __future__ import annotations
@@ -92,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m services.bench.placing", description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", type=int, default=16)
+    ap.add_argument("--only", help="comma-separated world indices to run of the N (e.g. to rerun the failures)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--acts", default="FG+BT:low,PG+AT:high")
     ap.add_argument("--truth", action="store_true", help="plan on the scenario's truth instead of perception")
@@ -111,7 +123,10 @@ def main(argv: list[str] | None = None) -> int:
         from services.bench.scene_error import Perceiver
 
         perceiver = Perceiver()
+    only = None if not args.only else {int(w) for w in args.only.split(",")}
     for w in range(args.worlds):
+        if only is not None and w not in only:
+            continue
         s = perturbed(scn.default(), np.random.default_rng(args.seed * 1000 + w))
         try:
             ws = layout.workspace_of(s) if args.truth else perceiver.workspace(s)
