@@ -132,5 +132,10 @@ def regime_batch(fields: list[FieldParams], n: int, a_task: list[float], a_vis: 
 
 
 def regime(p, n: int | None = None) -> Regime:
-    """regime_batch for one ModelParams (n defaults to its n_sites)."""
-    return regime_batch([p.fields], n or p.n_sites, [p.inputs.a_task], [p.inputs.a_vis], p.dt)[0]
+    """regime_batch for one ModelParams (n defaults to its n_sites), with the inputs that enter Eq. 1
+    (cognition.scales.effective: normalised to the field's own scales)."""
+    from cognition.scales import effective
+
+    e = effective([p])[0]
+    return regime_batch([e.fields], n or e.n_sites, [e.inputs.a_task], [e.inputs.a_vis], e.dt)[0]
+

@@ -31,6 +31,7 @@ from cognition.layout import FIELDS, GRIPS, TRANSPORTS, Layout
 from cognition.model import Goal, cue_balance_per_site
 from cognition.params import U_TH, ModelParams
 from cognition.readout import CATEGORY_FIELDS, Decision
+from cognition.scales import effective
 
 SHARED = ("n_sites", "dt", "pfc_heights", "colours", "plain_fields", "fields.gated", "couplings.sigma_map",
           "learning.refresh", "learning.max_rank")
@@ -74,7 +75,8 @@ class BatchModel:
             values = {repr(get_param(p, name)) for p in params}
             if len(values) > 1:
                 raise ParameterError(f"every element of a batch must share {name}, got {sorted(values)}")
-        self.params = params
+        # the strengths that enter Eq. 1, as in Model (cognition.scales: normalised to each field's scales)
+        self.params = params = effective(params)
         p0 = params[0]
         self.B, self.L = len(params), len(FIELDS)
         self.layout = lay = Layout.from_params(p0)

@@ -23,6 +23,7 @@ from cognition.errors import InputError
 from cognition.layout import FIELDS, GRIPS, TRANSPORTS, Layout, gaussian
 from cognition.params import ModelParams
 from cognition.readout import Decision, Readout
+from cognition.scales import effective
 from cognition.weights_file import load_weights, save_weights
 
 
@@ -54,11 +55,14 @@ class Model:
     def __init__(self, params: ModelParams | None = None, dtype=np.float32):
         self.params = p = params or ModelParams()
         self.amari = check_bistable(p.fields)
+        # the strengths that enter Eq. 1: every input and coupling relative to its field's own scales
+        # (cognition.scales); p keeps the numbers as written
+        self.effective = e = effective([p])[0]
         self.layout = Layout.from_params(p)
         self.engine = Engine(self.layout, p.fields, p.dt, p.noise, p.seed, dtype=dtype,
                              plain_fields=p.plain_fields)
         self.weights: dict[str, LearnedWeights] = learned_weights(self.layout.n, cue_balance_per_site(p))
-        self._fixed = fixed_terms(self.layout, p.couplings)
+        self._fixed = fixed_terms(self.layout, e.couplings)
         self._fixed_c = np.array([t.c for t in self._fixed])
         self.readout = Readout(self.layout, self._goal_sites)
         self.goals: tuple[Goal, ...] = ()
@@ -203,7 +207,7 @@ class Model:
 
     def external_input(self) -> np.ndarray:
         """The summed external input of every field, (fields, n)."""
-        lay, ip, n = self.layout, self.params.inputs, self.layout.n
+        lay, ip, n = self.layout, self.effective.inputs, self.layout.n
         ext = np.zeros((len(FIELDS), n))
         floor = ip.evidence_floor
 
@@ -247,7 +251,7 @@ class Model:
 
     # --- learning (Eq. 3) -----------------------------------------------------------------------------
     def _terms(self) -> list[Term]:
-        gains = learned_gains(self.params.couplings)
+        gains = learned_gains(self.effective.couplings)
         out = list(self._fixed)
         for name, w in self.weights.items():
             out += w.terms(*gains[name])
@@ -271,7 +275,7 @@ class Model:
 
     def _coefficients(self) -> np.ndarray:
         """The c of every term, in the order of _terms(), without building the terms."""
-        gains = learned_gains(self.params.couplings)
+        gains = learned_gains(self.effective.couplings)
         parts = [self._fixed_c]
         for name, w in self.weights.items():
             gxy, gyx = gains[name]

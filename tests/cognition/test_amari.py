@@ -43,7 +43,11 @@ def test_the_numerical_regime_check_flags_what_amaris_condition_misses():
     from cognition.params import ModelParams
 
     assert Model().regime().ok
-    near = replace(ModelParams(), fields=replace(FieldParams(), h=-2.2 * UNIT))   # Amari: still bistable
+    # the inputs scale with the field's threshold distance (cognition.scales), so a resting level close to
+    # u_TH stays in the regime down to h = -0.8 UNIT; at -0.5 UNIT (Amari: still bistable) the plain
+    # field's sigmoid output at rest already ignites it
+    assert Model(replace(ModelParams(), fields=replace(FieldParams(), h=-0.8 * UNIT))).regime().ok
+    near = replace(ModelParams(), fields=replace(FieldParams(), h=-0.5 * UNIT))
     check_bistable(near.fields)
     report = Model(near).regime()
-    assert not report.ok and any("task input alone" in r or "at rest" in r for r in report.reasons)
+    assert not report.ok and any("at rest" in r for r in report.reasons)

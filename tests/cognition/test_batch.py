@@ -62,7 +62,7 @@ def test_a_batch_refuses_parameter_sets_of_different_shapes():
 
 
 def test_the_regime_check_reports_sets_that_leave_the_bistable_regime():
-    low = with_param(ModelParams(), "fields.h", -2.0 * UNIT)        # ignites under the task input
+    low = with_param(ModelParams(), "fields.h", -0.5 * UNIT)        # ignites at rest (inputs scale with h)
     weak = with_param(ModelParams(), "fields.a_exc", 1.2 * UNIT)    # cannot hold a peak
     batch = BatchModel([ModelParams(), low, weak])
     assert batch.bistable.tolist() == [True, False, False]

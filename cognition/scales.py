@@ -1,0 +1,171 @@
+"""Every field's own scales, measured, and the model's inputs and couplings normalised to them.
+
+Why (issue 12): in Eq. 1 h and the inputs add, so a layer that must ignite for two coincident inputs but
+not for one holds that only while its threshold distance stays within a 2:1 band; h +-25 % alone moves it
+by more (2.26:1 in PF), and beta, A, sigma, w_inhib move it too. With every strength written as a number
+times the target field's own threshold distance T (FieldScale.ignition), "strong" and "weak" mean the same
+whatever the field parameters: the decisions depend on ratios of inputs to T, which do not move with h.
+
+`effective(p)` is that normalisation: each input and coupling of ModelParams is written at the shipped
+field parameters (the reference, FieldParams()) and enters the dynamics as
+    value * T(target) / T_ref(target)                              (external inputs, a_expect)
+    value * T(target) / T_ref(target) * pooled_ref(src) / pooled(src)   (fixed maps: a source peak
+                                                                     delivers the same fraction of T)
+    value * T(target) / T_ref(target) * [peak energy]_ref / [peak energy]   (learned links, Eq. 3:
+                                                                     a = eta f2 f2^T pools f2^2 of both)
+so the shipped set is unchanged (every factor exactly 1) and Eq. 1 and Eq. 3 are integrated as written:
+only the numbers S_i(x, t) are chosen relative to the layer that receives them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from cognition.amari import sigmoid
+from cognition.params import U_TH, FieldParams, ModelParams
+
+
+@dataclass(frozen=True)
+class FieldScale:
+    """A lone field's own scales in one form of Eq. 1, measured (field_scales).
+
+    ignition: T, the amplitude of a held Gaussian input (sigma 3 sites) that brings the resting field to
+        u_TH = 0 within IGNITION_WINDOW: the field's threshold distance expressed as an input. It is not
+        -h: lateral excitation helps near threshold (plain form) and a steep or shallow sigmoid moves it.
+    peak_f2: max f2 of the self-sustained peak left after a strong transient input (nan: no peak).
+    pooled: <q, f2(u)> of that peak, q a unit-mass Gaussian (sigma 3) at its centre: what a fixed map
+        from this field delivers per unit weight (CouplingParams: about 0.6 at the shipped numbers).
+    energy: sum f2(u)^2 over the peak: what a learned link a = eta f2 f2^T (Eq. 3) from this field pools.
+    """
+
+    ignition: float
+    peak_f2: float
+    pooled: float
+    energy: float
+
+
+IGNITION_WINDOW = 0.5
+"""s: an input counts as igniting when it brings max u to u_TH within this time, the span over which a
+trial holds one piece of evidence (cognition.trials.TrialTiming: 0.5 s each)."""
+
+_SCALES: dict[tuple, dict[bool, FieldScale]] = {}
+
+
+def field_scales(fields: list[FieldParams], n: int, dt: float = 0.002, sigma: float = 3.0,
+                 iterations: int = 14) -> list[dict[bool, FieldScale]]:
+    """FieldScale of every parameter set in both forms ({gated: scale}), by bisection on the input
+    amplitude, all sets and both forms in one batched lone-field simulation; results are cached per
+    (FieldParams, n, dt, sigma), so a set's scales do not depend on the batch it is measured in.
+
+    The bisection runs between 0 and 2 |h| + 2 theta_1 (which ignites any field in the bistable regime);
+    `iterations` halvings leave T within 2^-14 of that range (< 1e-3 UNIT). The peak measures come from
+    an input of 2 T held 0.3 s and removed 0.5 s (nan where no peak survives: outside the regime)."""
+    keys = [(fp, int(n), float(dt), float(sigma)) for fp in fields]
+    todo = list(dict.fromkeys(k for k in keys if k not in _SCALES))
+    if todo:
+        fps = [k[0] for k in todo] * 2
+        gated = np.array([True] * len(todo) + [False] * len(todo))
+        m = len(fps)
+        x = np.arange(n, dtype=float)
+        d = x[:, None] - x[None, :]
+
+        def arr(name):
+            return np.array([getattr(fp, name) for fp in fps], float)[:, None]
+
+        h, beta, th1, th2 = arr("h"), arr("beta"), arr("theta1"), arr("theta2")
+        th1 = np.where(gated[:, None], th1, -np.inf)
+        a, s, w = arr("a_exc")[:, :, None], arr("sigma_exc")[:, :, None], arr("w_inhib")[:, :, None]
+        k = dt / arr("tau")
+        kern = a * np.exp(-(d[None] ** 2) / (2.0 * s**2)) - w
+        bump = np.exp(-((x - n / 2) ** 2) / (2.0 * sigma**2))[None]
+
+        def run(amp, seconds, u=None, watch=False):
+            u = np.repeat(h, n, axis=1) if u is None else u
+            top = u.max(axis=1)
+            inp = amp[:, None] * bump
+            for _ in range(int(round(seconds / dt))):
+                f2 = sigmoid(u, beta, th2)
+                lat = np.einsum("bij,bj->bi", kern, f2) * sigmoid(u, beta, th1)
+                u = u + k * (-u + h + inp + lat)
+                if watch:
+                    top = np.maximum(top, u.max(axis=1))
+            return u, top
+
+        lo, hi = np.zeros(m), 2.0 * (np.abs(h) + np.abs(arr("theta1"))).ravel()
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            _, top = run(mid, IGNITION_WINDOW, watch=True)
+            lit = top >= U_TH
+            hi, lo = np.where(lit, mid, hi), np.where(lit, lo, mid)
+        T = hi
+        u, _ = run(2.0 * T, 0.3)
+        u, _ = run(np.zeros(m), 0.5, u)
+        f2 = sigmoid(u, beta, th2)
+        q = bump / bump.sum()
+        alive = u.max(axis=1) >= U_TH
+        nan = np.where(alive, 1.0, np.nan)
+        peak, pooled, energy = f2.max(axis=1) * nan, (f2 * q).sum(axis=1) * nan, (f2**2).sum(axis=1) * nan
+        for i, key in enumerate(todo):
+            j = i + len(todo)
+            _SCALES[key] = {True: FieldScale(float(T[i]), float(peak[i]), float(pooled[i]), float(energy[i])),
+                            False: FieldScale(float(T[j]), float(peak[j]), float(pooled[j]), float(energy[j]))}
+    return [_SCALES[k] for k in keys]
+
+
+TARGETS = {"a_vis": "STS_G", "a_goal": "PFC", "a_task": "PFC", "a_cue": "CUE", "a_expect": "PF"}
+"""The field each external input drives (InputParams)."""
+
+FIXED = {"w_sts_pf": ("STS_G", "PF"), "w_pf_f5": ("PF", "F5_G")}
+"""Fixed maps of CouplingParams: (source, target)."""
+
+LEARNED = {"gain_pfc_pf": ("PFC", "PF"), "gain_pf_pfc": ("PF", "PFC"), "gain_cue_pfc": ("CUE", "PFC")}
+"""Gains on the learned links of CouplingParams: (source, target); a(x, y) = eta f2 f2^T of both ends."""
+
+
+def _gated(p: ModelParams, field: str) -> bool:
+    """Whether `field` integrates Eq. 1 as printed (f1-gated) or the plain Amari form."""
+    plain = set(p.plain_fields) if p.fields.gated else {field}
+    return not any(field == f or field.startswith(f + "_") for f in plain)
+
+
+def factors(p: ModelParams, scales: dict[bool, FieldScale], ref: dict[bool, FieldScale]) -> dict[str, float]:
+    """The normalisation factor of every input and coupling (1 where a measure is missing: a field outside
+    the bistable regime has no peak to measure; the regime check reports it)."""
+    def ratio(a: float, b: float) -> float:
+        r = a / b if b else float("nan")
+        return r if np.isfinite(r) and r > 0 else 1.0
+
+    def t(field: str) -> float:
+        g = _gated(p, field)
+        return ratio(scales[g].ignition, ref[g].ignition)
+
+    def out(field: str, what: str) -> float:
+        g = _gated(p, field)
+        return ratio(getattr(ref[g], what), getattr(scales[g], what))
+
+    f = {name: t(tgt) for name, tgt in TARGETS.items()}
+    f.update({name: t(tgt) * out(src, "pooled") for name, (src, tgt) in FIXED.items()})
+    f.update({name: t(tgt) * out(src, "energy") * out(tgt, "peak_f2") for name, (src, tgt) in LEARNED.items()})
+    return f
+
+
+def effective(params: list[ModelParams]) -> list[ModelParams]:
+    """The parameter sets with every input and coupling normalised to the fields' own scales (module
+    docstring); one batched measurement for all sets (field_scales)."""
+    params = list(params)
+    if not params:
+        return []
+    n, dt = params[0].n_sites, params[0].dt
+    ref = field_scales([FieldParams()], n, dt)[0]
+    out = []
+    for p, sc in zip(params, field_scales([p.fields for p in params], n, dt)):
+        if p.fields == FieldParams():
+            out.append(p)
+            continue
+        f = factors(p, sc, ref)
+        ip = replace(p.inputs, **{k: getattr(p.inputs, k) * f[k] for k in TARGETS})
+        cp = replace(p.couplings, **{k: getattr(p.couplings, k) * f[k] for k in (*FIXED, *LEARNED)})
+        out.append(replace(p, inputs=ip, couplings=cp))
+    return out
