@@ -25,7 +25,7 @@ from dataclasses import replace
 import numpy as np
 
 from cognition.amari import regime_batch
-from cognition.couplings import fixed_terms
+from cognition.couplings import LINK_TIMESCALES, fixed_terms
 from cognition.errors import InputError, ParameterError
 from cognition.layout import FIELDS, GRIPS, TRANSPORTS, Layout
 from cognition.model import Goal, cue_balance_per_site
@@ -129,6 +129,7 @@ class BatchModel:
         self.gains = {"PFC-PF": (col("couplings.gain_pfc_pf"), col("couplings.gain_pf_pfc")),
                       "CUE-PFC": (col("couplings.gain_cue_pfc"), np.zeros(B))}
         self.eta, self.tau_s = col("learning.eta"), col("learning.tau_s")
+        self.link_tau = {name: col(f"learning.{LINK_TIMESCALES[name]}") for name in LINK_TIMESCALES}
         self.max_rank = int(p0.learning.max_rank)
         self.refresh_steps = max(1, round(p0.learning.refresh / p0.dt))
         self.inp = {name: col(f"inputs.{name}") for name in
@@ -468,8 +469,8 @@ class BatchModel:
         self._since_refresh = 0
         if duration <= 0 or not self.r.any():
             return
-        decay = np.exp(-self.r * duration / self.tau_s)
         for name in self.links:
+            decay = np.exp(-self.r * duration / self.link_tau[name])   # each link its own tau_s
             c = self._lc[name]
             c *= decay[:, None]
             c[:, -1] += np.where(self._open, self.eta * (1.0 - decay), 0.0)

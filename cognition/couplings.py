@@ -60,9 +60,11 @@ class LearnedWeights:
     projection's total (CouplingParams.cue_balance says why the cue needs it).
     """
 
-    def __init__(self, x_field: str, y_field: str, n: int, reciprocal: bool, balance: float = 0.0):
+    def __init__(self, x_field: str, y_field: str, n: int, reciprocal: bool, balance: float = 0.0,
+                 timescale: str = "tau_s"):
         self.x_field, self.y_field, self.n, self.reciprocal = x_field, y_field, int(n), bool(reciprocal)
         self.balance = float(balance)
+        self.timescale = timescale  # the LearningParams field that is this link's tau_s in Eq. 3
         self.p = np.zeros((0, n))
         self.q = np.zeros((0, n))
         self.c = np.zeros(0)
@@ -91,7 +93,7 @@ class LearnedWeights:
         """Exact Eq. 3 over `duration` seconds at constant reinforcement r: old terms decay, the open grows."""
         if r <= 0 or duration <= 0:
             return
-        decay = math.exp(-r * duration / lp.tau_s)
+        decay = math.exp(-r * duration / getattr(lp, self.timescale))
         self.c *= decay
         if self.open:
             self.c[-1] += lp.eta * (1.0 - decay)
@@ -122,10 +124,14 @@ class LearnedWeights:
 
 def learned_weights(n: int, cue_balance: float = 0.0) -> dict[str, LearnedWeights]:
     """The learned connections of Fig. 2: PFC <-> PF (reciprocal) and the object cue CUE -> PFC (balanced
-    by `cue_balance` per site)."""
+    by `cue_balance` per site, on the slower time scale LearningParams.tau_s_cue)."""
     pfc_pf = LearnedWeights("PF", "PFC", n, reciprocal=True)
-    cue_pfc = LearnedWeights("PFC", "CUE", n, reciprocal=False, balance=cue_balance)
+    cue_pfc = LearnedWeights("PFC", "CUE", n, reciprocal=False, balance=cue_balance, timescale="tau_s_cue")
     return {pfc_pf.name: pfc_pf, cue_pfc.name: cue_pfc}
+
+
+LINK_TIMESCALES = {"PFC-PF": "tau_s", "CUE-PFC": "tau_s_cue"}
+"""The LearningParams field that is each learned link's tau_s in Eq. 3 (learned_weights)."""
 
 
 def learned_gains(cp: CouplingParams) -> dict[str, tuple[float, float]]:

@@ -90,12 +90,12 @@ class CouplingParams:
         a colour's goals: the prediction, not the co-occurrence.
     """
 
-    w_sts_pf: float = 2.6 * UNIT
+    w_sts_pf: float = 2.3 * UNIT
     w_pf_f5: float = 6.5 * UNIT
     sigma_map: float = 3.0
     gain_pfc_pf: float = 3.5 * UNIT
     gain_pf_pfc: float = 0.5 * UNIT
-    gain_cue_pfc: float = 0.1 * UNIT
+    gain_cue_pfc: float = 0.3 * UNIT
     cue_balance: float = 0.5
 
 
@@ -116,6 +116,7 @@ class LearningParams:
     """
 
     tau_s: float = 2.0
+    tau_s_cue: float = 10.0
     eta: float = 4.5
     refresh: float = 0.02
     max_rank: int = 16
@@ -170,7 +171,11 @@ class ModelParams:
     noise: 0, standard deviation of additive white noise on du (per sqrt(s)); off for the experiments.
     seed: the noise generator's seed.
     plain_fields: ("PF", "PFC"), the named variant "plain PF and PFC": these two layers integrate the plain
-        Amari form (no f1 gate; MODEL.md allows it), STS, F5 and CUE Eq. 1 as printed. Why: with the gate,
+        Amari form (no f1 gate; MODEL.md allows it), STS, F5 and CUE Eq. 1 as printed.
+    reference: the field parameters at which the input and coupling numbers are written (None: the
+        shipped FieldParams()); each enters Eq. 1 scaled to the fields' own threshold distance and peak
+        relative to this reference (cognition.scales), so a sweep of `fields.*` keeps every strength at
+        the same fraction of its target's threshold. Why: with the gate,
         global inhibition only reaches sites above theta_1, so an alternative whose input is above threshold
         ignites whatever its competitors do; experiment 3 then ends with both chains and both goals active
         and the cue cannot select a goal. Measured (`mirrorfield sweep --form printed`): with the gate in
@@ -204,6 +209,7 @@ class ModelParams:
     couplings: CouplingParams = field(default_factory=CouplingParams)
     learning: LearningParams = field(default_factory=LearningParams)
     inputs: InputParams = field(default_factory=InputParams)
+    reference: FieldParams | None = None
 
     def with_(self, **changes) -> "ModelParams":
         """A copy with some top-level fields replaced."""

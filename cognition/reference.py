@@ -28,7 +28,8 @@ class Reference:
         for t in model._fixed:
             key = (FIELDS.index(t.target), FIELDS.index(t.source))
             self.fixed[key] = self.fixed.get(key, 0.0) + t.c * np.outer(t.p, t.q)
-        self.gains = learned_gains(p.couplings)
+        self.gains = learned_gains(model.effective.couplings)
+        self.tau_s = {name: getattr(p.learning, w.timescale) for name, w in model.weights.items()}
         self.learned = {name: (w.x_field, w.y_field, w.reciprocal, w.dense()) for name, w in model.weights.items()}
         self.balance = {name: w.balance for name, w in model.weights.items()}
         self.plain = {FIELDS.index(f) for f in p.plain_fields}
@@ -69,4 +70,4 @@ class Reference:
                 self.u[i] = self.u[i] + self.dt / fp.tau * (-self.u[i] + fp.h + inputs[i] + interaction)
             if self.r > 0:
                 for name, (*_, a) in self.learned.items():
-                    a += self.dt / self.lp.tau_s * self.r * (-a + self.targets[name])
+                    a += self.dt / self.tau_s[name] * self.r * (-a + self.targets[name])

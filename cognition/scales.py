@@ -130,7 +130,8 @@ def _gated(p: ModelParams, field: str) -> bool:
     return not any(field == f or field.startswith(f + "_") for f in plain)
 
 
-def factors(p: ModelParams, scales: dict[bool, FieldScale], ref: dict[bool, FieldScale]) -> dict[str, float]:
+def factors(p: ModelParams, scales: dict[bool, FieldScale], ref: dict[bool, FieldScale],
+            ref_fields: FieldParams | None = None) -> dict[str, float]:
     """The normalisation factor of every input and coupling (1 where a measure is missing: a field outside
     the bistable regime has no peak to measure; the regime check reports it)."""
     def ratio(a: float, b: float) -> float:
@@ -146,6 +147,11 @@ def factors(p: ModelParams, scales: dict[bool, FieldScale], ref: dict[bool, Fiel
         return ratio(getattr(ref[g], what), getattr(scales[g], what))
 
     f = {name: t(tgt) for name, tgt in TARGETS.items()}
+    rf = ref_fields or FieldParams()
+    g = _gated(p, "PFC")
+    # the placed object seen must displace a goal already held: T plus the inhibition a rival peak exerts
+    f["a_goal"] = ratio(scales[g].ignition + p.fields.w_inhib * scales[g].energy,
+                        ref[g].ignition + rf.w_inhib * ref[g].energy)
     f.update({name: t(tgt) * out(src, "pooled") for name, (src, tgt) in FIXED.items()})
     f.update({name: t(tgt) * out(src, "energy") * out(tgt, "peak_f2") for name, (src, tgt) in LEARNED.items()})
     return f
@@ -158,13 +164,14 @@ def effective(params: list[ModelParams]) -> list[ModelParams]:
     if not params:
         return []
     n, dt = params[0].n_sites, params[0].dt
-    ref = field_scales([FieldParams()], n, dt)[0]
+    refs = [p.reference or FieldParams() for p in params]
     out = []
-    for p, sc in zip(params, field_scales([p.fields for p in params], n, dt)):
-        if p.fields == FieldParams():
+    for p, sc, rf, ref in zip(params, field_scales([p.fields for p in params], n, dt), refs,
+                              field_scales(refs, n, dt)):
+        if p.fields == rf:
             out.append(p)
             continue
-        f = factors(p, sc, ref)
+        f = factors(p, sc, ref, rf)
         ip = replace(p.inputs, **{k: getattr(p.inputs, k) * f[k] for k in TARGETS})
         cp = replace(p.couplings, **{k: getattr(p.couplings, k) * f[k] for k in (*FIXED, *LEARNED)})
         out.append(replace(p, inputs=ip, couplings=cp))

@@ -2,7 +2,8 @@
 
 `evaluate(params)` runs, for every parameter set at once: Fig. 3A (competition in STS), Fig. 3B
 (preshaping speeds the suprathreshold response), the two training demonstrations, the task input alone
-(nothing may ignite), experiments 1-3, and the cue experiment; it returns one boolean per check and
+(nothing may ignite), experiments 1-3, a goal seen late (after another was inferred from the grasp) that
+still overrides ("late", tests/cognition/test_experiments.py), and the cue experiment; it returns one boolean per check and
 element. Each check is the specification its test in tests/cognition/test_experiments.py states for
 the shipped parameters. `perturb`, `grid` and `sample` build the parameter sets of a sweep.
 """
@@ -24,8 +25,30 @@ from cognition.trials import DEFAULT_GOALS, EXPERIMENTS, Trial
 CUE_REPETITIONS = 3
 """The cue experiment trains red -> high and blue -> low this many times (cognition.trials.CUE_TRAINING)."""
 
-CHECKS = ("bistable", "fig3a", "fig3b", "train", "quiet", "exp1", "exp2", "exp3", "cue")
+CHECKS = ("bistable", "fig3a", "fig3b", "train", "quiet", "exp1", "exp2", "exp3", "late", "cue")
 """Every check of `evaluate`, in the order it reports them ("bistable" is the regime check)."""
+
+EXPERIMENT_CHECKS = tuple(c for c in CHECKS if c != "bistable")
+"""The behaviour checks: a set that passes the regime check but fails one of these is an experiment
+failure; a set outside the bistable regime is counted apart (`summarise`)."""
+
+PAPER_CHECKS = ("fig3a", "fig3b", "train", "quiet", "exp1", "exp2", "exp3", "cue")
+"""The behaviours issue 12's operating region names (Fig. 3A/B, training, experiments 1-3, the cue);
+"late" (a goal seen after another was inferred still overrides) is reported beside them."""
+
+
+def summarise(res: dict[str, np.ndarray]) -> dict[str, float]:
+    """Fractions over the elements of an evaluate() result, regime failures apart from experiment ones:
+    out_of_regime (the regime check fails), experiment_failures (in the regime, some behaviour check
+    fails), pass (every check, "all"), paper (in the regime and every PAPER_CHECKS check), and each check."""
+    ok = np.asarray(res["bistable"], bool)
+    n = max(1, len(ok))
+    paper = ok & np.logical_and.reduce([res[c] for c in PAPER_CHECKS])
+    every = ok & np.logical_and.reduce([res[c] for c in EXPERIMENT_CHECKS])
+    out = {"out_of_regime": float((~ok).sum() / n), "experiment_failures": float((ok & ~every).sum() / n),
+           "pass": float(every.sum() / n), "paper": float(paper.sum() / n)}
+    out.update({c: float(np.mean(res[c])) for c in CHECKS})
+    return out
 
 OPERATING = ("fields.h", "fields.beta", "fields.theta1", "fields.a_exc", "fields.sigma_exc", "fields.w_inhib",
              "couplings.w_sts_pf", "couplings.w_pf_f5", "couplings.gain_pfc_pf", "couplings.gain_pf_pfc",
@@ -189,9 +212,13 @@ def _fig3a(params: list[ModelParams], seed: int) -> np.ndarray:
     return (pg_both > U_TH) & (fg_both < U_TH) & (fg_alone > U_TH)
 
 
+FIG3B_SPEEDUP = 0.5
+"""Fig. 3B passes when the preshaped goal crosses u_TH in under this fraction of the time from rest."""
+
+
 def _fig3b(params: list[ModelParams], seed: int) -> np.ndarray:
-    """PFC: the placed object seen with confidence 0.3 reaches u_TH in under half the time when the task
-    input preshapes its goal than from rest (the goal not part of the task)."""
+    """PFC: the placed object seen with confidence 0.3 reaches u_TH in under half the time (FIG3B_SPEEDUP)
+    when the task input preshapes its goal than from rest (the goal not part of the task)."""
     times = []
     for goals in (DEFAULT_GOALS, (Goal("high", 0.12, 0.0),)):
         bm = BatchModel(params, seed)
@@ -201,22 +228,29 @@ def _fig3b(params: list[ModelParams], seed: int) -> np.ndarray:
         site = int(round(bm.layout.height_to_site(0.12)))
         row = bm.layout.row("PFC")
         t = np.full(bm.B, np.inf)
+        before = bm.u[:, row, site]
         for i in range(500):
             bm.step(bm.dt)
-            crossed = (bm._v[:, row, site] > 0) & np.isinf(t)
-            t[crossed] = (i + 1) * bm.dt
+            now = bm.u[:, row, site]
+            crossed = (now > U_TH) & np.isinf(t)
+            # the crossing time interpolated within the step: a strong input crosses in a few dt, and
+            # whole steps would quantise the ratio (2 steps against 5 is 0.4, 3 against 5 already 0.6)
+            t[crossed] = (i + (U_TH - before[crossed]) / (now[crossed] - before[crossed])) * bm.dt
+            before = now
             if np.isfinite(t).all():
                 break
         times.append(t)
-    return times[0] < 0.5 * times[1]
+    return times[0] < FIG3B_SPEEDUP * times[1]
 
 
 def evaluate(params: Sequence[ModelParams], seed: int = 0) -> dict[str, np.ndarray]:
-    """Every check of CHECKS for every parameter set: {check: (B,) bool}, plus "all"."""
+    """Every check of CHECKS for every parameter set: {check: (B,) bool}, plus "all", and "regime": why
+    each set leaves the bistable regime ("" where it does not; cognition.amari.regime_batch)."""
     params = list(params)
     res: dict[str, np.ndarray] = {}
     naive = BatchModel(params, seed)
     res["bistable"] = naive.bistable.copy()
+    res["regime"] = np.array(["; ".join(r.reasons) for r in naive.regime], dtype=object)   # why not
     res["fig3a"] = _fig3a(params, seed)
     res["fig3b"] = _fig3b(params, seed)
     e1 = run_batch_trial(naive, EXPERIMENTS["copy-means"])
@@ -237,6 +271,13 @@ def evaluate(params: Sequence[ModelParams], seed: int = 0) -> dict[str, np.ndarr
                    & (e2.times["chain"] <= e2.times["goal"]))
     e3 = run_batch_trial(bm, EXPERIMENTS["goal-override"])
     res["exp3"] = _is(e3, bm, goal="high", grip="PG", transport="AT")
+    late = np.ones(len(params), bool)
+    for grip, goal, means in (("FG", "high", ("PG", "AT")), ("PG", "low", ("FG", "BT"))):
+        lt = run_batch_trial(bm, Trial(grip, None, goal))
+        late &= (_peaks_exactly(bm, lt, goal=goal, grip=means[0], transport=means[1],
+                                chain=f"{means[0]}-{means[1]}")
+                 & (lt.times["goal"] > Trial().timing.placed[0]))
+    res["late"] = late
     cue_model = BatchModel(params, seed)
     for _ in range(CUE_REPETITIONS):
         run_batch_trial(cue_model, Trial("PG", "AT", "high", colour="red"), reinforce=True)

@@ -14,9 +14,11 @@ checks on all of them. Parameter sets:
 - no PARAM         the shipped parameter set alone (with --noise S --seeds K: the noise result);
 - --form printed   Eq. 1 as printed (f1-gated) in every layer instead of the shipped variant (PF and PFC in
                    the plain Amari form, ModelParams.plain_fields says why): the sweep that shows why.
-Output: a table (stdout, and DIR/sweep.csv), heat maps of where each check passes (DIR/sweep_<check>.png:
+Output: a table (stdout, and DIR/sweep.csv; the "regime" column names why a set leaves the bistable regime), heat maps of where each check passes (DIR/sweep_<check>.png:
 the first two parameters as axes, the pass fraction as colour; one axis gives a strip) and, with --json,
-one JSON object as the last line of stdout: {"count", "pass": {check: fraction}, "files", ...}.
+one JSON object as the last line of stdout: {"count", "pass": {check: fraction}, "regime": {"out_of_regime",
+"experiment_failures", "pass", "paper", ...}, "files", ...}: a set outside the bistable regime (the regime
+check, cognition.amari.regime_batch) is counted apart from a set in it whose experiments fail.
 Exit status 0 when the sweep ran, 2 on a bad argument (naming it).
 """
 
@@ -34,7 +36,8 @@ import numpy as np
 
 from cognition.batch import get_param
 from cognition.params import ModelParams
-from cognition.sweep import CHECKS, OPERATING, evaluate, noise_for_spread, perturb, resolve, sample, with_param
+from cognition.sweep import (CHECKS, OPERATING, evaluate, noise_for_spread, perturb, resolve, sample, summarise,
+                             with_param)
 
 
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
@@ -119,25 +122,30 @@ def run_sweep(args, say=None) -> dict:
     elements = [p for p in sets for _ in range(seeds)]
     batch = max(1, int(args.batch))
     checks = {c: np.zeros(len(elements), bool) for c in (*CHECKS, "all")}
+    why = np.full(len(elements), "", dtype=object)
     t0 = time.perf_counter()
     for start in range(0, len(elements), batch):
         chunk = elements[start:start + batch]
         res = evaluate(chunk, seed=args.seed + start)
         for c in checks:
             checks[c][start:start + len(chunk)] = res[c]
+        why[start:start + len(chunk)] = res["regime"]
         done = start + len(chunk)
         say(f"sweep: {done}/{len(elements)} elements, {time.perf_counter() - t0:.0f} s, so far all checks pass in "
             f"{checks['all'][:done].mean():.3f} ({', '.join(f'{c} {checks[c][:done].mean():.3f}' for c in CHECKS)})")
     frac = {c: v.reshape(len(sets), seeds).mean(axis=1) for c, v in checks.items()}
     return {"names": names, "values": values, "fractions": frac, "seeds": seeds, "count": len(sets),
+            "regime": list(why[::seeds]),
             "elements": len(elements), "wall_s": round(time.perf_counter() - t0, 1),
-            "pass": {c: round(float(checks[c].mean()), 4) for c in checks}}
+            "pass": {c: round(float(checks[c].mean()), 4) for c in checks},
+            "summary": {k: round(v, 4) for k, v in summarise(checks).items()}}
 
 
 def write_table(result: dict, path: Path | None, out=sys.stdout) -> None:
     names, values, frac = result["names"], result["values"], result["fractions"]
-    header = [*names, *CHECKS, "all"]
-    rows = [[f"{v[n]:.5g}" for n in names] + [f"{frac[c][i]:.2f}" for c in (*CHECKS, "all")]
+    header = [*names, *CHECKS, "all", "regime"]
+    why = result.get("regime") or [""] * len(values)
+    rows = [[f"{v[n]:.5g}" for n in names] + [f"{frac[c][i]:.2f}" for c in (*CHECKS, "all")] + [why[i]]
             for i, v in enumerate(values)]
     if path is not None:
         with open(path, "w", newline="") as fh:
@@ -146,9 +154,9 @@ def write_table(result: dict, path: Path | None, out=sys.stdout) -> None:
             w.writerows(rows)
     short = [n.split(".")[-1] for n in names]
     if len(rows) <= 200:
-        print(" ".join(f"{h:>9.9}" for h in [*short, *CHECKS, "all"]), file=out)
+        print(" ".join(f"{h:>9.9}" for h in [*short, *CHECKS, "all"]), "regime", file=out)
         for r in rows:
-            print(" ".join(f"{x:>9.9}" for x in r), file=out)
+            print(" ".join(f"{x:>9.9}" for x in r[:-1]), r[-1] or "bistable", file=out)
 
 
 def write_heatmaps(result: dict, outdir: Path) -> list[Path]:
@@ -204,9 +212,14 @@ def run(args: argparse.Namespace) -> int:
     else:
         write_table(result, None, out=sys.stderr if args.json else sys.stdout)
     summary = {"count": result["count"], "seeds": result["seeds"], "elements": result["elements"],
-               "noise_spread": args.noise, "pass": result["pass"], "wall_s": result["wall_s"], "files": files}
+               "noise_spread": args.noise, "pass": result["pass"], "regime": result["summary"],
+               "wall_s": result["wall_s"], "files": files}
     if args.json:
         print(json.dumps(summary))
     else:
         print("pass fractions: " + ", ".join(f"{c} {v:.3f}" for c, v in result["pass"].items()))
+        s = result["summary"]
+        print(f"outside the bistable regime {s['out_of_regime']:.3f}, in it but an experiment fails "
+              f"{s['experiment_failures']:.3f}, every check passes {s['pass']:.3f} (the paper's checks: "
+              f"{s['paper']:.3f})")
     return 0
