@@ -9,7 +9,7 @@ The batched engine (cognition.batch, one (B, fields, n) array for B parameter se
 on `batch` = 256 sets drawn from the joint +-15 % box of the operating parameters, trained links and the
 same inputs: `batched_ns_per_site_step` (target <= 5 at batch >= 256); `batched_matches_single` runs a
 training demonstration and experiment 2 on a batch of 4 sets and on one single Model per set (the
-oracle) and says whether every decision agrees and the fields agree within 3 % (the learning refresh
+oracle, both in float64) and says whether every decision agrees and the fields agree within 3 % (the learning refresh
 falls on a fixed 10-step grid in the batch, at crossings too in the single model).
 """
 
@@ -95,8 +95,10 @@ def _batched(quick: bool) -> dict:
         best = min(best, (time.perf_counter() - t0) / steps)
     ns = best * 1e9 / (batch * len(FIELDS) * bm.n)
     oracle = params[:2 if quick else 4]
-    ob = BatchModel(oracle)
-    models = [Model(p) for p in oracle]
+    # in float64 on both sides: a sampled set can hold a peak whose plateau is two sites wide, and float32
+    # rounding alone then decides on which site it settles (the oracle checks the equations, not rounding)
+    ob = BatchModel(oracle, dtype=np.float64)
+    models = [Model(p, dtype=np.float64) for p in oracle]
     from cognition.trials import Trial, always, run_trial
 
     matches = True

@@ -1,16 +1,18 @@
 """The operating region's edges, pinned: where the paper's experiments hold and which check fails outside.
 
-Measured with `mirrorfield sweep --around 0.25` (cognition.sweep.evaluate on the batched engine); every
-case here is one element of one batch, so the whole file is one batched run. A parameter set outside the
-region fails a named check (the regime check "bistable" where it leaves the bistable regime).
+Measured with `mirrorfield sweep --around 0.25` and `--box 0.15 --samples 1000` (cognition.sweep.evaluate
+on the batched engine; inputs and couplings normalised to each field's own scales, cognition.scales);
+every case here is one element of one batch, so the whole file is one batched run. A parameter set
+outside the region fails a named check; one that leaves the bistable regime is reported by the regime
+check ("bistable", with its reason) and counted apart from experiment failures (summarise).
 """
 
 import numpy as np
 import pytest
 
 from cognition.batch import get_param
-from cognition.params import ModelParams
-from cognition.sweep import CHECKS, evaluate, noise_for_spread, with_param
+from cognition.params import UNIT, ModelParams
+from cognition.sweep import CHECKS, PAPER_CHECKS, evaluate, noise_for_spread, summarise, with_param
 
 BASE = ModelParams()
 
@@ -22,18 +24,29 @@ def _at(name: str, factor: float) -> ModelParams:
 # (id, parameter set, the check that must fail, or None where every check passes)
 CASES = [
     ("shipped", BASE, None),
-    ("h*1.033", _at("fields.h", 31 / 30), None),
-    ("w_pf_f5*0.75", _at("couplings.w_pf_f5", 0.75), None),
-    ("gain_pfc_pf*1.25", _at("couplings.gain_pfc_pf", 1.25), None),
-    ("theta1*1.25", _at("fields.theta1", 1.25), None),
-    ("h*0.967", _at("fields.h", 29 / 30), "train"),          # rest closer to threshold: one primitive decides
-    ("h*1.067", _at("fields.h", 32 / 30), "fig3b"),          # preshaping too far below u_TH to speed up
-    ("beta*0.75", _at("fields.beta", 0.75), "train"),
-    ("A*0.75", _at("fields.a_exc", 0.75), "bistable"),       # no self-sustained peak: the regime check says so
-    ("A*1.25", _at("fields.a_exc", 1.25), "train"),
-    ("w_sts_pf*1.25", _at("couplings.w_sts_pf", 1.25), "train"),
-    ("eta*1.25", _at("learning.eta", 1.25), "train"),
+    # inside: +-25 % alone, where the threshold distance moves 2.3:1 (h) or the peak changes (beta, A)
+    ("h*0.75", _at("fields.h", 0.75), None),
+    ("beta*0.75", _at("fields.beta", 0.75), None),
+    ("A*1.25", _at("fields.a_exc", 1.25), None),
+    ("theta1*0.75", _at("fields.theta1", 0.75), None),
+    ("w_sts_pf*1.25", _at("couplings.w_sts_pf", 1.25), None),
+    ("w_sts_pf*0.6", _at("couplings.w_sts_pf", 0.6), None),
+    ("gain_cue_pfc*1.25", _at("couplings.gain_cue_pfc", 1.25), None),
+    ("eta*0.75", _at("learning.eta", 0.75), None),
+    ("gain_pfc_pf*0.5", _at("couplings.gain_pfc_pf", 0.5), None),
+    # the open end: the paper's checks hold, a goal seen late no longer displaces the inferred one
+    ("h*1.25", _at("fields.h", 1.25), "late"),
+    # outside, in the regime: an experiment fails
+    ("w_sts_pf*1.5", _at("couplings.w_sts_pf", 1.5), "train"),      # one primitive decides a chain
+    ("gain_cue_pfc*2", _at("couplings.gain_cue_pfc", 2.0), "train"),  # one pairing lets the colour decide
+    ("eta*0.5", _at("learning.eta", 0.5), "cue"),                     # three pairings no longer decide
+    ("h*1.4", _at("fields.h", 1.4), "train"),
+    ("h*0.6", _at("fields.h", 0.6), "fig3b"),                         # rest so near u_TH: no speed-up
+    # outside the bistable regime: the regime check says so, and why
+    ("A*0.75", _at("fields.a_exc", 0.75), "bistable"),               # no self-sustained peak (Amari)
+    ("h=-0.5", with_param(BASE, "fields.h", -0.5 * UNIT), "bistable"),  # the plain field ignites at rest
 ]
+OUT_OF_REGIME = {"A*0.75": "Amari", "h=-0.5": "ignites at rest"}
 NOISE_SEEDS = 3
 
 
@@ -49,8 +62,32 @@ def test_region_edges(results, index):
     fails = [c for c in CHECKS if not results[c][index]]
     if failing is None:
         assert fails == [], name
+    elif failing == "late":
+        assert fails == ["late"], name
+        assert all(results[c][index] for c in PAPER_CHECKS)
     else:
         assert failing in fails, (name, fails)
+        assert ("bistable" in fails) == (name in OUT_OF_REGIME), (name, fails)
+
+
+def test_the_regime_check_names_why_a_set_leaves_the_bistable_regime(results):
+    for index, (name, _, _) in enumerate(CASES):
+        why = results["regime"][index]
+        if name in OUT_OF_REGIME:
+            assert OUT_OF_REGIME[name] in why, (name, why)
+        else:
+            assert why == "", (name, why)
+
+
+def test_the_sweep_counts_regime_failures_apart_from_experiment_failures(results):
+    n = len(CASES)
+    part = {c: results[c][:n] for c in (*CHECKS, "regime")}
+    s = summarise(part)
+    assert s["out_of_regime"] == pytest.approx(len(OUT_OF_REGIME) / n)
+    failing_in_regime = sum(1 for _, _, f in CASES if f is not None and f != "bistable")
+    assert s["experiment_failures"] == pytest.approx(failing_in_regime / n)
+    assert s["pass"] == pytest.approx(sum(1 for _, _, f in CASES if f is None) / n)
+    assert s["paper"] == pytest.approx((sum(1 for _, _, f in CASES if f in (None, "late"))) / n)
 
 
 def test_field_noise_of_spread_025_keeps_every_experiment(results):
