@@ -64,9 +64,14 @@ class CouplingParams:
 
     Fixed maps are unit-height Gaussians at the target population times the source field's output pooled
     with a unit-mass Gaussian at the source population; a self-sustained peak pools to about 0.6.
-    w_sts_pf: 2.6, so one STS primitive peak gives its chains about +1.6 (PF, a plain field, ignites above
-        about +2.1) and a chain whose grip and transport are both seen gets +3.2 and ignites (experiment 1:
-        PG + AT -> PG-AT). Swept: 2.3-2.8 keep every experiment; 2.9 lets one primitive decide a chain.
+    w_sts_pf: 2.3, so one STS primitive peak gives its chains about +1.4 (PF, a plain field, ignites for a
+        held input above T = 2.04, cognition.scales) and a chain whose grip and transport are both seen
+        gets +2.8 and ignites (experiment 1: PG + AT -> PG-AT); one primitive plus the expectation of means
+        (a_expect, at most +1) ignites its learned chain (experiment 2). Its window is set by those two
+        ratios to T, not by h (both scale with T): swept at the shipped fields, 0.6x-1.25x keep every
+        check, 1.5x lets one primitive decide a chain (tests/cognition/test_region.py); 2.3 sits near the
+        window's geometric centre and keeps a less expected goal's chain inferable from one primitive
+        (tests/cognition/test_cue_and_memory.py: 2.0 does not).
     w_pf_f5: 6.5, a PF chain peak gives its grip in F5_G and its transport in F5_T well above threshold: F5
         then holds one grip and one transport.
     sigma_map: 3 sites, the width of those maps (as wide as a peak).
@@ -76,10 +81,12 @@ class CouplingParams:
         preshaped level (experiment 2: FG-BT, then the low goal), yet far less than the placed object seen
         (a_goal), so a goal seen later still wins over one inferred. Swept: 0.3 as good; 0.8 keeps the
         experiments but a late-seen goal then only ties with the inferred one.
-    gain_cue_pfc: 0.3 on the cue weights a(x, y) from CUE to PFC (learned by Eq. 3 like PFC <-> PF): a
-        colour seen with one goal lifts it by about +1.2 after balance (below), enough to ignite the
-        preshaped goal from the colour alone (the cue experiment), while a colour seen with both goals
-        nets about +-0.3 and ignites neither.
+    gain_cue_pfc: 0.3 on the cue weights a(x, y) from CUE to PFC (learned by Eq. 3 like PFC <-> PF, on the
+        slower LearningParams.tau_s_cue): after the cue experiment's three pairings a colour lifts its
+        goal enough to ignite it, preshaped, from the colour alone; after one pairing (training shows red
+        with the high goal, then again with the low one) it does not, and a colour seen with both goals
+        nets about zero after balance (below). Swept: 0.4x-1.25x keep every check but the cue (0.4x: three
+        pairings no longer decide), 2x lets one pairing decide (training fails).
     cue_balance: 0.5, the cue projection is balanced: its input is a f2(CUE) minus a uniform inhibition of
         0.5 times its excitation at one goal (cognition.model.cue_balance_per_site). Why: Eq. 3 keeps a
         colour paired with the high goal, then the low one, linked to both (0.78 and 1.0), each as strongly
@@ -103,6 +110,12 @@ class CouplingParams:
 class LearningParams:
     """Paper Eq. 3, tau_s da/dt = R (-a + eta f2(u1_bar) f2(u2_bar)).
 
+    tau_s_cue: 10 s, the cue link's own tau_s (the same Eq. 3, five times slower). Why: with tau_s the
+        colour's link after one pairing is 0.22 eta and after three (decaying in between) 0.34 eta, a
+        1.5:1 window between "one pairing must not decide" (training, where one colour is seen with both
+        goals) and "three must" (the cue experiment): every +25 % of the cue gain, eta, or A broke
+        training. Slow learning accumulates almost linearly, 0.049 eta after one pairing and 0.126 eta
+        after three (2.6:1), so a colour predicts a goal through consistency across demonstrations.
     tau_s: 2.0 s, 100 tau (tau << tau_s, paper). Eq. 3 makes every weight decay while R = 1, so the window
         (0.5 s, trials.TrialTiming) must be short against tau_s: a link learned in one trial keeps
         exp(-0.25) = 78 % while the next trial learns another.
@@ -171,11 +184,7 @@ class ModelParams:
     noise: 0, standard deviation of additive white noise on du (per sqrt(s)); off for the experiments.
     seed: the noise generator's seed.
     plain_fields: ("PF", "PFC"), the named variant "plain PF and PFC": these two layers integrate the plain
-        Amari form (no f1 gate; MODEL.md allows it), STS, F5 and CUE Eq. 1 as printed.
-    reference: the field parameters at which the input and coupling numbers are written (None: the
-        shipped FieldParams()); each enters Eq. 1 scaled to the fields' own threshold distance and peak
-        relative to this reference (cognition.scales), so a sweep of `fields.*` keeps every strength at
-        the same fraction of its target's threshold. Why: with the gate,
+        Amari form (no f1 gate; MODEL.md allows it), STS, F5 and CUE Eq. 1 as printed. Why: with the gate,
         global inhibition only reaches sites above theta_1, so an alternative whose input is above threshold
         ignites whatever its competitors do; experiment 3 then ends with both chains and both goals active
         and the cue cannot select a goal. Measured (`mirrorfield sweep --form printed`): with the gate in
@@ -184,7 +193,12 @@ class ModelParams:
         Ungated, a layer's global inhibition reaches alternatives still below threshold: one chain and one
         goal win, a stronger new input (the placed object seen) can displace an inferred goal, and the
         losers' f2 stays near 0, so Eq. 3 does not associate them.
-    operating region (issue 12; tests/cognition/test_region.py pins the edges). `mirrorfield sweep --around
+    reference: the field parameters at which the input and coupling numbers are written (None: the
+        shipped FieldParams()); each enters Eq. 1 scaled to the fields' own threshold distance and peak
+        relative to this reference (cognition.scales), so a sweep of `fields.*` keeps every strength at
+        the same fraction of its target's threshold.
+    operating region (issue 12; tests/cognition/test_region.py pins the edges): OPERATING_REGION_NOTE.
+    operating region, before the normalisation (issue 12, kept for the record). `mirrorfield sweep --around
         0.25`: 14 of the 24 one-at-a-time +-25 % sets hold every check; theta_1, sigma, w_pf_f5,
         gain_pfc_pf and gain_pf_pfc hold at both ends, w_inhib, w_sts_pf, the cue gain and eta at one
         (+25 % of w_sts_pf, the cue gain or eta, -25 % of w_inhib let one primitive or one pairing decide:

@@ -23,7 +23,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from cognition.amari import sigmoid
+from cognition.amari import check_bistable, sigmoid
+from cognition.errors import ParameterError
 from cognition.params import U_TH, FieldParams, ModelParams
 
 
@@ -157,6 +158,14 @@ def factors(p: ModelParams, scales: dict[bool, FieldScale], ref: dict[bool, Fiel
     return f
 
 
+def _measurable(fp: FieldParams) -> bool:
+    try:
+        check_bistable(fp)
+    except ParameterError:
+        return False
+    return True
+
+
 def effective(params: list[ModelParams]) -> list[ModelParams]:
     """The parameter sets with every input and coupling normalised to the fields' own scales (module
     docstring); one batched measurement for all sets (field_scales)."""
@@ -165,12 +174,18 @@ def effective(params: list[ModelParams]) -> list[ModelParams]:
         return []
     n, dt = params[0].n_sites, params[0].dt
     refs = [p.reference or FieldParams() for p in params]
+    # a set Amari's condition rejects (h >= 0, tau <= 0, w_inhib >= A, ...) keeps its numbers as written:
+    # Model refuses it and the batch's regime check reports it; there is no peak to measure
+    valid = [_measurable(p.fields) and _measurable(rf) for p, rf in zip(params, refs)]
+    todo = [i for i, v in enumerate(valid) if v]
+    measured = dict(zip(todo, field_scales([params[i].fields for i in todo], n, dt)))
+    ref_measured = dict(zip(todo, field_scales([refs[i] for i in todo], n, dt)))
     out = []
-    for p, sc, rf, ref in zip(params, field_scales([p.fields for p in params], n, dt), refs,
-                              field_scales(refs, n, dt)):
-        if p.fields == rf:
+    for i, (p, rf) in enumerate(zip(params, refs)):
+        if p.fields == rf or not valid[i]:
             out.append(p)
             continue
+        sc, ref = measured[i], ref_measured[i]
         f = factors(p, sc, ref, rf)
         ip = replace(p.inputs, **{k: getattr(p.inputs, k) * f[k] for k in TARGETS})
         cp = replace(p.couplings, **{k: getattr(p.couplings, k) * f[k] for k in (*FIXED, *LEARNED)})
