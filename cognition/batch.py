@@ -25,12 +25,13 @@ from dataclasses import replace
 import numpy as np
 
 from cognition.amari import regime_batch
-from cognition.couplings import fixed_terms
+from cognition.couplings import LINK_TIMESCALES, fixed_terms
 from cognition.errors import InputError, ParameterError
 from cognition.layout import FIELDS, GRIPS, TRANSPORTS, Layout
 from cognition.model import Goal, cue_balance_per_site
 from cognition.params import U_TH, ModelParams
 from cognition.readout import CATEGORY_FIELDS, Decision
+from cognition.scales import effective
 
 SHARED = ("n_sites", "dt", "pfc_heights", "colours", "plain_fields", "fields.gated", "couplings.sigma_map",
           "learning.refresh", "learning.max_rank")
@@ -74,7 +75,8 @@ class BatchModel:
             values = {repr(get_param(p, name)) for p in params}
             if len(values) > 1:
                 raise ParameterError(f"every element of a batch must share {name}, got {sorted(values)}")
-        self.params = params
+        # the strengths that enter Eq. 1, as in Model (cognition.scales: normalised to each field's scales)
+        self.params = params = effective(params)
         p0 = params[0]
         self.B, self.L = len(params), len(FIELDS)
         self.layout = lay = Layout.from_params(p0)
@@ -127,6 +129,7 @@ class BatchModel:
         self.gains = {"PFC-PF": (col("couplings.gain_pfc_pf"), col("couplings.gain_pf_pfc")),
                       "CUE-PFC": (col("couplings.gain_cue_pfc"), np.zeros(B))}
         self.eta, self.tau_s = col("learning.eta"), col("learning.tau_s")
+        self.link_tau = {name: col(f"learning.{LINK_TIMESCALES[name]}") for name in LINK_TIMESCALES}
         self.max_rank = int(p0.learning.max_rank)
         self.refresh_steps = max(1, round(p0.learning.refresh / p0.dt))
         self.inp = {name: col(f"inputs.{name}") for name in
@@ -466,8 +469,8 @@ class BatchModel:
         self._since_refresh = 0
         if duration <= 0 or not self.r.any():
             return
-        decay = np.exp(-self.r * duration / self.tau_s)
         for name in self.links:
+            decay = np.exp(-self.r * duration / self.link_tau[name])   # each link its own tau_s
             c = self._lc[name]
             c *= decay[:, None]
             c[:, -1] += np.where(self._open, self.eta * (1.0 - decay), 0.0)
