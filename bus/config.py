@@ -19,6 +19,10 @@ The deployment of one host (compose.yaml reads the same variables; README "Runni
                       policy (bus/access.py) are taken from it
     MF_BUS_USER       the identity in that directory (default: the service name given to open_bus)
     MF_BUS_INSECURE   "1" to allow listening on a non-loopback address without TLS (refused otherwise)
+    MF_BUS_SHM_POOL_MIB  the shared-memory pool for large payloads to processes on this host (bus.shm;
+                      default 16); 0 turns zenoh's shared memory off for the session (sending and
+                      receiving: everything then crosses the network), as does
+                      transport/shared_memory/enabled: false in the json5 file
 Tools (`topic`, `experiment`, `demo`, launcher health) use `client_of_router()`: without MF_ZENOH_CONNECT they
 connect, as clients, to MF_BUS_PROTO/MF_ROUTER_HOST:MF_ROUTER_PORT, exactly where the services connect.
 
@@ -41,6 +45,7 @@ import json5
 import zenoh
 
 from bus.errors import BusConfigError
+from bus.shm import DEFAULT_POOL_BYTES, check_pool_bytes
 
 MODES = ("peer", "client", "router")
 DEFAULT_CELL = "cell0"
@@ -69,6 +74,7 @@ class BusConfig:
     certs: Path | None = None  # `mirrorfield certs` directory: TLS, credentials, access control
     user: str = ""  # the identity in `certs` ("" = the service name)
     insecure: bool = False  # allow cleartext listening beyond loopback
+    shm_pool_bytes: int = DEFAULT_POOL_BYTES  # bus.shm: 0 = no shared memory (the network only)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "connect", tuple(self.connect))
@@ -95,6 +101,7 @@ class BusConfig:
                         f"{var}: {endpoint!r} is not an endpoint like 'tcp/127.0.0.1:7447'")
         if self.config_file is not None and not Path(self.config_file).is_file():
             raise BusConfigError(f"MF_ZENOH_CONFIG: no such file {str(self.config_file)!r}")
+        check_pool_bytes(self.shm_pool_bytes)
         if not self.connect_timeout_s >= 0:
             raise BusConfigError(f"MF_ZENOH_CONNECT_TIMEOUT_S: {self.connect_timeout_s!r} must be >= 0 seconds")
         if self.mode == "client" and not self.connect and self.config_file is None:
@@ -120,6 +127,7 @@ class BusConfig:
             certs=Path(certs) if certs else None,
             user=env.get("MF_BUS_USER", "").strip(),
             insecure=_flag(env.get("MF_BUS_INSECURE", ""), "MF_BUS_INSECURE"),
+            shm_pool_bytes=_mib(env.get("MF_BUS_SHM_POOL_MIB", ""), DEFAULT_POOL_BYTES),
         )
 
     def client_of_router(self, user: str | None = None) -> BusConfig:
@@ -141,7 +149,8 @@ class BusConfig:
                "MF_ZENOH_CONFIG": str(self.config_file) if self.config_file else "",
                "MF_ZENOH_CONNECT_TIMEOUT_S": str(self.connect_timeout_s),
                "MF_BUS_CERTS": str(self.certs) if self.certs else "", "MF_BUS_USER": self.user,
-               "MF_BUS_INSECURE": "1" if self.insecure else ""}
+               "MF_BUS_INSECURE": "1" if self.insecure else "",
+               "MF_BUS_SHM_POOL_MIB": _mib_text(self.shm_pool_bytes)}
         return out
 
     def file_settings(self) -> dict[str, Any]:
@@ -155,6 +164,11 @@ class BusConfig:
         if not isinstance(data, dict):
             raise BusConfigError(f"MF_ZENOH_CONFIG: {str(self.config_file)!r} must hold a json5 object")
         return data
+
+    def shm_enabled(self) -> bool:
+        """Whether the session uses zenoh's shared memory: a pool, and the json5 file does not turn it off."""
+        shared = self.file_settings().get("transport", {}).get("shared_memory", {})
+        return self.shm_pool_bytes > 0 and shared.get("enabled", True) is not False
 
     def effective_mode(self) -> str:
         if self.mode is not None:
@@ -184,6 +198,11 @@ class BusConfig:
         if settings.get("connect", {}).get("timeout_ms") is None:
             # a client started before its router retries for this long instead of failing at once
             _insert(conf, "connect/timeout_ms", int(self.connect_timeout_s * 1000), "MF_ZENOH_CONNECT_TIMEOUT_S")
+        shared = settings.get("transport", {}).get("shared_memory", {})
+        _insert(conf, "transport/shared_memory/enabled", self.shm_enabled(), "MF_BUS_SHM_POOL_MIB")
+        if "transport_optimization" not in shared:
+            # one pool per process, bus.shm's, of a stated size: not zenoh's implicit second pool
+            _insert(conf, "transport/shared_memory/transport_optimization/enabled", False, "MF_BUS_SHM_POOL_MIB")
         if self.listen:
             _insert(conf, "listen/endpoints", list(self.listen), "MF_ZENOH_LISTEN")
         elif mode == "peer" and not settings.get("listen", {}).get("endpoints"):
@@ -243,6 +262,22 @@ def _seconds(text: str, default: float) -> float:
         return float(text)
     except ValueError:
         raise BusConfigError(f"MF_ZENOH_CONNECT_TIMEOUT_S: {text!r} is not a number of seconds") from None
+
+
+def _mib(text: str, default: int) -> int:
+    if not text.strip():
+        return default
+    try:
+        mib = float(text)
+    except ValueError:
+        raise BusConfigError(f"MF_BUS_SHM_POOL_MIB: {text!r} is not a number of MiB") from None
+    if not mib >= 0:
+        raise BusConfigError(f"MF_BUS_SHM_POOL_MIB: {text!r} must be 0 (off) or more MiB")
+    return round(mib * 1024 * 1024)
+
+
+def _mib_text(n_bytes: int) -> str:
+    return repr(n_bytes / (1024 * 1024))
 
 
 def _endpoints(text: str) -> tuple[str, ...]:

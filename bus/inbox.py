@@ -111,6 +111,7 @@ class Stats:
     skipped: int = 0     # Latest: replaced by a newer message before delivery
     overflowed: int = 0  # dropped because the inbox (or its hand-off) was over its bounds
     failed: int = 0      # consume(): the handler raised on it
+    shared: int = 0      # arrived through zenoh shared memory (bus.shm; zenoh buses, large payloads)
 
 
 class BadInputLog:
@@ -135,35 +136,71 @@ class BadInputLog:
 class Staging:
     """The hand-off from zenoh's callback thread to the event loop, bounded like the inbox it feeds: at
     most `max_items` and `max_bytes`; beyond them the oldest staged item goes (counted per key by the
-    inbox at the next drain). `put` runs in zenoh's thread, `take` in the loop's."""
+    inbox at the next drain). `put` runs in zenoh's thread (one per subscription: a single producer),
+    `take` in the loop's (a single consumer).
+
+    The common path takes no lock (a lock, a fresh deque and a dict per drain cost a small round trip
+    about 15% in `bench bus`): the deque's append and popleft are atomic under the GIL, and each byte
+    counter has one writer (put and shed bytes the producer, taken bytes the consumer), so the bytes
+    staged are `put - shed - taken`. A consumer's pop is counted a moment after it leaves the deque, so
+    the producer may see one item too many and shed early, never late: both bounds always hold. The lock
+    guards only the per-key drop counts (the rare path). `_pending` says a drain is scheduled and has not
+    started: put reads it after appending and take clears it before popping, so every item is taken by
+    a drain that is already scheduled or by the one its put schedules."""
 
     def __init__(self, max_items: int, max_bytes: int, key_of: Callable[[Any], str]) -> None:
         self.max_items, self.max_bytes = max_items, max_bytes
         self._key_of = key_of
-        self._lock = threading.Lock()
         self._items: collections.deque[tuple[Any, int]] = collections.deque()
-        self._bytes = 0
+        self._pending = False
+        self._put_bytes = 0  # producer only
+        self._shed_bytes = 0  # producer only
+        self._taken_bytes = 0  # consumer only
+        self._lock = threading.Lock()  # guards _dropped
         self._dropped = BoundedCounter(64)
 
     def put(self, item: Any, size: int) -> bool:
-        """Stage one item; True when the stage was empty (the caller schedules a drain)."""
+        """Stage one item; True when no drain is pending (the caller schedules one)."""
+        items = self._items
+        items.append((item, size))
+        self._put_bytes += size
+        if len(items) > self.max_items or self._put_bytes - self._shed_bytes - self._taken_bytes > self.max_bytes:
+            self._shed()
+        if self._pending:
+            return False
+        self._pending = True
+        return True
+
+    def _shed(self) -> None:
+        items = self._items
         with self._lock:
-            was_empty = not self._items
-            self._items.append((item, size))
-            self._bytes += size
-            while self._items and (len(self._items) > self.max_items or self._bytes > self.max_bytes):
-                old, old_size = self._items.popleft()
-                self._bytes -= old_size
+            while len(items) > self.max_items or \
+                    self._put_bytes - self._shed_bytes - self._taken_bytes > self.max_bytes:
+                try:
+                    old, old_size = items.popleft()
+                except IndexError:  # the consumer took the rest meanwhile
+                    break
+                self._shed_bytes += old_size
                 self._dropped.add(self._key_of(old))
-            return was_empty
 
     def take(self) -> tuple[list[tuple[Any, int]], dict[str, int]]:
         """Everything staged, and the drops (per key) since the last take."""
+        self._pending = False  # first: an item put from now on schedules another drain
+        items = self._items
+        out = []
+        while items:
+            try:
+                entry = items.popleft()
+            except IndexError:  # the producer shed the rest meanwhile
+                break
+            self._taken_bytes += entry[1]
+            out.append(entry)
+        if not self._dropped:
+            return out, {}
         with self._lock:
-            items, self._items, self._bytes = list(self._items), collections.deque(), 0
-            dropped = dict(self._dropped) if self._dropped else {}
+            dropped = dict(self._dropped)
             self._dropped.clear()
-            return items, dropped
+        return out, dropped
 
 
 _handler_log = RateLimitedLog(log)
@@ -233,22 +270,25 @@ class Inbox(Generic[M]):
         if self._closed:
             return
         self.stats.received += 1
-        size = self._size_of(item) if size is None else size
+        if size is None:
+            size = self._size_of(item)
         if self._latest:
-            old = self._slots.pop(key, None)
+            store: Any = self._slots
+            old = store.pop(key, None)
             if old is not None:
                 self.stats.skipped += 1  # re-inserted below: delivery order follows arrival of the newest
                 self._bytes -= old[1]
-            self._slots[key] = (item, size)
+            store[key] = (item, size)
         else:
-            self._items.append((item, size))
+            store = self._items
+            store.append((item, size))
         self._bytes += size
-        if self._bytes > self.max_bytes or len(self._slots or self._items) > self._maxsize:
+        if self._bytes > self.max_bytes or len(store) > self._maxsize:
             self._shed()
         if self._bytes > self._held:
             self._held = self._bytes
-        if len(self._slots or self._items) >= TRIM_AFTER_ITEMS:
-            self._held = max(self._held, TRIM_AFTER_BYTES)  # a backlog of many small messages is a flood too
+        if len(store) >= TRIM_AFTER_ITEMS and self._held < TRIM_AFTER_BYTES:
+            self._held = TRIM_AFTER_BYTES  # a backlog of many small messages is a flood too
         waiter = self._waiter
         if waiter is not None and not waiter.done():
             waiter.set_result(None)

@@ -32,6 +32,7 @@ from bus.keys import Keys
 from bus.malloc import tune_for_large_payloads
 from bus.messages import Message, encode
 from bus.server import TIMEOUT_PARAMETER, Server, reply_value
+from bus.shm import SHM_MIN_BYTES, SharedMemory
 from bus.zcompat import callback
 
 log = logging.getLogger(__name__)
@@ -75,6 +76,9 @@ class Bus:
         # the attachment every put and request carries, converted to zenoh's type once, not per put
         self._source = zenoh.ZBytes(service.encode())
         self._publishers: dict[tuple[str, bool], zenoh.Publisher] = {}
+        # large payloads to this host's processes through shared memory (bus.shm); None: the network only
+        self.shm = SharedMemory(config.shm_pool_bytes) if config.shm_enabled() else None
+        self._shm_min = self.shm.min_bytes if self.shm is not None else None
         self._subs: set[Inbox] = set()
         self._servers: set[Server] = set()
         self.health = Health(session, self.keys, loop)
@@ -104,7 +108,8 @@ class Bus:
         self.put_raw(key, encode(msg), block=block)
 
     def put_raw(self, key: str, payload: bytes, *, block: bool = False) -> None:
-        """Send raw bytes (tools and tests; services publish typed messages)."""
+        """Send raw bytes (tools and tests; services publish typed messages). A payload of at least
+        bus.shm.SHM_MIN_BYTES goes into this process's shared-memory pool when the session has one."""
         publisher = self._publishers.get((key, block))
         if publisher is None:
             self._check_open()
@@ -114,6 +119,8 @@ class Bus:
             except zenoh.ZError as exc:
                 raise _zenoh_refuses("publish on", key, exc) from exc
             self._publishers[(key, block)] = publisher
+        if self._shm_min is not None and len(payload) >= self._shm_min:
+            payload = self.shm.wrap(payload)
         try:
             publisher.put(payload, attachment=self._source)
         except zenoh.ZError as exc:
@@ -145,6 +152,8 @@ class Bus:
             if dropped:
                 inbox.dropped(dropped)
             for sample, size in items:
+                if size >= SHM_MIN_BYTES and sample.payload.as_shm() is not None:
+                    inbox.stats.shared += 1  # only large payloads can be in shared memory (bus.shm)
                 inbox.push(sample, str(sample.key_expr) if latest else None, size)
 
         def on_close() -> None:
@@ -269,6 +278,8 @@ class Bus:
                 publisher.undeclare()
         self._publishers.clear()
         await asyncio.to_thread(self._session.close)
+        if self.shm is not None:
+            self.shm.close()
 
     @property
     def closed(self) -> bool:

@@ -3,12 +3,18 @@
 One run starts a router and an echo process (subprocess, never fork), then from this process measures on
 the same payloads, through the router:
   - round trip (publish -> echo -> back) p50/p99 in microseconds, for a ~100 B message and a 300 KB
-    frame-like payload, raw zenoh (blocking channel recv in plain threads) and the bus (asyncio API,
-    validated typed messages: Ping and Frame);
+    frame-like payload, raw zenoh over TCP (sessions with shared memory off; blocking channel recv in plain
+    threads) and the bus (asyncio API, validated typed messages: Ping and Frame);
   - the same round trips through raw zenoh with only the minimal asyncio bridge (callback ->
     call_soon_threadsafe), which separates what asyncio's thread hand-off costs from what the bus adds;
+  - the 300 KB round trip three more ways: the bus as services run it on one host (bus.shm: the frame
+    written into the sender's shared-memory pool, `bus_p50_us_300kb_shm`), the bus with shared memory off
+    (`bus_p50_us_300kb`: msgpack and TCP, what crosses hosts), and raw zenoh with a shared-memory buffer
+    per put whose echo re-puts the received buffer (`raw_shm_p50_us_300kb`, the floor: no codec, no copy
+    on the echo side);
   - one-way throughput in messages/s of the small message, counted at the receiver.
-Targets (issue 2): overhead_ratio_p50 (bus/raw, small) <= 1.25 and bus_p99_us <= 1000.
+Targets: overhead_ratio_p50_vs_raw_asyncio (bus/raw+asyncio, small) <= 1.15 and bus_p99_us <= 1000
+(issues 2 and 15); ratio_300kb_shm_vs_raw_tcp (bus with shared memory / raw zenoh over TCP) <= 1.0.
 `python -m services.bench.bus --echo` is the echo side.
 """
 
@@ -32,6 +38,7 @@ from bus.keys import Keys
 from bus.messages import Frame, Message, Ping, encode
 from bus.process import loop_factory, run
 from bus.session import Queue, open_bus
+from bus.shm import SharedMemory
 from bus.zcompat import callback
 from deploy.launcher.health import tcp_open
 
@@ -91,9 +98,11 @@ def _raw_echo(session: zenoh.Session, keys: Keys, topic: str) -> None:
 async def _echo_main() -> None:
     config = BusConfig.from_env()
     keys = Keys(config.cell)
-    raw = zenoh.open(config.to_zenoh())
-    for topic in ("small", "large"):
-        threading.Thread(target=_raw_echo, args=(raw, keys, topic), daemon=True).start()
+    tcp = config.replace(shm_pool_bytes=0)  # shared memory off: every payload crosses the router's sockets
+    raw = zenoh.open(tcp.to_zenoh())
+    raw_shm = zenoh.open(config.to_zenoh())  # re-puts the shared-memory buffer it received
+    for session, topic in ((raw, "small"), (raw, "large"), (raw_shm, "shmlarge")):
+        threading.Thread(target=_raw_echo, args=(session, keys, topic), daemon=True).start()
     loop = asyncio.get_running_loop()
     for topic in ("small", "large"):  # raw zenoh with the minimal asyncio bridge, no codec
         apub = raw.declare_publisher(keys.bench(f"aio-{topic}-pong"), congestion_control=_BLOCK)
@@ -101,10 +110,11 @@ async def _echo_main() -> None:
             lambda sample, apub=apub: loop.call_soon_threadsafe(apub.put, sample.payload)))
     raw_count = _Counter()
     raw.declare_subscriber(keys.bench("raw-flood"), callback(lambda _s: raw_count.hit()))
-    async with open_bus(config, service=ECHO, alive=False) as bus:
+    async with open_bus(config, service=ECHO, alive=False) as bus, \
+            open_bus(tcp, service=f"{ECHO}-tcp", alive=False) as bus_tcp:
         bus_count = _Counter()
 
-        async def echo(topic: str, msg_type: type) -> None:
+        async def echo(topic: str, msg_type: type, bus=bus) -> None:
             pong = keys.bench(f"bus-{topic}-pong")  # the key once, not per message
             async for msg in bus.subscribe(keys.bench(f"bus-{topic}-ping"), msg_type, Queue(100)):
                 await bus.publish(pong, msg, block=True)
@@ -118,14 +128,15 @@ async def _echo_main() -> None:
             return _Count(t=0.0, n=c.n, first_s=c.first, last_s=c.last)
 
         bus.serve(keys.bench("count"), Ping, count)
-        tasks = [asyncio.create_task(echo("small", Ping)), asyncio.create_task(echo("large", Frame)),
-                 asyncio.create_task(flood())]
+        tasks = [asyncio.create_task(echo("small", Ping)), asyncio.create_task(echo("shmlarge", Frame)),
+                 asyncio.create_task(echo("large", Frame, bus_tcp)), asyncio.create_task(flood())]
         await asyncio.sleep(0.3)  # declarations reach the router before we say ready
         bus.declare_alive()
         try:
             await asyncio.gather(*tasks)
         finally:
             raw.close()
+            raw_shm.close()
 
 
 # ------------------------------------------------------------------------------------------------ measuring side
@@ -138,17 +149,20 @@ def _percentiles(samples_ns: list[int]) -> tuple[float, float]:
 class _RawPinger:
     """Raw zenoh round trips: put, then block on the reply channel (the plainest fast zenoh-python)."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, topic: str, payload: bytes) -> None:
-        self.payload = payload
+    def __init__(self, session: zenoh.Session, keys: Keys, topic: str, payload: bytes,
+                 shm: SharedMemory | None = None) -> None:
+        self.payload, self.shm = payload, shm
         self.pub = session.declare_publisher(keys.bench(f"raw-{topic}-ping"), congestion_control=_BLOCK)
         self.sub = session.declare_subscriber(keys.bench(f"raw-{topic}-pong"))
 
     def run(self, n: int) -> list[int]:
+        """With `shm`, each put writes the payload into a fresh shared-memory buffer first (as the bus does)."""
         out = []
         put, recv, payload = self.pub.put, self.sub.handler.recv, self.payload
+        wrap = self.shm.wrap if self.shm is not None else None
         for _ in range(n):
             start = time.perf_counter_ns()
-            put(payload)
+            put(payload if wrap is None else wrap(payload))
             recv()
             out.append(time.perf_counter_ns() - start)
         return out
@@ -180,6 +194,7 @@ class _BusPinger:
         return out
 
     def close(self) -> None:
+        self.shared = self.pong.stats.shared  # echoes that arrived through shared memory
         self.pong.close()
 
 
@@ -214,27 +229,21 @@ class _AioPinger:
         self.pub.undeclare()
 
 
-async def _round_trips(bus, raw: zenoh.Session, keys: Keys, topic: str, msg: Message,
-                       n: int, blocks: int = 10) -> tuple[list[int], list[int], list[int]]:
-    """Raw, raw+asyncio and bus round trips interleaved in alternating blocks, so all see the same machine
-    load; a warm-up block of each is discarded."""
-    raw_pinger, bus_pinger = _RawPinger(raw, keys, topic, encode(msg)), _BusPinger(bus, keys, topic, msg)
-    aio_pinger = _AioPinger(raw, keys, topic, encode(msg))
+async def _interleaved(pingers: dict, n: int, blocks: int = 10) -> dict[str, list[int]]:
+    """Round trips of every pinger in alternating blocks, so all see the same machine load; a warm-up
+    block of each is discarded."""
     await asyncio.sleep(0.3)
-    raw_ns: list[int] = []
-    aio_ns: list[int] = []
-    bus_ns: list[int] = []
     per_block = max(1, n // blocks)
-    raw_pinger.run(per_block)
-    await aio_pinger.run(per_block)
-    await bus_pinger.run(per_block)
-    for _ in range(blocks):
-        raw_ns += raw_pinger.run(per_block)
-        aio_ns += await aio_pinger.run(per_block)
-        bus_ns += await bus_pinger.run(per_block)
-    for pinger in (raw_pinger, aio_pinger, bus_pinger):
+    samples: dict[str, list[int]] = {name: [] for name in pingers}
+    for block in range(blocks + 1):
+        for name, pinger in pingers.items():
+            got = pinger.run(per_block)
+            got = await got if asyncio.iscoroutine(got) else got
+            if block:
+                samples[name] += got
+    for pinger in pingers.values():
         pinger.close()
-    return raw_ns, aio_ns, bus_ns
+    return samples
 
 
 async def _throughputs(bus, raw: zenoh.Session, keys: Keys, n: int) -> tuple[float, float]:
@@ -274,20 +283,39 @@ async def _measure(quick: bool) -> dict:
             if time.monotonic() > deadline or router.poll() is not None:
                 raise RuntimeError(f"the bench's router never listened on {endpoint}")
             await asyncio.sleep(0.05)
-        raw = await asyncio.to_thread(zenoh.open, config.to_zenoh())
-        async with open_bus(config, service="bench", alive=False) as bus:
+        tcp = config.replace(shm_pool_bytes=0)
+        raw = await asyncio.to_thread(zenoh.open, tcp.to_zenoh())
+        raw_shm = await asyncio.to_thread(zenoh.open, config.to_zenoh())
+        shm_pool = SharedMemory()
+        async with open_bus(config, service="bench", alive=False) as bus, \
+                open_bus(tcp, service="bench-tcp", alive=False) as bus_tcp:
             deadline = time.monotonic() + 20
             while ECHO not in await bus.alive(0.5):
                 if time.monotonic() > deadline or echo.poll() is not None:
                     raise RuntimeError("the bench echo process did not come up")
                 await asyncio.sleep(0.1)
             small, large = small_ping(), large_frame()
-            raw_small, aio_small, bus_small = map(
-                _percentiles, await _round_trips(bus, raw, keys, "small", small, n_small))
-            raw_large, aio_large, bus_large = map(
-                _percentiles, await _round_trips(bus, raw, keys, "large", large, n_large))
+            small_bytes, large_bytes = encode(small), encode(large)
+            got = await _interleaved({
+                "raw": _RawPinger(raw, keys, "small", small_bytes),
+                "aio": _AioPinger(raw, keys, "small", small_bytes),
+                "bus": _BusPinger(bus, keys, "small", small)}, n_small)
+            raw_small, aio_small, bus_small = (_percentiles(got[k]) for k in ("raw", "aio", "bus"))
+            bus_shm_pinger = _BusPinger(bus, keys, "shmlarge", large)
+            got = await _interleaved({
+                "raw": _RawPinger(raw, keys, "large", large_bytes),
+                "aio": _AioPinger(raw, keys, "large", large_bytes),
+                "bus": _BusPinger(bus_tcp, keys, "large", large),
+                "bus_shm": bus_shm_pinger,
+                "raw_shm": _RawPinger(raw_shm, keys, "shmlarge", large_bytes, shm_pool)}, n_large)
+            raw_large, aio_large, bus_large, bus_shm_large, raw_shm_large = (
+                _percentiles(got[k]) for k in ("raw", "aio", "bus", "bus_shm", "raw_shm"))
+            shared_in = bus_shm_pinger.shared
             raw_rate, bus_rate = await _throughputs(bus, raw, keys, n_flood)
+            sent_shm = bus.shm.sent if bus.shm is not None else 0
         raw.close()
+        raw_shm.close()
+        shm_pool.close()
     finally:
         for proc in (echo, router):
             proc.terminate()
@@ -308,6 +336,10 @@ async def _measure(quick: bool) -> dict:
         "bus_p50_us_300kb": round(bus_large[0], 1), "bus_p99_us_300kb": round(bus_large[1], 1),
         "overhead_ratio_p50_300kb": round(bus_large[0] / raw_large[0], 3),
         "raw_asyncio_p50_us_300kb": round(aio_large[0], 1),
+        "bus_p50_us_300kb_shm": round(bus_shm_large[0], 1), "bus_p99_us_300kb_shm": round(bus_shm_large[1], 1),
+        "raw_shm_p50_us_300kb": round(raw_shm_large[0], 1),
+        "ratio_300kb_shm_vs_raw_tcp": round(bus_shm_large[0] / raw_large[0], 3),
+        "bus_shm_frames_sent": sent_shm, "bus_shm_frames_received": shared_in,
         "round_trips_small": n_small, "round_trips_large": n_large, "flood_messages": n_flood,
     }
 
