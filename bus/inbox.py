@@ -224,6 +224,21 @@ async def consume(inbox: Inbox, handler: Callable[..., Any], *, items: bool = Fa
                               type(exc).__name__, str(exc)[:300])
 
 
+def decode_item(key: str, raw: tuple[bytes, str], msg_type: type[M] | None, bad_input: BadInputLog) -> M | None:
+    """One raw (payload, source) item of an undecoded wildcard subscription (`subscribe(key, None)`,
+    `items()`) as a `msg_type` message; None when `msg_type` is None (a key the caller does not handle)
+    or the payload is bad (then counted and logged through `bad_input`, like a typed subscription's).
+    Services subscribe undecoded to keep several types in one ordered stream (cognition, tracking)."""
+    if msg_type is None:
+        return None
+    payload, source = raw
+    try:
+        return decode(msg_type, payload)
+    except BadMessage as exc:
+        bad_input.record(key, source, exc)
+        return None
+
+
 async def _single(inbox: Inbox):
     async for msg in inbox:
         yield None, msg

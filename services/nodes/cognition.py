@@ -50,9 +50,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bus.errors import BadMessage
 from bus.files import write_atomic
-from bus.inbox import Queue, consume
+from bus.inbox import Queue, consume, decode_item
 from bus.messages import (Decision, Evidence, FieldSnapshot, Message, Reinforcement, Scene, TrialStart,
                           TrialStarted, decode, encode)
 from cognition.errors import CognitionError, NoLinks, UnreadableLinks, WeightsFileError
@@ -365,16 +364,9 @@ async def serve(bus, service: CognitionService, telemetry=None) -> None:
         every_tracking_key = keys.tracking_scene.rsplit("/", 1)[0] + "/*"  # mf/<cell>/tracking/*
 
         async def on_item(key: str, raw: tuple[bytes, str]) -> None:
-            payload, source = raw
-            msg_type = types.get(key)
-            if msg_type is None:  # tracking's other keys (frame acks)
-                return
-            try:
-                msg = decode(msg_type, payload)
-            except BadMessage as exc:
-                bus.bad_input.record(key, source, exc)
-                return
-            await take(msg)
+            msg = decode_item(key, raw, types.get(key), bus.bad_input)  # None: other keys (frame acks), bad
+            if msg is not None:
+                await take(msg)
 
         await consume(bus.subscribe(every_tracking_key, None, Queue(1000)), on_item, items=True)
 

@@ -37,9 +37,9 @@ import cv2
 import numpy as np
 
 from bus.errors import BadMessage
-from bus.inbox import Latest, consume
+from bus.inbox import Latest, consume, decode_item
 from bus.messages import (Ack, CalibrateStereo, CameraInfo, CheckerboardShown, Evidence, Frame, FrameAck, RobotState, Scene,
-                          SceneQuery, StereoCalibrated, TrialStart, decode)
+                          SceneQuery, StereoCalibrated, TrialStart)
 from bus.semantic import image_size
 from services.vision.errors import CalibrationError, VisionError
 from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
@@ -345,14 +345,8 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
     state_inbox = bus.subscribe(keys.twin_state, RobotState, Latest())  # only the current activity matters
 
     async def on_camera(key: str, raw: tuple[bytes, str]) -> None:
-        payload, source = raw
-        msg_type = types.get(key.rsplit("/", 1)[0])
-        if msg_type is None:
-            return
-        try:
-            msg = decode(msg_type, payload)
-        except BadMessage as exc:
-            bus.bad_input.record(key, source, exc)
+        msg = decode_item(key, raw, types.get(key.rsplit("/", 1)[0]), bus.bad_input)
+        if msg is None:
             return
         if isinstance(msg, CameraInfo):
             nonlocal recalibrating

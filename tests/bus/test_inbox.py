@@ -121,3 +121,19 @@ def test_event_loop_choice(monkeypatch):
     assert loop_factory("asyncio") is None
     monkeypatch.setenv("MF_EVENT_LOOP", "asyncio")
     assert loop_factory() is None
+
+
+
+def test_decode_item_decodes_known_keys_and_counts_bad_payloads():
+    from bus.inbox import decode_item
+    from bus.messages import Ping
+
+    log = BadInputLog()
+    clock = Clock(t=1.0, step=2, dt=0.01)
+    assert decode_item("mf/c/twin/clock", (encode(clock), "twin"), Clock, log) == clock
+    assert decode_item("mf/c/twin/other", (encode(clock), "twin"), None, log) is None  # not handled: no count
+    assert log.counts == {}
+    assert decode_item("mf/c/twin/clock", (b"\xc1 not msgpack", "mallory"), Clock, log) is None
+    wrong_type = encode(Ping(t=0.0, seq=1, sent_ns=0))
+    assert decode_item("mf/c/twin/clock", (wrong_type, "mallory"), Clock, log) is None
+    assert log.counts == {"mf/c/twin/clock": 2}
