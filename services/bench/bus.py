@@ -12,7 +12,10 @@ the same payloads, through the router:
     (`bus_p50_us_300kb`: msgpack and TCP, what crosses hosts), and raw zenoh with a shared-memory buffer
     per put whose echo re-puts the received buffer (`raw_shm_p50_us_300kb`, the floor: no codec, no copy
     on the echo side);
-  - one-way throughput in messages/s of the small message, counted at the receiver.
+  - one-way throughput in messages/s of the small message, counted at the receiver;
+  - the CPU time this (the measuring) process spends per small round trip, raw, raw + asyncio and bus
+    (`*_cpu_us_per_rt`, `cpu_ratio_vs_raw_asyncio`): the bus's own cost with the machine's load left out,
+    to compare variants of the bus on a busy machine.
 Targets: overhead_ratio_p50_vs_raw_asyncio (bus/raw+asyncio, small) <= 1.15 and bus_p99_us <= 1000
 (issues 2 and 15); ratio_300kb_shm_vs_raw_tcp (bus with shared memory / raw zenoh over TCP) <= 1.0.
 `python -m services.bench.bus --echo` is the echo side.
@@ -229,21 +232,25 @@ class _AioPinger:
         self.pub.undeclare()
 
 
-async def _interleaved(pingers: dict, n: int, blocks: int = 10) -> dict[str, list[int]]:
+async def _interleaved(pingers: dict, n: int, blocks: int = 10) -> tuple[dict[str, list[int]], dict[str, float]]:
     """Round trips of every pinger in alternating blocks, so all see the same machine load; a warm-up
-    block of each is discarded."""
+    block of each is discarded. Also the CPU time this process spent per round trip (all its threads,
+    zenoh's included): unlike the wall-clock figures it hardly moves with the machine's load."""
     await asyncio.sleep(0.3)
     per_block = max(1, n // blocks)
     samples: dict[str, list[int]] = {name: [] for name in pingers}
+    cpu_ns = dict.fromkeys(pingers, 0)
     for block in range(blocks + 1):
         for name, pinger in pingers.items():
+            cpu = time.process_time_ns()
             got = pinger.run(per_block)
             got = await got if asyncio.iscoroutine(got) else got
             if block:
+                cpu_ns[name] += time.process_time_ns() - cpu
                 samples[name] += got
     for pinger in pingers.values():
         pinger.close()
-    return samples
+    return samples, {name: cpu_ns[name] / 1e3 / max(1, len(samples[name])) for name in pingers}
 
 
 async def _throughputs(bus, raw: zenoh.Session, keys: Keys, n: int) -> tuple[float, float]:
@@ -296,13 +303,13 @@ async def _measure(quick: bool) -> dict:
                 await asyncio.sleep(0.1)
             small, large = small_ping(), large_frame()
             small_bytes, large_bytes = encode(small), encode(large)
-            got = await _interleaved({
+            got, cpu_small = await _interleaved({
                 "raw": _RawPinger(raw, keys, "small", small_bytes),
                 "aio": _AioPinger(raw, keys, "small", small_bytes),
                 "bus": _BusPinger(bus, keys, "small", small)}, n_small)
             raw_small, aio_small, bus_small = (_percentiles(got[k]) for k in ("raw", "aio", "bus"))
             bus_shm_pinger = _BusPinger(bus, keys, "shmlarge", large)
-            got = await _interleaved({
+            got, _ = await _interleaved({
                 "raw": _RawPinger(raw, keys, "large", large_bytes),
                 "aio": _AioPinger(raw, keys, "large", large_bytes),
                 "bus": _BusPinger(bus_tcp, keys, "large", large),
@@ -331,6 +338,9 @@ async def _measure(quick: bool) -> dict:
         "overhead_ratio_p50": round(bus_small[0] / raw_small[0], 3),
         "raw_asyncio_p50_us": round(aio_small[0], 1), "raw_asyncio_p99_us": round(aio_small[1], 1),
         "overhead_ratio_p50_vs_raw_asyncio": round(bus_small[0] / aio_small[0], 3),
+        "raw_cpu_us_per_rt": round(cpu_small["raw"], 1), "raw_asyncio_cpu_us_per_rt": round(cpu_small["aio"], 1),
+        "bus_cpu_us_per_rt": round(cpu_small["bus"], 1),
+        "cpu_ratio_vs_raw_asyncio": round(cpu_small["bus"] / cpu_small["aio"], 3),
         "raw_msgs_per_s": round(raw_rate), "bus_msgs_per_s": round(bus_rate),
         "raw_p50_us_300kb": round(raw_large[0], 1), "raw_p99_us_300kb": round(raw_large[1], 1),
         "bus_p50_us_300kb": round(bus_large[0], 1), "bus_p99_us_300kb": round(bus_large[1], 1),

@@ -171,3 +171,37 @@ async def test_consume_items_passes_each_key_and_survives_too():
     inbox.close()
     await consume(inbox, handler, items=True)
     assert got == [("mf/c/a", "peer"), ("mf/c/a", "peer")] and inbox.stats.failed == 1
+
+
+def test_staging_loses_nothing_between_a_producer_thread_and_the_consumer():
+    """zenoh's callback thread puts while the loop takes, without a lock on the common path: every item is
+    either taken (in order) or counted as dropped, a drain is asked for whenever none is pending, and the
+    byte count returns to zero."""
+    import threading
+
+    staging = Staging(max_items=50, max_bytes=10_000, key_of=lambda item: "k")
+    n = 20_000
+    scheduled = threading.Semaphore(0)
+
+    def produce() -> None:
+        for i in range(n):
+            if staging.put(i, 1 + i % 300):
+                scheduled.release()  # the zenoh side schedules a drain
+
+    taken: list[int] = []
+    dropped = 0
+    producer = threading.Thread(target=produce)
+    producer.start()
+    while True:
+        if not scheduled.acquire(timeout=10.0):
+            assert not producer.is_alive(), "the producer stalled"
+            assert not staging._items, "items are staged but no drain was asked for"
+            break
+        items, drops = staging.take()
+        taken += [item for item, _ in items]
+        dropped += drops.get("k", 0)
+        if not producer.is_alive() and not staging._items:
+            break
+    producer.join()
+    assert len(taken) + dropped == n and taken == sorted(taken) and taken[-1] == n - 1
+    assert staging._put_bytes - staging._shed_bytes - staging._taken_bytes == 0
