@@ -60,6 +60,20 @@ def test_a_full_pool_falls_back_to_bytes_and_recovers_once_buffers_are_released(
     pool.close()
 
 
+def test_a_pool_that_cannot_be_created_leaves_every_payload_on_the_network(monkeypatch, caplog):
+    from zenoh import shm
+
+    def refuse(size):
+        raise zenoh.ZError("no /dev/shm here")
+
+    monkeypatch.setattr(shm.ShmProvider, "default_backend", refuse)
+    pool = SharedMemory(1 * MIB)
+    payload = os.urandom(SHM_MIN_BYTES)
+    assert pool.wrap(payload) is payload and pool.wrap(payload) is payload and pool.sent == 0
+    warnings = [r for r in caplog.records if "cannot create a shared-memory pool" in r.getMessage()]
+    assert len(warnings) == 1  # said once, not per payload
+
+
 def test_pool_size_is_validated():
     for bad in (-1, 1.5, "16", 2 ** 40):
         with pytest.raises(BusConfigError, match="pool size"):
