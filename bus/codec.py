@@ -97,7 +97,8 @@ _PACKERS = _Packers()
 def pack(obj: Any, default: Any = None) -> bytes:
     """Encode maps, lists, scalars, bytes, str and numpy arrays (`default` handles further types)."""
     try:
-        return _PACKERS.get(default or _default).pack(obj)
+        packer = _PACKERS.by_default.get(default or _default)  # this thread's, without a call when cached
+        return (packer or _PACKERS.get(default or _default)).pack(obj)
     except BadMessage:
         raise
     except (TypeError, ValueError, OverflowError) as exc:

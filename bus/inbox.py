@@ -376,23 +376,19 @@ class Inbox(Generic[M]):
                 return taken[1]
         return (await self._next(timeout))[1]
 
-    def _pop(self) -> Any:
-        if self._latest:
-            item, size = self._slots.pop(next(iter(self._slots)))
-        else:
-            item, size = self._items.popleft()
-        self._bytes -= size
-        if not self._bytes and self._held >= TRIM_AFTER_BYTES and not (self._slots or self._items):
-            self._held = 0
-            malloc.trim_soon()  # the flood is over: give its memory back
-        return item
-
     def _take(self) -> tuple[Any, Any] | None:
         """(raw item, message) of the first valid item waiting, or None when none is left (bad ones are
         counted and dropped). The key and source are opened only where needed (bad input, items())."""
         payload_of = self._payload_of
         while self._slots or self._items:
-            item = self._pop()
+            if self._latest:  # _pop(), inlined for the hot path
+                item, size = self._slots.pop(next(iter(self._slots)))
+            else:
+                item, size = self._items.popleft()
+            self._bytes -= size
+            if not self._bytes and self._held >= TRIM_AFTER_BYTES and not (self._slots or self._items):
+                self._held = 0
+                malloc.trim_soon()  # the flood is over: give its memory back
             if payload_of is None:
                 _, payload, source = self._extract(item)
                 if self.msg_type is None:

@@ -101,7 +101,9 @@ class Bus:
     # -- publish/subscribe
     async def publish(self, key: str, msg: Message, *, block: bool = False) -> None:
         """Encode and send `msg` on `key`. block=True waits for room instead of dropping under congestion."""
-        self.publish_nowait(key, msg, block=block)
+        if self._closed:  # publish_nowait's body, inlined: this is every service's send hot path
+            raise BusClosed(f"bus of {self.service} is closed")
+        self.put_raw(key, encode(msg), block=block)
 
     def publish_nowait(self, key: str, msg: Message, *, block: bool = False) -> None:
         self._check_open()
