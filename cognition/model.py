@@ -200,7 +200,7 @@ class Model:
         elif r == 0 and self._learning:
             self._advance_learning(0.0)
             self._learning = False
-            goal = self.readout.labels["goal"]
+            goal = self._reinforced_goal()
             if goal is not None:               # a reinforced outcome: one more experience of this goal
                 self.goal_counts[goal] = self.goal_counts.get(goal, 0.0) + 1.0
             for w in self.weights.values():
@@ -272,8 +272,18 @@ class Model:
     def _rewire(self) -> None:
         self.engine.set_terms(self._terms())
 
+    def _relaxed_f2(self) -> np.ndarray:
+        """f2(u_bar) of every field for a learning window opening now: the relaxed state (Eq. 3). A hook:
+        cognition.sequence.SequenceModel answers with the state latched when the reinforced act ended."""
+        return self.engine.f2()
+
+    def _reinforced_goal(self) -> str | None:
+        """The goal a learning window that ends now was about (one more experience of it). A hook like
+        _relaxed_f2: a sequence answers with the reinforced act's goal."""
+        return self.readout.labels["goal"]
+
     def _begin_window(self) -> None:
-        f2 = self.engine.f2()
+        f2 = self._relaxed_f2()
         row = self.layout.row
         for w in self.weights.values():
             w.begin_window(f2[row(w.x_field)], f2[row(w.y_field)])
