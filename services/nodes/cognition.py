@@ -28,6 +28,17 @@ Nothing learned is lost:
 - the current trial's settings (the last TrialStart) are kept beside the links (`<weights>.trial.json`),
   so a cognition restarted mid-trial resumes them (a naive trial stays naive, not reloaded links).
 
+Sequences (issue 16; TrialStart.acts > 1): the model is a cognition.sequence.SequenceModel over `acts`
+acts. Evidence.act opens an act (every act before it is done: the next object grasped); an act is also done
+once its object has been seen placed for SequenceParams.settle; evidence of an act already done is
+counted (`stale_act`) and dropped. One Decision per act (Decision.act, .object: the CUE peak's colour), each
+published when its labels change; a hidden act is decided by the fields from the learned order, and is
+`complete` only with an object, a goal, a grip and a transport. A Reinforcement is for the first act not
+yet reinforced whose goal it names (else the first not yet reinforced). The learned order links are saved
+with the links (links file version 3; older files load with a naive order). An act whose object is
+never seen placed and is followed by no other grasp stays the current act (nothing tells cognition it
+ended). With acts = 1 (every single-act experiment) messages and decisions are exactly as before.
+
 Every snapshot is also appended to a snapshot file (cognition.recording: the fields, the inputs driving
 them and the decision), which `mirrorfield figures --run RUN_DIR` draws Figs. 4-6 from.
 
@@ -59,9 +70,10 @@ from bus.messages import (Decision, Evidence, FieldSnapshot, Message, Reinforcem
                           TrialStarted, decode, encode)
 from cognition.errors import CognitionError, NoLinks, UnreadableLinks, WeightsFileError
 from cognition.layout import FIELDS
-from cognition.model import Goal, Model
+from cognition.model import Goal
 from cognition.params import ModelParams
 from cognition.recording import SnapshotWriter
+from cognition.sequence import SequenceModel
 
 log = logging.getLogger(__name__)
 MAX_LOOKAHEAD_S = 0.5  # s of sim time a decision may be published ahead (frames come every 0.1 s; see lookahead)
@@ -97,13 +109,13 @@ class CognitionConfig:
 class CognitionService:
     """Messages in, messages out: `handle(msg) -> list of Decision / FieldSnapshot to publish`."""
 
-    def __init__(self, config: CognitionConfig = CognitionConfig(), model: Model | None = None,
+    def __init__(self, config: CognitionConfig = CognitionConfig(), model: SequenceModel | None = None,
                  incarnation: str | None = None):
         from twin.scenario import COLORS
 
         self.config = config
         # the CUE field knows the colours vision reports: the twin's object palette, one list for both
-        self.model = model or Model(ModelParams(colours=tuple(COLORS)))
+        self.model = model or SequenceModel(ModelParams(colours=tuple(COLORS)))
         self.counters: Counter[str] = Counter()
         self.trial = 0
         self.persist = True  # save the links after each learning event (TrialStart sets it per trial)
@@ -112,7 +124,7 @@ class CognitionService:
         self.protected: str | None = None  # why the links file must not be overwritten (it is unreadable)
         self._offset: float | None = None      # sim time - model time
         self._last_snapshot = -np.inf
-        self._last_decision = None
+        self._last_decisions: dict[int, Decision] = {}   # per act: the last published
         self._last_index = -1
         self._last_evidence: tuple[int, float] | None = None  # (index, sim time) of the previous Evidence (lookahead)
         self._logged: set[str] = set()
@@ -120,13 +132,14 @@ class CognitionService:
         naive = settings is not None and settings.weights == "naive"
         if settings is not None:
             self.persist = settings.persist
+            self.model.begin_sequence(settings.acts)
             log.info("resuming trial %d of %s (links %s)", settings.trial, settings.experiment, settings.weights)
         self.label = ""                          # the current trial's name (TrialStart), for the snapshot file
         self._writer = SnapshotWriter(config.snapshot_file) if config.snapshot_file else None
         path = Path(config.weights_path)
         if path.exists():
             try:
-                (Model(self.model.params) if naive else self.model).load(path)  # naive: only checked
+                (self._blank() if naive else self.model).load(path)  # naive: only checked
                 if not naive:
                     log.info("loaded learned weights from %s", path)
             except CognitionError as exc:
@@ -134,6 +147,10 @@ class CognitionService:
                 self.protected = str(exc)
                 log.warning("starting naive, and keeping the file as it is until a trial asks to overwrite it: "
                             "%s", exc)
+
+    def _blank(self) -> SequenceModel:
+        """A naive model with this one's parameters (the kind the service runs)."""
+        return SequenceModel(self.model.params, self.model.seq)
 
     # -- settings and links on disk
     @property
@@ -162,7 +179,7 @@ class CognitionService:
     def _links_readable(self, path: Path) -> str | None:
         """None when `path` holds links this model can load, else why not."""
         try:
-            Model(self.model.params).load(path)
+            self._blank().load(path)
         except WeightsFileError as exc:
             return str(exc)
         return None
@@ -221,7 +238,7 @@ class CognitionService:
         self.model.reset_activity()
         self.trial += 1
         self._offset = t - self.model.t
-        self._last_decision = None
+        self._last_decisions = {}
         self._last_snapshot = -np.inf
         self._last_evidence = None
         log.info("trial %d: new observation (%s)", self.trial, why)
@@ -240,7 +257,7 @@ class CognitionService:
             if req.weights == "links" and not path.exists():
                 raise NoLinks(f"no links persisted at {path}: run the train experiment first")
         if req.weights == "naive":
-            self.model = Model(self.model.params)
+            self.model = self._blank()
         elif req.weights == "links":
             self.model.reset_activity()
             self.model.load(path)
@@ -248,6 +265,7 @@ class CognitionService:
         if req.overwrite:
             self.protected = None
         self.persist = req.persist
+        self.model.begin_sequence(req.acts)
         self._keep_settings(req)
         self.label = f"{req.experiment}#{req.trial}"
         self._offset = None
@@ -269,10 +287,11 @@ class CognitionService:
             if kind not in self._logged:
                 self._logged.add(kind)
                 log.warning("dropped a %s the model refuses: %s (further ones are counted)", kind, exc)
-        decision = self.decision()
-        if self._last_decision is None or _labels(decision) != _labels(self._last_decision):
-            self._last_decision = decision
-            out.append(decision)
+        for decision in self.decisions():
+            last = self._last_decisions.get(decision.act)
+            if last is None or _labels(decision) != _labels(last):
+                self._last_decisions[decision.act] = decision
+                out.append(decision)
         if isinstance(msg, Evidence):
             out += self.lookahead(msg)
         return out
@@ -296,10 +315,12 @@ class CognitionService:
         is timed after the last evidence, which is how the trial tells it apart (services/protocol/
         trial.Observation.held)."""
         prev, self._last_evidence = self._last_evidence, (ev.index, ev.t)
-        last = self._last_decision
+        last = self._last_decisions.get(0)
         if (not self.config.lookahead or prev is None or prev[0] != ev.index - 1 or self._offset is None
-                or (last is not None and last.complete)):
-            return []  # only between consecutive frames (a skipped one would make the period a guess)
+                or (last is not None and last.complete) or self.model.acts > 1):
+            # only between consecutive frames (a skipped one would make the period a guess), and for a
+            # single act: a sequence's decisions are published at evidence (per-act lookahead not built)
+            return []
         period = ev.t - prev[1]
         if not 0.0 < period <= MAX_LOOKAHEAD_S:
             return []
@@ -316,7 +337,7 @@ class CognitionService:
         if not decision.complete:
             return []
         self.counters["lookahead_decisions"] += 1
-        self._last_decision = decision
+        self._last_decisions[0] = decision
         return [decision]
 
     def _scene(self, msg: Scene) -> None:
@@ -335,6 +356,9 @@ class CognitionService:
             self._new_observation(ev.t, "evidence index restarted")
         self._last_index = ev.index
         m = self.model
+        if m.acts > 1 and not m.set_act(ev.act):   # InputError (counted) for an act outside the sequence
+            self.counters["stale_act"] += 1          # evidence of an act already done: history
+            return
         m.set_grip(ev.grip if ev.grip_visible else None, ev.grip_confidence)
         m.set_transport(ev.transport if ev.transport_visible else None, ev.transport_confidence)
         known_goal = ev.goal is not None and ev.goal in {g.label for g in m.goals}
@@ -345,15 +369,30 @@ class CognitionService:
 
     def _reinforcement(self, msg: Reinforcement) -> None:
         was_learning = self.model.r > 0
-        self.model.set_reinforcement(msg.r)
+        act = self.model.act_for_goal(msg.goal) if msg.r > 0 and not was_learning else None
+        self.model.set_reinforcement(msg.r, act=act)
         if was_learning and msg.r == 0 and self.persist and self.save_links():
             log.info("learning event over: weights saved to %s", self.config.weights_path)
 
     # -- outputs
-    def decision(self, model: Model | None = None) -> Decision:
-        """The decision of the model (or of `model`, a fork: lookahead) as a Decision in sim time."""
+    def decision(self, model: SequenceModel | None = None) -> Decision:
+        """The decision of the model (or of `model`, a fork: lookahead) as a Decision in sim time; in a
+        sequence, the current act's."""
         model = self.model if model is None else model
-        d = model.decision()
+        if model.acts == 1:
+            return self._message(model.decision(), model)
+        decisions = self.decisions()
+        return decisions[min(self.model.act, len(decisions) - 1)]
+
+    def decisions(self) -> list[Decision]:
+        """One Decision per act (a single-act trial: the one decision, act 0, no object named)."""
+        if self.model.acts == 1:
+            return [self.decision()]
+        return [self._message(a.decision, self.model, act=a.act, obj=a.object, complete=a.complete)
+                for a in self.model.act_decisions()]
+
+    def _message(self, d, model: SequenceModel, act: int = 0, obj: str | None = None,
+                 complete: bool | None = None) -> Decision:
         off = self._offset or 0.0
 
         def sim(t):
@@ -361,8 +400,9 @@ class CognitionService:
 
         return Decision(t=model.t + off, goal=d.goal, grip=d.grip, transport=d.transport, chain=d.chain,
                         t_goal=sim(d.t_goal), t_grip=sim(d.t_grip), t_transport=sim(d.t_transport),
-                        t_chain=sim(d.t_chain), complete=d.complete, trial=self.trial,
-                        ambiguous=tuple(d.ambiguous), incarnation=self.incarnation)
+                        t_chain=sim(d.t_chain), complete=d.complete if complete is None else complete,
+                        trial=self.trial, ambiguous=tuple(d.ambiguous), incarnation=self.incarnation,
+                        act=act, object=obj)
 
     def snapshot(self) -> FieldSnapshot:
         self._last_snapshot = self.model.t
@@ -371,10 +411,15 @@ class CognitionService:
         if self._writer is not None:
             try:
                 d = self.decision()               # times in sim time, like the record's t
-                self._writer.write(snap.t, self.trial, self.label, FIELDS, snap.u, self.model.inputs(),
-                                   {"goal": d.goal, "grip": d.grip, "transport": d.transport, "chain": d.chain,
-                                    "t_goal": d.t_goal, "t_grip": d.t_grip, "t_transport": d.t_transport,
-                                    "t_chain": d.t_chain, "complete": d.complete})
+                record = {"goal": d.goal, "grip": d.grip, "transport": d.transport, "chain": d.chain,
+                          "t_goal": d.t_goal, "t_grip": d.t_grip, "t_transport": d.t_transport,
+                          "t_chain": d.t_chain, "complete": d.complete}
+                if self.model.acts > 1:           # sequences: the current act and every act's decision
+                    record["act"] = self.model.act
+                    record["acts"] = [{"act": a.act, "object": a.object, "goal": a.goal, "grip": a.grip,
+                                       "transport": a.transport, "chain": a.chain, "complete": a.complete}
+                                      for a in self.decisions()]
+                self._writer.write(snap.t, self.trial, self.label, FIELDS, snap.u, self.model.inputs(), record)
             except OSError as exc:            # a full disk must not stop the decisions
                 self.counters["snapshot_file_errors"] += 1
                 if "snapshot_file" not in self._logged:
@@ -388,7 +433,7 @@ class CognitionService:
 
 
 def _labels(d: Decision) -> tuple:
-    return (d.goal, d.grip, d.transport, d.chain, d.complete, d.trial, d.ambiguous)
+    return (d.goal, d.grip, d.transport, d.chain, d.complete, d.trial, d.ambiguous, d.act, d.object)
 
 
 async def serve(bus, service: CognitionService, telemetry=None) -> None:
