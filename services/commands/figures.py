@@ -17,6 +17,12 @@ matplotlib (Agg, no display). Files:
     train_demonstrations.png         the two learning trials (PG + AT -> high, FG + BT -> low)
     decision_times.png               when goal, chain, grip and transport became peaks, per experiment
     goal_memory.png                  decision times against the goal probabilities the task input memorized
+    seq_train.png                    a sequence (issue 16): red PG + AT to high, then blue FG + BT to low (R = 1)
+    seq_infer.png                    after it, act 0 seen and act 1's grasp (blue, FG): act 1 completed
+    seq_order.png                    after it, act 0 seen, act 1 hidden: decided from the learned order
+The sequence figures (cognition.sequence) mark where each act begins and is done (its peaks forgotten),
+and each act's decision; `--sequence` writes only those. A run's sequence trial (snapshots carrying the
+current act) gets the same marks.
 """
 
 from __future__ import annotations
@@ -38,7 +44,10 @@ TITLES = {"STS_G": "STS grip", "STS_T": "STS transport", "PF": "PF chains", "F5_
           "F5_T": "F5 transport", "PFC": "PFC goal (target height)", "CUE": "object cue (colour)"}
 
 
-RUN_TITLES = {"copy-means": "Fig. 4, experiment 1: copying the means",
+RUN_TITLES = {"sequence-train": "a sequence of two acts, shown in full",
+              "sequence-infer": "a sequence: act 1 completed from its grasp",
+              "sequence-order": "a sequence: the hidden act from the learned order",
+              "copy-means": "Fig. 4, experiment 1: copying the means",
               "infer-goal": "Fig. 5, experiment 2: discerning motor intention",
               "goal-override": "Fig. 6, experiment 3: goal-directed imitation",
               "train": "training demonstration", "cue-inference": "the object cue decides"}
@@ -48,6 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     parser.add_argument("outdir", type=Path, help="folder for the PNG files (created if missing)")
     parser.add_argument("--run", type=Path, default=None,
                         help="a stack run's directory (or its cognition/fields.msgpack): draw what its fields did")
+    parser.add_argument("--sequence", action="store_true",
+                        help="only the sequence figures (two acts: forgetting and learned order), from the model")
 
 
 def _intervals(times: np.ndarray, labels: list) -> list[tuple[float, float, str]]:
@@ -105,9 +116,13 @@ def plot_run_trial(plt, records, path: Path, pfc_heights=(-0.06, 0.26)) -> None:
     axes[-1].set_xlabel("sim time since the trial's first snapshot (s)")
     fig.colorbar(im, ax=axes, shrink=0.4, label="activation u (u_TH = 0)")
     name = records[0].label.split("#")[0]
+    summary = (f"decision: goal {last.get('goal')}, chain {last.get('chain')}, grip {last.get('grip')}, "
+               f"transport {last.get('transport')}")
+    if "acts" in last:                                   # a sequence: where each act began, every act's decision
+        _mark_acts(axes, t, [r.decision.get("act", 0) for r in records])
+        summary = "\n".join(_act_summary(a) for a in last["acts"])
     fig.suptitle(f"{RUN_TITLES.get(name, name or 'observation')} (stack run, trial {records[0].trial})\n"
-                 f"decision: goal {last.get('goal')}, chain {last.get('chain')}, grip {last.get('grip')}, "
-                 f"transport {last.get('transport')}", fontsize=10)
+                 f"{summary}", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -140,6 +155,85 @@ def render_run(run: Path, outdir: Path) -> list[Path]:
         out = outdir / f"run_trial{trial:02d}_{name}.png"
         plot_run_trial(plt, recs, out)
         written.append(out)
+    return written
+
+
+def _mark_acts(axes, t: np.ndarray, acts) -> None:
+    """A dotted line where the current act changes (the act before is done: its peaks are forgotten)."""
+    acts = list(acts)
+    for i in range(1, len(acts)):
+        if acts[i] != acts[i - 1]:
+            for ax in axes:
+                ax.axvline(t[i], color="green", lw=1.0, ls=":")
+            axes[0].text(t[i], 1, f" act {acts[i - 1]} done", fontsize=7, color="green")
+
+
+def _act_summary(a: dict) -> str:
+    return (f"act {a['act']}: object {a.get('object')}, goal {a.get('goal')}, chain {a.get('chain')}, "
+            f"grip {a.get('grip')}, transport {a.get('transport')}"
+            + ("" if a.get("complete") else " (incomplete)"))
+
+
+def plot_sequence(plt, model, result, trial, title: str, path: Path) -> None:
+    """A sequence run on the model (cognition.sequence.run_sequence): u(site, t) of every layer over both
+    acts, each act's evidence windows, where each act is done, the learning windows, every act's decision."""
+    fig, axes = plt.subplots(len(FIELDS), 1, figsize=(11, 13), sharex=True)
+    t, tm = result.times, trial.timing
+    for ax, field in zip(axes, FIELDS):
+        u = result.history[:, model.layout.row(field), :].T
+        im = ax.imshow(u, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-VMAX, vmax=VMAX,
+                       extent=(t[0], t[-1], -0.5, u.shape[0] - 0.5), interpolation="nearest")
+        ticks, labels = _yticks(model, field)
+        ax.set_yticks(ticks, labels, fontsize=7)
+        ax.set_ylabel(TITLES[field], fontsize=8)
+        for k, act in enumerate(trial.acts):
+            t0 = k * tm.act
+            for (a, b), label in ((tm.grasp, act.grip), (tm.transport, act.transport), (tm.placed, act.placed)):
+                if label is not None:
+                    ax.axvspan(t0 + a, t0 + b, color="k", alpha=0.06)
+    for k, d in enumerate(result.decisions):
+        if d.decision.t_decision is not None:
+            axes[3].text(d.decision.t_decision, 1, f" act {k} decided", fontsize=7)
+    _mark_acts(axes, t, result.act_index)
+    t_learn = (len(trial.acts) - 1) * tm.act + tm.planning
+    for r in result.reinforcement:
+        if r > 0:
+            for ax in axes:
+                ax.axvspan(t_learn, t_learn + tm.learning, color="gold", alpha=0.15)
+            t_learn += tm.learning
+        t_learn += tm.gap
+    axes[-1].set_xlabel("model time since the sequence's start (s)")
+    fig.colorbar(im, ax=axes, shrink=0.4, label="activation u (u_TH = 0)")
+    lines = [_act_summary({"act": d.act, "object": d.object, "goal": d.decision.goal, "chain": d.decision.chain,
+                           "grip": d.decision.grip, "transport": d.decision.transport, "complete": d.complete})
+             for d in result.decisions]
+    fig.suptitle(title + "\n" + "\n".join(lines), fontsize=10)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def render_sequence(outdir: Path) -> list[Path]:
+    """The sequence figures from the model: sequence-train (R = 1), then sequence-infer and sequence-order."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cognition.sequence import SEQUENCE_EXPERIMENTS, SequenceModel, run_sequence
+
+    outdir.mkdir(parents=True, exist_ok=True)
+    model = SequenceModel()
+    written = []
+    for name, title, planner in (
+            ("sequence-train", "A sequence shown in full: red PG + AT to high, then blue FG + BT to low (R = 1)",
+             lambda d: 1.0),
+            ("sequence-infer", "After it: act 0 seen, act 1's grasp seen (blue, FG), the rest hidden", None),
+            ("sequence-order", "After it: act 0 seen, act 1 hidden: decided from the learned order", None)):
+        trial = SEQUENCE_EXPERIMENTS[name]
+        result = run_sequence(model, trial, planner)
+        path = outdir / f"seq_{name.split('-')[1]}.png"
+        plot_sequence(plt, model, result, trial, title, path)
+        written.append(path)
     return written
 
 
@@ -344,7 +438,7 @@ def render(outdir: Path) -> list[Path]:
     written.append(outdir / "decision_times.png")
     plot_memory(plt, outdir / "goal_memory.png")
     written.append(outdir / "goal_memory.png")
-    return written
+    return written + render_sequence(outdir)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -366,6 +460,8 @@ def run(args: argparse.Namespace) -> int:
         import matplotlib.pyplot as plt
 
         plot_fig3(plt, written[-1])
+    elif getattr(args, "sequence", False):
+        written = render_sequence(args.outdir)
     else:
         written = render(args.outdir)
     for path in written:
