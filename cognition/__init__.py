@@ -12,6 +12,7 @@ Pure numpy/scipy: no bus, no simulator. Modules, one idea each:
 - readout:      decisions (goal, grip, transport) and the model time each became a self-sustained peak.
 - model:        the input API (evidence, task, cue, reinforcement) and `step(duration)`.
 - trials:       input schedules in model time for the paper's experiments.
+- sequence:     sequences of acts (issue 16): forgetting, the learned order, per-act decisions and timetables.
 - batch:        many parameter sets at once: Eq. 1 and Eq. 3 on one (B, fields, n) array (model is its oracle).
 - sweep:        the experiments as pass/fail checks over a batch; the parameter sets of a sweep.
 - recording:    the snapshot file of a run's fields (written by the cognition service, read by figures).
