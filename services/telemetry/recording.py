@@ -218,7 +218,8 @@ def log_fields(tele, snapshot) -> None:
 
 def log_decision(tele, d) -> None:
     if tele.enabled:
-        text = (f"decision: goal {d.goal}, grip {d.grip}, transport {d.transport}, chain {d.chain}"
+        act = f" act {d.act} ({d.object})" if getattr(d, "act", 0) or getattr(d, "object", None) else ""
+        text = (f"decision{act}: goal {d.goal}, grip {d.grip}, transport {d.transport}, chain {d.chain}"
                 + (" (complete)" if d.complete else ""))
         tele.log("cognition/decision", tele.rr.TextLog(text, level="INFO" if d.complete else "DEBUG"), t=d.t)
 
