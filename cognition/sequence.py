@@ -10,7 +10,9 @@ is the Model of paper Fig. 2 with both:
 
    m(x) is f2(u(x)) of every field latched when the act is done, rho(t) = 1 for `release` seconds after
    that (else 0). "Done" is what the robot knows: the act's object seen placed at a goal for `settle`
-   seconds, or the next object grasped (vision opens act k + 1: `set_act`). So a self-sustained peak
+   seconds, the next object grasped (vision opens act k + 1: `set_act`), or its covert plan reinforced
+   (the end of its learning window: the robot has planned the act, and turns to the next; this is what
+   ends an act whose placement was hidden). So a self-sustained peak
    persists while its act runs (rho = 0: Eq. 1 unchanged, the bistable regime keeps it) and is
    destabilised once its act is done; two primitives of the same category (the two grasps) then never
    compete across the parts of the sequence. The done act's evidence is history: its inputs are removed.
@@ -313,7 +315,7 @@ class SequenceModel(Model):
         """R(t) for act `act` (default: the current act, Model's behaviour when acts == 1)."""
         r = float(r)
         if r > 0 and not self._learning:
-            a = self.act if act is None else int(act)
+            a = min(self.act, self.acts - 1) if act is None else int(act)
             if not 0 <= a < self.acts:
                 raise InputError(f"act {a} outside the sequence of {self.acts} act(s)")
             self._window_act = a if self.acts > 1 else None
@@ -322,9 +324,11 @@ class SequenceModel(Model):
         if was_learning and not self._learning:
             for w in self.sequence_links.values():
                 w.end_window(self.params.learning)
-            if self._window_act is not None and self._window_act < len(self._acts):
-                self._acts[self._window_act].reinforced = True
-            self._window_act = None
+            k, self._window_act = self._window_act, None
+            if k is not None and k < len(self._acts):
+                self._acts[k].reinforced = True
+            if k is not None and k == self.act < self.acts - 1:
+                self.end_act()                   # planned: the robot turns to the next act
             self._update_inputs()
 
     def _window_record(self) -> _Act | None:

@@ -30,14 +30,15 @@ Nothing learned is lost:
 
 Sequences (issue 16; TrialStart.acts > 1): the model is a cognition.sequence.SequenceModel over `acts`
 acts. Evidence.act opens an act (every act before it is done: the next object grasped); an act is also done
-once its object has been seen placed for SequenceParams.settle; evidence of an act already done is
+once its object has been seen placed for SequenceParams.settle, or when the learning window of its
+covert plan ends (the robot planned it and turns to the next act); evidence of an act already done is
 counted (`stale_act`) and dropped. One Decision per act (Decision.act, .object: the CUE peak's colour), each
 published when its labels change; a hidden act is decided by the fields from the learned order, and is
 `complete` only with an object, a goal, a grip and a transport. A Reinforcement is for the first act not
 yet reinforced whose goal it names (else the first not yet reinforced). The learned order links are saved
-with the links (links file version 3; older files load with a naive order). An act whose object is
-never seen placed and is followed by no other grasp stays the current act (nothing tells cognition it
-ended). With acts = 1 (every single-act experiment) messages and decisions are exactly as before.
+with the links (links file version 3; older files load with a naive order). An act never seen placed,
+followed by no other grasp and never planned stays the current act (nothing tells cognition it ended).
+With acts = 1 (every single-act experiment) messages and decisions are exactly as before.
 
 Every snapshot is also appended to a snapshot file (cognition.recording: the fields, the inputs driving
 them and the decision), which `mirrorfield figures --run RUN_DIR` draws Figs. 4-6 from.

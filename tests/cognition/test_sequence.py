@@ -184,3 +184,20 @@ def test_a_window_for_an_act_not_reached_associates_nothing():
     m.step(0.5)
     m.set_reinforcement(0.0)
     assert np.allclose(m.weights["PFC-PF"].dense(), 0.0)
+
+
+def test_an_act_whose_placement_is_hidden_ends_when_its_plan_is_reinforced():
+    """Only act 0's grasp is seen: the fields complete act 0; once its covert plan is reinforced the robot
+    turns to act 1, which the learned order decides (blue, low, FG + BT)."""
+    trial = SequenceTrial((ActEvidence("red", "PG", None, None), ActEvidence()))
+    model = SequenceModel()
+    train_sequence(model)
+    r = run_sequence(model, trial)
+    assert _what(r.decisions[0]) == ("red", "high", "PG", "AT", "PG-AT", True)
+    assert model.act == 0 and not r.decisions[1].complete      # nothing says act 0 ended yet
+    model.set_reinforcement(1.0)
+    model.step(0.5)
+    model.set_reinforcement(0.0)
+    assert model.act == 1
+    model.step(FORGET_WITHIN + 0.1)
+    assert _what(model.act_decisions()[1]) == ("blue", "low", "FG", "BT", "FG-BT", True)
