@@ -108,7 +108,8 @@ class SequenceParams:
 FORGET_WITHIN = 0.3
 """Seconds (model time) after the done signal by which every peak of the done act is below u_TH (tested)."""
 
-DECISION_CATEGORIES = ("goal", "grip", "transport", "chain", "cue")
+MAX_ACTS = 8
+"""The longest sequence (bus.messages.MAX_ACTS, the contract's bound)."""
 
 
 @dataclass(frozen=True)
@@ -125,10 +126,6 @@ class ActDecision:
     def complete(self) -> bool:
         """The act can be executed: one object, one goal, one grip, one transport."""
         return self.object is not None and self.decision.complete
-
-    def labels(self) -> tuple:
-        d = self.decision
-        return (self.act, self.object, d.goal, d.grip, d.transport, d.chain, self.complete, d.ambiguous)
 
 
 @dataclass
@@ -167,14 +164,13 @@ class SequenceModel(Model):
         self._mask = np.zeros((L, n))           # m(x): the done act's f2
         self._release_until = -math.inf
         self._e = np.zeros((L, n))              # e(x, t): the pre-synaptic trace of the act just done
-        self._t_done = -math.inf
 
     # --- the sequence ---------------------------------------------------------------------------------
     def begin_sequence(self, acts: int) -> None:
         """Fields at rest, act 0 current, a task of `acts` acts (1: the single-act model, unchanged)."""
         acts = int(acts)
-        if not 1 <= acts <= 8:
-            raise InputError(f"a sequence has 1 to 8 acts, got {acts}")
+        if not 1 <= acts <= MAX_ACTS:
+            raise InputError(f"a sequence has 1 to {MAX_ACTS} acts, got {acts}")
         self.acts = acts
         self.reset_activity()
 
@@ -187,7 +183,7 @@ class SequenceModel(Model):
             self._trace_a[...] = 0.0
             self._mask[...] = 0.0
             self._e[...] = 0.0
-            self._release_until = self._t_done = -math.inf
+            self._release_until = -math.inf
             self._update_inputs()
 
     def set_act(self, act: int) -> bool:
@@ -215,7 +211,6 @@ class SequenceModel(Model):
         self._mask = f2.copy()
         self._release_until = self.t + self.seq.release
         self._e = f2.copy()
-        self._t_done = self.t
         self._grip = self._transport = self._placed = (None, 0.0)
         self._cue = None
         self._placed_since = None
@@ -369,8 +364,9 @@ class SequenceModel(Model):
             w.advance(self.r, duration, self.params.learning)
 
     def sequence_strength(self, field_name: str, from_pop: str | float, to_pop: str | float) -> float:
-        """b(x, y) of field `field_name` from population (or PFC site) `from_pop` to `to_pop`, times the
-        unit-mass normalisation undone at a peak (the input one full trace gives, over g_F)."""
+        """The learned order from population (or PFC site) `from_pop` to `to_pop` of field `field_name`: the
+        input, over g_F, that a full trace of a peak (9 sites) at `from_pop` gives `to_pop`'s centre: about
+        the c Eq. 3 learned for that pairing (the pre-synaptic pattern is stored with unit mass)."""
         lay = self.layout
 
         def site(p):
@@ -541,3 +537,25 @@ def train_sequence(model: SequenceModel, repetitions: int = 1) -> list[SequenceR
     return [run_sequence(model, SEQUENCE_EXPERIMENTS["sequence-train"], lambda d: 1.0)
             for _ in range(repetitions)]
 
+
+
+SEQUENCE_TRUTH = (("red", "high", "PG", "AT"), ("blue", "low", "FG", "BT"))
+"""What sequence-train shows, act by act (object, goal, grip, transport): what the robot must decide."""
+
+
+def sequence_checks(params: ModelParams | None = None, sequence: SequenceParams | None = None) -> dict[str, bool]:
+    """The sequence experiments as pass/fail checks for one parameter set: sequence-train decides both
+    acts as shown (R = 1), then sequence-infer and sequence-order decide both acts as taught, and a naive
+    model leaves the hidden act of sequence-order undecided (the order comes from learning)."""
+
+    def what(result):
+        return tuple((d.object, d.decision.goal, d.decision.grip, d.decision.transport) for d in result.decisions)
+
+    model = SequenceModel(params, sequence)
+    ok = {"sequence-train": what(run_sequence(model, SEQUENCE_EXPERIMENTS["sequence-train"],
+                                              lambda d: 1.0)) == SEQUENCE_TRUTH}
+    for name in ("sequence-infer", "sequence-order"):
+        ok[name] = what(run_sequence(model, SEQUENCE_EXPERIMENTS[name])) == SEQUENCE_TRUTH
+    naive = run_sequence(SequenceModel(params, sequence), SEQUENCE_EXPERIMENTS["sequence-order"])
+    ok["naive-undecided"] = not naive.decisions[1].complete
+    return ok

@@ -11,7 +11,7 @@ import importlib
 import json
 import sys
 
-NAMES = ("bus", "cognition", "planner", "vision", "twin", "e2e", "soak")
+NAMES = ("bus", "cognition", "planner", "vision", "twin", "e2e", "soak", "sequence")
 
 
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:

@@ -201,3 +201,13 @@ def test_an_act_whose_placement_is_hidden_ends_when_its_plan_is_reinforced():
     assert model.act == 1
     model.step(FORGET_WITHIN + 0.1)
     assert _what(model.act_decisions()[1]) == ("blue", "low", "FG", "BT", "FG-BT", True)
+
+
+def test_every_field_forgets_the_done_act_of_a_trained_model_in_time():
+    from services.bench.sequence import forgetting_times
+
+    times = forgetting_times()
+    hidden = times.pop("hidden act decided after")
+    assert {"STS_G", "STS_T", "PF", "F5_G", "F5_T", "PFC", "CUE"} <= set(times)
+    assert all(t is not None and t < FORGET_WITHIN for t in times.values()), times
+    assert hidden is not None and hidden < FORGET_WITHIN + 0.1
