@@ -25,7 +25,7 @@ def forgetting_times() -> dict[str, float | None]:
     """Per field: seconds from act 0's done signal (sequence-order) until its peaks are all below u_TH."""
     model = SequenceModel()
     train_sequence(model)
-    r = run_sequence(model, SEQUENCE_EXPERIMENTS["sequence-order"], record_every=0.002)
+    r = run_sequence(model, SEQUENCE_EXPERIMENTS["sequence-order"], record_every=0.005)
     i_done = int(np.argmax(r.act_index >= 1))
     t_done = r.times[i_done]
     before = r.history[i_done - 1] > U_TH                     # the done act's sites above threshold
