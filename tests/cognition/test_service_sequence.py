@@ -4,6 +4,9 @@ A fake vision: evidence frames at 25 Hz carrying Evidence.act (vision opens act 
 second object), against the service's logic alone (no bus).
 """
 
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from bus.messages import Decision, Reinforcement, TrialStart
 from services.nodes.cognition import CognitionConfig, CognitionService
 from tests.cognition.test_service import FPS, evidence, scene
@@ -102,3 +105,29 @@ def test_a_single_act_trial_publishes_exactly_what_it_did(tmp_path):
     decisions = [m for m in out if isinstance(m, Decision)]
     assert {(d.act, d.object) for d in decisions} == {(0, None)}
     assert (decisions[-1].goal, decisions[-1].grip, decisions[-1].transport) == ("high", "PG", "AT")
+
+
+EVIDENCE_ITEM = st.tuples(st.integers(0, 7), st.sampled_from([None, "PG", "FG"]), st.sampled_from([None, "AT", "BT"]),
+                          st.sampled_from([None, "high", "low"]),
+                          st.sampled_from(["red", "blue", "green"]))
+
+
+@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(acts=st.integers(1, 8), items=st.lists(st.one_of(EVIDENCE_ITEM, st.floats(0.0, 1.0)), max_size=30))
+def test_any_sequence_of_evidence_and_reinforcement_never_stops_the_service(tmp_path, acts, items):
+    """Evidence of any act (in order or not, outside the sequence) and R at any moment:
+    every message is handled or counted, and every act keeps one Decision with its own act number."""
+    svc = CognitionService(CognitionConfig(weights_path=str(tmp_path / "w.npz")))
+    svc.start_trial(TrialStart(trial=1, experiment="fuzz", weights="naive", acts=acts))
+    out = svc.handle(scene(0.0))
+    t = 0.0
+    for i, item in enumerate(items):
+        t = round(t + 0.04, 9)
+        if isinstance(item, float):
+            out += svc.handle(Reinforcement(t=t, r=item, goal="high" if i % 2 else None))
+        else:
+            act, grip, transport, goal, colour = item
+            ev = evidence(i, t, grip, transport, goal, color=colour)
+            out += svc.handle(ev.__class__(**{**ev.__dict__, "act": act}))
+    assert {d.act for d in out if isinstance(d, Decision)} == set(range(acts))
+    assert all(d.object is None for d in out if isinstance(d, Decision) and acts == 1)
