@@ -128,6 +128,7 @@ class CognitionService:
         self._last_decisions: dict[int, Decision] = {}   # per act: the last published
         self._last_index = -1
         self._last_evidence: tuple[int, float] | None = None  # (index, sim time) of the previous Evidence (lookahead)
+        self._r_shift = 0.0                      # a sequence's late R window, moved to start now (s)
         self._logged: set[str] = set()
         settings = self._restore_settings()
         naive = settings is not None and settings.weights == "naive"
@@ -235,8 +236,28 @@ class CognitionService:
                 break                              # the remainder carries over inside the model
         return out
 
+    def _advance_reinforcement(self, msg: Reinforcement) -> list[Message]:
+        """A sequence's covert plans come one act after the other, each R(t) window stamped with its
+        request's sim time, which may lie before the last window's end (acts planned from the same
+        moment) or long after the demonstration (an act executed in between). Neither may lose a
+        window: a window stamped in the past starts now and keeps its stamped length (its r = 0 is
+        shifted by as much), and a gap longer than max_gap is skipped (model time re-anchored, nothing
+        integrated across it) instead of starting a new observation, which would drop the acts decided."""
+        learning = self.model.r > 0
+        if msg.r > 0 and not learning:
+            self._r_shift = max(0.0, self.sim_time() - msg.t)
+        t = msg.t + (self._r_shift if (learning or msg.r > 0) else 0.0)
+        if msg.r == 0:
+            self._r_shift = 0.0
+        if self._offset is not None and t - self.sim_time() > self.config.max_gap:
+            self.counters["skipped_gap"] += 1
+            self._offset = t - self.model.t
+            return []
+        return self._advance(t)
+
     def _new_observation(self, t: float, why: str) -> None:
         self.model.reset_activity()
+        self._r_shift = 0.0
         self.trial += 1
         self._offset = t - self.model.t
         self._last_decisions = {}
@@ -279,7 +300,10 @@ class CognitionService:
         handler = {Scene: self._scene, Evidence: self._evidence, Reinforcement: self._reinforcement}.get(type(msg))
         if handler is None:
             raise TypeError(f"cognition does not handle {type(msg).__name__}")
-        out = self._advance(msg.t)
+        if isinstance(msg, Reinforcement) and self.model.acts > 1:
+            out = self._advance_reinforcement(msg)
+        else:
+            out = self._advance(msg.t)
         try:
             handler(msg)
         except CognitionError as exc:

@@ -4,6 +4,7 @@ A fake vision: evidence frames at 25 Hz carrying Evidence.act (vision opens act 
 second object), against the service's logic alone (no bus).
 """
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -131,3 +132,19 @@ def test_any_sequence_of_evidence_and_reinforcement_never_stops_the_service(tmp_
             out += svc.handle(ev.__class__(**{**ev.__dict__, "act": act}))
     assert {d.act for d in out if isinstance(d, Decision)} == set(range(acts))
     assert all(d.object is None for d in out if isinstance(d, Decision) and acts == 1)
+
+
+@pytest.mark.parametrize("second_at", [0.0, 20.0], ids=["both-stamped-at-once", "after-a-long-execution"])
+def test_every_acts_learning_window_counts_however_the_plans_are_stamped(tmp_path, second_at):
+    """The trial plans act 0 and act 1 from one moment (two windows stamped alike), or act 1 only after
+    executing act 0 (a gap beyond max_gap): both windows are integrated in full and nothing is reset."""
+    svc = CognitionService(CognitionConfig(weights_path=str(tmp_path / "w.npz")))
+    svc.start_trial(TrialStart(trial=1, experiment="sequence-train", weights="naive", acts=2))
+    run(svc, [scene(0.0)] + sequence(0.0))
+    trial, t = svc.trial, 2 * ACT + 0.2
+    run(svc, [Reinforcement(t=t, r=1.0, goal="high"), Reinforcement(t=t + 0.5, r=0.0, goal="high"),
+              Reinforcement(t=t + second_at, r=1.0, goal="low"), Reinforcement(t=t + second_at + 0.5, r=0.0)])
+    assert svc.trial == trial                                              # the acts decided are kept
+    assert svc.model.goal_counts == {"high": 1.0, "low": 1.0}
+    assert svc.model.sequence_strength("CUE", "red", "blue") > 0.5
+    assert svc.model.sequence_strength("PF", "PG-AT", "FG-BT") > 0.5
