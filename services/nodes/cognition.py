@@ -373,8 +373,9 @@ class CognitionService:
         self._new_observation(msg.t, "scene")
         self.model.set_task(self.model.remembered(goals))
         self._last_index = -1
-        if msg.object_color in self.model.layout.colours:
-            self.model.set_cue(msg.object_color)
+        if self.model.acts == 1 and msg.object_color in self.model.layout.colours:
+            self.model.set_cue(msg.object_color)  # a sequence's scene has several objects: each act's
+            #                                       object is the one its evidence names (Evidence.color)
 
     def _evidence(self, ev: Evidence) -> None:
         if ev.index < self._last_index:

@@ -89,9 +89,11 @@ def test_sequence_infer_through_the_service_and_stale_evidence_is_dropped(tmp_pa
               Reinforcement(t=t + 0.7, r=1.0, goal="low"), Reinforcement(t=t + 1.2, r=0.0)])
     svc.start_trial(TrialStart(trial=2, experiment="sequence-infer", weights="keep", acts=2))
     frames = sequence(10.0, second=("blue", "FG", None, None))
+    # the scene of two objects names one of them; a sequence takes each act's object from its evidence
     late = frames[-1].__class__(**{**frames[-1].__dict__, "act": 0, "t": frames[-1].t + 0.04,
                                    "index": frames[-1].index + 1})
-    got = final(run(svc, [scene(10.0)] + frames + [late]))
+    got = final(run(svc, [scene(10.0, color="blue")] + frames + [late]))
+    assert _what(got[0]) == (0, "red", "high", "PG", "AT", True)
     assert _what(got[1]) == (1, "blue", "low", "FG", "BT", True)
     assert svc.counters["stale_act"] >= 1
     outside = late.__class__(**{**late.__dict__, "act": 5, "index": late.index + 1, "t": late.t + 0.04})
