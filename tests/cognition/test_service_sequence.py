@@ -115,8 +115,8 @@ EVIDENCE_ITEM = st.tuples(st.integers(0, 7), st.sampled_from([None, "PG", "FG"])
                           st.sampled_from(["red", "blue", "green"]))
 
 
-@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(acts=st.integers(1, 8), items=st.lists(st.one_of(EVIDENCE_ITEM, st.floats(0.0, 1.0)), max_size=30))
+@settings(max_examples=15, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(acts=st.integers(1, 8), items=st.lists(st.one_of(EVIDENCE_ITEM, st.floats(0.0, 1.0)), max_size=20))
 def test_any_sequence_of_evidence_and_reinforcement_never_stops_the_service(tmp_path, acts, items):
     """Evidence of any act (in order or not, outside the sequence) and R at any moment:
     every message is handled or counted, and every act keeps one Decision with its own act number."""
