@@ -38,7 +38,7 @@ def forgetting_times() -> dict[str, float | None]:
         below = np.flatnonzero(later <= U_TH)
         out[name] = round(float(r.times[i_done + below[0]] - t_done), 3) if len(below) else None
     d = r.decisions[1].decision
-    out["hidden act decided after"] = None if d.t_decision is None else round(d.t_decision - t_done, 3)
+    out["hidden act decided after"] = None if d.t_decision is None else round(float(d.t_decision - t_done), 3)
     return out
 
 
