@@ -157,6 +157,7 @@ class SequenceModel(Model):
         self._acts: list[_Act] = [_Act(0.0)]
         self._window_act: int | None = None
         self._placed_since: float | None = None
+        self._placed_label: str | None = None
         super().__init__(params, dtype)
         n, L = self.layout.n, len(FIELDS)
         self.sequence_links = sequence_links(n)
@@ -220,11 +221,12 @@ class SequenceModel(Model):
         self._update_inputs()
 
     def set_placed(self, label: str | None, confidence: float = 1.0) -> None:
+        """As Model.set_placed; the act is done `settle` seconds after its object is first seen placed,
+        whether or not it stays in view (a placed object stays placed: a verdict that flickers, or an
+        occlusion after the placement, must not keep the act running); another goal seen restarts it."""
         super().set_placed(label, confidence)
-        if label is None:
-            self._placed_since = None
-        elif self._placed_since is None:
-            self._placed_since = self.t
+        if label is not None and (self._placed_since is None or label != self._placed_label):
+            self._placed_since, self._placed_label = self.t, label
 
     # --- time -----------------------------------------------------------------------------------------
     def step(self, duration: float) -> Decision:

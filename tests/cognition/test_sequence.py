@@ -68,10 +68,14 @@ def test_a_peak_persists_while_its_act_runs_and_is_forgotten_once_done():
     assert _what(m.act_decisions()[1])[:5] == (None,) * 5
 
 
-def test_the_act_is_done_when_its_object_has_been_seen_placed_for_settle_seconds():
+def test_the_act_is_done_settle_seconds_after_its_object_is_first_seen_placed_flicker_or_not():
     m = _started()
     m.set_placed("high")
-    m.step(m.seq.settle - 0.02)
+    m.step(0.1)
+    m.set_placed(None)                           # the verdict flickers (or the placement is then occluded)
+    m.step(0.05)
+    m.set_placed("high")
+    m.step(m.seq.settle - 0.15 - 0.02)
     assert m.act == 0
     m.step(0.03)
     assert m.act == 1 and m.act_decisions()[0].decision.goal == "high"
