@@ -69,12 +69,16 @@ class SequenceParams:
     tau_a: 0.2 s = 10 tau (tau_a >> tau): the trace is slow against the field, so it acts as a sustained
         inhibition on the done act's sites, not as a second fast field; and short against an act
         (~1.5 s), so a population the next act needs again (two precision grips) is free within about
-        0.7 s (a decays to the preshaped margin, a few UNIT, by then).
+        0.7 s (a decays to a few UNIT by then): measured, red then blue both PG + AT to high are both
+        decided, from evidence and from the learned order. What it cannot do: predict the same
+        population in consecutive acts from the order alone (the same object moved twice), since the
+        trace e fades (tau_e) as fast as the forgetting trace releases it; shown, such an act is decided.
     k_a: 60 UNIT. A done act's peaks are held by strong loops: PF <-> PFC through the learned links puts
         the chain at u ~ 165 (41 UNIT) and the goal at ~ 55 (measured after `train`), so the trace must
         outgrow the goal's support first; then PF loses the goal's +126 and the cascade ends every peak.
         With release 0.15 s the trace reaches k_a (1 - exp(-0.75)) = 32 UNIT. Measured: every peak of
-        the done act falls below u_TH within FORGET_WITHIN (tests/cognition/test_sequence.py).
+        the done act falls below u_TH within FORGET_WITHIN (tests/cognition/test_sequence.py): after
+        sequence-train, 0.03 (CUE) to 0.08 s (PF) (`mirrorfield bench sequence`).
     release: 0.15 s, how long the trace is driven after the done signal; short, so that sites the next
         act recruits later are not inhibited by it (the drive m is latched, never f2 of the moment).
     settle: 0.25 s: the placed object must be seen this long before its act is done, so PFC relaxes on the

@@ -215,3 +215,15 @@ def test_every_field_forgets_the_done_act_of_a_trained_model_in_time():
     assert {"STS_G", "STS_T", "PF", "F5_G", "F5_T", "PFC", "CUE"} <= set(times)
     assert all(t is not None and t < FORGET_WITHIN for t in times.values()), times
     assert hidden is not None and hidden < FORGET_WITHIN + 0.1
+
+
+def test_two_acts_with_the_same_primitives_and_goal_are_both_decided_and_learned():
+    """Two precision grips in a row (red, then blue, both PG + AT to high): the second act's populations
+    are the first's, free again once its forgetting trace has decayed (SequenceParams.tau_a)."""
+    model = SequenceModel()
+    twice = SequenceTrial((ActEvidence("red", "PG", "AT", "high"), ActEvidence("blue", "PG", "AT", "high")))
+    r = run_sequence(model, twice, lambda d: 1.0)
+    assert [_what(d) for d in r.decisions] == [("red", "high", "PG", "AT", "PG-AT", True),
+                                              ("blue", "high", "PG", "AT", "PG-AT", True)]
+    r = run_sequence(model, SequenceTrial((ActEvidence("red", "PG", "AT", "high"), ActEvidence())))
+    assert _what(r.decisions[1]) == ("blue", "high", "PG", "AT", "PG-AT", True)
