@@ -9,13 +9,15 @@ is the Model of paper Fig. 2 with both:
        tau du/dt = [Eq. 1] - a(x, t),     tau_a da/dt = -a + k_a rho(t) m(x)
 
    m(x) is f2(u(x)) of every field latched when the act is done, rho(t) = 1 for `release` seconds after
-   that (else 0). "Done" is what the robot knows: the act's object seen placed at a goal for `settle`
-   seconds, the next object grasped (vision opens act k + 1: `set_act`), or its covert plan reinforced
-   (the end of its learning window: the robot has planned the act, and turns to the next; this is what
-   ends an act whose placement was hidden). So a self-sustained peak
-   persists while its act runs (rho = 0: Eq. 1 unchanged, the bistable regime keeps it) and is
-   destabilised once its act is done; two primitives of the same category (the two grasps) then never
-   compete across the parts of the sequence. The done act's evidence is history: its inputs are removed.
+   that (else 0). "Done" is what the robot knows: `settle` seconds after the act's object is first seen
+   placed at a goal, the next object grasped (vision opens act k + 1: `set_act`), or its covert plan
+   reinforced (the end of its learning window: the robot has planned the act and turns to the next;
+   this is what ends an act whose placement was hidden). So a self-sustained peak persists while its
+   act runs (rho = 0: Eq. 1 unchanged, the bistable regime keeps it) and is destabilised once its act
+   is done; two primitives of the same category (the two grasps) then never compete across the parts
+   of the sequence. The done act's evidence is history: its inputs are removed. Without the trace
+   (k_a = 0) the first act's peaks hold PF and F5 against the second act's evidence (tested).
+   A sequence of which nothing is seen is not decided: nothing precedes act 0 to predict it.
 2. Order (predictive Hebbian learning). The pre-synaptic trace of the act just done,
 
        e(x, t) = m(x) exp(-(t - t_done) / tau_e)     (the act's representation at its done signal),
