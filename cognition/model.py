@@ -118,13 +118,13 @@ class Model:
     def decision(self) -> Decision:
         return self.readout.decision()
 
-    def fork(self) -> "Model":
+    def fork(self):
         """A model in this one's exact state (fields, inputs, links, learning, noise generator, clock), whose
         future is this one's bit for bit, for looking ahead without touching this one. Not copy.deepcopy:
         the engine's work buffers are views of one another, which a deep copy would cut apart (its copy
         then integrates differently); here a fresh model keeps its own views and every array is copied
         into it in place."""
-        other = Model(self.params, dtype=self.engine.dtype)
+        other = type(self)(self.params, dtype=self.engine.dtype)  # a subclass (SequenceModel) forks as itself
         _copy_state(other, self, set())
         return other
 
@@ -343,7 +343,7 @@ def _copy_state(dst, src, seen: set[int]) -> None:
             if isinstance(mine, np.ndarray) and mine.shape == value.shape and mine.dtype == value.dtype:
                 np.copyto(mine, value)
             else:
-                setattr(dst, name, value.copy())
+                setattr(dst, name, value.copy(order="K"))  # keep the layout (the engine's A is column-major)
         elif dataclasses.is_dataclass(value) and not isinstance(value, type) and value.__dataclass_params__.frozen:
             setattr(dst, name, value)  # immutable
         elif isinstance(value, dict) and isinstance(mine, dict) and mine.keys() == value.keys():
