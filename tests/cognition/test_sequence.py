@@ -227,3 +227,26 @@ def test_two_acts_with_the_same_primitives_and_goal_are_both_decided_and_learned
                                               ("blue", "high", "PG", "AT", "PG-AT", True)]
     r = run_sequence(model, SequenceTrial((ActEvidence("red", "PG", "AT", "high"), ActEvidence())))
     assert _what(r.decisions[1]) == ("blue", "high", "PG", "AT", "PG-AT", True)
+
+
+def test_a_fork_mid_sequence_has_the_same_future(learned):
+    """Model.fork (the service's lookahead) of a SequenceModel is a SequenceModel in the same state."""
+    m = SequenceModel()
+    for name, w in learned.sequence_links.items():
+        m.sequence_links[name].set_terms(w.p, w.q, w.c)
+    for name, w in learned.weights.items():
+        m.weights[name].set_terms(w.p, w.q, w.c)
+    m._rewire()
+    m.begin_sequence(2)
+    m.set_task(DEFAULT_GOALS)
+    m.set_cue("red")
+    m.set_grip("PG")
+    m.step(0.4)
+    m.set_placed("high")
+    m.step(0.2)
+    twin = m.fork()
+    assert type(twin) is SequenceModel
+    m.step(0.6)
+    twin.step(0.6)
+    assert np.array_equal(m.engine.u, twin.engine.u) and m.act == twin.act == 1
+    assert [_what(d) for d in m.act_decisions()] == [_what(d) for d in twin.act_decisions()]
