@@ -38,7 +38,9 @@ published when its labels change; a hidden act is decided by the fields from the
 yet reinforced whose goal it names (else the first not yet reinforced). The learned order links are saved
 with the links (links file version 3; older files load with a naive order). An act never seen placed,
 followed by no other grasp and never planned stays the current act (nothing tells cognition it ended).
-With acts = 1 (every single-act experiment) messages and decisions are exactly as before.
+With acts = 1 (every single-act experiment) messages and decisions are exactly as before; the
+lookahead (a completing decision one frame early) is for single acts only: a sequence publishes at
+evidence.
 
 Every snapshot is also appended to a snapshot file (cognition.recording: the fields, the inputs driving
 them and the decision), which `mirrorfield figures --run RUN_DIR` draws Figs. 4-6 from.
