@@ -278,10 +278,12 @@ def _first_overlap(lo: np.ndarray, hi: np.ndarray, boxes: list[layout.Box], marg
     return boxes[int(np.argmax(hit))] if hit.any() else None
 
 
-def check_clearance(scenario: Scenario, p: Plan, step: float = 0.02, margin: float = 0.001) -> None:
+def check_clearance(scenario: Scenario, p: Plan, step: float = 0.02, margin: float = 0.001,
+                    extra: tuple[layout.Box, ...] = ()) -> None:
     """Raise ClearanceError naming the phase, time and obstacle where the hand (or the object it carries)
-    would pass through the table, a pillar, the bar (when present for the human) or a target."""
-    obstacles = layout.obstacles(scenario, bar=p.bar)
+    would pass through the table, a pillar, the bar (when present for the human), a target or one of
+    the `extra` boxes (the other objects of a sequence, twin.demo_sequence)."""
+    obstacles = [*layout.obstacles(scenario, bar=p.bar), *extra]
     half = np.asarray(scenario.object.size) / 2
     bar = f"bar {'present' if p.bar else 'absent'} for the human"
     for t in np.arange(0.0, p.duration + step, step):
