@@ -128,6 +128,7 @@ class Workspace:
     bridge: Bridge
     targets: dict[str, Target] = field(default_factory=dict)
     margins: Margins = PERCEPTION_MARGINS
+    others: tuple[Box, ...] = ()  # the other objects of a sequence where they rest (planner/chain.py)
 
     def __post_init__(self) -> None:
         check(self)
@@ -168,7 +169,8 @@ class Workspace:
         return Box("object", "object", tuple((c - half).tolist()), tuple((c + half).tolist()))
 
     def obstacles(self) -> list[Box]:
-        """The table, the pillars, the bar when it is there, the targets; furniture grown by the margins."""
+        """The table, the pillars, the bar when it is there, the targets; furniture grown by the margins;
+        the other objects of a sequence (`others`, as given)."""
         out = [table_box()]
         b, m = self.bridge, self.margins
         for side, (px0, py0, px1, py1) in sorted(b.pillars.items()):
@@ -182,7 +184,7 @@ class Workspace:
             (tx, ty), (sx, sy) = t.position, t.size
             box = Box(f"target_{name}", "target", (tx - sx / 2, ty - sy / 2, TABLE_TOP), (tx + sx / 2, ty + sy / 2, t.height))
             out.append(box.grown(m.target_xy, m.target_xy, 0.0, top=False))
-        return out
+        return out + list(self.others)
 
 
 def table_box() -> Box:
@@ -217,6 +219,11 @@ def check(w: Workspace) -> Workspace:
         _finite(t.size, 2, f"targets.{name}.size")
         if not np.isfinite(t.height) or t.height < -0.01 or min(t.size) <= 0:
             raise PlannerInputError(f"targets.{name}: height {t.height} m, size {t.size} m")
+    for o in w.others:
+        if not isinstance(o, Box):
+            raise PlannerInputError(f"others: expected planner.workspace.Box obstacles, got {type(o).__name__}")
+        _finite(o.lower, 3, f"others.{o.name}.lower")
+        _finite(o.upper, 3, f"others.{o.name}.upper")
     if not isinstance(w.margins, Margins):
         raise PlannerInputError(f"margins: expected planner.workspace.Margins, got {type(w.margins).__name__}")
     return w

@@ -1,0 +1,69 @@
+"""planner.chain (issue 16): act k + 1 starts where act k ended, the objects not moved are obstacles."""
+
+import numpy as np
+import pytest
+
+from planner import chain
+from planner.collision import scene_from
+from planner.errors import PlannerInputError
+from planner.workspace import ROBOT_MARGIN
+from twin import layout
+from twin import scenario as scn
+from twin.robot import HOME
+
+SIZE = (0.05, 0.05, 0.08)
+OBJECTS = {"red": ((0.36, 0.0), SIZE), "blue": ((0.36, -0.13), SIZE)}
+ACTS = [chain.ChainAct("red", "PG", "AT", "high"), chain.ChainAct("blue", "FG", "BT", "low")]
+
+
+@pytest.fixture(scope="module")
+def base():
+    return layout.workspace_of(scn.default())
+
+
+def test_the_act_workspace_has_the_other_objects_where_they_rest(base):
+    ws0 = chain.act_workspace(base, OBJECTS, {}, "red")
+    assert ws0.object_position == (0.36, 0.0)
+    (blue,) = ws0.others
+    assert blue.name == "object_blue" and np.allclose(blue.lower, (0.335, -0.155, 0.0))
+    ws1 = chain.act_workspace(base, OBJECTS, {"red": "high"}, "blue")
+    assert ws1.object_position == (0.36, -0.13)
+    (red,) = ws1.others
+    centre = np.add(red.lower, red.upper) / 2
+    assert np.allclose(centre, base.place_position("high"))
+    assert np.allclose(np.subtract(red.upper, red.lower), np.subtract(SIZE, 2 * ROBOT_MARGIN))
+    # the planner's collision scene carries them
+    assert "object_red" in scene_from(ws1).names
+
+
+@pytest.mark.parametrize("args, what", [
+    ((OBJECTS, {}, "green"), "moving: no green object"),
+    ((OBJECTS, {"green": "high"}, "red"), "placed: no green object"),
+    ((OBJECTS, {"blue": "middle"}, "red"), "placed.blue: no target 'middle'"),
+])
+def test_malformed_acts_are_named(base, args, what):
+    with pytest.raises(PlannerInputError, match=what):
+        chain.act_workspace(base, *args)
+
+
+def test_a_chain_moving_an_object_twice_is_refused(model, net, base):
+    with pytest.raises(PlannerInputError, match="moved twice"):
+        chain.plan_chain(model, net, base, OBJECTS, [ACTS[0], ACTS[0]], HOME)
+    with pytest.raises(PlannerInputError, match="at least one act"):
+        chain.plan_chain(model, net, base, OBJECTS, [], HOME)
+
+
+def test_the_second_act_starts_where_the_first_ended(model, net, base):
+    r0, r1 = chain.plan_chain(model, net, base, OBJECTS, ACTS, HOME)
+    assert r0.ok and r1.ok, (r0.reason, r1.reason)
+    assert np.allclose(r0.trajectory.q[0], HOME)
+    assert np.allclose(r1.trajectory.q[0], r0.trajectory.q[-1])
+    assert not np.allclose(r1.trajectory.q[0], HOME)
+
+
+def test_a_failing_act_is_named(model, net, base):
+    # PG + BT to the low target is the act the bridge forbids (planner/test_act.py); here as act 1
+    bad = [ACTS[0], chain.ChainAct("blue", "PG", "BT", "low")]
+    results = chain.plan_chain(model, net, base, OBJECTS, bad, HOME)
+    assert len(results) == 2 and results[0].ok and not results[1].ok
+    assert results[1].reason.startswith("act 1 (blue PG+BT to low): ")
