@@ -274,12 +274,26 @@ class Calibrate(Message):
 
 
 @dataclass(frozen=True, kw_only=True)
+class ObjectRest(Message):
+    """Where one object of the world is (issue 16): the target it rests on or None, its centre (m),
+    whether it stands upright. Nested in Outcome.objects and DemoDone.objects, keyed by colour."""
+
+    t: float = 0.0
+    placed_at: Literal["high", "low"] | None
+    position: Annotated[list[float], MaxLen(3)]
+    upright: bool
+
+
+@dataclass(frozen=True, kw_only=True)
 class DemoDone(Message):
     """Reply to PlayDemo once the demonstration has ended: where the object came to rest, frames sent."""
 
     duration: Annotated[float, Range(0.0, None)]  # sim seconds of the act itself
     placed_at: Literal["high", "low"] | None
     frames: Annotated[int, Range(0, None)]  # stereo frames published while it played
+    # issue 16: where every object rests after the demonstration, colour -> ObjectRest
+    objects: Annotated[dict[Annotated[str, KeyChunk()], ObjectRest], MaxLen(MAX_ACTS)] = dataclasses.field(
+        default_factory=dict)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -303,6 +317,10 @@ class Trajectory(Message):
     close_s: Annotated[float, Range(0.0, 10.0)] = 0.8
     open_s: Annotated[float, Range(0.0, 10.0)] = 0.4
     interpolation: Literal["pchip", "min-jerk"] = "pchip"
+    # Sequences (issue 16): the object (colour) this act carries, None for the scenario's object; `resume`
+    # goes on from the twin's world as the last act left it (no reset; q[0] must be where the arm is).
+    object: Annotated[str, MaxLen(NAME_MAX_CHARS)] | None = None
+    resume: bool = False
 
     def validate(self) -> None:
         n = max(self.times.shape[0], self.q.shape[0])
@@ -349,6 +367,9 @@ class Outcome(Message):
     max_tracking_error: Annotated[float, Range(0.0, None)]  # rad
     preempted: bool = False  # a reset, stage or stop ended the execution early: the rest is where it stopped
     preempted_by: str = ""  # the request that preempted it ("reset", "stage", "stop")
+    # issue 16: where every object of the world rests after this execution, colour -> ObjectRest
+    objects: Annotated[dict[Annotated[str, KeyChunk()], ObjectRest], MaxLen(MAX_ACTS)] = dataclasses.field(
+        default_factory=dict)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -471,6 +492,12 @@ class Scene(Message):
         default_factory=dict)  # name -> [sx, sy] footprint
     object_size: Annotated[list[float], MaxLen(3)] | None = None  # [sx, sy, sz] extents of the object's box
     bar: bool = True  # the bar was seen on the pillars (services.vision.scene.bar_present)
+    # issue 16: every object seen, by colour: centre [x, y, z] and extents [sx, sy, sz] (object_position
+    # and object_size stay the object of the trial's first act)
+    objects: Annotated[dict[Annotated[str, KeyChunk()], list[float]], MaxLen(MAX_ACTS)] = dataclasses.field(
+        default_factory=dict)
+    object_sizes: Annotated[dict[Annotated[str, KeyChunk()], list[float]], MaxLen(MAX_ACTS)] = dataclasses.field(
+        default_factory=dict)
 
     def validate(self) -> None:
         if len(self.bridge_position) != 2:
@@ -489,6 +516,10 @@ class Scene(Message):
                     raise BadMessage(f"Scene.{field_name}[{name!r}]: expected {what}, got {len(value)} values")
         if self.object_size is not None and len(self.object_size) != 3:
             raise BadMessage(f"Scene.object_size: expected [sx, sy, sz], got {len(self.object_size)} values")
+        for field_name in ("objects", "object_sizes"):
+            for name, value in getattr(self, field_name).items():
+                if len(value) != 3:
+                    raise BadMessage(f"Scene.{field_name}[{name!r}]: expected 3 values, got {len(value)}")
 
 
 @dataclass(frozen=True, kw_only=True)
