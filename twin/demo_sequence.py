@@ -82,13 +82,23 @@ class SequencePlan:
         k = self.act_at(t)
         return k, t - self.starts[k]
 
-    def grasp_time(self, k: int) -> float:
+    def grasp_time_of(self, k: int) -> float:
         """When act k's hand has closed on its object (its occluder may come up from here)."""
         return self.starts[k] + self.plans[k].grasp_time
 
+    @property
+    def grasp_time(self) -> float:
+        """Act 0's grasp time (what a single-act plan's `grasp_time` is)."""
+        return self.plans[0].grasp_time
+
+    @property
+    def occlusion(self) -> str:
+        """Act 0's occlusion (a single-act plan's)."""
+        return self.plans[0].occlusion
+
     def occluded_from(self) -> float | None:
         """The first time an act with occlusion after-grasp has grasped (the screen stays up from then)."""
-        times = [self.grasp_time(k) for k, p in enumerate(self.plans) if p.occlusion == "after-grasp"]
+        times = [self.grasp_time_of(k) for k, p in enumerate(self.plans) if p.occlusion == "after-grasp"]
         return min(times) if times else None
 
     def segment_at(self, t: float) -> Segment:

@@ -1,9 +1,11 @@
-"""The demonstrator in the scene: a kinematic two-colour glove playing `twin.demo_plan`'s act.
+"""The demonstrator in the scene: a kinematic two-colour glove playing `twin.demo_plan`'s act, or the
+acts of a sequence one after the other (`twin.demo_sequence`, issue 16: each act carries its own object).
 
 The glove is visual only (a human hand is not simulated; it never pushes anything), the object rides
 with it kinematically while held and is handed back to physics at release, so where it comes to rest is
 what PhysX says. The bar is set as the demonstration says it is for the human; the occluder comes up
-after the grasp when asked and stays until the world is reset. Errors: `DemonstrationError`.
+after the grasp when asked (in a sequence: after the grasp of the first act that asks) and stays until
+the world is reset. Errors: `DemonstrationError`.
 """
 
 from __future__ import annotations
@@ -11,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 import sapien
 
-from twin import demo_plan
-from twin.demo_plan import BACK, GLOVE, PALM, SLEEVE, Plan
+from twin import demo_plan, demo_sequence
+from twin.demo_plan import BACK, GLOVE, PALM, SLEEVE
+from twin.demo_sequence import SequencePlan
 from twin.scenario import GLOVE_BACK, GLOVE_PALM
 from twin.world import World, WorldError, _render_material
 
@@ -38,21 +41,22 @@ class Demonstrator:
         for box in GLOVE:
             builder.add_box_visual(sapien.Pose(box.matrix()), box.half, _render_material(COLOURS[box.part]))
         self.glove = builder.build_kinematic("demonstrator")
-        self.plan: Plan | None = None
-        self._held = False
+        self.plan: SequencePlan | None = None
+        self._held: str | None = None  # the colour of the object the glove holds
         self.glove.set_pose(sapien.Pose(demo_plan.rest_pose(world.scenario)))
 
-    def start(self) -> Plan:
-        """Plan the scenario's demonstration, refuse one the hand cannot do, set the bar for the human."""
+    def start(self) -> SequencePlan:
+        """Plan the scenario's demonstration (every act of a sequence), refuse one the hand cannot do,
+        set the bar for the human."""
         scenario = self.world.scenario
         try:
-            plan = demo_plan.playable(scenario)
+            plan = playable(scenario)
         except demo_plan.ClearanceError as exc:
             raise DemonstrationError(str(exc)) from exc
-        if plan.occlusion == "after-grasp" and self.occluder_pose is None:
+        if plan.occluded_from() is not None and self.occluder_pose is None:
             raise DemonstrationError("demonstration.occlusion: 'after-grasp' needs an occluder pose")
         self.world.set_bar(plan.bar)
-        self.plan, self._held = plan, False
+        self.plan, self._held = plan, None
         self.update(0.0)
         return plan
 
@@ -66,12 +70,22 @@ class Demonstrator:
         if plan is None:
             raise DemonstrationError("Demonstrator.update: call start() first")
         self.glove.set_pose(sapien.Pose(plan.hand_pose(t)))
-        if plan.holding(t):
-            self.world.hold_object(sapien.Pose(plan.object_pose(t)))
-            self._held = True
-        elif self._held:
-            self.world.release_object()
-            self._held = False
-        if plan.occlusion == "after-grasp" and t >= plan.grasp_time and not self.world.occluder_shown:
+        held = plan.holding(t)
+        if self._held is not None and held != self._held:
+            self.world.release(self._held)
+        if held is not None:
+            self.world.hold(held, sapien.Pose(plan.object_pose(t)))
+        self._held = held
+        shade = plan.occluded_from()
+        if shade is not None and t >= shade and not self.world.occluder_shown:
             self.world.show_occluder(self.occluder_pose)
         return "done" if t >= plan.duration else plan.segment_at(t).phase
+
+
+def playable(scenario) -> SequencePlan:
+    """The one feasibility test of what the demonstrator plays: a single act as twin.demo_plan checks it
+    (against the furniture), a sequence (or a world of several objects) as twin.demo_sequence does."""
+    if scenario.acts or scenario.others:
+        return demo_sequence.playable(scenario)
+    p = demo_plan.playable(scenario)
+    return SequencePlan((p,), (0.0,), (scenario.object.color,))

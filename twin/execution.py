@@ -180,6 +180,7 @@ class Outcome:
     duration: float  # simulated seconds from the first waypoint until the object rested
     max_tracking_error: float  # worst |q - q_ref| of an arm joint along the trajectory (rad)
     preempted_by: str | None = None  # the request that ended it early ("reset", "stage", "stop"), or None
+    objects: dict = field(default_factory=dict)  # colour -> Rest: where every object of the world is (issue 16)
 
     @property
     def preempted(self) -> bool:
@@ -206,12 +207,31 @@ def tilt_deg(pose: sapien.Pose) -> float:
     return float(np.degrees(np.arccos(np.clip(z, -1.0, 1.0))))
 
 
-def target_at(scenario: Scenario, pose: sapien.Pose, tolerance: float, tilt_max: float = TILT_MAX_DEG) -> str | None:
+@dataclass(frozen=True)
+class Rest:
+    """Where one object is: the target it rests on (or None), its centre (m) and whether it stands upright."""
+
+    placed_at: str | None
+    position: tuple[float, float, float]
+    upright: bool
+
+
+def rest_of(scenario: Scenario, pose: sapien.Pose, size=None, cfg: "ExecutionConfig | None" = None) -> Rest:
+    """The judge's view of one object at `pose` (extents `size`, default the scenario's object's)."""
+    cfg = cfg or ExecutionConfig()
+    z_axis = pose.to_transformation_matrix()[:3, 2]
+    return Rest(target_at(scenario, pose, cfg.place_tolerance, size=size), tuple(float(v) for v in pose.p),
+                bool(z_axis[2] >= cfg.upright_cos))
+
+
+def target_at(scenario: Scenario, pose: sapien.Pose, tolerance: float, tilt_max: float = TILT_MAX_DEG,
+              size=None) -> str | None:
     """The target the object rests on, standing: its centre over the footprint, its lowest corner on the
-    surface (within `tolerance` m) and tilted by at most `tilt_max` degrees (TILT_MAX_DEG); else None."""
+    surface (within `tolerance` m) and tilted by at most `tilt_max` degrees (TILT_MAX_DEG); else None.
+    `size`: the object's extents (default the scenario's object's; another object of a sequence)."""
     if tilt_deg(pose) > tilt_max:
         return None
-    half = np.asarray(scenario.object.size) / 2
+    half = np.asarray(scenario.object.size if size is None else size) / 2
     corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
     rot = pose.to_transformation_matrix()[:3, :3]
     bottom = pose.p[2] + (corners @ rot.T)[:, 2].min()
@@ -241,6 +261,8 @@ class Execution:
     scenario: Scenario
     traj: Trajectory
     cfg: ExecutionConfig = field(default_factory=ExecutionConfig)
+    others: tuple = ()  # the other objects of a sequence (entities): touching one is a collision
+    size: tuple | None = None  # extents of `obj` (default the scenario's object's)
 
     def __post_init__(self) -> None:
         self.traj = validate(self.traj, self.robot)
@@ -253,7 +275,7 @@ class Execution:
         self._hand_set: np.ndarray | None = None
         self._robot_entities = self.robot.entities
         names = _obstacle_names(self.scenario)
-        self._obstacles = {e for e in self.scene.entities if e.name in names}
+        self._obstacles = {e for e in self.scene.entities if e.name in names} | set(self.others)
         self._bridge = {e for e in self._obstacles if e.name in _bridge_names(self.scenario)}
         self._arm = {e for e in self._robot_entities if e.name in ARM_LINKS}
         self._body = self.obj.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
@@ -328,12 +350,11 @@ class Execution:
 
     def outcome(self, preempted_by: str | None = None) -> Outcome:
         """What the physics says now; `preempted_by` names the request that ended the execution early."""
-        pose = self.obj.get_pose()
-        z_axis = pose.to_transformation_matrix()[:3, 2]
+        rest = rest_of(self.scenario, self.obj.get_pose(), self.size, self.cfg)
         return Outcome(
-            placed_at=target_at(self.scenario, pose, self.cfg.place_tolerance),
-            object_position=tuple(float(v) for v in pose.p),
-            upright=bool(z_axis[2] >= self.cfg.upright_cos),
+            placed_at=rest.placed_at,
+            object_position=rest.position,
+            upright=rest.upright,
             collisions=len(self._pairs),
             contacts=tuple(sorted(self._pairs)),
             duration=round(self.t, 9),

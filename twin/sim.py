@@ -10,7 +10,7 @@ the same calls give the same states, frames and outcomes whatever the machine's 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -32,6 +32,9 @@ class Activity:
 
 
 IDLE = Activity("idle", 0.0, "idle", True)
+# How far (rad, any arm joint) the arm may be from a resumed trajectory's first posture: the PD drives
+# hold the end of the last act within about 0.01 rad (twin/execution.py's tracking error at rest).
+RESUME_TOLERANCE = 0.05
 
 
 class TwinSim:
@@ -74,10 +77,10 @@ class TwinSim:
     def check_demonstration(self) -> None:
         """Raise DemonstrationError now if the staged demonstration cannot be played (nothing moves)."""
         from twin import demo_plan
-        from twin.demonstrator import DemonstrationError
+        from twin.demonstrator import DemonstrationError, playable
 
         try:
-            demo_plan.playable(self.scenario)
+            playable(self.scenario)
         except demo_plan.ClearanceError as exc:
             raise DemonstrationError(str(exc)) from exc
 
@@ -89,11 +92,27 @@ class TwinSim:
         self._activity, self._demo_t = "demonstration", 0.0
         return plan.duration
 
-    def start_execution(self, traj: execution.Trajectory) -> float:
-        """Begin executing `traj` from the object's start (ExecutionError if malformed); its duration (s)."""
+    def start_execution(self, traj: execution.Trajectory, color: str | None = None, resume: bool = False) -> float:
+        """Begin executing `traj` carrying the object of colour `color` (default act 0's) from the objects'
+        starts; `resume` (act k > 0 of a sequence) goes on from the world as it is instead, the arm where
+        the last act left it (ExecutionError if the trajectory starts elsewhere). ExecutionError if
+        malformed; returns its duration (s)."""
         self._require_idle("an execution")
-        self.world.reset()
-        self._execution = execution.Execution(self.world.scene, self.robot, self.world.object, self.scenario, traj)
+        color = color or self.scenario.object.color
+        if color not in self.world.objects:
+            raise execution.ExecutionError(f"object: no {color} object in the staged world "
+                                           f"(objects: {', '.join(self.world.objects)})")
+        if resume:
+            q0 = np.asarray(traj.q, float)[0]
+            off = float(np.abs(self.robot.arm_q - q0).max()) if q0.shape == (6,) else math.inf
+            if off > RESUME_TOLERANCE:
+                raise execution.ExecutionError(f"resume: the trajectory starts {off:.3f} rad from where the arm "
+                                               f"is (at most {RESUME_TOLERANCE} rad): plan it from the last act's end")
+        else:
+            self.world.reset()
+        others = tuple(e for c, e in self.world.objects.items() if c != color)
+        self._execution = execution.Execution(self.world.scene, self.robot, self.world.objects[color], self.scenario,
+                                              traj, others=others, size=self.scenario.object_of(color).size)
         self._activity = "execution"
         return traj.duration
 
@@ -134,8 +153,9 @@ class TwinSim:
         else what the physics says now, marked preempted by `preempted_by`); now idle."""
         act = self.activity()
         if act.kind == "execution":
-            self.last_outcome = (self._execution.outcome() if act.done
-                                 else self._execution.outcome(preempted_by=preempted_by or "stop"))
+            outcome = (self._execution.outcome() if act.done
+                       else self._execution.outcome(preempted_by=preempted_by or "stop"))
+            self.last_outcome = replace(outcome, objects=self.world.rests())
         self._activity, self._execution = "idle", None
         return act
 

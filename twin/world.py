@@ -1,8 +1,8 @@
 """The bridge-paradigm workspace as a SAPIEN scene, built from the scenario's layout boxes.
 
 Every static body comes from `twin.layout` (the one scene description the planner shares): table,
-pillars, the removable bar, the two targets. On top of those: the dynamic object in the scenario's
-colour, small yellow marker patches (pillar fronts and target tops, for vision), an occluder screen
+pillars, the removable bar, the two targets. On top of those: the dynamic objects in their colours
+(`objects`, colour -> entity; `object` is act 0's, the scenario's `object`; issue 16), small yellow marker patches (pillar fronts and target tops, for vision), an occluder screen
 (visual only, parked out of sight until the demonstrator shows it) and the lights.
 
 Errors (the twin's exception tree): `WorldError` (RuntimeError) for a world that cannot be built or
@@ -81,7 +81,9 @@ def marker_boxes(scenario: Scenario) -> list[layout.Box]:
 class World:
     """One staged scenario in one SAPIEN scene; the robot side adds its articulation to `scene`.
 
-    `object` is the dynamic object (entity), `object_body` its PhysX rigid-dynamic component.
+    `object` is the dynamic object act 0 moves (entity), `object_body` its PhysX rigid-dynamic component;
+    `objects` / `bodies` hold every object by colour (the primary one named "object", the others
+    "object_<colour>").
     """
 
     def __init__(self, scenario: Scenario, scene: sapien.Scene | None = None,
@@ -116,13 +118,18 @@ class World:
         bar_box = next(b for b in layout.bridge(s, bar=True) if b.kind == "bar")
         self._bar_pose = sapien.Pose(bar_box.center)
         self.bar = _add_box(scene, self.cfg, bar_box, BAR_RGB, kind="bridge").build_kinematic("bar")
-        obj = layout.object_box(s)
-        builder = scene.create_actor_builder()
-        builder.add_box_visual(half_size=obj.half_size, material=_render_material(COLORS[s.object.color]))
-        builder.add_box_collision(half_size=obj.half_size, material=_material(self.cfg, "object"),
-                                  density=OBJECT_DENSITY)
-        self.object = builder.build("object")
-        self.object_body = self.object.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+        self.objects: dict[str, sapien.Entity] = {}
+        self.bodies: dict[str, sapien.physx.PhysxRigidDynamicComponent] = {}
+        for i, spec in enumerate(s.objects):
+            obj = layout.object_box(self.view(spec.color))
+            builder = scene.create_actor_builder()
+            builder.add_box_visual(half_size=obj.half_size, material=_render_material(COLORS[spec.color]))
+            builder.add_box_collision(half_size=obj.half_size, material=_material(self.cfg, "object"),
+                                      density=OBJECT_DENSITY)
+            entity = builder.build("object" if i == 0 else f"object_{spec.color}")
+            self.objects[spec.color] = entity
+            self.bodies[spec.color] = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+        self.object, self.object_body = self.objects[s.object.color], self.bodies[s.object.color]
         self.occluder = self._build_occluder()
 
     def _build_occluder(self) -> sapien.Entity:
@@ -138,14 +145,21 @@ class World:
     def dt(self) -> float:
         return self.scene.get_timestep()
 
+    def view(self, color: str) -> Scenario:
+        """The scenario as the object of colour `color` sees it: that object alone (layout's one-object view)."""
+        from dataclasses import replace
+
+        return replace(self.scenario, object=self.scenario.object_of(color), others=(), acts=())
+
     def reset(self) -> None:
-        """Object at its start pose at rest, bar as `bridge.bar` says (the robot's view), occluder away."""
+        """Every object at its start pose at rest, bar as `bridge.bar` says (the robot's view), occluder away."""
         self.set_bar(self.scenario.bridge.bar)
         self.hide_occluder()
-        self.release_object()
-        self.object.set_pose(sapien.Pose(layout.object_start(self.scenario)))
-        self.object_body.set_linear_velocity([0.0, 0.0, 0.0])
-        self.object_body.set_angular_velocity([0.0, 0.0, 0.0])
+        for color, entity in self.objects.items():
+            self.release(color)
+            entity.set_pose(sapien.Pose(layout.object_start(self.view(color))))
+            self.bodies[color].set_linear_velocity([0.0, 0.0, 0.0])
+            self.bodies[color].set_angular_velocity([0.0, 0.0, 0.0])
 
     def set_bar(self, present: bool) -> None:
         self.bar.set_pose(self._bar_pose if present else PARK)
@@ -162,26 +176,46 @@ class World:
 
     def hold_object(self, pose: sapien.Pose) -> None:
         """Carry the object kinematically (the demonstrator's hand holds it) at `pose`."""
-        if not self.object_body.kinematic:
-            self.object_body.set_kinematic(True)
-        self.object_body.set_kinematic_target(pose)
-        self.object.set_pose(pose)
+        self.hold(self.scenario.object.color, pose)
 
     def release_object(self) -> None:
         """Let the object go: dynamic again, at rest, so physics settles it where it was put."""
-        if self.object_body.kinematic:
-            self.object_body.set_kinematic(False)
-            self.object_body.set_linear_velocity([0.0, 0.0, 0.0])
-            self.object_body.set_angular_velocity([0.0, 0.0, 0.0])
+        self.release(self.scenario.object.color)
+
+    def hold(self, color: str, pose: sapien.Pose) -> None:
+        """Carry the object of colour `color` kinematically at `pose` (KeyError names a missing colour)."""
+        body = self.bodies[color]
+        if not body.kinematic:
+            body.set_kinematic(True)
+        body.set_kinematic_target(pose)
+        self.objects[color].set_pose(pose)
+
+    def release(self, color: str) -> None:
+        """Let the object of colour `color` go: dynamic again, at rest."""
+        body = self.bodies[color]
+        if body.kinematic:
+            body.set_kinematic(False)
+            body.set_linear_velocity([0.0, 0.0, 0.0])
+            body.set_angular_velocity([0.0, 0.0, 0.0])
 
     def object_position(self) -> np.ndarray:
         return np.asarray(self.object.get_pose().p, dtype=float)
 
-    def placed_at(self, tolerance: float = 0.01) -> str | None:
-        """The target the object rests on now (twin.execution's rule, the outcome's), or None."""
+    def placed_at(self, tolerance: float = 0.01, color: str | None = None) -> str | None:
+        """The target the object (of colour `color`, default act 0's) rests on now (twin.execution's rule,
+        the outcome's), or None."""
         from twin.execution import target_at  # noqa: PLC0415 - the robot side's module, one rule for both
 
-        return target_at(self.scenario, self.object.get_pose(), tolerance)
+        color = color or self.scenario.object.color
+        return target_at(self.scenario, self.objects[color].get_pose(), tolerance,
+                         size=self.scenario.object_of(color).size)
+
+    def rests(self) -> dict:
+        """Where every object is now: colour -> twin.execution.Rest (target, centre, upright)."""
+        from twin.execution import rest_of  # noqa: PLC0415 - one rule for both sides
+
+        return {c: rest_of(self.scenario, e.get_pose(), self.scenario.object_of(c).size)
+                for c, e in self.objects.items()}
 
     def step(self, n: int = 1) -> None:
         for _ in range(n):

@@ -46,8 +46,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from bus.messages import (Ack, Calibrate, CameraInfo, CheckerboardShown, Clock, DemoDone, Frame, FrameAck, Outcome,
-                          PlayDemo, Progress, Reset, RobotState, Stage, Stop, Trajectory)
+from bus.messages import (Ack, Calibrate, CameraInfo, CheckerboardShown, Clock, DemoDone, Frame, FrameAck, ObjectRest,
+                          Outcome, PlayDemo, Progress, Reset, RobotState, Stage, Stop, Trajectory)
 
 log = logging.getLogger(__name__)
 
@@ -203,7 +203,8 @@ class TwinService:
                 preempted = await self._play(lambda: None, 0.3, epoch=epoch)  # the released object settles on camera
             if preempted:
                 raise Preempted(f"the demonstration was preempted by a {self._preempted_by} at t = {self.sim.t:.3f} s")
-            return DemoDone(t=self.sim.t, duration=duration, placed_at=self.sim.placed_at(), frames=self.index - first)
+            return DemoDone(t=self.sim.t, duration=duration, placed_at=self.sim.placed_at(), frames=self.index - first,
+                            objects=_rests(self.sim.world.rests(), self.sim.t))
 
     async def execute(self, req: Trajectory) -> Outcome:
         from twin import execution
@@ -214,7 +215,7 @@ class TwinService:
         execution.validate(traj, self.sim.robot)  # ExecutionError (caps included) before waiting for the twin
         async with self._lock:
             self._check_not_preempted(epoch, "the execution")
-            self.sim.start_execution(traj)  # ExecutionError names what is wrong
+            self.sim.start_execution(traj, req.object, req.resume)  # ExecutionError names what is wrong
             preempted = False
             try:
                 preempted = await self._play(lambda: self.sim.activity().done, fps=self.cfg.execution_fps, epoch=epoch)
@@ -224,7 +225,8 @@ class TwinService:
             outcome = Outcome(t=self.sim.t, placed_at=o.placed_at, object_position=np.array(o.object_position),
                               upright=o.upright, collisions=o.collisions, contacts=list(o.contacts),
                               duration=o.duration, max_tracking_error=o.max_tracking_error,
-                              preempted=o.preempted, preempted_by=o.preempted_by or "")
+                              preempted=o.preempted, preempted_by=o.preempted_by or "",
+                              objects=_rests(o.objects, self.sim.t))
             if o.preempted:
                 log.info("execution preempted by a %s at t = %.3f s", o.preempted_by, self.sim.t)
             await self.bus.publish(self.keys.twin_outcome, outcome, block=True)
@@ -397,3 +399,9 @@ if __name__ == "__main__":
     from bus.process import run
 
     sys.exit(run(main))
+
+
+def _rests(rests: dict, t: float) -> dict[str, ObjectRest]:
+    """twin.execution.Rest per colour as the bus's ObjectRest (issue 16: where every object rests)."""
+    return {c: ObjectRest(t=t, placed_at=r.placed_at, position=list(r.position), upright=r.upright)
+            for c, r in rests.items()}

@@ -123,7 +123,7 @@ def test_the_sequence_plan_plays_the_acts_back_to_back():
     # act 1's hand starts at the rest pose act 0 ended in, and the two acts draw different jitter
     assert np.allclose(sp.hand_pose(sp.starts[1]), sp.plans[0].hand_pose(sp.plans[0].duration))
     assert sp.plans[0].segments[0].t1 != sp.plans[1].segments[0].t1
-    assert sp.occluded_from() == pytest.approx(sp.grasp_time(1))
+    assert sp.occluded_from() == pytest.approx(sp.grasp_time_of(1))
     # where each object rests when act 1 begins: red on high, blue at its start
     assert demo_sequence.resting_before(s, 1) == {"red": "high", "blue": None}
     (box,) = demo_sequence.other_boxes(s, 1)
