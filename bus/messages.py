@@ -585,6 +585,11 @@ class PlanRequest(Message):
     grip: Literal["PG", "FG"]
     transport: Literal["AT", "BT"]
     reinforce: bool = True
+    # Sequences (issue 16): the object (colour, a key of scene.objects) this act moves, None for
+    # scene.object_position's; `placed`: the objects earlier acts put down, colour -> target (planner/chain.py)
+    object: Annotated[str, MaxLen(NAME_MAX_CHARS)] | None = None
+    placed: Annotated[dict[Annotated[str, KeyChunk()], Annotated[str, MaxLen(NAME_MAX_CHARS)]],
+                      MaxLen(MAX_ACTS)] = dataclasses.field(default_factory=dict)
 
 
 @dataclass(frozen=True, kw_only=True)
