@@ -18,5 +18,7 @@ def scene_message_of(scenario, t: float = 0.0, **changes) -> Scene:
         object_position=[float(v) for v in ws.object_start()], object_color=scenario.object.color,
         markers_seen=4, deck=list(b.deck), pillars={s: list(p) for s, p in b.pillars.items()},
         target_sizes={g: list(tg.size) for g, tg in ws.targets.items()}, object_size=list(ws.object_size),
-        bar=b.bar)
+        bar=b.bar,
+        objects={o.color: [o.position[0], o.position[1], o.size[2] / 2] for o in scenario.objects},
+        object_sizes={o.color: list(o.size) for o in scenario.objects})
     return Scene(**(fields | changes))

@@ -10,6 +10,9 @@ window (cognition.trials.TrialTiming.learning, 0.5 s), so cognition learns over 
 plan publishes r = 0 at t with the reason as its note. A malformed request (unknown goal, a start posture
 outside the joint limits, a scene without the object or the bridge) fails the request: the bus answers
 ErrorReply naming the field. A goal whose target was not perceived is a failed plan (R = 0), not an error.
+An act of a sequence (issue 16: PlanRequest.object names the object among Scene.objects, .placed the
+objects earlier acts put down) is planned on `act_workspace_from_scene`: the other objects are obstacles,
+and the request's start is where the last act ended (planner/chain.py).
 
 The posture network is built once and cached (MF_PLANNER_CACHE, default var/planner); MF_PLANNER_NODES
 (default 3000) sets its size. Planning runs in a worker thread so the bus stays responsive.
@@ -33,7 +36,7 @@ import sys
 import time
 from collections import OrderedDict
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -134,6 +137,24 @@ def workspace_from_scene(scene: Scene) -> Workspace:
                      targets=targets)
 
 
+def act_workspace_from_scene(scene: Scene, moving: str, placed: dict[str, str]) -> Workspace:
+    """The Workspace of one act of a sequence (issue 16): object `moving` (a colour of scene.objects)
+    from where it was seen, every other object seen as an obstacle where it stands or, when an earlier
+    act put it down (`placed`), on its target (planner.chain.act_workspace)."""
+    from planner.chain import act_workspace
+
+    if moving not in scene.objects:
+        seen = ", ".join(sorted(scene.objects)) or "none"
+        raise PlannerInputError(f"scene.objects: the {moving} object was not seen (objects seen: {seen})")
+    objects = {}
+    for color, centre in scene.objects.items():
+        c = _need(centre, 3, f"objects.{color}")
+        objects[color] = (c[:2], _need(scene.object_sizes.get(color), 3, f"object_sizes.{color}"))
+    base = workspace_from_scene(replace(scene, object_position=list(scene.objects[moving]),
+                                        object_size=list(objects[moving][1])))
+    return act_workspace(base, objects, dict(placed), moving)
+
+
 def trajectory_message(result: PlanResult, t: float) -> Trajectory:
     traj = result.trajectory
     return Trajectory(t=t, times=traj.times, q=traj.q, grip=traj.grip, t_close=traj.close_at,
@@ -151,7 +172,8 @@ class PlannerService:
 
     def plan(self, req: PlanRequest) -> Answer:
         t0 = time.perf_counter()
-        ws = workspace_from_scene(req.scene)
+        ws = (workspace_from_scene(req.scene) if req.object is None
+              else act_workspace_from_scene(req.scene, req.object, req.placed))
         memo = False
         if req.goal not in ws.targets and req.goal in ("high", "low"):
             result = PlanResult(False, f"target {req.goal} was not perceived (its marker was not seen)",

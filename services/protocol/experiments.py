@@ -16,6 +16,16 @@ sizes, heights, colours, render, seed):
                    object demonstrated occluded after the grasp; the colour decides the goal from the
                    scene on (a demonstration may set `color`, the object's colour, besides its own keys)
 
+    sequence-train  issue 16: two objects (red and blue side by side, `sequence_world`), the sequence
+                   red PG + AT to high then blue FG + BT to low shown in full, SEQUENCE_REPETITIONS
+                   times; naive (the order and the link from act 0's goal to act 1 are learned)
+    sequence-infer  sequence-train's trials, then the sequence with act 0 in full and act 1's grasp seen
+                   (the rest hidden): the robot completes both acts from the learned order and goals
+    sequence-order  sequence-train's trials, then sequence-infer's test with the objects' positions
+                   swapped: the learned order is by object (red first), not by position
+A sequence preset's trial is a dict with `acts` (each act's keys, `object` its colour) and `swap` (the
+objects' positions exchanged); services/protocol/sequence.py runs each such trial.
+
 A trial on the links of `train` (`links="trained"`, every preset but train and copy-means) runs `train`
 first (saying so on stderr) when cognition has no links persisted for this cell (error kind NoLinks).
 Links that exist but cannot be read (kind UnreadableLinks) stop the experiment with that error instead:
@@ -29,7 +39,7 @@ import sys
 from dataclasses import dataclass, replace
 
 from services.protocol.trial import NoLinks
-from twin.scenario import Scenario, check, default, load, loads
+from twin.scenario import ActSpec, ObjectSpec, Scenario, check, default, load, loads
 
 LINKS = {"naive": "naive", "trained": "links", "keep": "keep"}  # CLI --links -> TrialStart.weights
 
@@ -62,6 +72,21 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                   dict(grip="FG", transport="BT", goal="low", bar=True, occlusion="after-grasp", color="blue")),
                "naive", False, "the object cue learned and used (paper section 5; issue 12)"),
 )}
+SEQUENCE_REPETITIONS = 2  # sequence-train's demonstrations: the order needs the sequence seen more than once
+# (the predictive rule pairs act 0's trace with act 1's activity once per showing; cognition/sequence*.py)
+SEQUENCE = ({"object": "red", "grip": "PG", "transport": "AT", "goal": "high", "occlusion": "none"},
+            {"object": "blue", "grip": "FG", "transport": "BT", "goal": "low", "occlusion": "none"})
+SEQUENCE_HIDDEN = (SEQUENCE[0], dict(SEQUENCE[1], occlusion="after-grasp"))  # act 1's grasp seen, then hidden
+_TRAIN_SEQUENCE = (dict(acts=SEQUENCE, swap=False),) * SEQUENCE_REPETITIONS
+EXPERIMENTS.update({e.name: e for e in (
+    Experiment("sequence-train", _TRAIN_SEQUENCE, "naive", False,
+               "the paper's next step: a sequence of two grasp-and-place acts learned (issue 16)"),
+    Experiment("sequence-infer", _TRAIN_SEQUENCE + (dict(acts=SEQUENCE_HIDDEN, swap=False),), "naive", False,
+               "the sequence completed from act 0 and act 1's grasp (issue 16)"),
+    Experiment("sequence-order", _TRAIN_SEQUENCE + (dict(acts=SEQUENCE_HIDDEN, swap=True),), "naive", False,
+               "the learned order kept by object with the objects' positions swapped (issue 16)"),
+)})
+SEQUENCE_OFFSET = 0.07  # m along y: red and blue stand this far either side of the scenario's object position
 PROTOCOL = ("train", "copy-means", "infer-goal", "goal-override")  # the paper's protocol (mirrorfield demo)
 
 
@@ -74,6 +99,28 @@ def scenario_from(text_or_path: str | None, seed: int | None, *, is_path: bool =
     return s if seed is None else replace(s, seed=int(seed))
 
 
+def sequence_world(scenario: Scenario, swap: bool = False) -> Scenario:
+    """The two objects of the sequence presets: the scenario's red and blue objects where a file puts
+    them (`[[objects]]`), else red SEQUENCE_OFFSET to the right (-y) of the scenario's object position and
+    blue as far to its left, both of the object's size; `swap` exchanges their positions.
+
+    Why red on the right: in this order (red PG + AT to high first) both chained acts run without a
+    contact in the twin (red at y = -0.07 / -0.09 m, blue at +0.07 / +0.06 m: 0 collisions measured); blue
+    on the right leaves the robot's thumb brushing the red object it just released and the bar on the
+    way back over the bridge (2 contacts measured), which is what sequence-order's swap asks for."""
+    colours = {o.color: o for o in scenario.objects}
+    if {"red", "blue"} <= set(colours):
+        red, blue = colours["red"], colours["blue"]
+    else:
+        x, y = scenario.object.position
+        red = ObjectSpec(position=(x, y - SEQUENCE_OFFSET), size=scenario.object.size, color="red")
+        blue = ObjectSpec(position=(x, y + SEQUENCE_OFFSET), size=scenario.object.size, color="blue")
+    if swap:
+        red, blue = replace(red, position=blue.position), replace(blue, position=red.position)
+    rest = tuple(o for o in scenario.objects if o.color not in ("red", "blue") and {"red", "blue"} <= set(colours))
+    return replace(scenario, object=red, others=(blue, *rest), acts=())
+
+
 def preset(name: str, scenario: Scenario) -> list[Scenario]:
     """The scenarios experiment `name` plays, one per trial (ValueError for an unknown name)."""
     if name not in EXPERIMENTS:
@@ -81,6 +128,10 @@ def preset(name: str, scenario: Scenario) -> list[Scenario]:
     out = []
     for demo in EXPERIMENTS[name].demonstrations:
         demo = dict(demo)
+        if "acts" in demo:  # a sequence (issue 16)
+            world = sequence_world(scenario, demo["swap"])
+            out.append(world.with_acts([ActSpec(**a) for a in demo["acts"]], bar=True))
+            continue
         color = demo.pop("color", None)  # a preset may set the object's colour (the cue of cue-inference)
         world = scenario if color is None else replace(scenario, object=replace(scenario.object, color=color))
         out.append(world.with_demonstration(**demo))

@@ -45,7 +45,8 @@ async def perceived_scene(bus, timeout: float = 10.0) -> Scene:
 
 
 async def plan(bus, scene: Scene, start: np.ndarray, goal: str, grip: str, transport: str, *,
-               t: float = 0.0, timeout: float = 60.0, reinforce: bool = True) -> PlanOutcome:
+               t: float = 0.0, timeout: float = 60.0, reinforce: bool = True, object: str | None = None,
+               placed: dict[str, str] | None = None) -> PlanOutcome:
     from bus.messages import PlanReply, PlanRequest
 
     if not isinstance(scene, Scene):
@@ -54,7 +55,7 @@ async def plan(bus, scene: Scene, start: np.ndarray, goal: str, grip: str, trans
     if unmeasured:  # vision saw no object to plan for: a perception failure, not a malformed request
         raise NoScene(f"the scene has no {' and no '.join(unmeasured)} (the object was not measured)")
     req = PlanRequest(t=t, scene=scene, start=np.asarray(start, float), goal=goal, grip=grip,
-                      transport=transport, reinforce=reinforce)
+                      transport=transport, reinforce=reinforce, object=object, placed=dict(placed or {}))
     try:
         reply = await bus.request(bus.keys.planner_plan, req, PlanReply, timeout=timeout)
     except (RemoteError, BusError) as exc:

@@ -8,6 +8,7 @@
        in cognition (and cognition saves the links after the learning event when the trial persists them);
     5. reset the twin (object at its start, robot at HOME), execute the trajectory, collect the Outcome;
        publish each step on trial/events.
+A demonstrated sequence of acts (issue 16) runs steps 2-5 per act: services/protocol/sequence.py.
 Nothing here decides anything: the decision is cognition's, feasibility the planner's geometry, the outcome
 the twin's physics. `Trial` (this module) runs one trial; services/protocol/experiments.py names the experiments and
 runs them; `main()` serves trial/run (RunExperiment -> ExperimentReport) for remote callers.
@@ -304,14 +305,17 @@ class Trial:
                   execute: bool = True, overwrite: bool = False) -> TrialRecord:
         """One trial of `scenario`'s demonstration; cognition takes `weights` (naive | links | keep);
         `overwrite` lets a persisting trial replace an unreadable links file."""
+        from services.protocol import sequence  # a sequence of acts (issue 16): its own steps 2-5
+
         self.count += 1
-        rec = TrialRecord(self.count, experiment, scenario, Observation())
+        many = len(scenario.sequence) > 1
+        rec = (sequence.SequenceRecord if many else TrialRecord)(self.count, experiment, scenario, Observation())
         self.monitor = Monitor(self.bus, {*SERVICES, "router"})
         try:
             await self._stage(rec, scenario, experiment, weights, persist, overwrite)
             watch = self._watch(rec.observation)  # subscribed now, before the demonstration is asked for
             try:
-                await self._observe_and_act(rec, execute)
+                await (sequence.observe_and_act(self, rec, execute) if many else self._observe_and_act(rec, execute))
             finally:
                 watch.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -332,7 +336,7 @@ class Trial:
                             Ack, to.stage)
         await self._request("resetting the twin", k.twin_reset, Reset(), Ack, to.stage)
         start = TrialStart(trial=rec.trial, experiment=experiment, weights=weights, persist=persist,
-                           overwrite=overwrite)
+                           overwrite=overwrite, acts=len(scenario.sequence))
         await self._request("starting the trial on tracking", k.tracking_trial, start, Ack, 10.0)
         started = await self._request("starting the trial on cognition", k.cognition_trial, start, TrialStarted, 10.0)
         self.incarnation = started.incarnation
