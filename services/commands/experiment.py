@@ -32,11 +32,19 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
 
 
 def format_report(r: dict) -> str:
+    """One line per trial; a sequence (issue 16: `acts` in the report) adds one line per act."""
     o, d, out = r["observed"], r["decision"], r["outcome"]
-    return (f"{r['experiment']}: observed {o['grip']}/{o['transport']}/{o['goal']}, decided "
+    line = (f"{r['experiment']}: observed {o['grip']}/{o['transport']}/{o['goal']}, decided "
             f"{d['goal']} {d['grip']}+{d['transport']} at t={d['t_decision']}, placed at {out['placed_at']} "
             f"({out['collisions']} collisions): {'success' if out['success'] else 'failure'} "
             f"[{r['wall_s']} s]")
+    for a in r.get("acts", []):
+        s, dd = a["shown"], a["decision"]
+        line += (f"\n  act {a['act']}: shown {s['object']} {s['grip']}+{s['transport']} to {s['goal']}"
+                 f"{' (hidden after the grasp)' if s['occlusion'] != 'none' else ''}, decided {dd['object']} "
+                 f"{dd['grip']}+{dd['transport']} to {dd['goal']}: {'success' if a['success'] else 'failure'}"
+                 f"{': ' + a['why'] if a['why'] else ''}")
+    return line
 
 
 def telemetry_env(env=os.environ) -> dict[str, str]:

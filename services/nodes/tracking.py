@@ -2,7 +2,9 @@
 
 `FrameTracker` is the logic (no bus): it decodes each Frame, pairs left and right by frame index, and
 runs services.vision's pipeline on each pair. The first good pair gives the scene (the object at rest,
-the markers in view); every later pair adds to the demonstration and yields an Evidence. TrialStart
+the markers in view); every later pair adds to the demonstration and yields an Evidence. With several
+objects in view (issue 16) the scene has each (Scene.objects) and the evidence is per act
+(services.vision.sequence.SequenceTracker: Evidence.act, its object's colour and verdicts). TrialStart
 (queryable tracking/trial) forgets scene and demonstration; a FrameAck per stereo index bounds an
 unpaced twin. Bad frames never
 stop it: each kind is counted in `counters` (dropped: a pair never completed because a newer index
@@ -44,6 +46,7 @@ from bus.semantic import image_size
 from services.vision.errors import CalibrationError, VisionError
 from services.vision.pipeline import DemonstrationTracker, palette_segmenter, scene_from_frame
 from services.vision.scene import Apparatus, SceneEstimate
+from services.vision.sequence import SequenceTracker, objects_in_frame
 from services.vision.stereo import PinholeCamera, StereoRig
 
 log = logging.getLogger(__name__)
@@ -73,16 +76,20 @@ def rig_from_infos(left: CameraInfo, right: CameraInfo) -> StereoRig:
     return StereoRig(cams[0], cams[1])
 
 
-def scene_message(s: SceneEstimate, t: float) -> Scene:
+def scene_message(s: SceneEstimate, t: float, objects: dict | None = None) -> Scene:
     """The estimate as the bus carries it: what the planner plans on (planner.workspace via
-    services/nodes/planner.py) and cognition reads its targets from."""
+    services/nodes/planner.py) and cognition reads its targets from; `objects` (colour -> (centre,
+    size), services.vision.sequence.objects_in_frame) every object seen (issue 16)."""
+    objects = objects or {}
     return Scene(t=t, bridge_position=list(s.bridge_position), bar_height=s.bar_height, bar_top=s.bar_top,
                  targets={g: [*v.position, v.height] for g, v in s.targets.items()},
                  object_position=None if s.object_position is None else list(s.object_position),
                  object_color=s.object_color, markers_seen=s.markers_seen, deck=list(s.bridge_x),
                  pillars={side: list(p) for side, p in s.pillars.items()},
                  target_sizes={g: list(s.target_size) for g in s.targets},
-                 object_size=None if s.object_size is None else list(s.object_size), bar=s.bar)
+                 object_size=None if s.object_size is None else list(s.object_size), bar=s.bar,
+                 objects={c: list(p) for c, (p, _) in objects.items()},
+                 object_sizes={c: list(z) for c, (_, z) in objects.items()})
 
 
 @dataclass(frozen=True)
@@ -115,6 +122,8 @@ class FrameTracker:
         self.counters: Counter[str] = Counter()
         self.scene: SceneEstimate | None = None
         self.demo: DemonstrationTracker | None = None
+        self.objects: dict = {}  # every object seen in the first pair (issue 16), colour -> (centre, size)
+        self.sequence: SequenceTracker | None = None  # with several objects: evidence per act
         self._pending: dict[str, tuple[int, float, np.ndarray]] = {}
         self.activity = "idle"
         self.capture: dict[int, tuple[np.ndarray, np.ndarray]] | None = None  # pairs kept, not tracked
@@ -143,11 +152,15 @@ class FrameTracker:
     def reset(self) -> None:
         """Forget the scene and the demonstration (a new trial)."""
         self.scene, self.demo, self._pending = None, None, {}
+        self.objects, self.sequence = {}, None
 
     def _start(self, t: float, left: np.ndarray, right: np.ndarray) -> None:
         try:
             self.scene = scene_from_frame(self.rig, self.segmenter, left, right, self.apparatus, t)
             self.demo = DemonstrationTracker(self.rig, self.segmenter, self.scene, self.apparatus)
+            self.objects = objects_in_frame(self.rig, self.segmenter, left, right, self.apparatus)
+            if len(self.objects) > 1:
+                self.sequence = SequenceTracker(self.rig, self.segmenter, self.scene, self.apparatus, self.objects)
         except VisionError as exc:
             self.counters["no_scene"] += 1
             log.debug("no scene at t = %.2f: %s", t, exc)
@@ -202,8 +215,13 @@ class FrameTracker:
             self._start(t, left, right)
             if self.scene is None:
                 return None
-        obs = self.demo.add(t, left, right)
-        c = self.demo.classify()
+        act = 0
+        if self.sequence is not None:  # several objects: the verdicts of the act the hand is at (issue 16)
+            view = self.sequence.add(t, left, right)
+            obs, c, act = view.observation, view.classification, view.act
+        else:
+            obs = self.demo.add(t, left, right)
+            c = self.demo.classify()
         self.last = (obs, left, right)  # for telemetry (services/telemetry/recording.py)
         hand, obj = obs.hand(), obs.position("object")
         return Evidence(t=t, index=index,
@@ -211,7 +229,7 @@ class FrameTracker:
                         transport=c.transport.label, transport_confidence=c.transport.confidence,
                         transport_visible=c.transport.visible,
                         goal=c.goal.label, goal_confidence=c.goal.confidence, goal_visible=c.goal.visible,
-                        color=c.color.label, color_confidence=c.color.confidence,
+                        color=c.color.label, color_confidence=c.color.confidence, act=act,
                         hand=None if hand is None else [float(v) for v in hand],
                         object=None if obj is None else [float(v) for v in obj])
 
@@ -310,7 +328,7 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
     async def scene_reply(_: SceneQuery):
         if tracker.scene is None:
             raise VisionError("no scene estimated yet (no stereo pair with the markers in view)")
-        return scene_message(tracker.scene, 0.0)
+        return scene_message(tracker.scene, 0.0, tracker.objects)
 
     async def trial_start(req: TrialStart) -> Ack:
         tracker.reset()  # the next good pair gives the new trial's scene
@@ -382,7 +400,7 @@ async def serve(bus, tracker: FrameTracker, save_to: str | None = None, telemetr
             log.info("frames: %s", dict(tracker.counters))
         if tracker.scene is not None and tracker.scene is not published:
             published = tracker.scene
-            await bus.publish(keys.tracking_scene, scene_message(tracker.scene, frame.t))
+            await bus.publish(keys.tracking_scene, scene_message(tracker.scene, frame.t, tracker.objects))
         if evidence is not None:
             await bus.publish(keys.tracking_evidence, evidence)
             if telemetry is not None and tracker.last is not None:

@@ -1,0 +1,74 @@
+"""Vision of a two-act sequence rendered by the twin (issue 16): both objects found by colour, the acts
+opened by the hand in the demonstrated order, each act's verdicts from its own object, occlusion per act."""
+
+import numpy as np
+import pytest
+
+from services.protocol.experiments import preset
+from services.vision.scene import Apparatus
+from services.vision.sequence import SequenceTracker, objects_in_frame
+from twin.scenario import default
+
+FPS = 6.0
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    """The sequence-infer test demonstration (act 0 in full, act 1 hidden after its grasp) at 640 x 480,
+    with the cameras' true parameters (calibration is tested elsewhere)."""
+    pytest.importorskip("sapien")
+    from services.vision.stereo import PinholeCamera, StereoRig
+    from twin.cameras import StereoCameras, occluder_pose
+    from twin.cameras import StereoRig as TwinRig
+    from twin.demonstrator import Demonstrator
+    from twin.world import World
+
+    scenario = preset("sequence-infer", default())[-1]
+    world = World(scenario)
+    twin_rig = TwinRig(width=640, height=480)
+    cams = StereoCameras(world.scene, twin_rig)
+    p = cams.parameters()
+    rig = StereoRig(*(PinholeCamera(n, p[n].K, p[n].distortion, p[n].pose, p[n].width, p[n].height)
+                      for n in ("left", "right")))
+    first = cams.capture()
+    actor = Demonstrator(world, occluder_pose(twin_rig))
+    plan = actor.start()
+    steps = max(1, round(1.0 / FPS / world.dt))
+    frames = []
+    for t in np.arange(0.0, plan.duration + 0.5, 1.0 / FPS):
+        actor.update(float(t))
+        world.step(steps)
+        im = cams.capture()
+        frames.append((float(t), im["left"], im["right"]))
+    return scenario, rig, first, frames, plan
+
+
+def test_both_objects_are_found_by_colour(rendered, segmenter):
+    scenario, rig, first, _, _ = rendered
+    seen = objects_in_frame(rig, segmenter, first["left"], first["right"], Apparatus.of(scenario))
+    assert set(seen) == {"red", "blue"}
+    for o in scenario.objects:
+        centre, size = seen[o.color]
+        assert np.linalg.norm(np.subtract(centre[:2], o.position)) < 0.02, (o.color, centre)
+        assert size == pytest.approx(o.size)
+
+
+def test_each_act_has_its_object_and_its_own_verdicts(rendered, segmenter):
+    from services.vision.pipeline import scene_from_frame
+
+    scenario, rig, first, frames, plan = rendered
+    ap = Apparatus.of(scenario)
+    scene = scene_from_frame(rig, segmenter, first["left"], first["right"], ap)
+    tracker = SequenceTracker(rig, segmenter, scene, ap, objects_in_frame(rig, segmenter, first["left"],
+                                                                          first["right"], ap))
+    views = [(t, tracker.add(t, left, right)) for t, left, right in frames]
+    assert tracker.order == ["red", "blue"]
+    opened = next(t for t, v in views if v.act == 1)
+    assert plan.starts[1] < opened <= plan.grasp_time_of(1) + 1.0 / FPS  # at act 1's grasp, not before act 1
+    last = {v.act: v for _, v in views}
+    a0, a1 = last[0].classification, last[1].classification
+    assert last[0].color == "red" and last[1].color == "blue"
+    assert (a0.grip.label, a0.transport.label) == ("PG", "AT")
+    assert a0.goal.label in ("high", None)  # the high target's marker may be hidden (tests/vision)
+    assert a1.grip.label == "FG" and a1.grip.visible
+    assert not a1.transport.visible and not a1.goal.visible  # act 1 is hidden after its grasp
