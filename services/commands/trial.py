@@ -5,7 +5,7 @@ running stack (`mirrorfield up -d`), as a client of its router: the robot watche
 and the ARCHITECTURE.md section 6 report comes back (`experiment` is "trial"). `--links` says what cognition
 starts from: naive, the links of the last `train` for this cell (`trained`, the default; train runs first
 when there are none), or what it holds (`keep`). `--viapoint` adds the via-point imitator's copy of the same
-observation. A scenario whose demonstration the demonstrator cannot play is refused before anything moves.
+observation (for a sequence, act by act: services/protocol/sequence.imitate). A scenario whose demonstration the demonstrator cannot play is refused before anything moves.
 Exit 0 when the trial ran, whatever the robot did; 1 with a one-line error when it could not run.
 """
 
@@ -35,7 +35,7 @@ async def _run(args: argparse.Namespace, scenario) -> dict:
     from bus.config import BusConfig
     from bus.session import open_bus
     from services.commands.topic import tool_config
-    from services.protocol import viapoint
+    from services.protocol import sequence, viapoint
     from services.protocol.trial import Trial
     from services.telemetry.sink import Telemetry, TelemetryConfig
 
@@ -46,7 +46,9 @@ async def _run(args: argparse.Namespace, scenario) -> dict:
             await trial.ready(args.timeout)
             rec = await run_demonstration(trial, scenario, args.links)
             report = rec.report()
-            if args.viapoint:
+            if args.viapoint and isinstance(rec, sequence.SequenceRecord):  # issue 16: act by act
+                report["viapoint"] = [a.row() for a in await sequence.imitate(trial, rec)]
+            elif args.viapoint:
                 report["viapoint"] = (await viapoint.imitate(trial, rec)).row()
             return report
     finally:
@@ -71,7 +73,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report))
     else:
         print(format_report(report))
-        if "viapoint" in report:
+        if isinstance(report.get("viapoint"), list):  # a sequence: one line per act
+            for v in report["viapoint"]:
+                print(f"via-point imitator, act {v['act']}: {'success' if v['success'] else 'failure'}"
+                      f"{': ' + v['why'] if v['why'] else ''}")
+        elif "viapoint" in report:
             v = report["viapoint"]
             print(f"via-point imitator: {'success' if v['outcome']['success'] else 'failure'}"
                   f"{': ' + v['why'] if v['why'] else ''}")

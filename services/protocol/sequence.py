@@ -199,3 +199,100 @@ async def _execute_act(trial, rec: SequenceRecord, a: ActRecord) -> Outcome:
     await trial.event(rec, "executed", f"act {a.act}: {placed}; {outcome.collisions} collisions", act=a.act,
                       contacts=list(outcome.contacts), duration=outcome.duration)
     return outcome
+
+
+# ---------------------------------------------------------------- the via-point imitator, act by act
+
+
+@dataclass
+class ViaPointAct:
+    """The via-point imitator's copy of one act: what it saw (services.protocol.viapoint.SeenPath) of the
+    object vision named for the act, and what the physics did with it."""
+
+    act: int
+    color: str | None
+    path: object  # viapoint.SeenPath
+    shown_goal: str
+    shown_object: str
+    ik: str = ""
+    outcome: Outcome | None = None
+
+    @property
+    def success(self) -> bool:
+        return ActRecord(self.act, {"object": self.shown_object, "goal": self.shown_goal},
+                         outcome=self.outcome).success
+
+    def why(self) -> str:
+        if not self.path.complete:
+            return f"nothing to follow: {self.path.missing}"
+        if self.ik:
+            return self.ik
+        if self.outcome is None:
+            return "not tried: an earlier act failed"
+        return "" if self.success else judged(ActRecord(self.act, {"object": self.shown_object,
+                                                                   "goal": self.shown_goal}, outcome=self.outcome))
+
+    def row(self) -> dict:
+        return {"act": self.act, "object": self.color, "copied": {"grip": self.path.grip, "end": self.path.end},
+                "success": self.success, "why": self.why()}
+
+
+def seen_paths(evidence, n: int) -> list[tuple[str | None, object]]:
+    """Per act 0..n-1: the object vision named for it (Evidence.color) and the path it saw of it
+    (services.protocol.viapoint.demonstrated_path over that act's Evidence only)."""
+    from services.protocol import viapoint
+
+    out = []
+    for k in range(n):
+        mine = [ev for ev in evidence if ev.act == k]
+        color = next((ev.color for ev in reversed(mine) if ev.color is not None), None)
+        path = viapoint.demonstrated_path(mine) if mine else viapoint.SeenPath(None, missing="the act was not seen")
+        out.append((color, path))
+    return out
+
+
+async def imitate(trial, rec: SequenceRecord) -> list[ViaPointAct]:
+    """The via-point imitator beside the robot on a sequence: it follows each act's seen path in turn, act
+    0 from HOME after a reset, each later act from where the last ended (resumed), with the other objects
+    it has not moved as obstacles where vision saw them; where an act was hidden there is nothing to
+    follow and the sequence ends there (as the robot's does at a failed act)."""
+    import asyncio
+
+    from planner import follow, robot
+    from planner.collision import scene_from
+    from services.nodes.planner import act_workspace_from_scene
+    from services.protocol import viapoint
+
+    evidence = [ev for _, ev in rec.observation.evidence]
+    shown_acts = shown(rec.scenario)
+    acts = [ViaPointAct(k, c, p, s["goal"], s["object"]) for k, ((c, p), s) in
+            enumerate(zip(seen_paths(evidence, len(shown_acts)), shown_acts))]
+    perceived = rec.observation.scene or await plan_client.perceived_scene(trial.bus)
+    model = robot.load_or_default()
+    start, moved = trial.start_posture(), set()
+    for a in acts:
+        if not a.path.complete or a.color is None or a.color not in perceived.objects:
+            if a.path.complete:
+                a.ik = f"vision named no object it saw for act {a.act}"
+            break
+        unmoved = replace(perceived, objects={c: p for c, p in perceived.objects.items() if c not in moved})
+        scene = scene_from(act_workspace_from_scene(unmoved, a.color, {}), object_at=None)
+        size = tuple(perceived.object_sizes.get(a.color) or rec.scenario.object_of(a.color).size)
+        result = await asyncio.to_thread(follow.follow_act, model, a.path.grip, size, a.path.approach,
+                                         a.path.carried, a.path.withdraw, start, scene)
+        if not result.ok:
+            a.ik = result.reason
+            break
+        traj = replace(viapoint.trajectory_message(result.trajectory, trial.sim_t), object=a.color,
+                       resume=a.act > 0)
+        if a.act == 0:
+            await trial._request("resetting the twin", trial.keys.twin_reset, Reset(), Ack, trial.timeouts.stage)
+        a.outcome = await trial._request(f"via-point act {a.act} on the twin", trial.keys.twin_execute, traj,
+                                         Outcome, trial.timeouts.execute)
+        trial.sim_t = a.outcome.t
+        if not a.success:
+            break
+        start, moved = np.asarray(result.trajectory.q)[-1], moved | {a.color}
+    await trial.event(rec, "result", "via-point imitator: " + "; ".join(
+        f"act {a.act}: {a.why() or 'success'}" for a in acts), viapoint=[a.row() for a in acts])
+    return acts

@@ -275,3 +275,46 @@ async def test_a_two_act_sequence_end_to_end_through_the_planner_and_the_physics
     assert rec.success, rows
     assert rows[1]["outcome"]["placed"] == {"red": "high", "blue": "low"}
     assert rows[0]["outcome"]["collisions"] == 0 and rows[1]["outcome"]["collisions"] == 0
+
+
+# ---------------------------------------------------------------- the via-point imitator's view, per act
+
+
+def evidence_of(scenario, dt: float = 0.1):
+    """The Evidence a perfect tracker would publish for `scenario`'s sequence (the demonstrator's truth):
+    each act's hand and object tracks, hidden after the grasp where the act is occluded."""
+    from bus.messages import Evidence
+    from twin import demo_sequence
+
+    sp = demo_sequence.plan(scenario)
+    out = []
+    for i, t in enumerate(np.arange(0.0, sp.duration, dt)):
+        k, u = sp.local(float(t))
+        p, a = sp.plans[k], scenario.sequence[k]
+        held = [s for s in p.segments if s.holding]
+        grasped, released = held[0].t0, held[-1].t1
+        obj = p.object_pose(min(max(u, grasped), released - 1e-6))[:3, 3]
+        hidden = a.occlusion == "after-grasp" and u >= p.grasp_time
+        seen = u >= p.grasp_time
+        out.append(Evidence(t=float(t), index=i, grip=a.grip if seen else None, grip_confidence=1.0 if seen else 0.0,
+                            grip_visible=seen, transport=None, transport_confidence=0.0, transport_visible=False,
+                            goal=None, goal_confidence=0.0, goal_visible=False, color=a.object, color_confidence=1.0,
+                            hand=None if hidden else [float(v) for v in p.hand_pose(u)[:3, 3]],
+                            object=None if hidden else [float(v) for v in obj], act=k))
+    return out
+
+
+def test_the_imitator_sees_each_act_apart_and_nothing_to_follow_where_hidden():
+    from services.protocol.sequence import seen_paths
+    from twin import layout
+
+    sc = sequence_scenario("sequence-infer")
+    (c0, p0), (c1, p1) = seen_paths(evidence_of(sc), 2)
+    assert (c0, c1) == ("red", "blue")
+    assert p0.complete and p0.grip == "PG"
+    high = layout.place_position(sc, "high")
+    assert np.linalg.norm(np.subtract(p0.end, high)) < 0.03  # act 0's copy ends on the high target
+    assert not p1.complete and "no path to follow" in p1.missing
+    # shown in full, both acts have a path
+    full = preset("sequence-train", default())[0]
+    assert all(p.complete for _, p in seen_paths(evidence_of(full), 2))
