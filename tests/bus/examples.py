@@ -62,7 +62,8 @@ def _overrides() -> dict[str, dict[str, Any]]:
             "Scene": {"bridge_position": [0.55, 0.0], "object_position": [0.55, -0.25, 0.04],
                       "targets": {"high": [0.55, 0.22, 0.12], "low": [0.62, 0.22, 0.0]},
                       "pillars": {"left": [0.5, 0.18, 0.62, 0.22], "right": [0.5, -0.22, 0.62, -0.18]},
-                      "target_sizes": {"high": [0.1, 0.1], "low": [0.1, 0.1]}, "object_size": [0.05, 0.05, 0.08]},
+                      "target_sizes": {"high": [0.1, 0.1], "low": [0.1, 0.1]}, "object_size": [0.05, 0.05, 0.08],
+                      "objects": {"red": [0.55, -0.25, 0.04]}, "object_sizes": {"red": [0.05, 0.05, 0.08]}},
             "FieldSnapshot": {"fields": ["PFC", "F5"]}}
 
 
