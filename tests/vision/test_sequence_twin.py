@@ -72,3 +72,19 @@ def test_each_act_has_its_object_and_its_own_verdicts(rendered, segmenter):
     assert a0.goal.label in ("high", None)  # the high target's marker may be hidden (tests/vision)
     assert a1.grip.label == "FG" and a1.grip.visible
     assert not a1.transport.visible and not a1.goal.visible  # act 1 is hidden after its grasp
+
+
+def test_tracking_publishes_every_object_and_evidence_per_act(rendered):
+    from services.nodes.tracking import FrameTracker, scene_message
+
+    scenario, rig, first, frames, _ = rendered
+    tracker = FrameTracker(rig, Apparatus.of(scenario))
+    assert tracker._pair(0, 0.0, first["left"], first["right"]) is not None
+    scene = scene_message(tracker.scene, 0.0, tracker.objects)
+    assert set(scene.objects) == {"red", "blue"} and scene.object_sizes["blue"] == pytest.approx([0.05, 0.05, 0.08])
+    evidence = [tracker._pair(i + 1, t, left, right) for i, (t, left, right) in enumerate(frames)]
+    acts = [(ev.act, ev.color) for ev in evidence if ev is not None]
+    assert acts[-1] == (1, "blue") and (0, "red") in acts
+    assert [a for a, _ in acts] == sorted(a for a, _ in acts)  # acts only ever open, in order
+    last1 = [ev for ev in evidence if ev is not None and ev.act == 1][-1]
+    assert last1.grip == "FG" and not last1.goal_visible
