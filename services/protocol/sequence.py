@@ -165,6 +165,9 @@ async def _plan_act(trial, rec: SequenceRecord, a: ActRecord, start: np.ndarray,
     try:  # the perceived scene of this trial (every object tracking saw), never the scenario
         if obs.scene is None:
             obs.scene = await trial.guarded("asking tracking for its scene", plan_client.perceived_scene(trial.bus))
+        if d.object not in obs.scene.objects:
+            seen = ", ".join(sorted(obs.scene.objects)) or "none"
+            raise plan_client.NoScene(f"the {d.object} object was not seen (objects seen: {seen})")
         a.plan = await trial.guarded(f"covert planning of act {a.act}", plan_client.plan(
             trial.bus, obs.scene, start, d.goal, d.grip, d.transport, t=trial.sim_t, timeout=trial.timeouts.plan,
             reinforce=True, object=d.object, placed=dict(placed)))

@@ -176,6 +176,15 @@ async def test_a_wrong_object_or_goal_is_judged_from_where_the_objects_rest():
 
 
 @pytest.mark.asyncio
+async def test_an_object_vision_did_not_see_is_a_failed_plan_not_a_crash():
+    sc = sequence_scenario()
+    cell, rec = await run_with({}, sc, script(sc, act1=dict(obj="green")))
+    assert rec.acts[0].success and not rec.acts[1].success
+    assert rec.acts[1].why == "no plan: perception: the green object was not seen (objects seen: blue, red)"
+    assert len(cell.requests) == 1  # the planner was not asked
+
+
+@pytest.mark.asyncio
 async def test_a_failed_plan_names_the_act_and_stops_the_sequence():
     cell, rec = await run_with({"plan_fails_at": 1}, sequence_scenario())
     assert rec.acts[0].success and not rec.acts[1].success
