@@ -72,10 +72,27 @@ class SequenceRecord(TrialRecord):
         return bool(self.acts) and all(a.success for a in self.acts)
 
     def report(self) -> dict:
+        """The single-act report of act 0 (its `observed` from act 0's evidence only) plus one row per act,
+        each with what vision saw of that act (Evidence.act)."""
         out = super().report()
-        out["acts"] = [a.row() for a in self.acts]
+        evidence = [ev for _, ev in self.observation.evidence]
+        out["observed"] = observed(evidence, 0)
+        out["acts"] = [a.row() | {"observed": observed(evidence, a.act)} for a in self.acts]
         out["outcome"]["success"] = self.success
         return out
+
+
+def observed(evidence, act: int) -> dict:
+    """The last visible label of each verdict in act `act`'s Evidence (None where vision never saw it)."""
+    out = {"grip": None, "transport": None, "goal": None}
+    for ev in evidence:
+        if ev.act != act:
+            continue
+        for k in out:
+            label, visible = getattr(ev, k), getattr(ev, f"{k}_visible")
+            if visible and label is not None:
+                out[k] = label
+    return out
 
 
 def judged(a: ActRecord) -> str:

@@ -88,9 +88,25 @@ class Cell:
 
     async def demo(self, req):
         self.calls.append("demo")
+        for ev in self.evidence():
+            await self.bus.publish(self.bus.keys.tracking_evidence, ev)
         for d in self.decisions:
             await self.bus.publish(self.bus.keys.cognition_decision, d)
         return DemoDone(t=20.0, duration=14.0, placed_at="high", frames=140)
+
+    def evidence(self) -> list:
+        """What vision saw, per act: the demonstrated labels, hidden after the grasp where occluded."""
+        from bus.messages import Evidence
+
+        out = []
+        for k, a in enumerate(self.scenario.sequence):
+            hidden = a.occlusion == "after-grasp"
+            out.append(Evidence(t=1.0 + k, index=k, grip=a.grip, grip_confidence=0.9, grip_visible=True,
+                                transport=None if hidden else a.transport, transport_confidence=0.9,
+                                transport_visible=not hidden, goal=None if hidden else a.goal, goal_confidence=0.9,
+                                goal_visible=not hidden, color=a.object, color_confidence=1.0, hand=None,
+                                object=None, act=k))
+        return out
 
     async def plan(self, req: PlanRequest):
         self.requests.append(req)
@@ -141,6 +157,9 @@ async def test_a_sequence_runs_every_act_in_a_chain_and_judges_each():
     assert [a["success"] for a in report["acts"]] == [True, True] and report["outcome"]["success"]
     assert report["acts"][1]["shown"]["occlusion"] == "after-grasp"
     assert report["acts"][1]["outcome"]["placed"] == {"red": "high", "blue": "low"}
+    # what vision saw, per act: act 0 in full, act 1 its grasp only
+    assert report["observed"] == report["acts"][0]["observed"] == {"grip": "PG", "transport": "AT", "goal": "high"}
+    assert report["acts"][1]["observed"] == {"grip": "FG", "transport": None, "goal": None}
 
 
 @pytest.mark.asyncio
