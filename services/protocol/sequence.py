@@ -131,12 +131,12 @@ async def observe_and_act(trial, rec: SequenceRecord, execute: bool) -> None:
     wall = time.perf_counter()
     await trial.event(rec, "demonstration", f"playing {n} acts")
     rec.demo = await trial._request("playing the demonstration", k.twin_demo, PlayDemo(), DemoDone, to.demo)
-    trial.sim_t = rec.demo.t
+    trial.sim_t = obs.demo_end = rec.demo.t
     step = "waiting for cognition's decisions"
     await trial.guarded(step, trial._settled(obs))
     trial.check_incarnation(step, obs)
     rec.walls["demonstration"] = time.perf_counter() - wall
-    per_act = decisions_by_act(obs.decisions, n)
+    per_act = decisions_by_act(obs.held(), n)  # what the model held while it played (Observation.held)
     rec.decision = per_act[0]
     for a, d in zip(rec.acts, per_act):
         a.decision = d
