@@ -56,8 +56,11 @@ def test_the_report_has_the_contract_shape_and_success_needs_the_demonstrated_go
 
 
 def test_each_experiment_sets_only_the_demonstration_and_train_comes_first():
-    # the paper's protocol; cue-inference (issue 12) and infer-goal-pg (its PG mirror) are extra presets
-    assert PROTOCOL[0] == "train" and set(PROTOCOL) == set(EXPERIMENTS) - {"cue-inference", "infer-goal-pg"}
+    # the paper's protocol; cue-inference (issue 12), infer-goal-pg (its PG mirror) and the sequences (issue 16,
+    # tests/e2e/test_sequence_trial.py) are extra presets
+    sequences = {n for n, e in EXPERIMENTS.items() if any("acts" in d for d in e.demonstrations)}
+    assert sequences == {"sequence-train", "sequence-infer", "sequence-order"}
+    assert PROTOCOL[0] == "train" and set(PROTOCOL) == set(EXPERIMENTS) - {"cue-inference", "infer-goal-pg"} - sequences
     assert [EXPERIMENTS[n].weights for n in PROTOCOL] == ["naive", "naive", "links", "links"]
     assert EXPERIMENTS["infer-goal-pg"].demonstrations[0] == dict(grip="PG", transport="AT", goal="high", bar=True,
                                                                   occlusion="after-grasp")
@@ -67,6 +70,8 @@ def test_each_experiment_sets_only_the_demonstration_and_train_comes_first():
                                                                   occlusion="none")
     base = scenario_from(None, 7)
     for e in EXPERIMENTS.values():
+        if e.name in sequences:
+            continue
         for demo in e.demonstrations:
             demo = dict(demo)
             color = demo.pop("color", None)     # cue-inference also sets the object's colour, nothing else
