@@ -1,7 +1,7 @@
 """`mirrorfield bench e2e --json`: the whole protocol through the stack (one process per service), timed.
 
 Keys:
-    protocol_wall_s          train + the three experiments, wall s (target < 180 on 2 cores)
+    protocol_wall_s          train + the three experiments, wall s (target <= 30 on 2 quiet cores, issue 15)
     trial_wall_s             median over the three experiments of one trial's wall s (stage .. outcome)
     observe_to_decision_ms   infer-goal: wall ms from the frame in which the grasp became classifiable
                              (its arrival from the twin) to the published complete decision; there the
@@ -23,10 +23,12 @@ Keys:
     decision_streams         per trial, a digest of its Decision stream in sim time (`decision_stream`): two
                              runs (or MF_COGNITION_LOOKAHEAD=0 and 1) decided the same when they are equal
     load_average             the 1-min load average before and after the run (the figures depend on it)
-Measured (2 shared cores, load average ~5.5 from other work, 2026-12-13): protocol_wall_s 114,
-trial_wall_s 20.4, observe_to_decision_ms 437 (infer-goal; the fields need ~2 frames of sim time after
-the grasp and an unpaced frame costs ~195 ms), decisive_frame_to_decision_ms 80, frame_to_evidence_ms 49,
-evidence_to_decision_ms 10, plan_ms 2050, execute_wall_s 3.7 (executions rendered at 2 fps).
+Measured (2 shared cores, 2026-12-15, loaded by seven other engineers' stacks): before issue 15's work, load
+~10: protocol_wall_s 248.7, observe_to_decision_ms 530, plan_ms 6218, execute_wall_s 9.6; after it, load
+13-16: protocol_wall_s 176.6, plan_ms 0.3 (3 of 5 plans remembered; cold 5355 wall, ~0.8-1.7 s of CPU),
+execute_wall_s 2.1 (executions rendered at 0.5 fps), evidence_after_grasp 2 -> 1 with cognition's lookahead
+(the same decision_streams with MF_COGNITION_LOOKAHEAD 0 and 1). Rendering dominates under load: a 640x480
+stereo pair is ~60 ms of CPU and its frame_interval_ms grows with the load (345-737 ms at load 13-25).
 The stack is launched like `mirrorfield demo` does (unpaced twin bounded by tracking's acks); `quick`
 changes nothing but is accepted (the protocol is the benchmark).
 """
