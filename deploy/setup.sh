@@ -125,6 +125,10 @@ if "$venv/bin/python" -m pip show -q opencv-python >/dev/null 2>&1; then
     "opencv-python-headless==$("$venv/bin/python" -m pip show opencv-python-headless | awk '/^Version:/ {print $2}')"
 fi
 
+# Rerun's binaries phone home (anonymous usage analytics) unless told not to; nothing of this stack may reach
+# the internet at run time, so the user's rerun configuration says no (idempotent).
+"$venv/bin/rerun" analytics disable >/dev/null 2>&1 || say "could not turn rerun's analytics off (rerun analytics disable)"
+
 say "proving the renderer"
 "$venv/bin/python" "$here/deploy/check_render.py" || die "SAPIEN could not render; see the message above"
 say "ready: $venv"
