@@ -197,7 +197,16 @@ class ModelParams:
         shipped FieldParams()); each enters Eq. 1 scaled to the fields' own threshold distance and peak
         relative to this reference (cognition.scales), so a sweep of `fields.*` keeps every strength at
         the same fraction of its target's threshold.
-    operating region (issue 12; tests/cognition/test_region.py pins the edges): OPERATING_REGION_NOTE.
+    operating region (issue 12; tests/cognition/test_region.py pins the edges), with every input and
+        coupling normalised to its field's scales (cognition.scales), the cue link on tau_s_cue and
+        w_sts_pf = 2.3: `mirrorfield sweep --around 0.25`: the paper's checks (Fig. 3A/B, training, quiet,
+        experiments 1-3, cue) hold in 23 of the 24 one-at-a-time +-25 % sets; the 24th, A -25 %, leaves the
+        bistable regime (Amari: max W 11.7 < -h 12; the regime check says so). The late-seen goal's
+        override ("late") holds in 18 of 24 (fails at h +25 %, sigma -25 %, w_inhib -25 %, gain_pf_pfc
+        +25 %, eta +25 %). Joint +-15 % box, 200 random points (`--box 0.15 --samples 200`): the paper's
+        checks hold in 80.5 % (86.6 % of the 93 % in the regime; 7 % leave it: the gated layers cannot
+        hold a peak where A and sigma are both low), every check with "late" in 47.5 %. Before (kept
+        below): 14 of 24 and 10.8 % of 1000.
     operating region, before the normalisation (issue 12, kept for the record). `mirrorfield sweep --around
         0.25`: 14 of the 24 one-at-a-time +-25 % sets hold every check; theta_1, sigma, w_pf_f5,
         gain_pfc_pf and gain_pf_pfc hold at both ends, w_inhib, w_sts_pf, the cue gain and eta at one
