@@ -56,6 +56,11 @@ def _cue_balance(p: ModelParams) -> float:
         return cue_balance_per_site(replace(p, fields=ModelParams().fields))
 
 
+def _rows(rows: list[int]) -> slice | list[int]:
+    """`rows` as a slice when they are consecutive (a view of the state instead of a gathered copy)."""
+    return slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else rows
+
+
 def get_param(p: ModelParams, dotted: str):
     """ModelParams attribute by dotted name: 'fields.h', 'couplings.w_sts_pf', 'noise'."""
     obj = p
@@ -94,24 +99,29 @@ class BatchModel:
         k = p0.dt / tau
         self.h, self.hb = col_h, hb
         self._hb = hb.astype(f)[:, None, None]
-        self._omk = (1.0 - k).astype(f)[:, None, None]
+        # 1 - k as one number when the batch shares tau (a scalar multiply), else one full (B, L, n) array
+        # (full operands keep every ufunc on its contiguous SIMD loop: broadcasting a (B, 1, 1) or
+        # (B, L, 1) operand runs a short inner loop per row, some 2-3 times slower)
+        self._omk = (f.type(1.0 - k[0]) if np.all(k == k[0]) else
+                     np.ascontiguousarray(np.broadcast_to((1.0 - k).astype(f)[:, None, None], (B, L, n))))
         self._khb = k * hb                                   # v = hb u advances by k hb (du terms)
-        # g = tanh(v - c): row 0 for f2 (theta2), row 1 for f1 (theta1; -1e4 in a plain row, so f1 = 1:
-        # finite, because tanh(inf) takes a slow path)
+        # g = 1 + tanh(v - c) = 2 f: row 0 for f2 (theta2), row 1 for f1 (theta1; -1e4 in a plain row, so
+        # f1 = 1: finite, because tanh(inf) takes a slow path); c as a full array (see _omk)
         plain = {lay.row(x) for x in p0.plain_fields} | (set(range(L)) if not p0.fields.gated else set())
         c1 = np.repeat((hb * col("fields.theta1"))[:, None], L, axis=1)
         c1[:, sorted(plain)] = -1e4
         c2 = np.repeat((hb * col("fields.theta2"))[:, None], L, axis=1)
-        self._c = np.stack([c2, c1]).astype(f)[..., None]          # (2, B, L, 1)
-        # lateral: k hb f1 (K f2) = (1 + g1) J, J = k hb / 4 [g2, 1] @ [K ; (K 1)^T] (K symmetric)
+        self._c = np.ascontiguousarray(np.broadcast_to(np.stack([c2, c1]).astype(f)[..., None], (2, B, L, n)))
+        # lateral: k hb f1 (K f2) = (2 f1) J, J = k hb / 4 K (2 f2): one batched gemm (2 f2) @ M_b, M_b =
+        # k hb K_b / 4 (K symmetric), or one flat gemm when the whole batch shares its kernel
         d = np.arange(n)[:, None] - np.arange(n)[None, :]
         a_exc, sig, w_inh = col("fields.a_exc"), col("fields.sigma_exc"), col("fields.w_inhib")
         kern = a_exc[:, None, None] * np.exp(-(d[None] ** 2) / (2.0 * sig[:, None, None] ** 2)) - w_inh[:, None, None]
-        m = np.concatenate([kern, kern.sum(axis=2)[:, None, :]], axis=1)      # (B, n + 1, n)
-        self._m = _flush(0.25 * self._khb[:, None, None] * m, f)
+        self._m = _flush(0.25 * self._khb[:, None, None] * kern, f)                  # (B, n, n)
         # one kernel for the whole batch (e.g. noise seeds of one set): one flat product instead of B small
         self._m_shared = self._m[0] if np.all(self._m == self._m[:1]) else None
-        # the fixed pathway STS -> PF -> F5: maps shared, weights per element; <q, f2> = (sum q + <q, g2>) / 2
+        # the fixed pathway STS -> PF -> F5: maps shared, weights per element: pooled = (2 f2) Q, times
+        # k hb c / 2, then S = pooled P
         terms = fixed_terms(lay, p0.couplings)
         self._src = sorted({lay.row(t.source) for t in terms})
         self._tgt = sorted({lay.row(t.target) for t in terms})
@@ -123,7 +133,11 @@ class BatchModel:
             self._Q[rs * n:(rs + 1) * n, i] = t.q
             self._P[i, rt * n:(rt + 1) * n] = t.p
         self._Q, self._P = _flush(self._Q, f), _flush(self._P, f)
-        self._qsum = self._Q.sum(axis=0)
+        # source and target rows as slices where they are consecutive (views: no gather, no scatter)
+        self._src_at = _rows(self._src)
+        self._tgt_at = _rows(self._tgt)
+        self._pooled = np.empty((B, K), f)
+        self._s = np.empty((B, len(self._tgt) * n), f)
         self.C = np.array([[t.c for t in fixed_terms(lay, p.couplings)] for p in params])
         self._ck = (0.5 * self._khb[:, None] * self.C).astype(f)
         self.gains = {"PFC-PF": (col("couplings.gain_pfc_pf"), col("couplings.gain_pf_pfc")),
@@ -140,23 +154,23 @@ class BatchModel:
         # state v = hb u, buffers
         self._v = np.empty((B, L, n), f)
         self._v[...] = (hb * col_h)[:, None, None]
-        self._z = np.ones((2, B, L, n + 1), f)
-        self._zin = self._z[..., :n]
+        self._g = np.empty((2, B, L, n), f)                 # 2 f2 (row 0) and 2 f1 (row 1), contiguous
         self._j = np.empty((B, L, n), f)
         self._xi = np.empty((B, L, n), f)
         self._hext = np.zeros((B, L, n), f)
         self.ext = np.zeros((B, L, n))
         # learned links a(x, y) = sum_r c_r p_r(x) q_r(y) per element (Eq. 3 adds one term per window)
         self.links = {"PFC-PF": ("PF", "PFC", True), "CUE-PFC": ("PFC", "CUE", False)}
+        self._link_rows = {name: (lay.row(x), lay.row(y)) for name, (x, y, _) in self.links.items()}
         self.balance = {"PFC-PF": np.zeros(B), "CUE-PFC": np.array([_cue_balance(p) for p in params])}
         self._lp = {name: np.zeros((B, 0, n), f) for name in self.links}
         self._lq = {name: np.zeros((B, 0, n), f) for name in self.links}
         self._lc = {name: np.zeros((B, 0)) for name in self.links}
-        self._lconst: dict[str, np.ndarray] = {}
         self._set_link_coefficients()
         self.r = np.zeros(B)
         self._open = np.zeros(B, bool)
         self._above = np.zeros((B, 0), bool)
+        self._watch = np.empty((0, 0), self.dtype)
         self._since_refresh = 0
         self.steps = 0
         self.goals: tuple[Goal, ...] = ()
@@ -200,36 +214,29 @@ class BatchModel:
 
     def _euler(self) -> None:
         """One forward-Euler step of Eq. 1 for the whole batch, in v = beta u / 2 with constants folded."""
-        v, z, zin, j = self._v, self._z, self._zin, self._j
+        v, g, j = self._v, self._g, self._j
         B, L, n = v.shape
-        np.subtract(v[None], self._c, out=zin)
-        np.tanh(zin, out=zin)                                     # g2 = 2 f2 - 1, g1 = 2 f1 - 1
+        np.subtract(v[None], self._c, out=g)
+        np.tanh(g, out=g)
+        g += 1.0                                                  # g = 2 f2 (row 0) and 2 f1 (row 1)
+        f2, f1 = g[0], g[1]
         if self._m_shared is not None:                            # J = k hb / 2 (K f2)
-            np.matmul(z[0].reshape(B * L, n + 1), self._m_shared, out=j.reshape(B * L, n))
+            np.matmul(f2.reshape(B * L, n), self._m_shared, out=j.reshape(B * L, n))
         else:
-            np.matmul(z[0], self._m, out=j)
-        g1 = zin[1]
-        np.multiply(g1, j, out=g1)
+            np.matmul(f2, self._m, out=j)
+        f1 *= j                                                   # 2 f1 J = k hb f1 (K f2)
         v *= self._omk
         v += self._hext
-        v += j
-        v += g1                                                   # (1 + g1) J = k hb f1 (K f2)
-        g2 = zin[0]
-        pooled = g2[:, self._src].reshape(B, -1) @ self._Q
-        pooled += self._qsum
-        pooled *= self._ck
-        v[:, self._tgt] += (pooled @ self._P).reshape(B, len(self._tgt), n)
-        for name, (xf, yf, recip) in self.links.items():
-            if self._lc[name].shape[1] == 0:
-                continue
-            rx, ry = self.layout.row(xf), self.layout.row(yf)
-            p, q = self._lp[name], self._lq[name]
-            cx, cy, kx, ky, pe = self._lconst[name]
-            pool_y = np.einsum("brn,bn->br", q, g2[:, ry]) + ky
-            v[:, rx] += np.einsum("br,brn->bn", (pool_y * cx).astype(self.dtype), pe)
-            if recip:
-                pool_x = np.einsum("brn,bn->br", p, g2[:, rx]) + kx
-                v[:, ry] += np.einsum("br,brn->bn", (pool_x * cy).astype(self.dtype), q)
+        v += f1
+        src = f2[:, self._src_at]
+        np.matmul(src.reshape(B, -1), self._Q, out=self._pooled)
+        self._pooled *= self._ck
+        np.matmul(self._pooled, self._P, out=self._s)
+        v[:, self._tgt_at] += self._s.reshape(B, -1, n)
+        for row, src, y, e, out in self._lk_groups:           # the learned links, rank r per group
+            pool = np.vecdot(y, f2[:, None, src])               # (B, r): 2 c <q, f2> (c folded into y)
+            np.matmul(pool[:, None, :], e, out=out)              # (B, 1, n): sum_r pool_r e_r
+            v[:, row] += out[:, 0]
         if self._noisy:
             self._rng.standard_normal(out=self._xi, dtype=self.dtype)
             self._xi *= self._noise
@@ -245,17 +252,31 @@ class BatchModel:
                          self._lq[name].astype(float))
 
     def _set_link_coefficients(self) -> None:
-        """Folded coefficients of the learned terms: k hb gain c / 2, and the constant sums of p and q."""
-        for name in self.links:
+        """The learned terms folded for the step, grouped by (target row, source row) so that a step handles
+        a group in three calls: pool the source row's 2 f2 with c q (c = k hb gain c_r / 2 folded into q),
+        and add that times the output vectors e (p; balanced, p - balance sum(p), for CUE -> PFC) to the
+        target row."""
+        groups = []
+        for name, (_, _, recip) in self.links.items():
+            if self._lc[name].shape[1] == 0:
+                continue
             gxy, gyx = self.gains[name]
             c = self._lc[name]
-            cx = 0.5 * self._khb[:, None] * gxy[:, None] * c
-            cy = 0.5 * self._khb[:, None] * gyx[:, None] * c
-            p = self._lp[name]
-            psum = p.sum(axis=2)
-            pe = p if not self.balance[name].any() else _flush(
-                p - self.balance[name][:, None, None] * psum[:, :, None], self.dtype)
-            self._lconst[name] = (cx, cy, psum, self._lq[name].sum(axis=2), pe)
+            p, q = self._lp[name], self._lq[name]
+            pe = p if not self.balance[name].any() else p - self.balance[name][:, None, None] * p.sum(
+                axis=2, keepdims=True)
+            rx, ry = self._link_rows[name]
+            sides = [(rx, ry, q, 0.5 * self._khb[:, None] * gxy[:, None] * c, pe)]
+            if recip:
+                sides.append((ry, rx, p, 0.5 * self._khb[:, None] * gyx[:, None] * c, q))
+            for target, source, y, cy, e in sides:
+                groups.append((target, source, _flush(cy[:, :, None] * y, self.dtype), _flush(e, self.dtype),
+                               np.empty((self.B, 1, self.n), self.dtype)))
+        self._lk_groups = groups
+
+    def _set_hext(self) -> None:
+        """What a step adds that does not depend on the state: k hb (h + S_ext)."""
+        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext), self.dtype)
 
     # --- readout ----------------------------------------------------------------------------------------
     def _set_readout_sites(self) -> None:
@@ -292,10 +313,21 @@ class BatchModel:
         return self._v.reshape(self.B, -1)[:, self._idx].max(axis=2) > U_TH
 
     def _read(self, force: bool = False) -> None:
-        """Re-read the categories where some population crossed u_TH since the last step."""
-        above = self.above()
-        if not force and np.array_equal(above, self._above):
+        """Re-read the categories where some population crossed u_TH since the last step (the watch: one
+        gather of the readout windows' sites into a preallocated buffer, one compare, and the bytes of
+        the result against the last step's)."""
+        if self._watch.shape != (self.B, self._idx.size):
+            self._watch = np.empty((self.B, self._idx.size), self.dtype)
+            self._watch_above = np.empty((self.B, self._idx.size), bool)
+            self._watch_at = (np.arange(self.B)[:, None] * (self.L * self.n) + self._idx.reshape(1, -1)).ravel()
+            self._watch_bytes = b""
+        np.take(self._v.reshape(-1), self._watch_at, out=self._watch.reshape(-1))
+        np.greater(self._watch, U_TH, out=self._watch_above)
+        now = self._watch_above.tobytes()
+        if not force and now == self._watch_bytes:
             return
+        self._watch_bytes = now
+        above = self._watch_above.reshape(self.B, -1, self._idx.shape[1]).any(axis=2)
         self._above = above
         t = self.t
         for cat in CATEGORIES:
@@ -416,11 +448,11 @@ class BatchModel:
     def set_external(self, ext: np.ndarray) -> None:
         """Set the external input (B, fields, n) directly (Fig. 3 checks), until the next input change."""
         self.ext = np.asarray(ext, float).reshape(self._v.shape)
-        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext), self.dtype)
+        self._set_hext()
 
     def _update_inputs(self) -> None:
         self.ext = self.external_input()
-        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext), self.dtype)
+        self._set_hext()
 
     def reset_activity(self) -> None:
         """Between trials: fields at rest, evidence and cue cleared, R = 0; links and task kept."""
