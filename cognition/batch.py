@@ -170,7 +170,6 @@ class BatchModel:
         self.r = np.zeros(B)
         self._open = np.zeros(B, bool)
         self._above = np.zeros((B, 0), bool)
-        self._watch = np.empty((0, 0), self.dtype)
         self._since_refresh = 0
         self.steps = 0
         self.goals: tuple[Goal, ...] = ()
@@ -295,6 +294,7 @@ class BatchModel:
                 win = np.clip(np.arange(c - w, c + w + 1), 0, min(n - 1, c + w))
                 idx.append(self._rows[cat] * n + win)
         self._idx = np.array(idx, int).reshape(-1, 2 * w + 1) if idx else np.zeros((0, 2 * w + 1), int)
+        self._watch = np.empty((0, 0), self.dtype)     # the readout watch is rebuilt for these sites
         self._slices, start = {}, 0
         for cat in CATEGORIES:
             self._slices[cat] = slice(start, start + len(self._pops[cat]))
@@ -316,7 +316,7 @@ class BatchModel:
         """Re-read the categories where some population crossed u_TH since the last step (the watch: one
         gather of the readout windows' sites into a preallocated buffer, one compare, and the bytes of
         the result against the last step's)."""
-        if self._watch.shape != (self.B, self._idx.size):
+        if self._watch.shape[0] == 0:
             self._watch = np.empty((self.B, self._idx.size), self.dtype)
             self._watch_above = np.empty((self.B, self._idx.size), bool)
             self._watch_at = (np.arange(self.B)[:, None] * (self.L * self.n) + self._idx.reshape(1, -1)).ravel()

@@ -112,7 +112,8 @@ def _batched(quick: bool) -> dict:
             matches &= bool(np.abs(bt.u_end[b] - r.history[-1]).max() <= 0.03 * np.abs(r.history[-1]).max())
     return {"batch": batch, "batched_us_per_step": round(best * 1e6, 1), "batched_ns_per_site_step": round(ns, 2),
             "target_batched_ns_per_site_step": TARGET_BATCHED_NS, "meets_batched_target": ns <= TARGET_BATCHED_NS,
-            "batched_matches_single": bool(matches)}
+            "batched_matches_single": bool(matches), "batched_oracle_dtype": "float64",
+            "batched_dtype": str(bm.dtype)}
 
 
 def measure(quick: bool = False) -> dict:
