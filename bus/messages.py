@@ -461,6 +461,9 @@ class Evidence(Message):
     # Sequences (issue 16): which act of the demonstration (0-based) these verdicts are about; vision opens
     # act k + 1 when the hand grasps another object. `color` is that act's object.
     act: Annotated[int, Range(0, MAX_ACTS - 1)] = 0
+    # The goal is still to come in view (the object in view, not yet set down, no goal verdict yet):
+    # cognition holds the means seen until it is not (services/vision/classify.py, issue 12's race)
+    goal_pending: bool = False
 
     def validate(self) -> None:
         for name in ("hand", "object"):

@@ -229,7 +229,8 @@ class FrameTracker:
                         transport=c.transport.label, transport_confidence=c.transport.confidence,
                         transport_visible=c.transport.visible,
                         goal=c.goal.label, goal_confidence=c.goal.confidence, goal_visible=c.goal.visible,
-                        color=c.color.label, color_confidence=c.color.confidence, act=act,
+                        goal_pending=c.goal_pending, color=c.color.label, color_confidence=c.color.confidence,
+                        act=act,
                         hand=None if hand is None else [float(v) for v in hand],
                         object=None if obj is None else [float(v) for v in obj])
 

@@ -11,8 +11,19 @@
 - transport AT / BT from the path relative to the bar: the carried object's highest centre while it is
   over the bridge's x range (widened by `approach`): its bottom above the bar top is AT, its top under
   the bar underside BT; confidence is the clearance over `margin`, 0 for a path through the bar.
-- goal high / low from the distance of the set-down object's centre to each target's place position;
-  confidence 1 - d_near / d_far.
+- goal high / low, as early as it is visible (the paper's goal input, which races the means in the
+  fields): while the object is carried, from its heading: the horizontal direction it has moved since the
+  lift against the direction from its start to each target's place position; a verdict once it has moved
+  `heading_min` 0.08 m and the best target's angle is within `heading_cone` 20 deg and beats the next by
+  `heading_margin` 8 deg; confidence (margin / 25 deg, at most 1) times the fraction of the way covered,
+  so below 1 until the object is there. Once the object rests (its last three sightings within `rest`
+  0.005 m) the set-down rule decides: the distance of its centre to each target's place position,
+  confidence 1 - d_near / d_far. Directions from the lift, not the start: the hand occluding part of the
+  object shifts its centroid by up to 0.02 m for as long as it is held, the same at the lift as later.
+- goal pending: the goal is still to come in view (the object is in view, not yet set down, no goal
+  verdict yet): until the object is hidden for `hidden_frames` 3 frames in a row (the goal cannot be seen:
+  experiment 2's occluder) or comes to rest after the lift. Cognition holds the means it has seen until
+  then (services/nodes/cognition.py), so that the fields decide them under the goal's influence.
 - object colour: from the scene estimate (the object colour model with the largest blob).
 
 Each result is a `Verdict`; `visible` False (with label None) when the cameras never saw what it needs,
@@ -55,6 +66,11 @@ class ClassifierParams:
     min_samples: int = 2
     # A verdict below this confidence is "uncertain": reported, but not to be acted upon as certain.
     uncertain_below: float = 0.5
+    heading_min: float = 0.08
+    heading_cone: float = 20.0
+    heading_margin: float = 8.0
+    rest: float = 0.005
+    hidden_frames: int = 3
 
 
 @dataclass(frozen=True)
@@ -63,6 +79,7 @@ class Classification:
     transport: Verdict
     goal: Verdict
     color: Verdict
+    goal_pending: bool = False  # the goal is still to come in view (see the module docstring)
 
 
 def _conf(margin: float, full: float) -> float:
@@ -134,7 +151,7 @@ def classify_goal(obs: list[StereoObservation], scene: SceneEstimate, start: np.
     last = [x for x in last if x is not None]
     if len(last) < p.min_samples or not obs[-1].seen.get("object") or not obs[-1].seen["object"].visible:
         return Verdict.unseen()
-    return _goal_verdict(np.median(last, axis=0), scene, object_height, len(last), p)
+    return _goal_rules(last, obs[lift].position("object"), start, scene, object_height, p)
 
 
 def _goal_verdict(x: np.ndarray, scene: SceneEstimate, object_height: float, samples: int,
@@ -151,6 +168,51 @@ def _goal_verdict(x: np.ndarray, scene: SceneEstimate, object_height: float, sam
     return Verdict(near, float(np.clip(1.0 - d[near] / max(far, 1e-9), 0.0, 1.0)), True, samples)
 
 
+def _at_rest(last: list[np.ndarray], p: ClassifierParams) -> bool:
+    """The last three sightings within `rest` of their median: the object is set down (or not yet moved)."""
+    if len(last) < 3:
+        return False
+    tail = np.array(last[-3:])
+    return bool(np.max(np.linalg.norm(tail - np.median(tail, axis=0), axis=1)) <= p.rest)
+
+
+def _goal_rules(last: list[np.ndarray], lifted: np.ndarray, start: np.ndarray, scene: SceneEstimate,
+                object_height: float, p: ClassifierParams) -> Verdict:
+    """After the lift, with the object in view: set down (at rest) -> where; carried -> its heading."""
+    if _at_rest(last, p):
+        return _goal_verdict(np.median(last, axis=0), scene, object_height, len(last), p)
+    return _heading_verdict(last[-1], lifted, start, scene, object_height, len(last), p)
+
+
+def _heading_verdict(x: np.ndarray, lifted: np.ndarray, start: np.ndarray, scene: SceneEstimate,
+                     object_height: float, samples: int, p: ClassifierParams) -> Verdict:
+    """The target the carried object is heading to: its horizontal way since the lift (`lifted`) against
+    the way from its start to each target's place position; no label until it is clear (module docstring)."""
+    d = np.asarray(x[:2], float) - np.asarray(lifted[:2], float)
+    moved = float(np.linalg.norm(d))
+    if moved < p.heading_min or not scene.targets:
+        return Verdict(None, 0.0, True, samples)
+    ways = {g: scene.place_position(g, object_height)[:2] - start[:2] for g in scene.targets}
+    angle = {g: math.degrees(math.acos(float(np.clip(d @ w / max(moved * float(np.linalg.norm(w)), 1e-12), -1, 1))))
+             for g, w in ways.items()}
+    ranked = sorted(angle, key=angle.get)
+    best = ranked[0]
+    margin = (angle[ranked[1]] if len(ranked) > 1 else 90.0) - angle[best]
+    if angle[best] > p.heading_cone or margin < p.heading_margin:
+        return Verdict(None, 0.0, True, samples)
+    covered = min(1.0, moved / max(float(np.linalg.norm(ways[best])), 1e-9))
+    return Verdict(best, float(min(1.0, margin / 25.0) * covered), True, samples)
+
+
+def goal_pending(goal: Verdict, lift: int | None, unseen_run: int, last: list[np.ndarray],
+                 p: ClassifierParams) -> bool:
+    """Whether the goal is still to come in view: no goal verdict yet, the object not hidden for
+    `hidden_frames` frames in a row, and not come to rest after the lift."""
+    if goal.label is not None or unseen_run >= p.hidden_frames:
+        return False
+    return not (lift is not None and _at_rest(last, p))
+
+
 def classify(obs: list[StereoObservation], scene: SceneEstimate, object_height: float,
              p: ClassifierParams = ClassifierParams()) -> Classification:
     """All four verdicts for one demonstration, from its per-frame observations in time order."""
@@ -161,10 +223,16 @@ def classify(obs: list[StereoObservation], scene: SceneEstimate, object_height: 
     towards = np.asarray(scene.bridge_position) - start[:2]
     towards /= max(float(np.linalg.norm(towards)), 1e-9)
     lift = lift_index(obs, start, towards, p)
+    goal = classify_goal(obs, scene, start, object_height, lift, p)
+    unseen_run = 0
+    for o in reversed(obs):
+        if o.position("object") is not None:
+            break
+        unseen_run += 1
+    last = [] if lift is None else [x for o in obs[lift:][-5:] if (x := o.position("object")) is not None]
     return Classification(classify_grip(obs, start, lift, p),
                           classify_transport(obs, scene, lift, object_height, p),
-                          classify_goal(obs, scene, start, object_height, lift, p),
-                          _color(scene))
+                          goal, _color(scene), goal_pending(goal, lift, unseen_run, last, p))
 
 
 def _color(scene: SceneEstimate) -> Verdict:
@@ -219,10 +287,13 @@ class _AfterStart:
         self.top = -math.inf  # the carried object's highest centre over the bridge (m)
         self.over = 0
         self.tail: collections.deque[tuple[int, _Record]] = collections.deque(maxlen=5)
+        self.lifted: np.ndarray | None = None  # the object's position at the lift (headings start there)
+        self.unseen_run = 0  # frames in a row without the object, up to now
 
     def add(self, r: _Record) -> None:
         i, self.n = self.n, self.n + 1
         self.tail.append((i, r))
+        self.unseen_run = 0 if r.object is not None else self.unseen_run + 1
         if self.lift is not None:
             self._transport(r)
             return
@@ -232,6 +303,7 @@ class _AfterStart:
         self.run = self.run + 1 if moved else 0
         if self.run == 2:  # the previous frame was the lift: it and this one are transport frames
             self.lift = i - 1
+            self.lifted = self.pending.object
             self._transport(self.pending)
             self._transport(r)
             self.pending = None
@@ -277,13 +349,19 @@ class _AfterStart:
             return Verdict("AT", _conf(max(0.0, z - half - s.bar_top), self.p.margin), True, self.over)
         return Verdict("BT", _conf(max(0.0, s.bar_height - z - half), self.p.margin), True, self.over)
 
+    def _last(self) -> list[np.ndarray]:
+        return [r.object for i, r in self.tail if self.lift is not None and i >= self.lift and r.object is not None]
+
     def goal(self) -> Verdict:
         if self.lift is None:
             return Verdict.unseen()
-        last = [r.object for i, r in self.tail if i >= self.lift and r.object is not None]
+        last = self._last()
         if len(last) < self.p.min_samples or not self.tail[-1][1].object_visible:
             return Verdict.unseen()
-        return _goal_verdict(np.median(last, axis=0), self.scene, self.object_height, len(last), self.p)
+        return _goal_rules(last, self.lifted, self.start, self.scene, self.object_height, self.p)
+
+    def goal_pending(self, goal: Verdict) -> bool:
+        return goal_pending(goal, self.lift, self.unseen_run, self._last(), self.p)
 
 
 class StreamClassifier:
@@ -325,4 +403,6 @@ class StreamClassifier:
         if self.rules is None:
             u = Verdict.unseen()
             return Classification(u, u, u, _color(self.scene))
-        return Classification(self.rules.grip(), self.rules.transport(), self.rules.goal(), _color(self.scene))
+        goal = self.rules.goal()
+        return Classification(self.rules.grip(), self.rules.transport(), goal, _color(self.scene),
+                              self.rules.goal_pending(goal))

@@ -9,7 +9,7 @@ from tests.vision.test_classify_rules import OVER, SCENE, START, UNDER, demo, fr
 
 def _verdicts(c):
     return tuple((v.label, round(v.confidence, 12), v.visible, v.samples) for v in (c.grip, c.transport, c.goal,
-                                                                                    c.color))
+                                                                                    c.color)) + (c.goal_pending,)
 
 
 def _check_every_prefix(obs):

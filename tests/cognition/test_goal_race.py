@@ -1,0 +1,98 @@
+"""Experiment 3's race in the cognition service, from evidence timetables as tracking sends them (10 Hz).
+
+Vision reports the goal as soon as the carried object's heading shows it and says, until then, that the
+goal is still to come (Evidence.goal_pending); the service holds the means seen until it is not. So the
+grip and the goal reach the fields together and the published Decision stream never holds a complete
+decision for the goal inferred from the grasp (paper section 4, experiment 3); with the goal hidden
+(experiment 2) the grasp alone still decides.
+"""
+
+import pytest
+
+from bus.messages import Decision, Evidence
+from cognition.model import Model
+from cognition.params import ModelParams
+from cognition.trials import train
+from services.nodes.cognition import CognitionConfig, CognitionService
+from tests.cognition.test_service import scene
+
+HZ = 10.0
+
+
+@pytest.fixture(scope="module")
+def trained():
+    from twin.scenario import COLORS
+
+    model = Model(ModelParams(colours=tuple(COLORS)))
+    train(model)
+    return model
+
+
+def timetable(t0, grip, goal, transport=None, hidden_from=None, pend=True, end=3.0):
+    """One demonstration's evidence: the grip seen from 0.3 s (the hand at the object), the lift at 1.0 s,
+    the goal from its heading at 1.6 s (confidence 0.35, rising), the transport over the bar from 1.8 s,
+    set down at 2.4 s (goal confidence 0.95). `hidden_from`: the object hidden from then on (no goal, no
+    transport; goal_pending ends three frames later). `pend` False: evidence without goal_pending."""
+    out, i, t = [], 0, 0.0
+    while t < end:
+        hidden = hidden_from is not None and t >= hidden_from
+        g = grip if t >= 0.3 else None
+        go = None if hidden or t < 1.6 else goal
+        conf = 0.0 if go is None else (0.95 if t >= 2.4 else min(0.9, 0.35 + (t - 1.6)))
+        tr = transport if (transport and not hidden and t >= 1.8) else None
+        pending = pend and go is None and not (hidden and t >= hidden_from + 0.3 - 1e-9)
+        out.append(Evidence(t=t0 + t, index=i, grip=g, grip_confidence=0.9 if g else 0.0, grip_visible=g is not None,
+                            transport=tr, transport_confidence=0.9 if tr else 0.0, transport_visible=tr is not None,
+                            goal=go, goal_confidence=conf, goal_visible=go is not None, color="red",
+                            color_confidence=1.0, hand=None, object=None if hidden else [0.4, 0.0, 0.04],
+                            goal_pending=pending))
+        i, t = i + 1, round(t + 1 / HZ, 9)
+    return out
+
+
+def decisions(model, messages):
+    svc = CognitionService(CognitionConfig(weights_path="/nonexistent/w.npz"), model=model)
+    out = []
+    for msg in [scene(10.0)] + messages:
+        out += [m for m in svc.handle(msg) if isinstance(m, Decision)]
+    return svc, out
+
+
+def complete(ds):
+    return [(d.t, (d.goal, d.grip, d.transport)) for d in ds if d.complete]
+
+
+def test_the_goal_seen_while_carried_decides_the_means_no_wrong_decision_first(trained):
+    svc, ds = decisions(trained, timetable(10.0, "FG", "high", transport="AT"))
+    done = complete(ds)
+    assert done and {labels for _, labels in done} == {("high", "PG", "AT")}, done
+    assert done[0][0] >= 11.6 - 1e-9           # decided once the goal was taken in, not from the grasp
+    assert svc.counters["means_held"] > 0
+
+
+def test_without_the_hold_the_grasp_alone_decides_the_wrong_goal_first(trained):
+    # the same evidence as tracking sent it before goal_pending: FG + BT + low is published first (the
+    # revision after the fact of issue 12); this pins that the hold, not the timetable, makes the race
+    _, ds = decisions(trained, timetable(10.0, "FG", "high", transport="AT", pend=False))
+    done = complete(ds)
+    assert done[0][1] == ("low", "FG", "BT") and done[0][0] < 10.6
+
+
+def test_a_hidden_goal_releases_the_grasp_which_infers_the_goal(trained):
+    svc, ds = decisions(trained, timetable(10.0, "FG", "low", hidden_from=1.0))
+    done = complete(ds)
+    assert done and {labels for _, labels in done} == {("low", "FG", "BT")}
+    assert 11.3 - 1e-9 <= done[0][0] < 11.8       # three hidden frames after the occluder, then ~0.1 s
+
+
+def test_copying_the_means_to_the_goal_seen_is_decided_with_the_goal(trained):
+    _, ds = decisions(trained, timetable(10.0, "PG", "high", transport="AT"))
+    done = complete(ds)
+    assert done and {labels for _, labels in done} == {("high", "PG", "AT")}
+
+
+def test_a_new_observation_holds_the_means_again(trained):
+    svc, _ = decisions(trained, timetable(10.0, "FG", "low", hidden_from=1.0))
+    assert svc._goal_settled
+    svc.handle(scene(20.0))
+    assert not svc._goal_settled
