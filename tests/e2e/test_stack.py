@@ -70,6 +70,25 @@ def test_goal_override_chooses_pg_at_for_the_goal_the_human_reached_with_fg(rows
     assert r["outcome"] == {"placed_at": "high", "collisions": 0, "success": True}
 
 
+def test_goal_override_publishes_no_complete_decision_before_the_goal_is_taken_in(rows):
+    # issue 12's race: vision names the goal from the carried object's heading and holds it pending until
+    # then; cognition holds the means until it is not, so the Decision stream never holds a complete
+    # decision for the goal the grasp alone suggests (FG + BT + low), before or after the goal is seen
+    obs = rows["goal-override"]["records"][0].observation
+    goal_seen = next(ev.t for _, ev in obs.evidence if ev.goal_visible and ev.goal is not None)
+    assert any(ev.goal_pending for _, ev in obs.evidence if ev.t < goal_seen)
+    done = [(d.t, (d.goal, d.grip, d.transport)) for _, d in obs.decisions if d.complete]
+    assert done and {labels for _, labels in done} == {("high", "PG", "AT")}, done
+    assert done[0][0] >= goal_seen - 1e-6, (done[0], goal_seen)
+
+
+def test_infer_goal_leaks_no_goal_evidence_and_still_decides_from_the_grasp(rows):
+    obs = rows["infer-goal"]["records"][0].observation
+    assert not any(ev.goal is not None for _, ev in obs.evidence)
+    done = [(d.goal, d.grip, d.transport) for _, d in obs.decisions if d.complete]
+    assert done and set(done) == {("low", "FG", "BT")}, done
+
+
 def test_the_viapoint_imitator_succeeds_only_where_there_is_something_feasible_to_copy(rows):
     vp = {name: rows[name]["viapoint"] for name in ("copy-means", "infer-goal", "goal-override")}
     assert vp["copy-means"]["outcome"]["success"] and vp["copy-means"]["copied"]["via_points"] > 10
