@@ -14,9 +14,9 @@ from .test_classify_twin import scene  # noqa: F401  (the module's scene fixture
 VISIBLE = [d for d in DEMOS if "occluded" not in d]
 
 
-def stream(rig, segmenter, scene, frames):
+def stream(rig, segmenter, estimate, frames):
     """(t, goal label, confidence, pending, object seen) after every frame of one demonstration."""
-    tracker = DemonstrationTracker(rig, segmenter, scene, Apparatus.of(default()))
+    tracker = DemonstrationTracker(rig, segmenter, estimate, Apparatus.of(default()))
     out = []
     for t, left, right in zip(*frames):
         obs = tracker.add(float(t), left, right)
