@@ -7,7 +7,9 @@ machine is shared; the minimum is the least disturbed figure). Anchor: a C++ DNF
 
 The batched engine (cognition.batch, one (B, fields, n) array for B parameter sets) is timed the same way
 on `batch` = 256 sets drawn from the joint +-15 % box of the operating parameters, trained links and the
-same inputs: `batched_ns_per_site_step` (target <= 5 at batch >= 256); `batched_matches_single` runs a
+same inputs: `batched_ns_per_site_step` (wall; target <= 5 at batch >= 256) and
+`batched_cpu_ns_per_site_step` (the process's CPU time: on the shared machine the wall figure mostly
+measures how often the process was scheduled); `batched_matches_single` runs a
 training demonstration and experiment 2 on a batch of 4 sets and on one single Model per set (the
 oracle, both in float64) and says whether every decision agrees and the fields agree within 3 % (the learning refresh
 falls on a fixed 10-step grid in the batch, at crossings too in the single model).
@@ -88,12 +90,14 @@ def _batched(quick: bool) -> dict:
     bm.set_grip("FG")
     bm.step(0.02)
     steps, repeats = (10, 2) if quick else (50, 5)
-    best = float("inf")
+    best, best_cpu = float("inf"), float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         bm.step(steps * bm.dt)
         best = min(best, (time.perf_counter() - t0) / steps)
+        best_cpu = min(best_cpu, (time.process_time() - c0) / steps)
     ns = best * 1e9 / (batch * len(FIELDS) * bm.n)
+    cpu_ns = best_cpu * 1e9 / (batch * len(FIELDS) * bm.n)
     oracle = params[:2 if quick else 4]
     # in float64 on both sides: a sampled set can hold a peak whose plateau is two sites wide, and float32
     # rounding alone then decides on which site it settles (the oracle checks the equations, not rounding)
@@ -111,6 +115,7 @@ def _batched(quick: bool) -> dict:
                 matches &= (ob._pops[cat][i] if i >= 0 else None) == getattr(r.decision, cat)
             matches &= bool(np.abs(bt.u_end[b] - r.history[-1]).max() <= 0.03 * np.abs(r.history[-1]).max())
     return {"batch": batch, "batched_us_per_step": round(best * 1e6, 1), "batched_ns_per_site_step": round(ns, 2),
+            "batched_cpu_ns_per_site_step": round(cpu_ns, 2),
             "target_batched_ns_per_site_step": TARGET_BATCHED_NS, "meets_batched_target": ns <= TARGET_BATCHED_NS,
             "batched_matches_single": bool(matches), "batched_oracle_dtype": "float64",
             "batched_dtype": str(bm.dtype)}
