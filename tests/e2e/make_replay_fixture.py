@@ -75,6 +75,9 @@ def main() -> int:
     run_dir = Path(os.environ.get("TMPDIR", "/tmp")) / f"mf-fixture-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True)
     env = demo.stack_env(run_dir, paced=False)
+    # the replay test's tracking has no twin to calibrate from and triangulates with the recorded cameras'
+    # parameters (MF_TRACKING_TRUE_CAMERAS): record with the same rig, or every position differs by ~1 mm
+    env["MF_TRACKING_TRUE_CAMERAS"] = "1"
     env.update(MF_TWIN_SIZE=args.size, MF_TWIN_ENCODING=args.encoding, MF_CELL="fixture")
     saved = dict(os.environ)
     os.environ.update(env)
