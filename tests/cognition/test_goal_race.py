@@ -10,8 +10,8 @@ decision for the goal inferred from the grasp (paper section 4, experiment 3); w
 import pytest
 
 from bus.messages import Decision, Evidence
-from cognition.model import Model
 from cognition.params import ModelParams
+from cognition.sequence import SequenceModel
 from cognition.trials import train
 from services.nodes.cognition import CognitionConfig, CognitionService
 from tests.cognition.test_service import scene
@@ -23,7 +23,7 @@ HZ = 10.0
 def trained():
     from twin.scenario import COLORS
 
-    model = Model(ModelParams(colours=tuple(COLORS)))
+    model = SequenceModel(ModelParams(colours=tuple(COLORS)))  # the service's model class
     train(model)
     return model
 
