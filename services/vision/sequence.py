@@ -12,7 +12,11 @@ as that object's (its colour and start), observing every frame, so each object's
 goal are classified by the same rules as a single act's (the rules measure the hand against that
 object). The acts are opened by the hand: act k + 1 begins when the hand comes within GRASP_M of an
 object no act has taken yet (the first act's object likewise); before the first grasp the act-0
-verdicts are those of the object nearest the hand. An object's rules start afresh when its act opens,
+verdicts are those of the object nearest the hand, and no object is named (ActView.color None, the
+Evidence's colour unseen): which object the first act takes is what the hand shows at its grasp, and
+which of the learned order's objects comes first is for the fields to decide, not vision's guess
+(measured on the stack: naming the nearest object, blue in sequence-infer's layout, as act 0's cue made
+the trained CUE -> goal links decide act 0 as blue low FG + BT before the hand reached red). An object's rules start afresh when its act opens,
 fed the frames of the hand's approach (since the hand was last seen farther than the rules' `near` from
 it): an earlier act's hand passing in front of it (measured: act 0's PG hand hiding part of the blue
 object made its rules see a lift at t = 2.3 s, and no grip for act 1) never counts. The Evidence of act
@@ -33,7 +37,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from services.vision.classify import Classification, StreamClassifier
+from services.vision.classify import Classification, StreamClassifier, Verdict
 from services.vision.observe import StereoObservation, StereoObserver
 from services.vision.pipeline import OBJECT_COLORS, DemonstrationTracker
 from services.vision.scene import Apparatus, SceneEstimate
@@ -62,7 +66,7 @@ class ActView:
     """What vision says about one act now: its index, its object, and its tracker's verdicts."""
 
     act: int
-    color: str
+    color: str | None  # None before the first grasp: no act has taken an object yet
     classification: Classification
     observation: StereoObservation
 
@@ -113,8 +117,12 @@ class SequenceTracker:
             current = self.order[-1] if self.order else None
             if at and (current is None or self._distance(hand, current) >= GRASP_M):
                 self._open(at[0])
-        color = self.order[-1] if self.order else self._nearest(hand)
-        return ActView(self.act, color, self.trackers[color].classify(), observations[color])
+        if self.order:
+            color = self.order[-1]
+            return ActView(self.act, color, self.trackers[color].classify(), observations[color])
+        nearest = self._nearest(hand)  # act 0's verdicts so far, its object not named until its grasp
+        c = replace(self.trackers[nearest].classify(), color=Verdict.unseen())
+        return ActView(self.act, None, c, observations[nearest])
 
     def _open(self, color: str) -> None:
         """Act len(order) takes object `color`: its rules start from the hand's approach to it."""

@@ -68,6 +68,10 @@ def test_each_act_has_its_object_and_its_own_verdicts(rendered, segmenter):
     last = {v.act: v for _, v in views}
     a0, a1 = last[0].classification, last[1].classification
     assert last[0].color == "red" and last[1].color == "blue"
+    named = [v.color for _, v in views if v.act == 0]
+    assert named[0] is None and set(named) == {None, "red"}  # no object named before act 0's grasp
+    assert all(v.classification.color.label is None for _, v in views if v.color is None)
+    assert named.index("red") == len(named) - named[::-1].index(None)  # once named, it stays
     assert (a0.grip.label, a0.transport.label) == ("PG", "AT")
     assert a0.goal.label in ("high", None)  # the high target's marker may be hidden (tests/vision)
     assert a1.grip.label == "FG" and a1.grip.visible
@@ -85,6 +89,7 @@ def test_tracking_publishes_every_object_and_evidence_per_act(rendered):
     evidence = [tracker._pair(i + 1, t, left, right) for i, (t, left, right) in enumerate(frames)]
     acts = [(ev.act, ev.color) for ev in evidence if ev is not None]
     assert acts[-1] == (1, "blue") and (0, "red") in acts
+    assert acts[0] == (0, None) and (0, "blue") not in acts  # the nearest object is never act 0's guess
     assert [a for a, _ in acts] == sorted(a for a, _ in acts)  # acts only ever open, in order
     last1 = [ev for ev in evidence if ev is not None and ev.act == 1][-1]
     assert last1.grip == "FG" and not last1.goal_visible
