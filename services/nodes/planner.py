@@ -143,6 +143,11 @@ def act_workspace_from_scene(scene: Scene, moving: str, placed: dict[str, str]) 
     act put it down (`placed`), on its target (planner.chain.act_workspace)."""
     from planner.chain import act_workspace
 
+    return act_workspace(*chain_inputs(scene, moving), dict(placed), moving)
+
+
+def chain_inputs(scene: Scene, moving: str) -> tuple[Workspace, dict]:
+    """(base workspace, colour -> (start x, y), size) of the act moving `moving` (planner.chain)."""
     if moving not in scene.objects:
         seen = ", ".join(sorted(scene.objects)) or "none"
         raise PlannerInputError(f"scene.objects: the {moving} object was not seen (objects seen: {seen})")
@@ -152,7 +157,7 @@ def act_workspace_from_scene(scene: Scene, moving: str, placed: dict[str, str]) 
         objects[color] = (c[:2], _need(scene.object_sizes.get(color), 3, f"object_sizes.{color}"))
     base = workspace_from_scene(replace(scene, object_position=list(scene.objects[moving]),
                                         object_size=list(objects[moving][1])))
-    return act_workspace(base, objects, dict(placed), moving)
+    return base, objects
 
 
 def trajectory_message(result: PlanResult, t: float) -> Trajectory:
@@ -183,8 +188,15 @@ class PlannerService:
             result = self.memo.get(key)
             memo = result is not None
             if result is None:  # bad input raises PlannerInputError here (never remembered)
-                result = plan_act(self.model, self.net, ws, np.asarray(req.start, float), req.grip, req.transport,
-                                  req.goal)
+                if req.object is None:
+                    result = plan_act(self.model, self.net, ws, np.asarray(req.start, float), req.grip,
+                                      req.transport, req.goal)
+                else:  # an act of a sequence: the depart from the last act's end first (planner.chain)
+                    from planner.chain import ChainAct, plan_resumed
+
+                    result = plan_resumed(self.model, self.net, *chain_inputs(req.scene, req.object),
+                                          dict(req.placed), ChainAct(req.object, req.grip, req.transport,
+                                                                     req.goal), np.asarray(req.start, float))
                 self.memo.put(key, result)
         self.plans += 1
         tele = {k: v for k, v in result.telemetry.items() if isinstance(v, (int, float, str, bool))}
