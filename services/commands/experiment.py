@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for the stack (default 30)")
     parser.add_argument("--overwrite-links", action="store_true",
                         help="train: replace a links file cognition cannot read (it is kept otherwise)")
+    parser.add_argument("--viapoint", action="store_true",
+                        help="also run the via-point imitator on the last trial's observation (a sequence: act by act)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -44,6 +46,12 @@ def format_report(r: dict) -> str:
                  f"{' (hidden after the grasp)' if s['occlusion'] != 'none' else ''}, decided {dd['object']} "
                  f"{dd['grip']}+{dd['transport']} to {dd['goal']}: {'success' if a['success'] else 'failure'}"
                  f"{': ' + a['why'] if a['why'] else ''}")
+    vp = r.get("viapoint")
+    for v in vp if isinstance(vp, list) else []:  # a sequence's imitator, act by act
+        line += (f"\n  via-point act {v['act']}: {v['object']} copied {v['copied']['grip']} to "
+                 f"{v['copied']['end']}: {'success' if v['success'] else 'failure: ' + v['why']}")
+    if isinstance(vp, dict):
+        line += f"\n  via-point: {'success' if vp['outcome']['success'] else 'failure: ' + vp['why']}"
     return line
 
 
@@ -88,7 +96,12 @@ async def _run(args: argparse.Namespace) -> dict:
                     watcher.cancel()
                     with contextlib.suppress(asyncio.CancelledError):
                         await watcher
-            return records[-1].report()
+            report = records[-1].report()
+            if getattr(args, "viapoint", False):
+                from services.protocol.sequence import imitated
+
+                report["viapoint"] = await imitated(trial, records[-1])
+            return report
     finally:
         tele.close()
 

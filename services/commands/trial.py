@@ -35,7 +35,7 @@ async def _run(args: argparse.Namespace, scenario) -> dict:
     from bus.config import BusConfig
     from bus.session import open_bus
     from services.commands.topic import tool_config
-    from services.protocol import sequence, viapoint
+    from services.protocol import sequence
     from services.protocol.trial import Trial
     from services.telemetry.sink import Telemetry, TelemetryConfig
 
@@ -46,10 +46,8 @@ async def _run(args: argparse.Namespace, scenario) -> dict:
             await trial.ready(args.timeout)
             rec = await run_demonstration(trial, scenario, args.links)
             report = rec.report()
-            if args.viapoint and isinstance(rec, sequence.SequenceRecord):  # issue 16: act by act
-                report["viapoint"] = [a.row() for a in await sequence.imitate(trial, rec)]
-            elif args.viapoint:
-                report["viapoint"] = (await viapoint.imitate(trial, rec)).row()
+            if args.viapoint:  # a sequence's act by act (issue 16)
+                report["viapoint"] = await sequence.imitated(trial, rec)
             return report
     finally:
         tele.close()

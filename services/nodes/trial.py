@@ -11,7 +11,7 @@ import sys
 
 from bus.messages import ExperimentReport, RunExperiment
 from bus.session import open_bus
-from services.protocol import campaign, experiments, viapoint
+from services.protocol import campaign, experiments, sequence, viapoint
 from services.protocol.trial import Trial
 from services.telemetry.sink import Telemetry
 
@@ -19,10 +19,14 @@ from services.telemetry.sink import Telemetry
 async def handle(trial: Trial, req: RunExperiment) -> ExperimentReport:
     scenario = experiments.scenario_from(req.scenario, req.seed)
     records = await experiments.run_experiment(trial, req.experiment, scenario)
-    vp = await viapoint.imitate(trial, records[-1]) if req.viapoint else None
-    facts = [campaign.trial_facts(r, vp if r is records[-1] else None) for r in records]
-    return ExperimentReport(t=trial.sim_t, report=records[-1].report(), trials=[r.report() for r in records],
-                            facts=facts)
+    last, vp, rows = records[-1], None, None
+    if req.viapoint and isinstance(last, sequence.SequenceRecord):  # issue 16: act by act, in the report
+        rows = await sequence.imitated(trial, last)
+    elif req.viapoint:
+        vp = await viapoint.imitate(trial, last)
+    facts = [campaign.trial_facts(r, vp if r is last else None) for r in records]
+    report = last.report() | ({} if rows is None else {"viapoint": rows})
+    return ExperimentReport(t=trial.sim_t, report=report, trials=[r.report() for r in records], facts=facts)
 
 
 async def main() -> None:

@@ -316,3 +316,13 @@ async def imitate(trial, rec: SequenceRecord) -> list[ViaPointAct]:
     await trial.event(rec, "result", "via-point imitator: " + "; ".join(
         f"act {a.act}: {a.why() or 'success'}" for a in acts), viapoint=[a.row() for a in acts])
     return acts
+
+
+async def imitated(trial, rec: TrialRecord):
+    """The via-point imitator beside `rec` as its report shows it: one row per act for a sequence
+    (`imitate`), the single-act row (services.protocol.viapoint.imitate) otherwise."""
+    from services.protocol import viapoint
+
+    if isinstance(rec, SequenceRecord):
+        return [a.row() for a in await imitate(trial, rec)]
+    return (await viapoint.imitate(trial, rec)).row()
