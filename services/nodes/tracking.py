@@ -224,6 +224,9 @@ class FrameTracker:
             c = self.demo.classify()
         self.last = (obs, left, right)  # for telemetry (services/telemetry/recording.py)
         hand, obj = obs.hand(), obs.position("object")
+        if self.sequence is not None and view.color is None:
+            obj = None  # no act has taken an object yet: a guessed object's position is no act's (issue 16:
+            #             it made the via-point imitator's act 0 path start at the other object)
         return Evidence(t=t, index=index,
                         grip=c.grip.label, grip_confidence=c.grip.confidence, grip_visible=c.grip.visible,
                         transport=c.transport.label, transport_confidence=c.transport.confidence,

@@ -90,6 +90,7 @@ def test_tracking_publishes_every_object_and_evidence_per_act(rendered):
     acts = [(ev.act, ev.color) for ev in evidence if ev is not None]
     assert acts[-1] == (1, "blue") and (0, "red") in acts
     assert acts[0] == (0, None) and (0, "blue") not in acts  # the nearest object is never act 0's guess
+    assert all(ev.object is None for ev in evidence if ev is not None and ev.color is None)  # nor its position
     assert [a for a, _ in acts] == sorted(a for a, _ in acts)  # acts only ever open, in order
     last1 = [ev for ev in evidence if ev is not None and ev.act == 1][-1]
     assert last1.grip == "FG" and not last1.goal_visible
