@@ -36,17 +36,18 @@ CASES = [
     ("gain_pfc_pf*0.5", _at("couplings.gain_pfc_pf", 0.5), None),
     # the open end: the paper's checks hold, a goal seen late no longer displaces the inferred one
     ("h*1.25", _at("fields.h", 1.25), "late"),
+    ("h*1.4", _at("fields.h", 1.4), "late"),
     # outside, in the regime: an experiment fails
     ("w_sts_pf*1.5", _at("couplings.w_sts_pf", 1.5), "train"),      # one primitive decides a chain
     ("gain_cue_pfc*2", _at("couplings.gain_cue_pfc", 2.0), "train"),  # one pairing lets the colour decide
     ("eta*0.5", _at("learning.eta", 0.5), "cue"),                     # three pairings no longer decide
-    ("h*1.4", _at("fields.h", 1.4), "train"),
     ("h*0.6", _at("fields.h", 0.6), "fig3b"),                         # rest so near u_TH: no speed-up
     # outside the bistable regime: the regime check says so, and why
     ("A*0.75", _at("fields.a_exc", 0.75), "bistable"),               # no self-sustained peak (Amari)
     ("h=-0.5", with_param(BASE, "fields.h", -0.5 * UNIT), "bistable"),  # the plain field ignites at rest
+    ("h*1.6", _at("fields.h", 1.6), "bistable"),                     # the gated layers hold no peak
 ]
-OUT_OF_REGIME = {"A*0.75": "Amari", "h=-0.5": "ignites at rest"}
+OUT_OF_REGIME = {"A*0.75": "Amari", "h=-0.5": "ignites at rest", "h*1.6": "no self-sustained peak"}
 NOISE_SEEDS = 3
 
 
