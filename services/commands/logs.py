@@ -60,12 +60,16 @@ def run(args: argparse.Namespace) -> int:
         names = pick_services(run_dir, order, args.services)
         colour = (sys.stdout.isatty() and not os.environ.get("NO_COLOR")) if args.color is None else args.color
         printer = Printer(sys.stdout, names, colour, args.timestamps)
+        upto = None
         if args.follow:
             stop_on_signals()  # before the first line: whoever sees output may Ctrl-C at once
-        for name, t, text in merged(run_dir, names, since, args.tail):
+            # where the history ends and the follow begins, fixed before either reads: a line written meanwhile
+            # is printed once, by the follow (reading history and then sizing the files would lose it)
+            upto = {n: _complete(run_dir / "logs" / f"{n}.log") for n in names}
+        for name, t, text in merged(run_dir, names, since, args.tail, upto):
             printer.line(name, t, text)
         if args.follow:
-            follow(run_dir, names, printer, state_file, explicit=bool(args.services))
+            follow(run_dir, names, printer, state_file, explicit=bool(args.services), offsets=upto)
         return 0
     except LaunchError as exc:
         print(f"mirrorfield logs: {exc}", file=sys.stderr)
@@ -110,10 +114,12 @@ def pick_services(run_dir: Path, order: list[str], wanted: list[str]) -> list[st
     return list(wanted) if wanted else known
 
 
-def read_lines(path: Path) -> list[tuple[float, bytes]]:
-    """(time, text) of each complete line; a line without a stamp takes the previous line's time."""
+def read_lines(path: Path, upto: int | None = None) -> list[tuple[float, bytes]]:
+    """(time, text) of each complete line (of the first `upto` bytes); a line without a stamp takes the
+    previous line's time."""
     try:
-        data = path.read_bytes()
+        with open(path, "rb") as f:
+            data = f.read() if upto is None else f.read(upto)
     except FileNotFoundError:
         return []
     out, last = [], 0.0
@@ -124,11 +130,14 @@ def read_lines(path: Path) -> list[tuple[float, bytes]]:
     return out
 
 
-def merged(run_dir: Path, names: list[str], since: float | None, tail: int | None):
-    """(service, time, text) of every line of `names`, in time order (ties: the services' order)."""
+def merged(run_dir: Path, names: list[str], since: float | None, tail: int | None,
+           upto: dict[str, int] | None = None):
+    """(service, time, text) of every line of `names`, in time order (ties: the services' order); of each
+    file only its first `upto[name]` bytes where given."""
     streams = []
     for rank, name in enumerate(names):
-        lines = [(t, text) for t, text in read_lines(run_dir / "logs" / f"{name}.log") if since is None or t >= since]
+        lines = [(t, text) for t, text in read_lines(run_dir / "logs" / f"{name}.log", (upto or {}).get(name))
+                 if since is None or t >= since]
         if tail is not None:
             lines = lines[len(lines) - tail:] if tail else []
         streams.append([(t, rank, i, name, text) for i, (t, text) in enumerate(lines)])
@@ -154,9 +163,11 @@ class Printer:
         self.out.flush()
 
 
-def follow(run_dir: Path, names: list[str], printer: Printer, state_file: Path, explicit: bool) -> None:
-    """Print lines as they are appended until the stack's launcher is gone (one last read after that)."""
-    offsets = {n: _size(run_dir / "logs" / f"{n}.log") for n in names}
+def follow(run_dir: Path, names: list[str], printer: Printer, state_file: Path, explicit: bool,
+           offsets: dict[str, int] | None = None) -> None:
+    """Print lines as they are appended (from `offsets`, else the files' ends) until the stack's launcher is
+    gone (one last read after that)."""
+    offsets = dict(offsets) if offsets is not None else {n: _size(run_dir / "logs" / f"{n}.log") for n in names}
     partial: dict[str, bytes] = {n: b"" for n in names}
     while True:
         state = st.read(state_file)
@@ -194,6 +205,16 @@ def stop_on_signals() -> None:
 
 def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
+
+
+def _complete(path: Path) -> int:
+    """The length of `path`'s complete lines now (up to and with its last newline; 0 when absent)."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except FileNotFoundError:
+        return 0
+    return data.rfind(b"\n") + 1
 
 
 def _size(path: Path) -> int:

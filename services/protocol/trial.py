@@ -71,6 +71,11 @@ class ServiceFault(TrialError):
 KINDS: dict[ErrorKind, type[TrialError]] = {ErrorKind.NO_LINKS: NoLinks, ErrorKind.UNREADABLE_LINKS: UnreadableLinks}
 
 
+# How long after a service's token goes the router's may follow in the same burst (a client session learns of
+# a lost router by its link closing, and zenoh then drops every token at once: measured in ms, not seconds).
+ROUTER_BURST_S = 1.0
+
+
 class Monitor:
     """The liveliness of `services` during one trial: `fault` resolves to the first one that vanishes.
 
@@ -94,7 +99,9 @@ class Monitor:
             now = await self.bus.alive(0.5)
         except BusError:
             now = set()
-        gone = self.seen - now
+        if not now and "router" in self.seen:
+            return "router"  # no answer at all: no router to give one
+        gone = self.seen - now - ({"router"} if now else set())  # an answer came: a router gave it
         return None if not gone else "router" if "router" in gone else sorted(gone)[0]
 
     async def _run(self) -> None:
@@ -105,10 +112,26 @@ class Monitor:
                 self.seen.add(service)
             elif service in self.seen and not self.fault.done():
                 blamed = service
-                if "router" in self.seen and service != "router":
-                    blamed = "router" if await self.missing() == "router" else service
+                if "router" in self.seen and service != "router" and await self._router_lost():
+                    blamed = "router"
                 if not self.fault.done():
                     self.fault.set_result((blamed, "died"))
+
+    async def _router_lost(self, within: float = ROUTER_BURST_S) -> bool:
+        """Whether a service's loss is the router's: its own token goes in the same burst (a lost router takes
+        every token with it), or no liveliness answer comes at all. A partial answer is not evidence: a
+        router answered it."""
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(within):
+                async for service, alive in self._watch:  # the same watch: the burst's next events
+                    if service == "router" and not alive:
+                        return True
+                    if alive and service in self.services:
+                        self.seen.add(service)
+        try:
+            return not await self.bus.alive(0.5)
+        except BusError:
+            return True
 
     async def close(self) -> None:
         self._watch.close()

@@ -137,9 +137,11 @@ def test_restart_replaces_the_process_and_logs_follow_it(stack):
     env = stack["env"]
     before = service(env, "steady")
     follower = subprocess.Popen([sys.executable, "-m", "services.cli", "logs", "--file", str(TEST_COMPOSE), "-f",
-                                 "--since", "0s", "steady"], env=env, cwd=REPO, stdout=subprocess.PIPE,
+                                 "--tail", "1", "steady"], env=env, cwd=REPO, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
     try:
+        # its first line (the last of the log) says it is following: from here on nothing written is missed
+        assert follower.stdout.readline().startswith("steady   | ")
         out = mf(env, "restart", "steady")
         assert out.returncode == 0, out.stderr
         assert "steady: restarted" in out.stdout and "steady: healthy" in out.stdout
