@@ -62,15 +62,48 @@ async def end_group(pgid: int, sig: int, grace: float) -> None:
         await asyncio.sleep(0.05)
 
 
+ZOMBIE_GRACE_S = 1.0  # a leader left a zombie this long has no waiter: asyncio's child watcher missed its exit
+
+
 async def wait_exit(proc: asyncio.subprocess.Process, timeout: float | None = None) -> int | None:
     """The exit status once the process itself has exited (None after `timeout` s). Not proc.wait():
-    on Python 3.11 that also waits until every holder of the output pipe (a child) has closed it."""
+    on Python 3.11 that also waits until every holder of the output pipe (a child) has closed it.
+
+    asyncio's child watcher (a thread blocked in waitpid) reaps the process and sets its returncode. A
+    process that stays a zombie for ZOMBIE_GRACE_S has nobody waiting for it (seen once in a loaded CI run:
+    a service's exit never noticed), so it is reaped here and its status taken from that."""
     deadline = None if timeout is None else time.monotonic() + timeout
+    zombie_since: float | None = None
+    next_look = time.monotonic() + 0.5
     while proc.returncode is None:
-        if deadline is not None and time.monotonic() >= deadline:
+        now = time.monotonic()
+        if deadline is not None and now >= deadline:
             return None
+        if now >= next_look:
+            next_look = now + 0.5
+            zombie_since = (zombie_since or now) if _is_zombie(proc.pid) else None
+            if zombie_since is not None and now - zombie_since >= ZOMBIE_GRACE_S:
+                code = _reap(proc.pid)
+                if code is not None:
+                    return code
         await asyncio.sleep(0.02)
     return proc.returncode
+
+
+def _is_zombie(pid: int) -> bool:
+    try:
+        return psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+    except psutil.Error:
+        return False
+
+
+def _reap(pid: int) -> int | None:
+    """Reap exited child `pid` (its exit code, negative for a signal), or None if it is not ours to reap."""
+    try:
+        done, status = os.waitpid(pid, os.WNOHANG)
+    except ChildProcessError:  # the watcher got there first: its returncode is on its way
+        return None
+    return os.waitstatus_to_exitcode(status) if done == pid else None
 
 
 class ServiceRunner:
