@@ -462,8 +462,12 @@ class Evidence(Message):
     # act k + 1 when the hand grasps another object. `color` is that act's object.
     act: Annotated[int, Range(0, MAX_ACTS - 1)] = 0
     # The goal is still to come in view (the object in view, not yet set down, no goal verdict yet):
-    # cognition holds the means seen until it is not (services/vision/classify.py, issue 12's race)
+    # cognition holds the means seen until it is not (services/vision/classify.py, issue 12's race),
+    # unless the demonstrator works with the robot's own bridge (`demonstrator_bar` == Scene.bar)
     goal_pending: bool = False
+    # Whether the bar lay on the pillars for the demonstrator, judged before the lift; None until judged
+    # (services.vision.pipeline.DemonstrationTracker.bar)
+    demonstrator_bar: bool | None = None
 
     def validate(self) -> None:
         for name in ("hand", "object"):

@@ -7,15 +7,21 @@ timestamps (sim time; never the wall clock), so its decisions do not depend on m
   activity back to rest; learned weights kept);
 - Evidence: the model is stepped to the evidence's time, then grip / transport / placed goal / colour
   become field inputs (an item not visible removes its input; STS holds what it saw). The means (grip,
-  transport) are held back while vision says the goal is still to come in view (Evidence.goal_pending:
-  the object in view, not yet set down, no goal verdict), and enter STS from the first evidence that says
-  otherwise: the goal seen (its heading while carried, services/vision/classify.py), or known not to be
-  seeable (the object hidden, experiment 2) or absent (set down elsewhere). So in experiment 3 grip and goal
+  transport) enter STS as soon as they are seen when the demonstrator works with the robot's own bridge
+  (Evidence.demonstrator_bar, the bar as vision saw it for the human before the lift, equals this
+  observation's Scene.bar): then the demonstrator's means are the robot's means for the same goal, and
+  STS resonates with them from the grasp on (paper section 4, experiments 1 and 2: the grasp alone decides
+  in experiment 2). Where the bridges differ or vision has not judged the human's, the means are held back
+  while vision says the goal is still to come in view (Evidence.goal_pending: the object in view, not
+  yet set down, no goal verdict), and enter STS from the first evidence that says otherwise: the goal
+  seen (its heading while carried, services/vision/classify.py), or known not to be seeable (the object
+  hidden) or absent (set down elsewhere). So in experiment 3 (the bar removed for the human: "because of
+  this change in the environmental constraints, the demonstrator now uses a full grip") grip and goal
   reach the fields together and the goal, processed faster in PFC preshaped by the task input, biases PF
-  through the learned links before STS's grip wins (paper section 4, Fig. 6): the means are decided under
-  the goal's influence, and no complete decision for the inferred goal is formed first. Without the hold
-  the grip alone decides FG + BT + low within 0.09 s of model time (tests/cognition/test_service.py), a
-  second before the carried object's heading can show the goal;
+  through the learned links before STS's grip wins (Fig. 6): the means are decided under the goal's
+  influence, and no complete decision for the inferred goal is formed first. Without the hold the grip
+  alone decides FG + BT + low within 0.09 s of model time (tests/cognition/test_goal_race.py), a second
+  before the carried object's heading can show the goal;
 - Reinforcement (planner): R(t) gates learning (Eq. 3); when R falls back to 0 the learned weights are
   saved (MF_COGNITION_WEIGHTS), so a restart keeps them;
 - TrialStart (queryable cognition/trial, from services/protocol/trial.py): fields at rest, links naive, loaded from
@@ -141,6 +147,7 @@ class CognitionService:
         self._last_evidence: tuple[int, float] | None = None  # (index, sim time) of the previous Evidence (lookahead)
         self._r_shift = 0.0                      # a sequence's late R window, moved to start now (s)
         self._goal_settled: set[int] = set()  # acts whose goal was seen or is known unseeable: means count
+        self._robot_bar: bool | None = None  # the robot's own bridge (Scene.bar of this observation)
         self._logged: set[str] = set()
         settings = self._restore_settings()
         naive = settings is not None and settings.weights == "naive"
@@ -384,6 +391,7 @@ class CognitionService:
         if len(goals) != len(msg.targets):
             raise CognitionError(f"scene targets must be [x, y, height], got {msg.targets}")
         self._new_observation(msg.t, "scene")
+        self._robot_bar = bool(msg.bar)
         self.model.set_task(self.model.remembered(goals))
         self._last_index = -1
         if self.model.acts == 1 and msg.object_color in self.model.layout.colours:
@@ -398,11 +406,13 @@ class CognitionService:
         if m.acts > 1 and not m.set_act(ev.act):   # InputError (counted) for an act outside the sequence
             self.counters["stale_act"] += 1          # evidence of an act already done: history
             return
+        # judged per evidence, not latched: the frames before the demonstration show the robot's bridge
+        same_bridge = ev.demonstrator_bar is not None and ev.demonstrator_bar == self._robot_bar
         if not ev.goal_pending:
             self._goal_settled.add(ev.act)  # from here on, this act's means enter STS (module docstring)
-        elif ev.grip_visible or ev.transport_visible:
+        held = ev.act not in self._goal_settled and not same_bridge
+        if held and (ev.grip_visible or ev.transport_visible):
             self.counters["means_held"] += 1
-        held = ev.act not in self._goal_settled
         m.set_grip(ev.grip if ev.grip_visible and not held else None, ev.grip_confidence)
         m.set_transport(ev.transport if ev.transport_visible and not held else None, ev.transport_confidence)
         known_goal = ev.goal is not None and ev.goal in {g.label for g in m.goals}

@@ -233,7 +233,7 @@ class FrameTracker:
                         transport_visible=c.transport.visible,
                         goal=c.goal.label, goal_confidence=c.goal.confidence, goal_visible=c.goal.visible,
                         goal_pending=c.goal_pending, color=c.color.label, color_confidence=c.color.confidence,
-                        act=act,
+                        act=act, demonstrator_bar=None if self.sequence is not None else self.demo.bar,
                         hand=None if hand is None else [float(v) for v in hand],
                         object=None if obj is None else [float(v) for v in obj])
 

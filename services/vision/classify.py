@@ -399,6 +399,11 @@ class StreamClassifier:
         if len(self.sightings) >= 5:
             self.fixed, self.records = True, []
 
+    @property
+    def lifted(self) -> bool:
+        """Whether the lift has been seen (the grasp is over; the transport has begun)."""
+        return self.rules is not None and self.rules.lift is not None
+
     def result(self) -> Classification:
         if self.rules is None:
             u = Verdict.unseen()

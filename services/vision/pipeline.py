@@ -15,8 +15,8 @@ import numpy as np
 from services.vision.classify import Classification, ClassifierParams, StreamClassifier
 from services.vision.observe import StereoObservation, StereoObserver
 from services.vision.errors import VisionError
-from services.vision.scene import (Apparatus, SceneEstimate, bar_present, bridge_geometry, estimate_scene, fit_box,
-                                   identify_markers, object_color)
+from services.vision.scene import (Apparatus, SceneEstimate, bar_in_view, bar_present, bridge_geometry, estimate_scene,
+                                   fit_box, identify_markers, object_color)
 from services.vision.segmentation import Segmenter, model_from_rgb
 from services.vision.stereo import StereoRig
 from twin.scenario import COLORS as _OBJECT_PALETTE
@@ -90,7 +90,16 @@ def silhouette_outline(segmenter: Segmenter, image: np.ndarray, color: str, bbox
 @dataclass
 class DemonstrationTracker:
     """Feeds stereo frames of one demonstration and classifies it on demand, at a constant cost per frame
-    (services.vision.classify.StreamClassifier keeps the rules' state, not the frames)."""
+    (services.vision.classify.StreamClassifier keeps the rules' state, not the frames).
+
+    `bar`: whether the bar lay on the pillars for the demonstrator (None until judged): judged on every
+    pair before the lift in which the object is in view (services.vision.scene.bar_in_view), and kept
+    after. The demonstrator's bridge is set before the act and stays for its length (twin.demonstrator);
+    judging only up to the lift keeps the carried object and the hand, which pass over the bar's top face
+    in AT, out of the judgement, and a pair without the object (experiment 2's occluder, which may cover
+    the bar's place too) is not judged.
+    The robot's own bridge is the scene's (`scene.bar`, seen before the demonstration): where the two
+    differ, the demonstrator's means are not the robot's (paper section 4, experiment 3)."""
 
     rig: StereoRig
     segmenter: Segmenter
@@ -108,6 +117,7 @@ class DemonstrationTracker:
     def reset(self) -> None:
         self.observer.reset()
         self.stream = StreamClassifier(self.scene, self.object_height, self.params)
+        self.bar: bool | None = None
 
     @property
     def object_height(self) -> float:
@@ -117,6 +127,9 @@ class DemonstrationTracker:
 
     def add(self, t: float, left: np.ndarray, right: np.ndarray) -> StereoObservation:
         obs = self.observer.observe(t, left, right)
+        if not self.stream.lifted and obs.position("object") is not None:
+            with contextlib.suppress(VisionError):  # the bar's place not in view: judged on a later pair
+                self.bar, _ = bar_in_view([self.rig.left, self.rig.right], [left, right], self.scene)
         self.stream.add(obs)
         return obs
 

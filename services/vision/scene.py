@@ -278,6 +278,17 @@ def _levels(cam, image: np.ndarray, points: np.ndarray, patch: int = 2) -> np.nd
     return out
 
 
+def bar_in_view(cameras, images, scene: SceneEstimate) -> tuple[bool, float]:
+    """`bar_present` where the scene estimate has the bridge (its deck, the pillars' inner faces, their
+    top): whether the bar lies on the pillars in these images, which need not be the images the scene
+    was estimated from (the demonstrator's bridge, services.vision.pipeline.DemonstrationTracker).
+    NotVisible when the estimate has no pillars or neither view shows the bar's place."""
+    if not {"left", "right"} <= scene.pillars.keys():
+        raise NotVisible("the scene estimate has no pillars: the bar's place is unknown")
+    left, right = scene.pillars["left"], scene.pillars["right"]
+    return bar_present(cameras, images, scene.bridge_x, (right[3], left[1]), scene.bar_top, scene.pillars)
+
+
 def bar_present(cameras, images, deck: tuple[float, float], span: tuple[float, float], bar_top: float,
                 pillars: dict[str, tuple[float, float, float, float]]) -> tuple[bool, float]:
     """Whether the bar lies on the pillars, and the share of its top face that looks like it.

@@ -89,6 +89,18 @@ def test_infer_goal_leaks_no_goal_evidence_and_still_decides_from_the_grasp(rows
     assert done and set(done) == {("low", "FG", "BT")}, done
 
 
+def test_with_the_robots_bridge_the_grasp_decides_at_once_and_without_it_the_means_wait(rows):
+    # vision sees the human's bridge (Evidence.demonstrator_bar): the robot's own in experiment 2, so the
+    # grasp decides within a few frames of sim time (issue 15's latency); the bar removed in experiment 3
+    infer, override = (rows[n]["records"][0].observation for n in ("infer-goal", "goal-override"))
+    first = next(ev for _, ev in infer.evidence if ev.grip_visible and ev.grip is not None)
+    assert first.demonstrator_bar is True
+    decided = next(d for _, d in infer.decisions if d.complete)
+    assert decided.t - first.t <= 0.3 + 1e-6, (first.t, decided.t)
+    grips = [ev for _, ev in override.evidence if ev.grip_visible and ev.grip is not None]
+    assert grips and all(ev.demonstrator_bar is False for ev in grips)
+
+
 def test_the_viapoint_imitator_succeeds_only_where_there_is_something_feasible_to_copy(rows):
     vp = {name: rows[name]["viapoint"] for name in ("copy-means", "infer-goal", "goal-override")}
     assert vp["copy-means"]["outcome"]["success"] and vp["copy-means"]["copied"]["via_points"] > 10
