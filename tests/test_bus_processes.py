@@ -17,7 +17,7 @@ from bus.config import BusConfig
 from bus.errors import RemoteError
 from bus.messages import Ack, Clock, Ping
 from bus.session import Queue, open_bus
-from tests.bus.bus_testing import free_port
+from tests.bus.bus_testing import free_port, stop_process
 
 pytestmark = [pytest.mark.asyncio, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[1]
@@ -26,16 +26,6 @@ REPO = Path(__file__).resolve().parents[1]
 def _spawn(module: str, env: dict[str, str]) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", module], cwd=REPO, env={**os.environ, **env},
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
 
 
 async def _wait_alive(bus, name: str, timeout: float = 15.0) -> None:
@@ -59,8 +49,8 @@ async def stack():
             await _wait_alive(bus, "peer")
             yield bus, router, peer
     finally:
-        _stop(peer)
-        _stop(router)
+        stop_process(peer)
+        stop_process(router)
 
 
 async def test_publish_subscribe_between_processes(stack):

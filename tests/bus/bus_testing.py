@@ -5,8 +5,20 @@ from __future__ import annotations
 
 import asyncio
 import socket
+import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass
+
+
+def stop_process(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
+    """Terminate a child process and reap it; SIGKILL when it does not exit within `grace_s`."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(grace_s)
 
 
 def free_port() -> int:

@@ -20,7 +20,7 @@ from bus.errors import BusConfigError
 from bus.messages import Ack, Frame
 from bus.session import Queue, open_bus
 from bus.shm import DEFAULT_POOL_BYTES, SHM_MIN_BYTES, SharedMemory
-from tests.bus.bus_testing import free_port
+from tests.bus.bus_testing import free_port, stop_process
 
 REPO = Path(__file__).resolve().parents[2]
 MIB = 1024 * 1024
@@ -113,16 +113,6 @@ def _spawn(args: list[str], env: dict[str, str]) -> subprocess.Popen:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-
-
 @pytest.mark.slow
 @pytest.mark.asyncio
 async def test_a_frame_crosses_processes_through_shared_memory_and_over_tcp_when_it_is_off():
@@ -164,7 +154,7 @@ async def test_a_frame_crosses_processes_through_shared_memory_and_over_tcp_when
             assert bus.shm is not None and bus.shm.sent >= 2 and bus.shm.fallbacks == 0
     finally:
         for proc in reversed(procs):
-            _stop(proc)
+            stop_process(proc)
     digests = {str(f.index): hashlib.sha256(f.data).hexdigest() for f in frames}
     for name, replies in got.items():
         for index, digest, _ in replies:
