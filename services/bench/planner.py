@@ -31,6 +31,7 @@ from planner.act import prepare_act
 from planner.constraint import Constraint, motion_valid
 from planner.search import Budget, connect
 from planner.trajectory import path_length, shortcut
+from planner.workspace import PERCEPTION_MARGINS
 from twin import layout
 from twin import scenario as scn
 from twin.scenario import ScenarioError
@@ -56,6 +57,23 @@ def scenes(n: int, seed: int = 0) -> list:
         except ScenarioError:
             continue
     return out
+
+
+ACT_TASKS = (("PG", "AT", "high"), ("FG", "BT", "low"))  # the paper's two successful acts
+FAILING_TASK = ("FG", "AT", "high")  # the side-grasping hand cannot pass over the bar: a clear failure
+
+
+def act_cases(worlds: int, seed: int = 1, failing: bool = False) -> list[tuple]:
+    """Whole acts (name, Workspace, grip, primitive, goal) as the planner service plans them: the default
+    scene and campaign worlds 0..worlds-1 of campaign `seed` (services.protocol.campaign.draw_world), each
+    with the perceived margins (planner.workspace.PERCEPTION_MARGINS, the Workspace default), the paper's
+    two acts, and with `failing` one act that has no plan."""
+    from services.protocol.campaign import draw_world
+
+    worlds_ = [("default", scn.default())] + [(f"world{i}", draw_world(seed, i)) for i in range(worlds)]
+    tasks = ACT_TASKS + ((FAILING_TASK,) if failing else ())
+    return [(f"{name} {g}+{p}->{goal}", layout.workspace_of(sc, margins=PERCEPTION_MARGINS), g, p, goal)
+            for name, sc in worlds_ for g, p, goal in tasks]
 
 
 def _space(c: Constraint):
