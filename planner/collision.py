@@ -209,13 +209,17 @@ def in_collision(scene: Scene, b: Bodies) -> np.ndarray:
     return hit
 
 
-def first_contact(scene: Scene, b: Bodies, index: int) -> str | None:
-    """'wrist hits bar' for posture `index`, or None when it is free (for failure reasons)."""
-    for name, h in contacts(scene, b).items():
+def first_contact(scene: Scene, b: Bodies | None, index: int, hits: dict | None = None,
+                  selfs: dict | None = None) -> str | None:
+    """'wrist hits bar' for posture `index`, or None when it is free (for failure reasons); `hits` /
+    `selfs`: `contacts` / `self_contacts` of `b` when already computed (a batch of postures)."""
+    hits = contacts(scene, b) if hits is None else hits
+    for name, h in hits.items():
         ks = np.nonzero(h[index])[0]
         if ks.size:
             return f"{name} hits {scene.names[ks[0]]}"
-    for (box_name, cap_name), h in self_contacts(b).items():
+    selfs = self_contacts(b) if selfs is None else selfs
+    for (box_name, cap_name), h in selfs.items():
         if h[index]:
             return f"{box_name} hits the robot's {cap_name}"
     return None

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.collision import Scene, bodies, first_contact, in_collision
+from planner.collision import Scene, bodies, contacts, first_contact, in_collision, self_contacts
 from planner.grasp import Hold
 from planner.kinematics import fk
 from planner.primitive import check_primitive, compatible
@@ -48,15 +48,50 @@ class Constraint:
 
     def why(self, q: np.ndarray) -> str:
         """A person's reason a posture is not valid ('wrist hits bar', 'palm over the bridge in BT')."""
-        frames = fk(self.model, np.atleast_2d(q)[:1])
-        b = bodies(self.model, frames, self.hand, self.held)
-        contact = first_contact(self.scene, b, 0)
-        if contact:
-            return contact
-        if not compatible(self.scene, b, self.primitive)[0]:
-            side = "below" if self.primitive == "AT" else "above"
-            return f"{self.primitive} needs the {'arm and hand above' if self.primitive == 'AT' else 'hand below'} the bar, a part is {side} it over the bridge"
-        return "valid"
+        return self.whys(np.atleast_2d(q)[:1])[0]
+
+    def whys(self, q: np.ndarray) -> list[str]:
+        """`why` for each of the postures q (M, 6), in one vectorised test of them all (the same shape
+        order, so the same reason, as one call per posture)."""
+        q = np.atleast_2d(q)
+        if len(q) == 0:
+            return []
+        b = bodies(self.model, fk(self.model, q), self.hand, self.held)
+        hits = contacts(self.scene, b)
+        selfs = self_contacts(b)
+        fits = compatible(self.scene, b, self.primitive)
+        out = []
+        for i in range(len(q)):
+            out.append(_reason(self, self.scene, hits, selfs, fits, i))
+        return out
+
+
+def _reason(c: Constraint, scene: Scene, hits: dict, selfs: dict, fits: np.ndarray, i: int) -> str:
+    contact = first_contact(scene, None, i, hits, selfs)
+    if contact:
+        return contact
+    if not fits[i]:
+        side = "below" if c.primitive == "AT" else "above"
+        return f"{c.primitive} needs the {'arm and hand above' if c.primitive == 'AT' else 'hand below'} the bar, a part is {side} it over the bridge"
+    return "valid"
+
+
+def owners_valid(c: Constraint, points: np.ndarray, owner: np.ndarray, n: int, stride: int = 8) -> np.ndarray:
+    """(n,) True where every posture of points (N, 6) that `owner` (N,) assigns to it is valid under `c`:
+    exactly `np.bincount(owner[~c.valid(points)], minlength=n) == 0`, coarse to fine: every `stride`-th
+    posture first, the rest only of the owners that passed (most failing edges and paths fail at a
+    sample, so their other postures are never tested)."""
+    ok = np.ones(n, bool)
+    if len(points) == 0:
+        return ok
+    coarse = np.zeros(len(points), bool)
+    coarse[::stride] = True
+    first = np.nonzero(coarse)[0]
+    ok[owner[first[~c.valid(points[first])]]] = False
+    rest = np.nonzero(~coarse & ok[owner])[0]
+    if len(rest):
+        ok[owner[rest[~c.valid(points[rest])]]] = False
+    return ok
 
 
 def interpolate(a: np.ndarray, b: np.ndarray, step: float = DENSE_STEP) -> np.ndarray:
@@ -96,8 +131,7 @@ def paths_valid(c: Constraint, paths: np.ndarray, step: float = DENSE_STEP) -> n
     (what `c.valid(path).all()` and `motion_valid` on each step say), in one vectorised test."""
     paths = np.asarray(paths, float)
     points, owner = dense_paths(paths, step)
-    bad = np.bincount(owner[~c.valid(points)], minlength=len(paths)) if len(points) else np.zeros(len(paths))
-    return bad == 0
+    return owners_valid(c, points, owner, len(paths))
 
 
 def first_invalid(c: Constraint, paths: np.ndarray, step: float = DENSE_STEP) -> list[str]:
@@ -108,4 +142,6 @@ def first_invalid(c: Constraint, paths: np.ndarray, step: float = DENSE_STEP) ->
     first: dict[int, int] = {}
     for i in bad[::-1]:  # descending, so the earliest failure of each path is written last
         first[int(owner[i])] = int(i)
-    return [c.why(points[first[p]]) if p in first else "valid" for p in range(len(paths))]
+    order = sorted(first)
+    reasons = dict(zip(order, c.whys(points[[first[p] for p in order]]))) if order else {}
+    return [reasons.get(p, "valid") for p in range(len(paths))]

@@ -50,8 +50,8 @@ def posture_sets(model: RobotModel, grip: str, center: np.ndarray, holds: list[H
         rejected: Counter = Counter()
         if len(qs):
             ok = c.valid(qs)
-            for q in qs[~ok][:8]:
-                rejected[c.why(q)] += 1
+            for why in c.whys(qs[~ok][:8]):
+                rejected[why] += 1
             qs_ok = qs[ok]
         else:
             qs_ok = qs

@@ -33,8 +33,38 @@ def _axis_rotations(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
     return np.eye(3) + s * k + (1.0 - c) * (k @ k)
 
 
+def _joint_tables(model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per joint: the cross-product matrix K of its axis (J, 3, 3), K @ K, and its origin (J, 3)."""
+    k = np.array([[[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]] for x, y, z in (j.axis for j in model.joints)])
+    return k, k @ k, np.array([j.origin for j in model.joints], float)
+
+
 def fk(model: RobotModel, q: np.ndarray) -> np.ndarray:
-    """All link frames for postures q (M, 6): returns (M, 7, 4, 4); [:, 6] is the flange F."""
+    """All link frames for postures q (M, 6): returns (M, 7, 4, 4); [:, 6] is the flange F.
+
+    Every joint's local transform is built at once (Rodrigues, R = I + sin K + (1 - cos) K^2, the same
+    arithmetic as `_axis_rotations`), then chained by one batched 4 x 4 product per joint: the frames are
+    bit for bit those of chaining `_axis_rotations` joint by joint (tests/planner/test_kinematics.py)."""
+    q = np.asarray(q, dtype=float)
+    m = q.shape[0]
+    k, kk, origin = _joint_tables(model)
+    qt = q.T[:, :, None, None]  # (J, M, 1, 1)
+    local = np.zeros((len(k), m, 4, 4))
+    local[:, :, :3, :3] = np.eye(3) + np.sin(qt) * k[:, None] + (1.0 - np.cos(qt)) * kk[:, None]
+    local[:, :, :3, 3] = origin[:, None]
+    local[:, :, 3, 3] = 1.0
+    frames = np.empty((m, model.dof + 1, 4, 4))
+    frames[:, 0] = np.eye(4)
+    current = local[0]  # the identity base frame times the first local transform, exactly
+    frames[:, 1] = current
+    for i in range(1, len(k)):
+        current = current @ local[i]
+        frames[:, i + 1] = current
+    return frames
+
+
+def _fk_joint_by_joint(model: RobotModel, q: np.ndarray) -> np.ndarray:
+    """The plain chain, one Rodrigues rotation per joint (the reference of `fk`'s test)."""
     q = np.asarray(q, dtype=float)
     m = q.shape[0]
     frames = np.empty((m, model.dof + 1, 4, 4))

@@ -18,7 +18,7 @@ import logging
 import math
 import time
 import zipfile
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -58,16 +58,28 @@ class PostureNetwork:
     params: NetworkParams
     model_key: str
     build_s: float = 0.0
+    _frames: tuple | None = field(default=None, repr=False, compare=False)  # (model, fk of the nodes)
 
     @property
     def size(self) -> int:
         return len(self.nodes)
 
+    def frames(self, model: RobotModel) -> np.ndarray:
+        """Forward kinematics of every node (N, 7, 4, 4), computed once per network and model: P_O and
+        P_F5 differ per query, the nodes' link frames do not (planner/search.py tests them all per query)."""
+        if self._frames is None or self._frames[0] is not model or len(self._frames[1]) != len(self.nodes):
+            self._frames = (model, fk(model, self.nodes))
+        return self._frames[1]
+
     def copy(self) -> "PostureNetwork":
-        return PostureNetwork(self.nodes.copy(), self.params, self.model_key, self.build_s)
+        return PostureNetwork(self.nodes.copy(), self.params, self.model_key, self.build_s, self._frames)
 
     def add(self, q: np.ndarray) -> None:
-        self.nodes = np.concatenate([self.nodes, np.atleast_2d(q)], axis=0)
+        q = np.atleast_2d(q)
+        if self._frames is not None and len(q):
+            model, frames = self._frames
+            self._frames = (model, np.concatenate([frames, fk(model, q)]))
+        self.nodes = np.concatenate([self.nodes, q], axis=0)
 
 
 def _table_scene() -> Scene:

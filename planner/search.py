@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from planner.constraint import Constraint, interpolate
+from planner.constraint import Constraint, interpolate, owners_valid
 from planner.errors import PlannerInputError
 from planner.network import PostureNetwork
 from planner.wavefront import backtrack, wavefront
@@ -72,9 +72,8 @@ def _graph(x: np.ndarray, k: int, banned: set[tuple[int, int]], ids: np.ndarray)
 def _edges_valid(c: Constraint, x: np.ndarray, pairs: list[tuple[int, int]]) -> np.ndarray:
     """Dense validity of several straight edges in one vectorised call: (E,) bool."""
     chunks = [interpolate(x[a], x[b]) for a, b in pairs]
-    ok = c.valid(np.concatenate(chunks))
-    ends = np.cumsum([len(ch) for ch in chunks])
-    return np.array([seg.all() for seg in np.split(ok, ends[:-1])])
+    owner = np.repeat(np.arange(len(chunks)), [len(ch) for ch in chunks])
+    return owners_valid(c, np.concatenate(chunks), owner, len(chunks))
 
 
 def _check(start: np.ndarray, goals: np.ndarray, dof: int) -> tuple[np.ndarray, np.ndarray]:
@@ -105,9 +104,10 @@ def connect(net: PostureNetwork, c: Constraint, start: np.ndarray, goals: np.nda
     s_map, g_map = np.nonzero(s_ok)[0], np.nonzero(g_ok)[0]
     starts, goals = starts[s_ok], goals[g_ok]
     ns, ng = len(starts), len(goals)
+    net.frames(c.model)  # the nodes' link frames, kept by the network itself for the next queries
     net = net if learn else net.copy()
     rng = np.random.default_rng(budget.seed)
-    valid = c.valid(net.nodes)
+    valid = c.valid_frames(net.frames(c.model))
     banned: set[tuple[int, int]] = set()
     good: set[tuple[int, int]] = set()
     tele = {"network_size": net.size, "valid_nodes": int(valid.sum()), "rounds": 0, "edges_removed": 0,

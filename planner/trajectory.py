@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.constraint import Constraint, interpolate, motion_valid
+from planner.constraint import Constraint, interpolate, motion_valid, owners_valid
 
 SPEED_SHARE = 0.3
 PEAK = 1.875  # peak / mean speed of the minimum-jerk profile
@@ -27,9 +27,8 @@ def path_length(path: np.ndarray) -> float:
 def _segments_valid(c: Constraint, a: np.ndarray, ends: list[np.ndarray]) -> np.ndarray:
     """Dense validity of the straight segments from a to each of `ends`, in one vectorised call."""
     chunks = [interpolate(a, b) for b in ends]
-    ok = c.valid(np.concatenate(chunks))
-    bounds = np.cumsum([len(ch) for ch in chunks])[:-1]
-    return np.array([part.all() for part in np.split(ok, bounds)])
+    owner = np.repeat(np.arange(len(chunks)), [len(ch) for ch in chunks])
+    return owners_valid(c, np.concatenate(chunks), owner, len(chunks))
 
 
 def shortcut(path: np.ndarray, c: Constraint, tries: int = 0, seed: int = 0) -> np.ndarray:

@@ -21,6 +21,7 @@ Mel 3.94 rad, RRTConnect 5.36, PRM 8.40; network build 0.55 s for 3000 nodes.
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 import time
 
@@ -60,6 +61,7 @@ def scenes(n: int, seed: int = 0) -> list:
 
 
 ACT_TASKS = (("PG", "AT", "high"), ("FG", "BT", "low"))  # the paper's two successful acts
+ACT_WORLDS = 8  # campaign worlds of the act figures (with the default scene: 18 acts)
 FAILING_TASK = ("FG", "AT", "high")  # the side-grasping hand cannot pass over the bar: a clear failure
 
 
@@ -194,11 +196,35 @@ def _median(values) -> float:
     return float(np.median(v)) if v else float("nan")
 
 
+def act_cold(model, net, worlds: int) -> dict:
+    """The whole act (reach, transport, place: planner.act.plan_act from HOME) planned cold, as the
+    planner service plans a request PlanMemo has not seen, over act_cases(worlds): wall and CPU time
+    (time.process_time: this process only, robust to the other processes' load) per act, and the
+    1-min load average before and after."""
+    from planner.act import plan_act
+
+    load = os.getloadavg()[0]
+    walls, cpus, ok = [], [], 0
+    for name, ws, grip, prim, goal in act_cases(worlds):
+        w, c = time.perf_counter(), time.process_time()
+        r = plan_act(model, net, ws, robot.HOME, grip, prim, goal)
+        cpus.append(1e3 * (time.process_time() - c))
+        walls.append(1e3 * (time.perf_counter() - w))
+        ok += r.ok
+        print({"act": name, "ok": r.ok, "wall_ms": round(walls[-1], 1), "cpu_ms": round(cpus[-1], 1)},
+              file=sys.stderr, flush=True)
+    return {"act_cold_acts": len(walls), "act_cold_success": ok, "act_cold_worlds": worlds,
+            "act_cold_ms_p50": float(np.median(walls)), "act_cold_ms_max": float(np.max(walls)),
+            "act_cold_cpu_ms_p50": float(np.median(cpus)), "act_cold_cpu_ms_max": float(np.max(cpus)),
+            "act_cold_load_1min": [round(load, 2), round(os.getloadavg()[0], 2)]}
+
+
 def measure(quick: bool = False) -> dict:
     model = robot.load_or_default()
     t0 = time.perf_counter()
     net = network.build(model)
     build_s = time.perf_counter() - t0
+    acts = act_cold(model, net, 1 if quick else ACT_WORLDS)
     n = 4 if quick else 50
     timeout = 2.0 if quick else 5.0
     rows = []
@@ -249,4 +275,5 @@ def measure(quick: bool = False) -> dict:
         "network_build_s": build_s,
         "network_nodes": net.size,
         "ompl_timeout_s": timeout,
+        **acts,
     }
