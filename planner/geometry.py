@@ -36,13 +36,18 @@ def capsules_hit_boxes(p0: np.ndarray, p1: np.ndarray, radius: np.ndarray | floa
     """Capsules (segments p0-p1 (M, 3), radius (M,) or scalar) against boxes [lo, hi] (K, 3): (M, K)."""
     radius = np.broadcast_to(np.asarray(radius, float), p0.shape[:1])
     lo, hi = lo - margin, hi + margin
-    a = p0[:, None, :]
     d = (p1 - p0)[:, None, :]
     r = radius[:, None]
-    # cheap exact rejection: the rounded box lies inside the box grown by r, so no slab hit -> no overlap
-    grown = _segment_hits_box(a, d, lo[None] - r[..., None], hi[None] + r[..., None])
-    out = np.zeros(grown.shape, dtype=bool)
-    mi, ki = np.nonzero(grown)
+    # cheap exact rejections, cheapest first: the capsule's bounding box misses the box grown by r; then
+    # the rounded box lies inside the box grown by r, so no slab hit -> no overlap
+    out = np.zeros((len(p0), len(lo)), dtype=bool)
+    cap_lo, cap_hi = np.minimum(p0, p1) - radius[:, None], np.maximum(p0, p1) + radius[:, None]
+    near = np.all((cap_lo[:, None, :] <= hi[None]) & (cap_hi[:, None, :] >= lo[None]), axis=-1)
+    mi, ki = np.nonzero(near)
+    if mi.size == 0:
+        return out
+    grown = _segment_hits_box(p0[mi], d[mi, 0], lo[ki] - r[mi], hi[ki] + r[mi])
+    mi, ki = mi[grown], ki[grown]
     if mi.size == 0:
         return out
     out[mi, ki] = segment_box_distance2(p0[mi], p1[mi] - p0[mi], lo[ki], hi[ki]) <= radius[mi] ** 2
