@@ -16,6 +16,14 @@ are FG + BT scenes whose bar is too low for the side-grasping hand); success Mel
 (FG + BT under the deck: Mel 18 of 18, RRTConnect 0); p50 Mel 455 ms (p95 2169), RRTConnect 875 ms over
 its successes (ratio 0.52; 0.45 where both succeeded), PRM 1913 ms; smoothed joint-space path length
 Mel 3.94 rad, RRTConnect 5.36, PRM 8.40; network build 0.55 s for 3000 nodes.
+
+The whole act (issue 15): `act_cold_*` plan the planner service's cold request, planner.act.plan_act
+from HOME (IK goal sets, straight phases, reach and transport on the network, smoothing, timing) over
+act_cases(ACT_WORLDS): the default scene and campaign worlds 0..7 of seed 1 with the perceived margins,
+PG + AT to high and FG + BT to low (18 acts); wall and CPU time per act (CPU: time.process_time, what the
+other processes' load does not add) and the load average around them. Before/after figures: see the
+note of issue 15 (CPU median 991 ms on main b75cbc2 at load 7-11; the same-process A/B of the changes
+is in the commit messages).
 """
 
 from __future__ import annotations

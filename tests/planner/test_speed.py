@@ -128,3 +128,81 @@ def test_the_memo_size_is_checked():
     for bad in ("many", "-1"):
         with pytest.raises(ValueError, match="MF_PLANNER_MEMO"):
             PlannerConfig.from_env({"MF_PLANNER_MEMO": bad})
+
+
+# ---- the whole act cold (issue 15, item 4): the second round of fast paths, each against its plain form
+
+
+def test_fk_is_bit_for_bit_the_joint_by_joint_chain(model):
+    from planner.kinematics import _fk_joint_by_joint
+
+    rng = np.random.default_rng(5)
+    for m in (1, 7, 3000):
+        q = rng.uniform(1.5 * model.lower, 1.5 * model.upper, (m, 6))
+        assert np.array_equal(fk(model, q), _fk_joint_by_joint(model, q))
+
+
+def test_ik_rotation_error_is_scipys_rotvec():
+    from scipy.spatial.transform import Rotation
+
+    from planner.ik import rotvec
+
+    rng = np.random.default_rng(6)
+    big = Rotation.random(20000, random_state=7)
+    small = Rotation.from_rotvec(rng.normal(size=(2000, 3)) * 1e-4)  # the Taylor branch near convergence
+    half_turns = Rotation.from_rotvec(rng.normal(size=(200, 3)) * 0.01 + [0.0, 0.0, 3.1])  # angles near pi
+    for r in (big, small, half_turns, Rotation.identity(3)):
+        m = r.as_matrix()
+        np.testing.assert_allclose(rotvec(m), Rotation.from_matrix(m).as_rotvec(), rtol=0, atol=1e-12)
+
+
+def test_ik_iteration_cap_loses_no_goal_posture(model, prepared):
+    """80 iterations (planner.ik.IKParams) converge exactly the rows that 120 converge, at the same
+    postures, for the grasp and the place IK of the FG + BT act (the rows left never converge)."""
+    from planner.goals import _flange_sets
+    from planner.grasp import flange_pose, flange_rotations
+    from planner.ik import IKParams, seeds_for, solve
+
+    x1 = WS.object_start()
+    target = WS.place_position("low")
+    held = prepared.plans[0].family.grasp.held
+    for centre in (x1, target):
+        poses = np.array([flange_pose(centre, r, held) for r in flange_rotations(model, "FG", centre)])
+        q80, ok80 = solve(model, poses, seeds_for(centre))
+        q120, ok120 = solve(model, poses, seeds_for(centre), IKParams(iterations=120))
+        assert np.array_equal(ok80, ok120) and ok80.any() and not ok80.all()
+        assert np.array_equal(q80[ok80], q120[ok120])
+        assert len(_flange_sets(model, poses, seeds_for(centre), IKParams())) == len(poses)
+
+
+def test_owners_valid_is_the_plain_all_of_each_owner(model, prepared):
+    from planner.constraint import owners_valid
+
+    c = prepared.carry(prepared.plans[0].family.grasp.held)
+    rng = np.random.default_rng(8)
+    good = prepared.plans[0].lowers.reshape(-1, 6)  # valid postures; noisy copies, many not
+    q = np.concatenate([np.clip(good + rng.normal(0.0, 0.4, good.shape), model.lower, model.upper), good])
+    owner = np.sort(rng.integers(0, 40, len(q)))
+    want = np.bincount(owner[~c.valid(q)], minlength=41) == 0  # owner 40 has no posture: valid
+    for stride in (1, 3, 8, 1000):
+        assert np.array_equal(owners_valid(c, q, owner, 41, stride), want)
+    assert want.any() and not want.all()
+
+
+def test_batched_reasons_are_the_reasons_one_by_one(model, prepared):
+    rng = np.random.default_rng(9)
+    q = rng.uniform(model.lower, model.upper, (60, 6))
+    for c in (prepared.c_reach, prepared.carry(prepared.plans[0].family.grasp.held)):
+        whys = c.whys(q)
+        assert whys == [c.why(p) for p in q]
+        assert "valid" in whys and len(set(whys)) > 2
+    assert prepared.c_reach.whys(np.zeros((0, 6))) == []
+
+
+def test_the_network_keeps_its_nodes_frames(model, net):
+    frames = net.frames(model)
+    assert net.frames(model) is frames and np.array_equal(frames, fk(model, net.nodes))
+    grown = net.copy()
+    extra = net.nodes[:5] + 0.01
+    grown.add(extra)
+    assert np.array_equal(grown.frames(model), fk(model, grown.nodes)) and net.frames(model) is frames
