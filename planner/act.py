@@ -164,11 +164,8 @@ def prepare_act(model: RobotModel, ws: Workspace, grip: str, primitive: str, goa
     # --- grasp at X1 (P_G1) with its pre-grasp and lift neighbours
     grasps = posture_sets(model, grip, x1, holds, rots, carry)
     families = []
-    rejected: dict = {}
     paths = _offsets(model, grip, grasps)
     for ps, (back, ok1, up, ok2) in zip(grasps, paths):
-        for k, v in ps.rejected.items():
-            rejected[k] = rejected.get(k, 0) + v
         if len(ps.q) == 0:
             continue
         cand = np.nonzero(ok1 & ok2)[0]  # the checks batched over every candidate (constraint.paths_valid)
@@ -181,18 +178,21 @@ def prepare_act(model: RobotModel, ws: Workspace, grip: str, primitive: str, goa
         if sum(ps.solved for ps in grasps) == 0:
             return no(f"the object at X1 is out of reach for {grip}")
         if not any(len(ps.q) for ps in grasps):
+            rejected: dict = {}  # the reasons, worked out now that they are needed (in set order)
+            for ps in grasps:
+                for k, v in ps.rejected.items():
+                    rejected[k] = rejected.get(k, 0) + v
             why = max(rejected, key=rejected.get) if rejected else "no inverse kinematics solution"
             return no(f"no collision-free grasp posture for {grip} at the object: {why}")
         return no(f"no collision-free approach or lift for {grip} at the object")
 
     # --- place at the goal (P_G2 / P_G3) with its pre-place and retreat neighbours: the target's
     # centre first, points off it only when the centre has no place posture
-    plans, place_rejected, solved = [], {}, 0
+    plans, reasons, solved = [], [], 0
     for target in ws.place_positions(goal):
-        plans, rejected, n = _place_plans(model, grip, target, families, carry, c_open)
+        plans, why_not, n = _place_plans(model, grip, target, families, carry, c_open)
         solved += n
-        for k, v in rejected.items():
-            place_rejected[k] = place_rejected.get(k, 0) + v
+        reasons.append(why_not)
         if plans:
             tele["place_offset_m"] = float(np.linalg.norm(target - ws.place_position(goal)))
             break
@@ -200,6 +200,10 @@ def prepare_act(model: RobotModel, ws: Workspace, grip: str, primitive: str, goa
     if not plans:
         if solved == 0:
             return no(f"target {goal} is out of reach for {grip}")
+        place_rejected: dict = {}  # the reasons, worked out now that they are needed (in the order met)
+        for why_not in reasons:
+            for k, v in why_not().items():
+                place_rejected[k] = place_rejected.get(k, 0) + v
         why = max(place_rejected, key=place_rejected.get) if place_rejected else "no valid pre-place or retreat"
         return no(f"no collision-free place posture for {grip} at target {goal}: {why}")
 
@@ -209,11 +213,12 @@ def prepare_act(model: RobotModel, ws: Workspace, grip: str, primitive: str, goa
 
 
 def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: list[Family], carry,
-                 c_open: Constraint) -> tuple[list[PlacePlan], dict, int]:
+                 c_open: Constraint) -> tuple[list[PlacePlan], object, int]:
     """Place postures putting the object's centre at `target` for each family (one batched IK), with
-    their checked lowering and retreat paths; also why the others were rejected and how many IK solved."""
+    their checked lowering and retreat paths; also a function giving why the others were rejected
+    (reason -> count, worked out only when called: a failure's reason) and how many IK solved."""
     place_rots = flange_rotations(model, grip, target)
-    plans, place_rejected, solved = [], {}, 0
+    plans, solved, rejects = [], 0, []
     flat_holds = [f.grasp.held for f in families for _ in place_rots]
     flat_rots = np.concatenate([place_rots for _ in families])
     all_sets = posture_sets(model, grip, target, flat_holds, flat_rots, carry)  # one batched IK
@@ -224,26 +229,36 @@ def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: lis
         lowers, retreats = [], []
         for s, (back, ok2, up, ok1) in zip(sets, all_paths[n * len(place_rots):(n + 1) * len(place_rots)]):
             solved += s.solved
-            for k, v in s.rejected.items():
-                place_rejected[k] = place_rejected.get(k, 0) + v
             if len(s.q) == 0:
+                rejects.append((s, None))
                 continue
             cand = np.nonzero(ok1 & ok2)[0]  # lowering checked first, the retreat only where it passed
             lowering = paths_valid(c_carry, up[cand])
             retreat = np.zeros(len(cand), bool)
             retreat[lowering] = paths_valid(c_open, back[cand[lowering]])
-            why = dict(zip(cand[~lowering], (f"lowering onto the target: {w}"
-                                             for w in first_invalid(c_carry, up[cand[~lowering]]))))
-            why.update(zip(cand[lowering & ~retreat], (f"retreat with the open hand: {w}"
-                                                       for w in first_invalid(c_open, back[cand[lowering & ~retreat]]))))
-            for i in sorted(why):  # counted in candidate order: the most frequent reason, ties to the first
-                place_rejected[why[i]] = place_rejected.get(why[i], 0) + 1
+            rejects.append((s, (c_carry, up[cand[~lowering]], cand[~lowering],
+                                back[cand[lowering & ~retreat]], cand[lowering & ~retreat])))
             for i in cand[lowering & retreat]:
                 lowers.append(up[i][::-1])
                 retreats.append(back[i])
         if lowers:
             plans.append(PlacePlan(fam, np.array(lowers), np.array(retreats)))
-    return plans, place_rejected, solved
+
+    def why_not() -> dict:
+        place_rejected: dict = {}
+        for s, paths in rejects:
+            for k, v in s.rejected.items():
+                place_rejected[k] = place_rejected.get(k, 0) + v
+            if paths is None:
+                continue
+            c_carry, up_bad, i_up, back_bad, i_back = paths
+            why = dict(zip(i_up, (f"lowering onto the target: {w}" for w in first_invalid(c_carry, up_bad))))
+            why.update(zip(i_back, (f"retreat with the open hand: {w}" for w in first_invalid(c_open, back_bad))))
+            for i in sorted(why):  # counted in candidate order: the most frequent reason, ties to the first
+                place_rejected[why[i]] = place_rejected.get(why[i], 0) + 1
+        return place_rejected
+
+    return plans, why_not, solved
 
 
 def _offsets(model: RobotModel, grip: str, sets: list[PostureSet]) -> list[tuple]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -23,19 +24,33 @@ from planner.robot import RobotModel
 
 @dataclass
 class PostureSet:
-    """Valid postures (P, 6) for one hand orientation, with why the others were rejected."""
+    """Valid postures (P, 6) for one hand orientation, with why the others were rejected (`rejected`,
+    worked out from the first 8 rejected postures when first asked for: only a failure's reason needs it)."""
 
     q: np.ndarray
     rot_f: np.ndarray
     held: Hold
     solved: int  # IK solutions found (before the validity test)
-    rejected: Counter
+    rejected_q: np.ndarray  # (R <= 8, 6) the first rejected postures
+    constraint: Constraint | None = None
+
+    @cached_property
+    def rejected(self) -> Counter:
+        return Counter(self.constraint.whys(self.rejected_q)) if len(self.rejected_q) else Counter()
 
 
 def _flange_sets(model: RobotModel, poses: np.ndarray, seeds: np.ndarray, params: IKParams):
-    q, ok = solve(model, poses, seeds, params)
+    """The de-duplicated converged postures for each flange pose (P, 4, 4) from `seeds`; a pose that
+    occurs more than once (two hand orientations holding the object the same way ask for the same
+    flange poses at the place) is solved once: the IK rows are independent, so its set is the same."""
+    poses = np.asarray(poses, float)
+    _, first, back = np.unique(poses.reshape(len(poses), -1), axis=0, return_index=True, return_inverse=True)
+    order = np.sort(first)  # the distinct poses in their first order
+    where = {int(i): n for n, i in enumerate(order)}
+    q, ok = solve(model, poses[order], seeds, params)
     s = len(seeds)
-    return [(unique(q[p * s:(p + 1) * s][ok[p * s:(p + 1) * s]], params.duplicate)) for p in range(len(poses))]
+    sets = [unique(q[p * s:(p + 1) * s][ok[p * s:(p + 1) * s]], params.duplicate) for p in range(len(order))]
+    return [sets[where[int(first[b])]] for b in np.ravel(back)]
 
 
 def posture_sets(model: RobotModel, grip: str, center: np.ndarray, holds: list[Hold], rots: np.ndarray,
@@ -47,15 +62,11 @@ def posture_sets(model: RobotModel, grip: str, center: np.ndarray, holds: list[H
     out = []
     for r, h, qs in zip(rots, holds, sols):
         c: Constraint = constraint_for(h)
-        rejected: Counter = Counter()
         if len(qs):
             ok = c.valid(qs)
-            for why in c.whys(qs[~ok][:8]):
-                rejected[why] += 1
-            qs_ok = qs[ok]
+            out.append(PostureSet(qs[ok], r, h, len(qs), qs[~ok][:8], c))
         else:
-            qs_ok = qs
-        out.append(PostureSet(qs_ok, r, h, len(qs), rejected))
+            out.append(PostureSet(qs, r, h, 0, qs, c))
     return out
 
 
