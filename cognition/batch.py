@@ -69,11 +69,42 @@ def get_param(p: ModelParams, dotted: str):
     return obj
 
 
+CHUNK = 32
+"""Parameter sets stepped together as one chunk. A step() of several dt advances the batch chunk by chunk,
+each chunk through every step before the next starts (the elements are independent and share the input
+schedule, so the order changes no number). One set's working set is about 34 KB (its 64 x 64 kernel 16 KB,
+state, thresholds, input, scratch about 18 KB): 32 sets, about 1.1 MB, stay in a core's 2 MB L2 cache from
+step to step, where 256 sets (8.6 MB) stream every array from L3 at every step. Measured on the 2-core
+development machine (CPU time, batch 256 of the +-15 % box): 13.0 ns per site-step unchunked against
+about 8.5 for a batch of 64 and 10 for 16 or 32 run alone (load about 13); below about 16 sets the numpy
+call overhead per step dominates."""
+
+
+class _Chunk:
+    """Consecutive elements of a batch stepped together: views of the batch arrays on its slice, its own
+    scratch buffers, its readout watch, and the noise generators of the chunks it covers."""
+
+    def __init__(self, sl: slice, shape: tuple[int, int, int, int], dtype, noise: list):
+        size, L, n, K, T = sl.stop - sl.start, *shape[:2], *shape[2:]
+        self.sl, self.size = sl, size
+        self.g = np.empty((2, size, L, n), dtype)        # 2 f2 (row 0) and 2 f1 (row 1), contiguous
+        self.j = np.empty((size, L, n), dtype)
+        self.xi = np.empty((size, L, n), dtype)
+        self.pooled = np.empty((size, K), dtype)
+        self.s = np.empty((size, T * n), dtype)
+        self.noise = noise                               # (generator, slice of xi) per chunk covered
+        self.links: list = []
+        self.watch_at = None
+        self.watch_bytes = b""
+
+
 class BatchModel:
     """B copies of the architecture of Fig. 2, one parameter set each, stepped together."""
 
-    def __init__(self, params: Sequence[ModelParams], seed: int = 0, dtype=np.float32):
+    def __init__(self, params: Sequence[ModelParams], seed: int = 0, dtype=np.float32, chunk: int = CHUNK):
         params = list(params)
+        if int(chunk) < 1:
+            raise InputError(f"chunk must be a positive number of parameter sets, got {chunk}")
         if not params:
             raise InputError("a batch needs at least one parameter set")
         for name in SHARED:
@@ -136,8 +167,7 @@ class BatchModel:
         # source and target rows as slices where they are consecutive (views: no gather, no scatter)
         self._src_at = _rows(self._src)
         self._tgt_at = _rows(self._tgt)
-        self._pooled = np.empty((B, K), f)
-        self._s = np.empty((B, len(self._tgt) * n), f)
+        self._K, self._T = K, len(self._tgt)
         self.C = np.array([[t.c for t in fixed_terms(lay, p.couplings)] for p in params])
         self._ck = (0.5 * self._khb[:, None] * self.C).astype(f)
         self.gains = {"PFC-PF": (col("couplings.gain_pfc_pf"), col("couplings.gain_pf_pfc")),
@@ -150,13 +180,9 @@ class BatchModel:
                     ("a_vis", "a_goal", "a_task", "a_cue", "a_expect", "sigma", "evidence_floor")}
         self._noise = (hb * col("noise") * math.sqrt(self.dt) / tau).astype(f)[:, None, None]
         self._noisy = bool(np.any(self._noise))
-        self._rng = np.random.default_rng(seed)
         # state v = hb u, buffers
         self._v = np.empty((B, L, n), f)
         self._v[...] = (hb * col_h)[:, None, None]
-        self._g = np.empty((2, B, L, n), f)                 # 2 f2 (row 0) and 2 f1 (row 1), contiguous
-        self._j = np.empty((B, L, n), f)
-        self._xi = np.empty((B, L, n), f)
         self._hext = np.zeros((B, L, n), f)
         self.ext = np.zeros((B, L, n))
         # learned links a(x, y) = sum_r c_r p_r(x) q_r(y) per element (Eq. 3 adds one term per window)
@@ -166,10 +192,24 @@ class BatchModel:
         self._lp = {name: np.zeros((B, 0, n), f) for name in self.links}
         self._lq = {name: np.zeros((B, 0, n), f) for name in self.links}
         self._lc = {name: np.zeros((B, 0)) for name in self.links}
+        # the batch in chunks of `chunk` sets, each stepped on its own for a whole step() call (see CHUNK);
+        # one noise generator per chunk, so an element's draws do not depend on how step() is called
+        cuts = list(range(0, B, int(chunk))) + [B]
+        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(cuts) - 1)]
+        shape = (L, n, K, len(self._tgt))
+        self._chunks = [_Chunk(slice(a, b), shape, f, [(rng, slice(0, b - a))])
+                        for a, b, rng in zip(cuts[:-1], cuts[1:], rngs)]
+        # a step() of one dt gains nothing from the cache: the whole batch at once (fewer numpy calls)
+        self._whole = (self._chunks[0] if len(self._chunks) == 1 else
+                       _Chunk(slice(0, B), shape, f, [(rng, ch.sl) for rng, ch in zip(rngs, self._chunks)]))
+        for ch in self._chunks + [self._whole]:
+            sl = ch.sl
+            ch.v, ch.c, ch.m, ch.hext, ch.ck = self._v[sl], self._c[:, sl], self._m[sl], self._hext[sl], self._ck[sl]
+            ch.omk = self._omk if np.ndim(self._omk) == 0 else self._omk[sl]
+            ch.noise_sd = self._noise[sl]
         self._set_link_coefficients()
         self.r = np.zeros(B)
         self._open = np.zeros(B, bool)
-        self._above = np.zeros((B, 0), bool)
         self._since_refresh = 0
         self.steps = 0
         self.goals: tuple[Goal, ...] = ()
@@ -198,48 +238,58 @@ class BatchModel:
     def step(self, duration: float) -> None:
         """Advance every element by `duration` seconds of model time (whole dt steps)."""
         count = int(float(duration) / self.dt + 1e-9)
-        for _ in range(count):
-            self._euler()
-            self.steps += 1
-            self._read()
-            if self._learning:
-                self._since_refresh += 1
-                if self._since_refresh >= self.refresh_steps:
-                    self._advance_learning(self._since_refresh * self.dt)
+        if count <= 0:
+            return
+        learning, steps0, since0 = self._learning, self.steps, self._since_refresh
+        since = since0
+        for ch in (self._chunks if count > 1 else (self._whole,)):   # chunk by chunk (CHUNK)
+            since = since0
+            for i in range(count):
+                self._euler(ch)
+                self._read(ch, (steps0 + i + 1) * self.dt)
+                if learning:
+                    since += 1
+                    if since >= self.refresh_steps:
+                        self._advance_learning(since * self.dt, ch.sl)
+                        since = 0
+        self.steps = steps0 + count
+        self._since_refresh = since
 
     @property
     def _learning(self) -> bool:
         return bool(self.r.any())
 
-    def _euler(self) -> None:
-        """One forward-Euler step of Eq. 1 for the whole batch, in v = beta u / 2 with constants folded."""
-        v, g, j = self._v, self._g, self._j
+    def _euler(self, ch: _Chunk) -> None:
+        """One forward-Euler step of Eq. 1 for the chunk's elements, in v = beta u / 2 with constants folded."""
+        v, g, j = ch.v, ch.g, ch.j
         B, L, n = v.shape
-        np.subtract(v[None], self._c, out=g)
+        np.subtract(v[None], ch.c, out=g)
         np.tanh(g, out=g)
         g += 1.0                                                  # g = 2 f2 (row 0) and 2 f1 (row 1)
         f2, f1 = g[0], g[1]
         if self._m_shared is not None:                            # J = k hb / 2 (K f2)
             np.matmul(f2.reshape(B * L, n), self._m_shared, out=j.reshape(B * L, n))
         else:
-            np.matmul(f2, self._m, out=j)
+            np.matmul(f2, ch.m, out=j)
         f1 *= j                                                   # 2 f1 J = k hb f1 (K f2)
-        v *= self._omk
-        v += self._hext
+        v *= ch.omk
+        v += ch.hext
         v += f1
         src = f2[:, self._src_at]
-        np.matmul(src.reshape(B, -1), self._Q, out=self._pooled)
-        self._pooled *= self._ck
-        np.matmul(self._pooled, self._P, out=self._s)
-        v[:, self._tgt_at] += self._s.reshape(B, -1, n)
-        for row, src, y, e, out in self._lk_groups:           # the learned links, rank r per group
-            pool = np.vecdot(y, f2[:, None, src])               # (B, r): 2 c <q, f2> (c folded into y)
-            np.matmul(pool[:, None, :], e, out=out)              # (B, 1, n): sum_r pool_r e_r
-            v[:, row] += out[:, 0]
+        np.matmul(src.reshape(B, -1), self._Q, out=ch.pooled)
+        ch.pooled *= ch.ck
+        np.matmul(ch.pooled, self._P, out=ch.s)
+        v[:, self._tgt_at] += ch.s.reshape(B, -1, n)
+        if ch.links:                                          # the learned links, every term at once
+            y, e, out = ch.links
+            pool = np.vecdot(y, f2[:, None, self._lk_src].reshape(B, 1, -1))   # (B, R): 2 c <q, f2>
+            np.matmul(pool[:, None, :], e, out=out)              # (B, 1, rows n): sum_r pool_r e_r
+            v[:, self._lk_tgt] += out.reshape(B, -1, n)
         if self._noisy:
-            self._rng.standard_normal(out=self._xi, dtype=self.dtype)
-            self._xi *= self._noise
-            v += self._xi
+            for rng, at in ch.noise:
+                rng.standard_normal(out=ch.xi[at], dtype=self.dtype)
+            ch.xi *= ch.noise_sd
+            v += ch.xi
 
     def f2(self) -> np.ndarray:
         """f2(u) of every field, (B, fields, n), float64."""
@@ -250,28 +300,56 @@ class BatchModel:
         return np.einsum("br,brx,bry->bxy", self._lc[name], self._lp[name].astype(float),
                          self._lq[name].astype(float))
 
-    def _set_link_coefficients(self) -> None:
-        """The learned terms folded for the step, grouped by (target row, source row) so that a step handles
-        a group in three calls: pool the source row's 2 f2 with c q (c = k hb gain c_r / 2 folded into q),
-        and add that times the output vectors e (p; balanced, p - balance sum(p), for CUE -> PFC) to the
-        target row."""
-        groups = []
+    def _set_link_coefficients(self, sl: slice | None = None) -> None:
+        """The learned terms folded for the step, all of them in one pair of (B, R, rows n) arrays, so that
+        a step handles every term in three calls: pool the source rows' 2 f2 with c q (c = k hb gain c_r / 2
+        folded into q; zero outside the term's source row), and add that times the output vectors e (p;
+        balanced, p - balance sum(p), for CUE -> PFC; zero outside the term's target row) to the target
+        rows. With `sl` only the coefficients c of those elements changed (a learning refresh): their rows
+        of the folded c q are rewritten in place."""
+        n = self.n
+        if sl is not None:
+            for name, y_of, gain, at, rank, col in self._lk_fold:
+                cy = 0.5 * self._khb[sl, None] * gain[sl, None] * self._lc[name][sl]
+                self._lk_y[sl, at:at + rank, col:col + n] = _flush(cy[:, :, None] * y_of()[sl], self.dtype)
+            return
+        groups, fold = [], []
         for name, (_, _, recip) in self.links.items():
             if self._lc[name].shape[1] == 0:
                 continue
             gxy, gyx = self.gains[name]
-            c = self._lc[name]
             p, q = self._lp[name], self._lq[name]
             pe = p if not self.balance[name].any() else p - self.balance[name][:, None, None] * p.sum(
                 axis=2, keepdims=True)
             rx, ry = self._link_rows[name]
-            sides = [(rx, ry, q, 0.5 * self._khb[:, None] * gxy[:, None] * c, pe)]
+            sides = [(rx, ry, q, gxy, pe, lambda name=name: self._lq[name])]
             if recip:
-                sides.append((ry, rx, p, 0.5 * self._khb[:, None] * gyx[:, None] * c, q))
-            for target, source, y, cy, e in sides:
-                groups.append((target, source, _flush(cy[:, :, None] * y, self.dtype), _flush(e, self.dtype),
-                               np.empty((self.B, 1, self.n), self.dtype)))
-        self._lk_groups = groups
+                sides.append((ry, rx, p, gyx, q, lambda name=name: self._lp[name]))
+            for target, source, y, gain, e, y_of in sides:
+                groups.append((name, target, source, y, gain, e, y_of))
+        for ch in self._chunks + [self._whole]:
+            ch.links = ()
+        self._lk_fold = []
+        if not groups:
+            return
+        src = [g[2] for g in groups]
+        tgt = [g[1] for g in groups]
+        self._lk_src, self._lk_tgt = slice(min(src), max(src) + 1), slice(min(tgt), max(tgt) + 1)
+        rank = sum(g[3].shape[1] for g in groups)
+        self._lk_y = np.zeros((self.B, rank, (max(src) - min(src) + 1) * n), self.dtype)
+        self._lk_e = np.zeros((self.B, rank, (max(tgt) - min(tgt) + 1) * n), self.dtype)
+        at = 0
+        for name, target, source, y, gain, e, y_of in groups:
+            r, col, row = y.shape[1], (source - min(src)) * n, (target - min(tgt)) * n
+            cy = 0.5 * self._khb[:, None] * gain[:, None] * self._lc[name]
+            self._lk_y[:, at:at + r, col:col + n] = _flush(cy[:, :, None] * y, self.dtype)
+            self._lk_e[:, at:at + r, row:row + n] = _flush(e, self.dtype)
+            fold.append((name, y_of, gain, at, r, col))
+            at += r
+        self._lk_fold = fold
+        for ch in self._chunks + [self._whole]:
+            ch.links = (self._lk_y[ch.sl], self._lk_e[ch.sl],
+                        np.empty((ch.size, 1, self._lk_e.shape[2]), self.dtype))
 
     def _set_hext(self) -> None:
         """What a step adds that does not depend on the state: k hb (h + S_ext)."""
@@ -294,7 +372,8 @@ class BatchModel:
                 win = np.clip(np.arange(c - w, c + w + 1), 0, min(n - 1, c + w))
                 idx.append(self._rows[cat] * n + win)
         self._idx = np.array(idx, int).reshape(-1, 2 * w + 1) if idx else np.zeros((0, 2 * w + 1), int)
-        self._watch = np.empty((0, 0), self.dtype)     # the readout watch is rebuilt for these sites
+        for ch in self._chunks + [self._whole]:
+            ch.watch_at = None                          # the readout watches are rebuilt for these sites
         self._slices, start = {}, 0
         for cat in CATEGORIES:
             self._slices[cat] = slice(start, start + len(self._pops[cat]))
@@ -312,33 +391,40 @@ class BatchModel:
         have the same sign, u_TH = 0)."""
         return self._v.reshape(self.B, -1)[:, self._idx].max(axis=2) > U_TH
 
-    def _read(self, force: bool = False) -> None:
-        """Re-read the categories where some population crossed u_TH since the last step (the watch: one
-        gather of the readout windows' sites into a preallocated buffer, one compare, and the bytes of
-        the result against the last step's)."""
-        if self._watch.shape[0] == 0:
-            self._watch = np.empty((self.B, self._idx.size), self.dtype)
-            self._watch_above = np.empty((self.B, self._idx.size), bool)
-            self._watch_at = (np.arange(self.B)[:, None] * (self.L * self.n) + self._idx.reshape(1, -1)).ravel()
-            self._watch_bytes = b""
-        np.take(self._v.reshape(-1), self._watch_at, out=self._watch.reshape(-1))
-        np.greater(self._watch, U_TH, out=self._watch_above)
-        now = self._watch_above.tobytes()
-        if not force and now == self._watch_bytes:
+    def _read(self, ch: _Chunk | None = None, t: float | None = None, force: bool = False) -> None:
+        """Re-read the categories of the chunk's elements (default: the whole batch) where some population
+        crossed u_TH since the chunk's last step (the watch: one gather of the readout windows' sites into a
+        preallocated buffer, one compare, and the bytes of the result against the last step's); `t` is the
+        time of the chunk's step (default: the batch's)."""
+        ch = self._whole if ch is None else ch
+        if ch.watch_at is None:
+            ch.watch = np.empty((ch.size, self._idx.size), self.dtype)
+            ch.watch_above = np.empty((ch.size, self._idx.size), bool)
+            ch.watch_at = (np.arange(ch.size)[:, None] * (self.L * self.n) + self._idx.reshape(1, -1)).ravel()
+            ch.watch_bytes = b""
+        np.take(ch.v.reshape(-1), ch.watch_at, out=ch.watch.reshape(-1))
+        np.greater(ch.watch, U_TH, out=ch.watch_above)
+        now = ch.watch_above.tobytes()
+        if not force and now == ch.watch_bytes:
             return
-        self._watch_bytes = now
-        above = self._watch_above.reshape(self.B, -1, self._idx.shape[1]).any(axis=2)
-        self._above = above
-        t = self.t
+        for other in (self._chunks if ch is self._whole else (self._whole,)):
+            other.watch_bytes = b""                  # an overlapping watch re-reads at its next step
+        ch.watch_bytes = now
+        above = ch.watch_above.reshape(ch.size, -1, self._idx.shape[1]).any(axis=2)
+        t, sl = (self.t if t is None else t), ch.sl
         for cat in CATEGORIES:
             a = above[:, self._slices[cat]]
             count = a.sum(axis=1)
             label = np.where(count == 1, a.argmax(axis=1) if a.shape[1] else -1, -1)
-            self.ambiguous[cat] = count > 1
-            changed = label != self.labels[cat]
+            amb = self.ambiguous[cat].copy()
+            amb[sl] = count > 1
+            self.ambiguous[cat] = amb
+            changed = label != self.labels[cat][sl]
             if changed.any():
-                self.labels[cat] = np.where(changed, label, self.labels[cat])
-                self.times[cat] = np.where(changed, np.where(label >= 0, t, np.nan), self.times[cat])
+                labels, times = self.labels[cat].copy(), self.times[cat].copy()
+                labels[sl] = np.where(changed, label, labels[sl])
+                times[sl] = np.where(changed, np.where(label >= 0, t, np.nan), times[sl])
+                self.labels[cat], self.times[cat] = labels, times
 
     def label(self, cat: str) -> np.ndarray:
         """The decided population of category `cat` per element (object array, None where undecided)."""
@@ -495,18 +581,18 @@ class BatchModel:
             self._set_link_coefficients()
             self._update_inputs()                 # the task's expectation of means uses the new links
 
-    def _advance_learning(self, duration: float) -> None:
-        """Exact Eq. 3 over `duration` at each element's R: old terms decay by exp(-R D / tau_s), the open
-        window's term grows by eta (1 - that)."""
+    def _advance_learning(self, duration: float, sl: slice = slice(None)) -> None:
+        """Exact Eq. 3 over `duration` at each element's R (of the elements `sl`): old terms decay by
+        exp(-R D / tau_s), the open window's term grows by eta (1 - that)."""
         self._since_refresh = 0
-        if duration <= 0 or not self.r.any():
+        if duration <= 0 or not self.r[sl].any():
             return
         for name in self.links:
-            decay = np.exp(-self.r * duration / self.link_tau[name])   # each link its own tau_s
-            c = self._lc[name]
+            decay = np.exp(-self.r[sl] * duration / self.link_tau[name][sl])   # each link its own tau_s
+            c = self._lc[name][sl]
             c *= decay[:, None]
-            c[:, -1] += np.where(self._open, self.eta * (1.0 - decay), 0.0)
-        self._set_link_coefficients()
+            c[:, -1] += np.where(self._open[sl], self.eta[sl] * (1.0 - decay), 0.0)
+        self._set_link_coefficients(sl)
 
     def _compress(self) -> None:
         """Beyond max_rank terms, each link becomes its best rank-max_rank approximation (SVD), as in Model."""
