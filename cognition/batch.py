@@ -281,10 +281,16 @@ class BatchModel:
         np.matmul(ch.pooled, self._P, out=ch.s)
         v[:, self._tgt_at] += ch.s.reshape(B, -1, n)
         if ch.links:                                          # the learned links, every term at once
-            y, e, out = ch.links
-            pool = np.vecdot(y, f2[:, None, self._lk_src].reshape(B, 1, -1))   # (B, R): 2 c <q, f2>
-            np.matmul(pool[:, None, :], e, out=out)              # (B, 1, rows n): sum_r pool_r e_r
-            v[:, self._lk_tgt] += out.reshape(B, -1, n)
+            y, e, src, sel, out = ch.links
+            np.take(f2, self._lk_src, axis=1, out=src)          # (B, R, n): each term's source row
+            pool = np.vecdot(y, src)                             # (B, R): 2 c <q, f2> (c folded into y)
+            np.multiply(pool[:, None, :], self._lk_mask, out=sel)   # (B, targets, R): a term to its target
+            np.matmul(sel, e, out=out)                           # (B, targets, n): sum_r pool_r e_r
+            if isinstance(self._lk_tgt, slice):
+                v[:, self._lk_tgt] += out
+            else:
+                for i, row in enumerate(self._lk_tgt):
+                    v[:, row] += out[:, i]
         if self._noisy:
             for rng, at in ch.noise:
                 rng.standard_normal(out=ch.xi[at], dtype=self.dtype)
@@ -301,17 +307,17 @@ class BatchModel:
                          self._lq[name].astype(float))
 
     def _set_link_coefficients(self, sl: slice | None = None) -> None:
-        """The learned terms folded for the step, all of them in one pair of (B, R, rows n) arrays, so that
-        a step handles every term in three calls: pool the source rows' 2 f2 with c q (c = k hb gain c_r / 2
-        folded into q; zero outside the term's source row), and add that times the output vectors e (p;
-        balanced, p - balance sum(p), for CUE -> PFC; zero outside the term's target row) to the target
-        rows. With `sl` only the coefficients c of those elements changed (a learning refresh): their rows
-        of the folded c q are rewritten in place."""
+        """The learned terms folded for the step, all R of them in one pair of (B, R, n) arrays, so that a
+        step handles every term in five calls: gather each term's source row of 2 f2, pool it with c q
+        (c = k hb gain c_r / 2 folded into q), route the pools to their target rows, and add them times the
+        output vectors e (p; balanced, p - balance sum(p), for CUE -> PFC) to the target rows. With `sl`
+        only the coefficients c of those elements changed (a learning refresh): their rows of the folded
+        c q are rewritten in place."""
         n = self.n
         if sl is not None:
-            for name, y_of, gain, at, rank, col in self._lk_fold:
+            for name, y_of, gain, at, rank in self._lk_fold:
                 cy = 0.5 * self._khb[sl, None] * gain[sl, None] * self._lc[name][sl]
-                self._lk_y[sl, at:at + rank, col:col + n] = _flush(cy[:, :, None] * y_of()[sl], self.dtype)
+                self._lk_y[sl, at:at + rank] = _flush(cy[:, :, None] * y_of()[sl], self.dtype)
             return
         groups, fold = [], []
         for name, (_, _, recip) in self.links.items():
@@ -332,24 +338,31 @@ class BatchModel:
         self._lk_fold = []
         if not groups:
             return
-        src = [g[2] for g in groups]
-        tgt = [g[1] for g in groups]
-        self._lk_src, self._lk_tgt = slice(min(src), max(src) + 1), slice(min(tgt), max(tgt) + 1)
+        targets = sorted({g[1] for g in groups})
+        step = targets[1] - targets[0] if len(targets) > 1 else 1
+        # the target rows as one strided view where they are evenly spaced (PF and PFC: rows 2 and 5)
+        self._lk_tgt = (slice(targets[0], targets[-1] + 1, step) if targets == list(
+            range(targets[0], targets[-1] + 1, step)) else targets)
         rank = sum(g[3].shape[1] for g in groups)
-        self._lk_y = np.zeros((self.B, rank, (max(src) - min(src) + 1) * n), self.dtype)
-        self._lk_e = np.zeros((self.B, rank, (max(tgt) - min(tgt) + 1) * n), self.dtype)
+        self._lk_y = np.empty((self.B, rank, n), self.dtype)
+        self._lk_e = np.empty((self.B, rank, n), self.dtype)
+        self._lk_src = np.empty(rank, int)
+        self._lk_mask = np.zeros((len(targets), rank), self.dtype)
         at = 0
         for name, target, source, y, gain, e, y_of in groups:
-            r, col, row = y.shape[1], (source - min(src)) * n, (target - min(tgt)) * n
+            r = y.shape[1]
             cy = 0.5 * self._khb[:, None] * gain[:, None] * self._lc[name]
-            self._lk_y[:, at:at + r, col:col + n] = _flush(cy[:, :, None] * y, self.dtype)
-            self._lk_e[:, at:at + r, row:row + n] = _flush(e, self.dtype)
-            fold.append((name, y_of, gain, at, r, col))
+            self._lk_y[:, at:at + r] = _flush(cy[:, :, None] * y, self.dtype)
+            self._lk_e[:, at:at + r] = _flush(e, self.dtype)
+            self._lk_src[at:at + r] = source
+            self._lk_mask[targets.index(target), at:at + r] = 1.0
+            fold.append((name, y_of, gain, at, r))
             at += r
         self._lk_fold = fold
+        T, f = len(targets), self.dtype
         for ch in self._chunks + [self._whole]:
-            ch.links = (self._lk_y[ch.sl], self._lk_e[ch.sl],
-                        np.empty((ch.size, 1, self._lk_e.shape[2]), self.dtype))
+            ch.links = (self._lk_y[ch.sl], self._lk_e[ch.sl], np.empty((ch.size, rank, n), f),
+                        np.empty((ch.size, T, rank), f), np.empty((ch.size, T, n), f))
 
     def _set_hext(self) -> None:
         """What a step adds that does not depend on the state: k hb (h + S_ext)."""
@@ -375,16 +388,27 @@ class BatchModel:
         for ch in self._chunks + [self._whole]:
             ch.watch_at = None                          # the readout watches are rebuilt for these sites
         self._slices, start = {}, 0
-        for cat in CATEGORIES:
+        # (populations, categories): which category a population belongs to, and its index there + 1
+        self._member = np.zeros((len(idx), len(CATEGORIES)), bool)
+        self._rank = np.zeros((len(idx), len(CATEGORIES)), int)
+        for k, cat in enumerate(CATEGORIES):
             self._slices[cat] = slice(start, start + len(self._pops[cat]))
+            self._member[self._slices[cat], k] = True
+            self._rank[self._slices[cat], k] = np.arange(1, len(self._pops[cat]) + 1)
             start += len(self._pops[cat])
 
     def reset_readout(self) -> None:
-        B = self.B
-        self.labels = {c: np.full(B, -1) for c in CATEGORIES}
-        self.times = {c: np.full(B, np.nan) for c in CATEGORIES}
-        self.ambiguous = {c: np.zeros(B, bool) for c in CATEGORIES}
+        B, C = self.B, len(CATEGORIES)
+        self._lab, self._tim, self._amb = np.full((B, C), -1), np.full((B, C), np.nan), np.zeros((B, C), bool)
+        self._publish()
         self._read(force=True)
+
+    def _publish(self) -> None:
+        """labels, times and ambiguous per category: columns of the (B, categories) readout arrays (a read
+        that changes them writes new arrays, so what a caller took before stays as it was)."""
+        self.labels = {c: self._lab[:, k] for k, c in enumerate(CATEGORIES)}
+        self.times = {c: self._tim[:, k] for k, c in enumerate(CATEGORIES)}
+        self.ambiguous = {c: self._amb[:, k] for k, c in enumerate(CATEGORIES)}
 
     def above(self) -> np.ndarray:
         """(B, populations) whether each population's activation exceeds u_TH (readout order; v and u
@@ -412,19 +436,18 @@ class BatchModel:
         ch.watch_bytes = now
         above = ch.watch_above.reshape(ch.size, -1, self._idx.shape[1]).any(axis=2)
         t, sl = (self.t if t is None else t), ch.sl
-        for cat in CATEGORIES:
-            a = above[:, self._slices[cat]]
-            count = a.sum(axis=1)
-            label = np.where(count == 1, a.argmax(axis=1) if a.shape[1] else -1, -1)
-            amb = self.ambiguous[cat].copy()
-            amb[sl] = count > 1
-            self.ambiguous[cat] = amb
-            changed = label != self.labels[cat][sl]
-            if changed.any():
-                labels, times = self.labels[cat].copy(), self.times[cat].copy()
-                labels[sl] = np.where(changed, label, labels[sl])
-                times[sl] = np.where(changed, np.where(label >= 0, t, np.nan), times[sl])
-                self.labels[cat], self.times[cat] = labels, times
+        hit = above[:, :, None] & self._member                    # (elements, populations, categories)
+        count = hit.sum(axis=1)
+        # the one population above u_TH in a category (its index there), else -1 (none, or ambiguous)
+        label = np.where(count == 1, (hit * self._rank).max(axis=1, initial=0) - 1, -1)
+        amb = count > 1
+        changed = label != self._lab[sl]
+        if changed.any() or not np.array_equal(amb, self._amb[sl]):
+            self._lab, self._tim, self._amb = self._lab.copy(), self._tim.copy(), self._amb.copy()
+            self._amb[sl] = amb
+            self._lab[sl] = np.where(changed, label, self._lab[sl])
+            self._tim[sl] = np.where(changed, np.where(label >= 0, t, np.nan), self._tim[sl])
+            self._publish()
 
     def label(self, cat: str) -> np.ndarray:
         """The decided population of category `cat` per element (object array, None where undecided)."""

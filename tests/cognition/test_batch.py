@@ -2,12 +2,14 @@
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from cognition.batch import BatchModel
 from cognition.errors import ParameterError
 from cognition.model import Model
 from cognition.params import UNIT, ModelParams
-from cognition.sweep import run_batch_trial, with_param
+from cognition.sweep import OPERATING, run_batch_trial, sample, with_param
 from cognition.trials import EXPERIMENTS, Trial, always, run_trial
 
 # the shipped parameters and two neighbours that differ in every kind of per-element number
@@ -78,3 +80,89 @@ def test_a_batch_of_one_parameter_set_takes_the_shared_kernel_path_and_still_mat
     bt = run_batch_trial(batch, EXPERIMENTS["copy-means"])
     r = run_trial(model, EXPERIMENTS["copy-means"])
     assert np.abs(bt.u_end - r.history[-1]).max() < 1e-3 * np.abs(r.history[-1]).max()
+
+
+# --- chunks and the batch axis (issue 12: the batched engine's speed must not change what it computes) ---
+CHUNK_TRIALS = [(Trial("PG", "AT", "high"), True), (EXPERIMENTS["infer-goal"], False)]
+
+
+def _run(bm):
+    return [run_batch_trial(bm, trial, reinforce=learn) for trial, learn in CHUNK_TRIALS]
+
+
+def _same_decisions(a, b, ia, ib):
+    for cat in ("goal", "grip", "transport", "chain"):
+        assert a.labels[cat][ia] == b.labels[cat][ib], cat
+        ta, tb = a.times[cat][ia], b.times[cat][ib]
+        assert (np.isnan(ta) and np.isnan(tb)) or ta == tb, (cat, ta, tb)
+
+
+def test_an_element_decides_the_same_alone_in_another_place_and_in_chunks_of_any_size():
+    """Batch axis independence: set b's decisions and crossing times are the same whether it runs alone, in
+    a batch of others in reverse order, or in chunks of 1, 2 or 32 sets; its fields agree to float32 rounding
+    (a gemm of another shape sums in another order: about 1e-5 of max |u| after a trial)."""
+    _, params = sample(ModelParams(), OPERATING, 0.15, 5, seed=11)
+    runs = {ch: _run(BatchModel(params, chunk=ch)) for ch in (1, 2, 32)}
+    rev = _run(BatchModel(params[::-1], chunk=2))
+    for b, p in enumerate(params):
+        alone = _run(BatchModel([p]))
+        for k in range(len(CHUNK_TRIALS)):
+            ref = alone[k]
+            scale = np.abs(ref.u_end[0]).max()
+            for other, at in [(runs[ch][k], b) for ch in runs] + [(rev[k], len(params) - 1 - b)]:
+                _same_decisions(other, ref, at, 0)
+                assert np.abs(other.u_end[at] - ref.u_end[0]).max() <= 1e-4 * scale
+
+
+def test_chunked_steps_equal_single_steps():
+    """step(n dt) runs chunk by chunk, step(dt) the whole batch at once: the same numbers either way
+    (chunks of the same shapes: the arithmetic of each element is the same)."""
+    _, params = sample(ModelParams(), OPERATING, 0.15, 4, seed=5)
+    a, b = BatchModel(params, chunk=2), BatchModel(params, chunk=2)
+    for bm in (a, b):
+        bm.set_task(EXPERIMENTS["infer-goal"].goals)
+        bm.set_grip("PG")
+    a.step(60 * a.dt)
+    for _ in range(60):
+        b.step(b.dt)
+    assert a.steps == b.steps == 60
+    assert np.abs(a.u - b.u).max() <= 1e-5 * np.abs(a.u).max()
+    for cat in a.labels:
+        assert (a.labels[cat] == b.labels[cat]).all()
+        assert np.array_equal(a.times[cat], b.times[cat], equal_nan=True)
+
+
+def test_noise_draws_do_not_depend_on_how_the_batch_is_stepped():
+    """One generator per chunk: the same seed gives the same noisy run for step(n dt) and n step(dt)."""
+    params = [with_param(p, "noise", 0.05) for p in sample(ModelParams(), OPERATING, 0.15, 3, seed=2)[1]]
+    a, b = BatchModel(params, seed=7, chunk=2), BatchModel(params, seed=7, chunk=2)
+    a.step(30 * a.dt)
+    for _ in range(30):
+        b.step(b.dt)
+    assert np.abs(a.u - b.u).max() <= 1e-5 * np.abs(a.u).max()
+    c = BatchModel(params, seed=8, chunk=2)
+    c.step(30 * c.dt)
+    assert np.abs(a.u - c.u).max() > 1e-3
+
+
+@settings(max_examples=4, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**16))
+def test_batched_engine_matches_the_single_model_on_random_parameter_sets(seed):
+    """The oracle on random sets of the joint +-15 % box, both in float64 (float32 rounding alone can move a
+    peak whose plateau is two sites wide; the oracle checks the equations, not rounding): decisions equal,
+    crossing times within 2 dt (the learning refresh falls on a fixed 10-step grid in the batch, at
+    crossings too in the single model), fields within 3 % of max |u|."""
+    _, params = sample(ModelParams(), OPERATING, 0.15, 3, seed=seed)
+    bm = BatchModel(params, dtype=np.float64, chunk=2)
+    models = [Model(p, dtype=np.float64) for p in params]
+    for trial, learn in CHUNK_TRIALS:
+        bt = run_batch_trial(bm, trial, reinforce=learn)
+        for b, m in enumerate(models):
+            r = run_trial(m, trial, always(1.0) if learn else None)
+            for cat in ("goal", "grip", "transport", "chain"):
+                i = bt.labels[cat][b]
+                assert (bm._pops[cat][i] if i >= 0 else None) == getattr(r.decision, cat), (seed, b, cat)
+                t = getattr(r.decision, f"t_{cat}")
+                if t is not None:
+                    assert abs(bt.times[cat][b] - t) <= 2 * bm.dt + 1e-9, (seed, b, cat)
+            assert np.abs(bt.u_end[b] - r.history[-1]).max() <= 0.03 * np.abs(r.history[-1]).max()
