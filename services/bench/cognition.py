@@ -5,14 +5,18 @@ the same state in the same process. Times are the best of several repetitions, t
 machine is shared; the minimum is the least disturbed figure). Anchor: a C++ DNF simulator's 10.7 ns per site-step
 (PLATFORM.md); target speed-up over the naive implementation >= 5.
 
-The batched engine (cognition.batch, one (B, fields, n) array for B parameter sets) is timed the same way
-on `batch` = 256 sets drawn from the joint +-15 % box of the operating parameters, trained links and the
-same inputs: `batched_ns_per_site_step` (wall; target <= 5 at batch >= 256) and
-`batched_cpu_ns_per_site_step` (the process's CPU time: on the shared machine the wall figure mostly
-measures how often the process was scheduled); `batched_matches_single` runs a
-training demonstration and experiment 2 on a batch of 4 sets and on one single Model per set (the
-oracle, both in float64) and says whether every decision agrees and the fields agree within 3 % (the learning refresh
-falls on a fixed 10-step grid in the batch, at crossings too in the single model).
+The batched engine (cognition.batch, one (B, fields, n) array for B parameter sets, stepped in chunks of
+cognition.batch.CHUNK sets) is timed on `batch` = 256 sets drawn from the joint +-15 % box of the operating
+parameters, trained links and the same inputs, 50 steps per repetition (a step() of many dt, as a trial
+makes): `batched_ns_per_site_step` (and `batched_us_per_step`) is the process's CPU time (target <= 5 at batch >= 256; on the shared
+machine the wall figure, `batched_wall_ns_per_site_step`, mostly measures how often the process was
+scheduled). `batched_unchunked_ns_per_site_step` times the same batch as one chunk, the repetitions
+taking turns with the chunked run (the anchor: its ratio is `batched_chunk_speedup`).
+`batched_matches_single` runs a training demonstration and experiment 2 on a batch of 4 sets (in chunks of
+2) and on one single Model per set (the oracle, both in float64: a sampled set can hold a peak whose
+plateau is two sites wide, and float32 rounding alone then decides on which site it settles) and says
+whether every decision agrees, every crossing time within 2 dt and the fields within 3 % of max |u| (the
+learning refresh falls on a fixed 10-step grid in the batch, at crossings too in the single model).
 """
 
 from __future__ import annotations
@@ -75,7 +79,7 @@ def _batched(quick: bool) -> dict:
     """Batched ns per site-step at BATCH parameter sets, and the oracle check against single models."""
     import numpy as np
 
-    from cognition.batch import BatchModel
+    from cognition.batch import CHUNK, BatchModel
     from cognition.params import ModelParams
     from cognition.sweep import OPERATING, run_batch_trial, sample
 
@@ -83,25 +87,29 @@ def _batched(quick: bool) -> dict:
     _, params = sample(ModelParams(), OPERATING, 0.15, batch, seed=0)
     single = Model()
     train(single)
-    bm = BatchModel(params)
-    bm.load_links(single)
-    bm.set_task(DEFAULT_GOALS)
-    bm.set_cue("red")
-    bm.set_grip("FG")
-    bm.step(0.02)
+    runs = {}
+    for name, chunk in (("chunked", CHUNK), ("unchunked", batch)):
+        bm = BatchModel(params, chunk=chunk)
+        bm.load_links(single)
+        bm.set_task(DEFAULT_GOALS)
+        bm.set_cue("red")
+        bm.set_grip("FG")
+        bm.step(0.02)
+        runs[name] = bm
     steps, repeats = (10, 2) if quick else (50, 5)
-    best, best_cpu = float("inf"), float("inf")
+    wall = {name: float("inf") for name in runs}
+    cpu = {name: float("inf") for name in runs}
     for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        bm.step(steps * bm.dt)
-        best = min(best, (time.perf_counter() - t0) / steps)
-        best_cpu = min(best_cpu, (time.process_time() - c0) / steps)
-    ns = best * 1e9 / (batch * len(FIELDS) * bm.n)
-    cpu_ns = best_cpu * 1e9 / (batch * len(FIELDS) * bm.n)
+        for name, bm in runs.items():                     # taking turns: a load spike hits both
+            t0, c0 = time.perf_counter(), time.process_time()
+            bm.step(steps * bm.dt)
+            wall[name] = min(wall[name], (time.perf_counter() - t0) / steps)
+            cpu[name] = min(cpu[name], (time.process_time() - c0) / steps)
+    bm = runs["chunked"]
+    site_steps = batch * len(FIELDS) * bm.n
+    ns, wall_ns = cpu["chunked"] * 1e9 / site_steps, wall["chunked"] * 1e9 / site_steps
     oracle = params[:2 if quick else 4]
-    # in float64 on both sides: a sampled set can hold a peak whose plateau is two sites wide, and float32
-    # rounding alone then decides on which site it settles (the oracle checks the equations, not rounding)
-    ob = BatchModel(oracle, dtype=np.float64)
+    ob = BatchModel(oracle, dtype=np.float64, chunk=2)
     models = [Model(p, dtype=np.float64) for p in oracle]
     from cognition.trials import Trial, always, run_trial
 
@@ -113,11 +121,17 @@ def _batched(quick: bool) -> dict:
             for cat in ("goal", "grip", "transport", "chain"):
                 i = bt.labels[cat][b]
                 matches &= (ob._pops[cat][i] if i >= 0 else None) == getattr(r.decision, cat)
+                t = getattr(r.decision, f"t_{cat}")
+                matches &= t is None or bool(abs(bt.times[cat][b] - t) <= 2 * ob.dt + 1e-9)
             matches &= bool(np.abs(bt.u_end[b] - r.history[-1]).max() <= 0.03 * np.abs(r.history[-1]).max())
-    return {"batch": batch, "batched_us_per_step": round(best * 1e6, 1), "batched_ns_per_site_step": round(ns, 2),
-            "batched_cpu_ns_per_site_step": round(cpu_ns, 2),
+    return {"batch": batch, "batched_chunk": CHUNK, "batched_us_per_step": round(cpu["chunked"] * 1e6, 1),
+            "batched_ns_per_site_step": round(ns, 2), "batched_cpu_ns_per_site_step": round(ns, 2),
+            "batched_wall_ns_per_site_step": round(wall_ns, 2),
+            "batched_unchunked_ns_per_site_step": round(cpu["unchunked"] * 1e9 / site_steps, 2),
+            "batched_chunk_speedup": round(cpu["unchunked"] / cpu["chunked"], 2),
             "target_batched_ns_per_site_step": TARGET_BATCHED_NS, "meets_batched_target": ns <= TARGET_BATCHED_NS,
             "batched_matches_single": bool(matches), "batched_oracle_dtype": "float64",
+            "batched_oracle_tolerance": "decisions equal, crossing times within 2 dt, fields within 3 % of max |u|",
             "batched_dtype": str(bm.dtype)}
 
 
