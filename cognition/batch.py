@@ -10,10 +10,15 @@ element sees the same input schedule (one trial for all). So a parameter sweep i
   same for every element; only their weights differ: pooled = f2 Q, S = (pooled * C_b) P);
 - the learned links a(x, y) (PFC <-> PF, CUE -> PFC) as dense (B, n, n) arrays, updated with the exact
   solution of Eq. 3 at every refresh while R > 0, as the single model does.
+- a step() of several dt runs the batch chunk by chunk (CHUNK sets, each through every step before the
+  next starts), so that a chunk's kernels and state stay in the core's cache from step to step; the
+  elements are independent, so the chunking changes no decision (tests: an element decides the same
+  alone, in another place and in chunks of any size; its fields agree to float32 rounding).
 The single-model engine (cognition.model.Model) is the oracle: tests/cognition/test_batch.py runs the
 same trials on both and compares decisions, peak times and activations. Noise (per element standard
-deviation) comes from one generator for the whole batch, so with noise on an element's draws depend on
-its place in the batch (deterministic for the same batch and seed, not equal to a lone Model's draws).
+deviation) comes from one generator per chunk (seeded from the batch's seed), so with noise on an
+element's draws depend on its chunk and its place in it (deterministic for the same batch, seed and
+chunk size, the same whether step() is called once or step by step; not equal to a lone Model's draws).
 """
 
 from __future__ import annotations
