@@ -77,12 +77,13 @@ def get_param(p: ModelParams, dotted: str):
 CHUNK = 32
 """Parameter sets stepped together as one chunk. A step() of several dt advances the batch chunk by chunk,
 each chunk through every step before the next starts (the elements are independent and share the input
-schedule, so the order changes no number). One set's working set is about 34 KB (its 64 x 64 kernel 16 KB,
-state, thresholds, input, scratch about 18 KB): 32 sets, about 1.1 MB, stay in a core's 2 MB L2 cache from
-step to step, where 256 sets (8.6 MB) stream every array from L3 at every step. Measured on the 2-core
-development machine (CPU time, batch 256 of the +-15 % box): 13.0 ns per site-step unchunked against
-about 8.5 for a batch of 64 and 10 for 16 or 32 run alone (load about 13); below about 16 sets the numpy
-call overhead per step dominates."""
+schedule, so the order changes no decision). One set's working set is about 35 KB (its 64 x 64 kernel
+16 KB, state, thresholds, input, scratch and links about 19 KB): 32 sets, about 1.1 MB, stay in a core's
+2 MB L2 cache from step to step, where 256 sets (about 9 MB) stream every array from L3 at every step.
+Smaller chunks pay numpy's call overhead (about 20 calls a step) more often. Measured on the shared 2-core
+development machine (CPU time, batch 256 of the +-15 % box, the variants taking turns in one process, load
+about 12): chunks of 32 7.0-7.3 ns per site-step in four runs, 48 about the same, 16-24 about 8, one chunk
+of 256 7.2-8.4, the engine before chunking 7.7-11.3 (it varies most with the other processes' cache use)."""
 
 
 class _Chunk:
