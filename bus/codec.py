@@ -70,7 +70,8 @@ def unpack_array(data: bytes) -> np.ndarray:
     return np.frombuffer(data, dtype=dtype, count=count, offset=offset).reshape(shape)
 
 
-def _ext_hook(code: int, data: bytes) -> Any:
+def ext_hook(code: int, data: bytes) -> Any:
+    """msgpack's ext_hook for the bus's extension types (arrays); unpack's, and bus.messages.decode's."""
     if code == ARRAY_EXT:
         return unpack_array(data)
     raise BadMessage(f"unknown msgpack extension type {code}")
@@ -108,7 +109,7 @@ def pack(obj: Any, default: Any = None) -> bytes:
 def unpack(payload: bytes | bytearray | memoryview) -> Any:
     """Decode one msgpack object; BadMessage if it is not exactly one valid object."""
     try:
-        return msgpack.unpackb(payload, ext_hook=_ext_hook, raw=False, strict_map_key=True, use_list=True)
+        return msgpack.unpackb(payload, ext_hook=ext_hook, raw=False, strict_map_key=True, use_list=True)
     except BadMessage:
         raise
     except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError, TypeError) as exc:

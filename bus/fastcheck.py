@@ -26,6 +26,7 @@ import typing
 from collections.abc import Callable
 from typing import Annotated, Any, Literal, Union
 
+from bus.codec import ext_hook
 from bus.validate import AllowNaN, Check, KeyChunk, MaxLen, Range
 
 FieldsCheck = Callable[[dict], None]  # checks (and converts in place) every field of a message's map
@@ -89,3 +90,60 @@ def compile_fields(fields: list[tuple[str, str, Any, Check]]) -> FieldsCheck:
     namespace = dict(consts)
     exec(compile("\n".join(lines), "<bus.fastcheck>", "exec"), namespace)  # noqa: S102 (our own source)
     return namespace["check_fields"]
+
+
+
+PayloadDecoder = Callable[[Any], Any]  # wire bytes -> the message (or the slow path's BadMessage)
+
+
+def compile_decoder(cls: type, fields: list[tuple[str, str, Any, Check]], validates: bool,
+                    unpack: Callable[[Any], Any], slow: Callable[[Any], Any]) -> PayloadDecoder:
+    """One function decoding a top-level `cls` message from its wire bytes, compiled from its fields.
+
+    Its fast path is what every encoder sends: at most cls.MAX_BYTES, a map of exactly "v" and every
+    field, the version cls.VERSION and each value passing its inline test (or its checker, in field order,
+    as compile_fields does); the message is then built from the checked values. Anything else (a field
+    missing or unknown, a default to fill in, another version, not a map, not msgpack, a checker that
+    raises) is decoded again by `slow(payload)` (bus.messages' general decode), which accepts or raises
+    the BadMessage naming what was wrong: results and error texts are exactly the slow path's, and bad
+    input costs a second decode. The fast path only skips the calls, the set operations and the map's
+    mutation between them. `unpack(payload, **options)` is msgpack.unpackb with the codec's options
+    (bus.codec.unpack); `validates`: the type's validate() runs after the fields."""
+    name = cls.__name__
+    consts: dict[str, Any] = {"_isfinite": math.isfinite, "_cls": cls, "_slow": slow, "_unpack": unpack,
+                              "_version": cls.VERSION, "_max": cls.MAX_BYTES, "_new": object.__new__,
+                              "_dict": dict, "_ext_hook": ext_hook}
+    lines = ["def decode_payload(payload):",
+             "    if len(payload) > _max:",
+             "        return _slow(payload)",
+             "    try:",
+             "        data = _unpack(payload, ext_hook=_ext_hook, raw=False, strict_map_key=True, use_list=True)",
+             f"        if type(data) is not _dict or len(data) != {len(fields) + 1}:",
+             "            return _slow(payload)",
+             "        _ver = data['v']"]
+    for i, (field, _, _, _) in enumerate(fields):
+        if not field.isidentifier():
+            raise TypeError(f"field name {field!r} is not an identifier")
+        lines.append(f"        f{i} = data[{field!r}]")
+    lines += ["        if type(_ver) is not int or _ver != _version:",  # type first: an array's != is elementwise
+              "            return _slow(payload)"]
+    for i, (_, path, annotation, check) in enumerate(fields):
+        consts[f"_k{i}"], consts[f"_p{i}"] = check, path
+        test = accept_test(annotation, consts, f"_c{i}")
+        if test == "True":
+            continue
+        if test is None:
+            lines.append(f"        f{i} = _k{i}(f{i}, _p{i})")
+        else:
+            lines += [f"        v = f{i}", f"        if not ({test}):", f"            f{i} = _k{i}(v, _p{i})"]
+    lines.append("        msg = _new(_cls)")
+    values = ", ".join(f"{field!r}: f{i}" for i, (field, _, _, _) in enumerate(fields))
+    lines.append(f"        msg.__dict__.update({{{values}}})")
+    if validates:
+        lines.append("        msg.validate()")
+    lines += ["        return msg",
+              "    except Exception:  # the general decode says what was wrong (BadMessage), or accepts",
+              "        return _slow(payload)"]
+    namespace = dict(consts)
+    exec(compile("\n".join(lines), f"<bus.fastcheck decoder {name}>", "exec"), namespace)  # noqa: S102
+    return namespace["decode_payload"]

@@ -36,7 +36,7 @@ from typing import Any, Generic, TypeVar
 
 from bus import malloc
 from bus.errors import BadMessage, BusError
-from bus.messages import Message, decode
+from bus.messages import Message, decode, decoder
 from bus.ratelog import BoundedCounter, RateLimitedLog
 
 log = logging.getLogger(__name__)
@@ -264,6 +264,7 @@ class Inbox(Generic[M]):
         self.stats = Stats()
         self._extract = extract
         self._payload_of = payload_of if msg_type is not None else None
+        self._decode = decoder(msg_type) if msg_type is not None else None  # compiled once per type
         self._bad_log = bad_log
         self._on_close = on_close
         if size_of is None:
@@ -404,7 +405,7 @@ class Inbox(Generic[M]):
             else:
                 payload = payload_of(item)
             try:
-                msg = decode(self.msg_type, payload)
+                msg = self._decode(payload)
             except BadMessage as exc:
                 self.stats.bad += 1
                 key, _, source = self._extract(item)

@@ -33,18 +33,21 @@ bus.validate.describe (bounded), and any other exception while decoding is turne
 from __future__ import annotations
 
 import dataclasses
+import functools
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar, Literal
 
+import msgpack
 import numpy as np
 
 from bus import codec, semantic
 from bus.errors import BadMessage, ErrorKind
-from bus.fastcheck import FieldsCheck, compile_fields
+from bus.fastcheck import FieldsCheck, PayloadDecoder, compile_decoder, compile_fields
 from bus.validate import AllowNaN, Array, Check, KeyChunk, MaxLen, Range, bounded_repr, compile_check
 
-__all__ = ["Message", "encode", "decode", "AllowNaN", "Array", "Range", "KeyChunk", "MaxLen", "REGISTRY",
+__all__ = ["Message", "encode", "decode", "decoder", "AllowNaN", "Array", "Range", "KeyChunk", "MaxLen", "REGISTRY",
            "Clock", "Frame", "CameraInfo", "Ack", "ErrorReply", "Ping"]
 
 DEFAULT_MAX_BYTES = 8 * 1024 * 1024
@@ -65,6 +68,7 @@ class _Schema:
     defaults: tuple[tuple[str, Any, Any], ...]  # (name, default, default_factory)
     check_fields: FieldsCheck  # all of `fields` in one compiled function (bus.fastcheck)
     validates: bool  # the type defines validate() (checks across fields or of meaning)
+    decode: PayloadDecoder  # wire bytes -> the message, compiled (bus.fastcheck.compile_decoder)
 
 
 _SCHEMAS: dict[type, _Schema] = {}
@@ -105,12 +109,16 @@ def _schema(cls: type) -> _Schema:
         fields = dataclasses.fields(cls)
         checks = tuple((f.name, f"{cls.__name__}.{f.name}", compile_check(hints[f.name], _from_map, _is_message))
                        for f in fields)
-        check_fields = compile_fields([(name, path, hints[name], check) for name, path, check in checks])
+        annotated = [(name, path, hints[name], check) for name, path, check in checks]
+        check_fields = compile_fields(annotated)
         missing = dataclasses.MISSING
         required = frozenset(f.name for f in fields if f.default is missing and f.default_factory is missing)
         defaults = tuple((f.name, f.default, f.default_factory) for f in fields if f.name not in required)
+        validates = cls.validate is not Message.validate
+        decode_payload = compile_decoder(cls, annotated, validates, msgpack.unpackb,
+                                         functools.partial(_decode_slow, cls))
         schema = _SCHEMAS[cls] = _Schema(checks, frozenset(f.name for f in fields), required, defaults,
-                                         check_fields, cls.validate is not Message.validate)
+                                         check_fields, validates, decode_payload)
     return schema
 
 
@@ -179,7 +187,26 @@ def encode(msg: Message) -> bytes:
 
 
 def decode(cls: type[Message], payload: bytes | bytearray | memoryview) -> Message:
-    """Decode and validate one `cls` from wire bytes; BadMessage naming the field on any problem."""
+    """Decode and validate one `cls` from wire bytes; BadMessage naming the field on any problem.
+
+    Runs the type's compiled decoder (bus.fastcheck.compile_decoder: the same results and errors as the
+    general path below, in one call for what encoders send); `decoder(cls)` hands it out for hot paths."""
+    schema = _SCHEMAS.get(cls)
+    if schema is None:  # the type's first decode compiles its schema (or names why it cannot)
+        return _decode_slow(cls, payload)
+    return schema.decode(payload)
+
+
+def decoder(cls: type[Message]) -> Callable[[bytes | bytearray | memoryview], Message]:
+    """`decode(cls, .)` as one function (a subscription's, compiled once): same results, same errors."""
+    try:
+        return (_SCHEMAS.get(cls) or _schema(cls)).decode
+    except Exception:  # not a message type: every payload is refused by decode, naming why
+        return functools.partial(_decode_slow, cls)
+
+
+def _decode_slow(cls: type[Message], payload: bytes | bytearray | memoryview) -> Message:
+    """The general decode: every check in turn (fills defaults, names what is wrong)."""
     if len(payload) > cls.MAX_BYTES:
         raise BadMessage(f"{cls.__name__}: payload of {len(payload)} B exceeds the cap of {cls.MAX_BYTES} B")
     try:
