@@ -76,3 +76,69 @@ def test_message_construction_and_decode_still_convert_and_reject():
 def test_a_field_name_that_is_not_an_identifier_is_refused():
     with pytest.raises(TypeError, match="not an identifier"):
         compile_fields([("a-b", "T.a-b", int, compile_check(int, m._from_map, m._is_message))])
+
+
+def _outcome(fn, payload):
+    try:
+        return "ok", fn(payload)
+    except BadMessage as exc:
+        return "bad", str(exc)
+
+
+def _variants(msg: m.Message) -> list[bytes]:
+    """The encoded message and what a peer may send instead: each field missing, of another type or out
+    of range, an unknown field, another version, not a map, truncated, not msgpack, over the size cap."""
+    from bus import codec
+
+    base = {"v": msg.VERSION, **msg.__dict__}
+    out = [m.encode(msg), codec.pack([1, 2]), codec.pack(None), m.encode(msg)[:-1], b"\xc1", b"",
+           b"\x00" * (msg.MAX_BYTES + 1)]
+    maps = [{**base, "v": msg.VERSION + 1}, {**base, "v": "1"}, {**base, "extra": 1}, {k: v for k, v in base.items() if k != "v"}]
+    for name in msg.__dict__:
+        maps.append({k: v for k, v in base.items() if k != name})
+        for probe in (None, -1, 2**70, math.nan, "x" * 70, b"ab", [1.0], {"a": 1}, 1, 0.5, True):
+            maps.append({**base, name: probe})
+    for data in maps:
+        try:
+            out.append(codec.pack(data, default=m._default))
+        except BadMessage:
+            pass
+    return out
+
+
+def test_compiled_decoder_matches_the_general_decode_for_every_type():
+    """decode (the compiled decoder) and the general path agree on every message type, for the encoded
+    message and for each way a peer can get it wrong: the same message or the same error text."""
+    from tests.bus.examples import equal, example
+
+    checked = 0
+    for cls in sorted(set(m.REGISTRY.values()), key=lambda c: c.__name__):
+        try:
+            msg = example(cls)
+        except Exception:  # noqa: BLE001 - a type the example builder cannot make (test-local types)
+            continue
+        fast = m.decoder(cls)
+        for payload in _variants(msg):
+            got, want = _outcome(fast, payload), _outcome(lambda p, cls=cls: m._decode_slow(cls, p), payload)
+            assert got[0] == want[0], (cls.__name__, payload[:80])
+            if got[0] == "bad":
+                assert got[1] == want[1]
+            else:
+                assert type(got[1]) is cls and equal(got[1], want[1])
+            checked += 1
+        assert equal(fast(m.encode(msg)), msg)
+    assert checked > 1000
+
+
+def test_the_compiled_decoder_builds_from_the_map_it_was_sent():
+    """The fast path: a message of every field converts like the constructor (an int for a float field
+    becomes a float) and is equal and hashable like one built by hand."""
+    from bus import codec
+
+    ping = m.Ping(t=1.0, seq=4, sent_ns=7, pad=b"x")
+    assert m.decode(m.Ping, codec.pack({"v": 1, "t": 2, "seq": 4, "sent_ns": 7, "pad": b"x"})).t == 2.0
+    assert type(m.decode(m.Ping, codec.pack({"v": 1, "t": 2, "seq": 4, "sent_ns": 7, "pad": b"x"})).t) is float
+    got = m.decoder(m.Ping)(m.encode(ping))
+    assert got == ping and hash(got) == hash(ping) and vars(got) == vars(ping)
+    with pytest.raises(BadMessage, match="Ping.seq"):
+        m.decode(m.Ping, codec.pack({"v": 1, "t": 2.0, "seq": -1, "sent_ns": 7, "pad": b"x"}))
