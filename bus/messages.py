@@ -179,7 +179,9 @@ def encode(msg: Message) -> bytes:
     """The wire bytes of `msg`; BadMessage if it is not a Message or exceeds its MAX_BYTES."""
     if not isinstance(msg, Message):
         raise BadMessage(f"can only encode Message instances, got {type(msg).__name__}")
-    payload = codec.pack(_to_map(msg), default=_default)
+    data = {"v": msg.VERSION}  # _to_map, inlined (every publish)
+    data.update(msg.__dict__)
+    payload = codec.pack(data, default=_default)
     if len(payload) > msg.MAX_BYTES:
         raise BadMessage(f"{type(msg).__name__}: encoded size {len(payload)} B exceeds the cap "
                          f"of {msg.MAX_BYTES} B")

@@ -103,7 +103,15 @@ class Bus:
         """Encode and send `msg` on `key`. block=True waits for room instead of dropping under congestion."""
         if self._closed:  # publish_nowait's body, inlined: this is every service's send hot path
             raise BusClosed(f"bus of {self.service} is closed")
-        self.put_raw(key, encode(msg), block=block)
+        payload = encode(msg)
+        publisher = self._publishers.get((key, block))
+        if publisher is None or (self._shm_min is not None and len(payload) >= self._shm_min):
+            self.put_raw(key, payload, block=block)  # a new key, or a payload for shared memory
+            return
+        try:  # put_raw's common path, inlined (a declared publisher, a payload for the network)
+            publisher.put(payload, attachment=self._source)
+        except zenoh.ZError as exc:
+            raise _zenoh_refuses("publish on", key, exc) from exc
 
     def publish_nowait(self, key: str, msg: Message, *, block: bool = False) -> None:
         self._check_open()

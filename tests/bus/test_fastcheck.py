@@ -109,7 +109,7 @@ def _variants(msg: m.Message) -> list[bytes]:
 def test_compiled_decoder_matches_the_general_decode_for_every_type():
     """decode (the compiled decoder) and the general path agree on every message type, for the encoded
     message and for each way a peer can get it wrong: the same message or the same error text."""
-    from tests.bus.examples import equal, example
+    from tests.bus.examples import example
 
     checked = 0
     for cls in sorted(set(m.REGISTRY.values()), key=lambda c: c.__name__):
@@ -124,9 +124,9 @@ def test_compiled_decoder_matches_the_general_decode_for_every_type():
             if got[0] == "bad":
                 assert got[1] == want[1]
             else:
-                assert type(got[1]) is cls and equal(got[1], want[1])
+                assert type(got[1]) is cls and m.encode(got[1]) == m.encode(want[1])  # NaN and arrays too
             checked += 1
-        assert equal(fast(m.encode(msg)), msg)
+        assert m.encode(fast(m.encode(msg))) == m.encode(msg)
     assert checked > 1000
 
 
