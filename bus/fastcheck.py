@@ -16,6 +16,12 @@ test is written inline and the call is skipped:
 Every other annotation (arrays, lists, maps, nested messages, unions, Any: its depth is checked) always goes through its checker; so
 does every value that fails its inline test (the checker then converts it or names what is wrong). The
 inline tests only ever accept, never reject: behaviour is exactly that of calling every checker.
+
+`compile_decoder` goes one step further for a top-level message (bus.messages.decode, and every typed
+subscription through bus.messages.decoder): unpacking, the version, the exact field set, the same inline
+tests and the construction in one generated function; anything it does not accept whole is decoded again
+by the general path, which gives the result or the error. Measured with callgrind (93-byte Ping): decode
+18.6k -> 15.8k instructions, of which msgpack's unpackb is 7.4k and building the frozen instance about 3.5k.
 """
 
 from __future__ import annotations
