@@ -192,16 +192,20 @@ async def test_slow_handler_times_out(pair):
         await pair.a.request(pair.a.keys.twin_execute, Ping(t=0.0, seq=1, sent_ns=0), Ack, timeout=0.3)
 
 
+WAIT_S = 15.0
+
+
 async def test_health_alive_and_watch(pair):
+    # each step waits for its event (bounded generously: a loaded 2-core CI machine was once slower than 3 s)
     assert {"alpha", "beta"} <= await pair.a.alive()
     watch = pair.a.watch_alive()
-    seen = {await watch.next(3.0) for _ in range(2)}
+    seen = {await watch.next(WAIT_S) for _ in range(2)}
     assert seen == {("alpha", True), ("beta", True)}
     token = pair.b.declare_alive("beta-extra")
-    assert await watch.next(3.0) == ("beta-extra", True)
+    assert await watch.next(WAIT_S) == ("beta-extra", True)
     token.close()
     token.close()  # idempotent
-    assert await watch.next(3.0) == ("beta-extra", False)
+    assert await watch.next(WAIT_S) == ("beta-extra", False)
     assert "beta-extra" not in await pair.a.alive()
     watch.close()
 
