@@ -9,8 +9,9 @@ whatever the field parameters: the decisions depend on ratios of inputs to T, wh
 `effective(p)` is that normalisation: each input and coupling of ModelParams is written at the shipped
 field parameters (the reference, FieldParams()) and enters the dynamics as
     value * T(target) / T_ref(target)                              (external inputs, a_expect)
-    value * T(target) / T_ref(target) * pooled_ref(src) / pooled(src)   (fixed maps: a source peak
-                                                                     delivers the same fraction of T)
+    value * T(target) / T_ref(target) * c_ref(src) / c(src)   (fixed maps, c = sqrt(d (d + s)), d and s
+                                  what a source peak pools driven and held: one driven peak and one driven
+                                  plus one held keep their place either side of T, FieldScale.driven)
     value * T(target) / T_ref(target) * [peak energy]_ref / [peak energy]   (learned links, Eq. 3:
                                                                      a = eta f2 f2^T pools f2^2 of both)
 so the shipped set is unchanged (every factor exactly 1) and Eq. 1 and Eq. 3 are integrated as written:
@@ -19,6 +20,7 @@ only the numbers S_i(x, t) are chosen relative to the layer that receives them.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -37,7 +39,12 @@ class FieldScale:
         -h: lateral excitation helps near threshold (plain form) and a steep or shallow sigmoid moves it.
     peak_f2: max f2 of the self-sustained peak left after a strong transient input (nan: no peak).
     pooled: <q, f2(u)> of that peak, q a unit-mass Gaussian (sigma 3) at its centre: what a fixed map
-        from this field delivers per unit weight (CouplingParams: about 0.6 at the shipped numbers).
+        from this field delivers per unit weight once the evidence is gone (CouplingParams: about 0.76 at
+        the shipped numbers).
+    driven: <q, f2(u)> at the end of the 0.3 s input of 2 T, the peak while its evidence is still on: what
+        a fixed map delivers from a source being driven. It stays near 0.76 over the whole +-25 % region
+        (the input holds the peak wide) while `pooled` drops to 0.6 where a weak interaction (A or sigma
+        low, w_inhib high) leaves a narrow self-sustained peak.
     energy: sum f2(u)^2 over the peak: what a learned link a = eta f2 f2^T (Eq. 3) from this field pools.
     """
 
@@ -45,6 +52,7 @@ class FieldScale:
     peak_f2: float
     pooled: float
     energy: float
+    driven: float = float("nan")
 
 
 IGNITION_WINDOW = 0.5
@@ -101,17 +109,18 @@ def field_scales(fields: list[FieldParams], n: int, dt: float = 0.002, sigma: fl
             lit = top >= U_TH
             hi, lo = np.where(lit, mid, hi), np.where(lit, lo, mid)
         T = hi
+        q = bump / bump.sum()
         u, _ = run(2.0 * T, 0.3)
+        driven = (sigmoid(u, beta, th2) * q).sum(axis=1)
         u, _ = run(np.zeros(m), 0.5, u)
         f2 = sigmoid(u, beta, th2)
-        q = bump / bump.sum()
         alive = u.max(axis=1) >= U_TH
         nan = np.where(alive, 1.0, np.nan)
         peak, pooled, energy = f2.max(axis=1) * nan, (f2 * q).sum(axis=1) * nan, (f2**2).sum(axis=1) * nan
+        driven = driven * nan
         for i, key in enumerate(todo):
-            j = i + len(todo)
-            _SCALES[key] = {True: FieldScale(float(T[i]), float(peak[i]), float(pooled[i]), float(energy[i])),
-                            False: FieldScale(float(T[j]), float(peak[j]), float(pooled[j]), float(energy[j]))}
+            _SCALES[key] = {g: FieldScale(float(T[j]), float(peak[j]), float(pooled[j]), float(energy[j]),
+                                          float(driven[j])) for g, j in ((True, i), (False, i + len(todo)))}
     return [_SCALES[k] for k in keys]
 
 
@@ -147,13 +156,23 @@ def factors(p: ModelParams, scales: dict[bool, FieldScale], ref: dict[bool, Fiel
         g = _gated(p, field)
         return ratio(getattr(ref[g], what), getattr(scales[g], what))
 
+    def window(field: str) -> float:
+        # a fixed map's target must stay below T for one source peak while it is driven (d) and cross it
+        # for that plus one held peak (d + s): STS -> PF, one primitive against grip and transport. The
+        # weight window is then (T / (d + s), T / d) up to the lateral interplay; its geometric centre
+        # T / sqrt(d (d + s)) is what is kept. (Normalising to the held peak s alone over-corrected where
+        # s is narrow but d is not: one primitive then decided a chain, issue 12 sweep.)
+        g = _gated(p, field)
+        d, s, dr, sr = scales[g].driven, scales[g].pooled, ref[g].driven, ref[g].pooled
+        return ratio(math.sqrt(dr * (dr + sr)), math.sqrt(d * (d + s)))
+
     f = {name: t(tgt) for name, tgt in TARGETS.items()}
     rf = ref_fields or FieldParams()
     g = _gated(p, "PFC")
     # the placed object seen must displace a goal already held: T plus the inhibition a rival peak exerts
     f["a_goal"] = ratio(scales[g].ignition + p.fields.w_inhib * scales[g].energy,
                         ref[g].ignition + rf.w_inhib * ref[g].energy)
-    f.update({name: t(tgt) * out(src, "pooled") for name, (src, tgt) in FIXED.items()})
+    f.update({name: t(tgt) * window(src) for name, (src, tgt) in FIXED.items()})
     f.update({name: t(tgt) * out(src, "energy") * out(tgt, "peak_f2") for name, (src, tgt) in LEARNED.items()})
     return f
 
