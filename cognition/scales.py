@@ -13,7 +13,8 @@ field parameters (the reference, FieldParams()) and enters the dynamics as
                                   what a source peak pools driven and held: one driven peak and one driven
                                   plus one held keep their place either side of T, FieldScale.driven)
     value * T(target) / T_ref(target) * [peak energy]_ref / [peak energy]   (learned links, Eq. 3:
-                                                                     a = eta f2 f2^T pools f2^2 of both)
+                                  a = eta f2 f2^T pools f2^2 of both; from a preshaped source, PFC or PF,
+                                  also * leak_ref / leak, its sub-threshold output: PRESHAPED)
 so the shipped set is unchanged (every factor exactly 1) and Eq. 1 and Eq. 3 are integrated as written:
 only the numbers S_i(x, t) are chosen relative to the layer that receives them.
 """
@@ -45,6 +46,9 @@ class FieldScale:
         a fixed map delivers from a source being driven. It stays near 0.76 over the whole +-25 % region
         (the input holds the peak wide) while `pooled` drops to 0.6 where a weak interaction (A or sigma
         low, w_inhib high) leaves a narrow self-sustained peak.
+    leak: f2 at the top of the field preshaped by a held input of PRESHAPE T (0.5 s): what a preshaped,
+        sub-threshold site sends. It is sigma(beta u_pre), so it moves with beta and with the preshaped
+        level's distance to theta2 (1.9 times the shipped value at beta -13 % and A -13 %).
     energy: sum f2(u)^2 over the peak: what a learned link a = eta f2 f2^T (Eq. 3) from this field pools.
     """
 
@@ -53,7 +57,12 @@ class FieldScale:
     pooled: float
     energy: float
     driven: float = float("nan")
+    leak: float = float("nan")
 
+
+PRESHAPE = 0.83
+"""The preshaping input as a fraction of T at which `leak` is measured: the task input's share of PFC's
+threshold distance at the shipped numbers (a_task 1.7 against T 2.04, InputParams.a_task)."""
 
 IGNITION_WINDOW = 0.5
 """s: an input counts as igniting when it brings max u to u_TH within this time, the span over which a
@@ -110,6 +119,8 @@ def field_scales(fields: list[FieldParams], n: int, dt: float = 0.002, sigma: fl
             hi, lo = np.where(lit, mid, hi), np.where(lit, lo, mid)
         T = hi
         q = bump / bump.sum()
+        u, _ = run(PRESHAPE * T, IGNITION_WINDOW)
+        leak = sigmoid(u.max(axis=1), beta.ravel(), th2.ravel())
         u, _ = run(2.0 * T, 0.3)
         driven = (sigmoid(u, beta, th2) * q).sum(axis=1)
         u, _ = run(np.zeros(m), 0.5, u)
@@ -117,10 +128,10 @@ def field_scales(fields: list[FieldParams], n: int, dt: float = 0.002, sigma: fl
         alive = u.max(axis=1) >= U_TH
         nan = np.where(alive, 1.0, np.nan)
         peak, pooled, energy = f2.max(axis=1) * nan, (f2 * q).sum(axis=1) * nan, (f2**2).sum(axis=1) * nan
-        driven = driven * nan
+        driven, leak = driven * nan, np.where(leak < 0.5, leak, np.nan) * nan
         for i, key in enumerate(todo):
             _SCALES[key] = {g: FieldScale(float(T[j]), float(peak[j]), float(pooled[j]), float(energy[j]),
-                                          float(driven[j])) for g, j in ((True, i), (False, i + len(todo)))}
+                                          float(driven[j]), float(leak[j])) for g, j in ((True, i), (False, i + len(todo)))}
     return [_SCALES[k] for k in keys]
 
 
@@ -132,6 +143,19 @@ FIXED = {"w_sts_pf": ("STS_G", "PF"), "w_pf_f5": ("PF", "F5_G")}
 
 LEARNED = {"gain_pfc_pf": ("PFC", "PF"), "gain_pf_pfc": ("PF", "PFC"), "gain_cue_pfc": ("CUE", "PFC")}
 """Gains on the learned links of CouplingParams: (source, target); a(x, y) = eta f2 f2^T of both ends."""
+
+
+PRESHAPED = ("PFC", "PF")
+"""Sources of learned links that the task preshapes (the task input, its expectation of means): their
+link must carry a peak's drive (a goal decides PF) but not a preshaped site's leak (nothing ignites from the
+task input alone, the quiet trial). The peak's drive is some ten times T, the leak's a few tenths of T and
+the binding one, so the gain keeps the leak's drive at the same fraction of T: the energy normalisation (a
+learned peak pools f2^2) times leak_ref / leak; the peak's drive then moves by that ratio (0.5-1.7 in the
++-15 % box), within its tenfold margin. (The energy alone let beta -13 % with A -13 % double the preshaped
+leak: the learned chain and goal then ignited from the task input after one demonstration; the geometric
+centre, sqrt(leak_ref / leak), still failed 12 of the 114 box points that failed in the regime, the full
+ratio 5; neither lost one of 100 passing points.)
+CUE is no such source: it holds a peak while the colour is seen."""
 
 
 def _gated(p: ModelParams, field: str) -> bool:
@@ -173,7 +197,9 @@ def factors(p: ModelParams, scales: dict[bool, FieldScale], ref: dict[bool, Fiel
     f["a_goal"] = ratio(scales[g].ignition + p.fields.w_inhib * scales[g].energy,
                         ref[g].ignition + rf.w_inhib * ref[g].energy)
     f.update({name: t(tgt) * window(src) for name, (src, tgt) in FIXED.items()})
-    f.update({name: t(tgt) * out(src, "energy") * out(tgt, "peak_f2") for name, (src, tgt) in LEARNED.items()})
+    f.update({name: t(tgt) * out(src, "energy") * out(tgt, "peak_f2") * out(src, "leak")
+              if src in PRESHAPED else t(tgt) * out(src, "energy") * out(tgt, "peak_f2")
+              for name, (src, tgt) in LEARNED.items()})
     return f
 
 
