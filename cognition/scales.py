@@ -14,7 +14,7 @@ field parameters (the reference, FieldParams()) and enters the dynamics as
                                   plus one held keep their place either side of T, FieldScale.driven)
     value * T(target) / T_ref(target) * [peak energy]_ref / [peak energy]   (learned links, Eq. 3:
                                   a = eta f2 f2^T pools f2^2 of both; from a preshaped source, PFC or PF,
-                                  also * leak_ref / leak, its sub-threshold output: PRESHAPED)
+                                  also * min(1, leak_ref / leak), its sub-threshold output: PRESHAPED)
 so the shipped set is unchanged (every factor exactly 1) and Eq. 1 and Eq. 3 are integrated as written:
 only the numbers S_i(x, t) are chosen relative to the layer that receives them.
 """
@@ -150,8 +150,11 @@ PRESHAPED = ("PFC", "PF")
 link must carry a peak's drive (a goal decides PF) but not a preshaped site's leak (nothing ignites from the
 task input alone, the quiet trial). The peak's drive is some ten times T, the leak's a few tenths of T and
 the binding one, so the gain keeps the leak's drive at the same fraction of T: the energy normalisation (a
-learned peak pools f2^2) times leak_ref / leak; the peak's drive then moves by that ratio (0.5-1.7 in the
-+-15 % box), within its tenfold margin. (The energy alone let beta -13 % with A -13 % double the preshaped
+learned peak pools f2^2) times min(1, leak_ref / leak); the peak's drive then drops by that ratio (to 0.5
+in the +-15 % box), within its tenfold margin. Where the leak is smaller than at the reference the energy
+normalisation alone holds: the leak bound is only an upper one, and a stronger PF -> PFC link would only
+make an inferred goal harder to displace by one seen later (the "late" check: 16 of the 24 +-25 % sets
+with the uncapped ratio, 18 with the cap). (The energy alone let beta -13 % with A -13 % double the preshaped
 leak: the learned chain and goal then ignited from the task input after one demonstration; the geometric
 centre, sqrt(leak_ref / leak), still failed 12 of the 114 box points that failed in the regime, the full
 ratio 5; neither lost one of 100 passing points.)
@@ -197,7 +200,7 @@ def factors(p: ModelParams, scales: dict[bool, FieldScale], ref: dict[bool, Fiel
     f["a_goal"] = ratio(scales[g].ignition + p.fields.w_inhib * scales[g].energy,
                         ref[g].ignition + rf.w_inhib * ref[g].energy)
     f.update({name: t(tgt) * window(src) for name, (src, tgt) in FIXED.items()})
-    f.update({name: t(tgt) * out(src, "energy") * out(tgt, "peak_f2") * out(src, "leak")
+    f.update({name: t(tgt) * out(src, "energy") * out(tgt, "peak_f2") * min(1.0, out(src, "leak"))
               if src in PRESHAPED else t(tgt) * out(src, "energy") * out(tgt, "peak_f2")
               for name, (src, tgt) in LEARNED.items()})
     return f
