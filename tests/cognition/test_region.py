@@ -21,6 +21,13 @@ def _at(name: str, factor: float) -> ModelParams:
     return with_param(BASE, name, get_param(BASE, name) * factor)
 
 
+def _joint(**factors: float) -> ModelParams:
+    p = BASE
+    for name, factor in factors.items():
+        p = with_param(p, name, get_param(BASE, name) * factor)
+    return p
+
+
 # (id, parameter set, the check that must fail, or None where every check passes)
 CASES = [
     ("shipped", BASE, None),
@@ -34,6 +41,12 @@ CASES = [
     ("gain_cue_pfc*1.25", _at("couplings.gain_cue_pfc", 1.25), None),
     ("eta*0.75", _at("learning.eta", 0.75), None),
     ("gain_pfc_pf*0.5", _at("couplings.gain_pfc_pf", 0.5), None),
+    # inside, in the joint box: a weak interaction that leaves a narrow held STS peak (the fixed map is
+    # normalised to the driven and the held peak, cognition.scales.FieldScale.driven) and a shallow
+    # sigmoid with low A that makes a preshaped goal leak (learned links normalised to the leak too)
+    ("narrow held peak", _joint(**{"fields.sigma_exc": 0.85, "fields.w_inhib": 1.08, "couplings.w_sts_pf": 1.14}),
+     "late"),
+    ("leaky preshape", _joint(**{"fields.beta": 0.87, "fields.a_exc": 0.88, "learning.eta": 1.1}), None),
     # the open end: the paper's checks hold, a goal seen late no longer displaces the inferred one
     ("h*1.25", _at("fields.h", 1.25), "late"),
     ("h*1.4", _at("fields.h", 1.4), "late"),

@@ -18,6 +18,11 @@ def test_the_shipped_set_enters_as_written():
     assert Model().effective == p
 
 
+def _window(sc) -> float:
+    """What one STS primitive delivers at the centre of PF's window: sqrt(driven (driven + held))."""
+    return float(np.sqrt(sc.driven * (sc.driven + sc.pooled)))
+
+
 def test_the_threshold_distance_grows_with_minus_h_and_every_input_follows_it():
     sets = [with_param(ModelParams(), "fields.h", f * ModelParams().fields.h) for f in (0.75, 1.0, 1.25)]
     scales = field_scales([p.fields for p in sets], 64)
@@ -28,12 +33,37 @@ def test_the_threshold_distance_grows_with_minus_h_and_every_input_follows_it():
     eff = effective(sets)
     for p, e, s in zip(sets, eff, scales):
         # one STS primitive's share of PF's threshold and the task input's share of PFC's stay put
-        share = e.couplings.w_sts_pf * s[True].pooled / s[False].ignition
         ref = scales[1]
-        assert share == pytest.approx(ModelParams().couplings.w_sts_pf * ref[True].pooled / ref[False].ignition)
+        share = e.couplings.w_sts_pf * _window(s[True]) / s[False].ignition
+        assert share == pytest.approx(ModelParams().couplings.w_sts_pf * _window(ref[True]) / ref[False].ignition)
         assert e.inputs.a_task / s[False].ignition == pytest.approx(ModelParams().inputs.a_task / ref[False].ignition)
         assert e.inputs.a_vis / s[True].ignition == pytest.approx(ModelParams().inputs.a_vis / ref[True].ignition)
         assert e.fields == p.fields and e.learning == p.learning
+
+
+def test_a_narrow_held_peak_does_not_let_one_driven_primitive_decide_a_chain():
+    # sigma -15 %, w_inhib +8 %: the held STS peak pools 0.6 instead of 0.76, the driven one still 0.76;
+    # normalised to the held peak alone, w_sts_pf rose 1.27 times and one primitive ignited PF
+    base, narrow = ModelParams(), with_param(with_param(ModelParams(), "fields.sigma_exc", 2.55),
+                                             "fields.w_inhib", 1.08 * UNIT)
+    (sb, sn), (eb, en) = field_scales([base.fields, narrow.fields], 64), effective([base, narrow])
+    assert sn[True].pooled < 0.85 * sb[True].pooled and sn[True].driven == pytest.approx(sb[True].driven, rel=0.02)
+    one = [e.couplings.w_sts_pf * s[True].driven / s[False].ignition for e, s in ((eb, sb), (en, sn))]
+    assert one[1] < 1.1 * one[0] < 1.0            # one driven primitive stays below PF's threshold
+
+
+def test_a_leaky_preshaped_goal_sends_no_more_through_its_learned_link_than_at_the_reference():
+    # beta and A -12 %: a preshaped PFC site sends about 1.6 times the reference's f2; the learned gains
+    # from PFC and PF are lowered by that (cognition.scales.PRESHAPED), the cue's (CUE holds a peak) not
+    base = ModelParams()
+    leaky = with_param(with_param(base, "fields.beta", 0.88 * base.fields.beta), "fields.a_exc", 0.88 * base.fields.a_exc)
+    (sb, sl), (eb, el) = field_scales([base.fields, leaky.fields], 64), effective([base, leaky])
+    assert sl[False].leak > 1.3 * sb[False].leak
+    drive = [e.couplings.gain_pfc_pf * s[False].leak * s[False].energy / s[False].ignition
+             for e, s in ((eb, sb), (el, sl))]
+    assert drive[1] <= drive[0] * 1.0001
+    assert el.couplings.gain_cue_pfc / eb.couplings.gain_cue_pfc == pytest.approx(
+        sl[False].ignition / sb[False].ignition * sb[True].energy / sl[True].energy * sb[False].peak_f2 / sl[False].peak_f2)
 
 
 def test_scales_do_not_depend_on_the_batch_they_are_measured_in():
