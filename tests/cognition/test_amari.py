@@ -51,3 +51,16 @@ def test_the_numerical_regime_check_flags_what_amaris_condition_misses():
     check_bistable(near.fields)
     report = Model(near).regime()
     assert not report.ok and any("at rest" in r for r in report.reasons)
+
+
+def test_the_gated_margin_names_why_the_gated_layers_lose_their_peak():
+    from cognition.amari import gated_margin, regime_batch
+
+    shipped = FieldParams()
+    assert gated_margin(shipped) == pytest.approx((5.27 - 3.0 - 0.5) * UNIT, abs=0.01 * UNIT)
+    # A -15 %, sigma -10 %, w_inhib +10 %: Amari's own margin is still positive, the gated one is not
+    weak = replace(shipped, a_exc=0.85 * shipped.a_exc, sigma_exc=0.9 * shipped.sigma_exc, w_inhib=1.1 * shipped.w_inhib)
+    check_bistable(weak)
+    assert gated_margin(weak) < 0
+    (r,) = regime_batch([weak], 64, [6.8], [18.0])
+    assert not r.ok and any("no self-sustained peak" in x and "gated margin" in x for x in r.reasons)
