@@ -198,15 +198,24 @@ class ModelParams:
         relative to this reference (cognition.scales), so a sweep of `fields.*` keeps every strength at
         the same fraction of its target's threshold.
     operating region (issue 12; tests/cognition/test_region.py pins the edges), with every input and
-        coupling normalised to its field's scales (cognition.scales), the cue link on tau_s_cue and
-        w_sts_pf = 2.3: `mirrorfield sweep --around 0.25`: the paper's checks (Fig. 3A/B, training, quiet,
-        experiments 1-3, cue) hold in 23 of the 24 one-at-a-time +-25 % sets; the 24th, A -25 %, leaves the
-        bistable regime (Amari: max W 11.7 < -h 12; the regime check says so). The late-seen goal's
-        override ("late") holds in 18 of 24 (fails at h +25 %, sigma -25 %, w_inhib -25 %, gain_pf_pfc
-        +25 %, eta +25 %). Joint +-15 % box, 200 random points (`--box 0.15 --samples 200`): the paper's
-        checks hold in 80.5 % (86.6 % of the 93 % in the regime; 7 % leave it: the gated layers cannot
-        hold a peak where A and sigma are both low), every check with "late" in 47.5 %. Before (kept
-        below): 14 of 24 and 10.8 % of 1000.
+        coupling normalised to its field's scales (cognition.scales: fixed maps to the window between a
+        driven and a driven plus a held source peak, learned links from PFC and PF also to a preshaped
+        site's leak), the cue link on tau_s_cue and w_sts_pf = 2.3. `mirrorfield sweep --box 0.15
+        --samples 1000`: the paper's checks (Fig. 3A/B, training, quiet, experiments 1-3, cue) hold in
+        92.7 % (Wilson 95 %: 90.9-94.2 %); 6.8 % leave the bistable regime (the gated layers hold no peak:
+        cognition.amari.gated_margin, max W + h - theta1, below about +0.2 UNIT, driven by A and sigma low,
+        w_inhib and -h high), and of the 93.2 % in it 99.5 % pass. Every check with "late" (a goal seen
+        after another was inferred still overrides) holds in 56.2 %. One at a time (`--around 0.25`): 23 of
+        24; the 24th, A -25 %, leaves the regime (Amari: max W 11.7 < -h 12; the regime check says so);
+        "late" holds in 18 of 24 (fails at h +25 %, sigma -25 %, w_inhib -25 %, gain_pf_pfc +25 %, eta
+        +25 %). Noise of stationary spread 0.25: every check in 64 of 64 seeds. Before the window and leak
+        normalisation: 81.8 % of the same 1000 (87.8 % of those in the regime: one STS primitive decided a
+        chain where the held STS peak is narrow, or the learned chain and goal ignited from the task input
+        where beta or A is low); before any normalisation: 14 of 24 and 10.8 % of 1000. What is left is the
+        regime: the shipped gated margin, 1.77 UNIT, is less than the box's corner takes from it (about 3.4:
+        A 1.46, sigma 0.79, w_inhib 0.67, h 0.45); with A at 3.3 UNIT (the numbers still written at 3.0,
+        ModelParams.reference) the paper's checks held in 98.8 % of 500 box points (0.6 % out of the
+        regime), not shipped (issue 12 note).
     operating region, before the normalisation (issue 12, kept for the record). `mirrorfield sweep --around
         0.25`: 14 of the 24 one-at-a-time +-25 % sets hold every check; theta_1, sigma, w_pf_f5,
         gain_pfc_pf and gain_pf_pfc hold at both ends, w_inhib, w_sts_pf, the cue gain and eta at one

@@ -14,7 +14,9 @@ checks on all of them. Parameter sets:
 - no PARAM         the shipped parameter set alone (with --noise S --seeds K: the noise result);
 - --form printed   Eq. 1 as printed (f1-gated) in every layer instead of the shipped variant (PF and PFC in
                    the plain Amari form, ModelParams.plain_fields says why): the sweep that shows why.
-Output: a table (stdout, and DIR/sweep.csv; the "regime" column names why a set leaves the bistable regime), heat maps of where each check passes (DIR/sweep_<check>.png:
+Output: a table (stdout, and DIR/sweep.csv; "paper": in the regime and every check the operating region names,
+cognition.sweep.PAPER_CHECKS; the "regime" column names why a set leaves the bistable regime), heat maps of where
+each check passes (DIR/sweep_<check>.png, sweep_all.png and sweep_paper.png:
 the first two parameters as axes, the pass fraction as colour; one axis gives a strip) and, with --json,
 one JSON object as the last line of stdout: {"count", "pass": {check: fraction}, "regime": {"out_of_regime",
 "experiment_failures", "pass", "paper", ...}, "files", ...}: a set outside the bistable regime (the regime
@@ -36,8 +38,8 @@ import numpy as np
 
 from cognition.batch import get_param
 from cognition.params import ModelParams
-from cognition.sweep import (CHECKS, OPERATING, evaluate, noise_for_spread, perturb, resolve, sample, summarise,
-                             with_param)
+from cognition.sweep import (CHECKS, OPERATING, PAPER_CHECKS, evaluate, noise_for_spread, perturb, resolve, sample,
+                             summarise, with_param)
 
 
 def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
@@ -121,7 +123,7 @@ def run_sweep(args, say=None) -> dict:
         sets = [p.with_(noise=noise_for_spread(args.noise, p.fields.tau)) for p in sets]
     elements = [p for p in sets for _ in range(seeds)]
     batch = max(1, int(args.batch))
-    checks = {c: np.zeros(len(elements), bool) for c in (*CHECKS, "all")}
+    checks = {c: np.zeros(len(elements), bool) for c in (*CHECKS, "all", "paper")}
     why = np.full(len(elements), "", dtype=object)
     t0 = time.perf_counter()
     for start in range(0, len(elements), batch):
@@ -129,6 +131,8 @@ def run_sweep(args, say=None) -> dict:
         res = evaluate(chunk, seed=args.seed + start)
         for c in checks:
             checks[c][start:start + len(chunk)] = res[c]
+        checks["paper"][start:start + len(chunk)] = res["bistable"] & np.logical_and.reduce(
+            [res[c] for c in PAPER_CHECKS])
         why[start:start + len(chunk)] = res["regime"]
         done = start + len(chunk)
         say(f"sweep: {done}/{len(elements)} elements, {time.perf_counter() - t0:.0f} s, so far all checks pass in "
@@ -143,9 +147,9 @@ def run_sweep(args, say=None) -> dict:
 
 def write_table(result: dict, path: Path | None, out=sys.stdout) -> None:
     names, values, frac = result["names"], result["values"], result["fractions"]
-    header = [*names, *CHECKS, "all", "regime"]
+    header = [*names, *CHECKS, "all", "paper", "regime"]
     why = result.get("regime") or [""] * len(values)
-    rows = [[f"{v[n]:.5g}" for n in names] + [f"{frac[c][i]:.2f}" for c in (*CHECKS, "all")] + [why[i]]
+    rows = [[f"{v[n]:.5g}" for n in names] + [f"{frac[c][i]:.2f}" for c in (*CHECKS, "all", "paper")] + [why[i]]
             for i, v in enumerate(values)]
     if path is not None:
         with open(path, "w", newline="") as fh:
@@ -154,13 +158,14 @@ def write_table(result: dict, path: Path | None, out=sys.stdout) -> None:
             w.writerows(rows)
     short = [n.split(".")[-1] for n in names]
     if len(rows) <= 200:
-        print(" ".join(f"{h:>9.9}" for h in [*short, *CHECKS, "all"]), "regime", file=out)
+        print(" ".join(f"{h:>9.9}" for h in [*short, *CHECKS, "all", "paper"]), "regime", file=out)
         for r in rows:
             print(" ".join(f"{x:>9.9}" for x in r[:-1]), r[-1] or "bistable", file=out)
 
 
 def write_heatmaps(result: dict, outdir: Path) -> list[Path]:
-    """One PNG per check: pass fraction over the first two parameters (a strip for one parameter)."""
+    """One PNG per check, "all" and "paper" (in the regime and every PAPER_CHECKS check: the operating
+    region's criterion): pass fraction over the first two parameters (a strip for one parameter)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -170,7 +175,7 @@ def write_heatmaps(result: dict, outdir: Path) -> list[Path]:
     x = np.array([v[names[0]] for v in values])
     y = np.array([v[names[1]] for v in values]) if len(names) > 1 else np.zeros(len(values))
     written = []
-    for c in (*CHECKS, "all"):
+    for c in (*CHECKS, "all", "paper"):
         fig, ax = plt.subplots(figsize=(6, 4.5 if len(names) > 1 else 2.2))
         xs, ys = np.unique(x), np.unique(y)
         if len(xs) * len(ys) == len(values):       # a grid: an image
