@@ -129,7 +129,7 @@ def run_sweep(args, say=None) -> dict:
     for start in range(0, len(elements), batch):
         chunk = elements[start:start + batch]
         res = evaluate(chunk, seed=args.seed + start)
-        for c in checks:
+        for c in (*CHECKS, "all"):
             checks[c][start:start + len(chunk)] = res[c]
         checks["paper"][start:start + len(chunk)] = res["bistable"] & np.logical_and.reduce(
             [res[c] for c in PAPER_CHECKS])

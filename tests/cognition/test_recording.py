@@ -81,3 +81,5 @@ def test_sweep_command_writes_a_table_and_heat_maps(tmp_path, capsys):
     assert summary["count"] == 1 and summary["pass"]["all"] == 1.0
     assert (tmp_path / "sweep.csv").read_text().splitlines()[0].startswith("couplings.w_pf_f5,bistable")
     assert (tmp_path / "sweep_all.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "sweep_paper.png").read_bytes()[:4] == b"\x89PNG" and summary["pass"]["paper"] == 1.0
+    assert (tmp_path / "sweep.csv").read_text().splitlines()[0].endswith(",all,paper,regime")
