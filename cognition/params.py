@@ -63,10 +63,11 @@ class CouplingParams:
     """Strengths of the connections between layers.
 
     Fixed maps are unit-height Gaussians at the target population times the source field's output pooled
-    with a unit-mass Gaussian at the source population; a self-sustained peak pools to about 0.6.
-    w_sts_pf: 2.3, so one STS primitive peak gives its chains about +1.4 (PF, a plain field, ignites for a
+    with a unit-mass Gaussian at the source population; a self-sustained peak pools to about 0.76, a driven
+    one too (cognition.scales.FieldScale).
+    w_sts_pf: 2.3, so one STS primitive peak gives its chains about +1.75 (PF, a plain field, ignites for a
         held input above T = 2.04, cognition.scales) and a chain whose grip and transport are both seen
-        gets +2.8 and ignites (experiment 1: PG + AT -> PG-AT); one primitive plus the expectation of means
+        gets +3.5 and ignites (experiment 1: PG + AT -> PG-AT); one primitive plus the expectation of means
         (a_expect, at most +1) ignites its learned chain (experiment 2). Its window is set by those two
         ratios to T, not by h (both scale with T): swept at the shipped fields, 0.6x-1.25x keep every
         check, 1.5x lets one primitive decide a chain (tests/cognition/test_region.py); 2.3 sits near the
