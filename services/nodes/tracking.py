@@ -89,7 +89,7 @@ def scene_message(s: SceneEstimate, t: float, objects: dict | None = None) -> Sc
                  target_sizes={g: list(s.target_size) for g in s.targets},
                  object_size=None if s.object_size is None else list(s.object_size), bar=s.bar,
                  objects={c: list(p) for c, (p, _) in objects.items()},
-                 object_sizes={c: list(z) for c, (_, z) in objects.items()})
+                 object_sizes={c: list(z) for c, (_, z) in objects.items() if z is not None})
 
 
 @dataclass(frozen=True)

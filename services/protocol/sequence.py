@@ -296,8 +296,12 @@ async def imitate(trial, rec: SequenceRecord) -> list[ViaPointAct]:
                 a.ik = f"vision named no object it saw for act {a.act}"
             break
         unmoved = replace(perceived, objects={c: p for c, p in perceived.objects.items() if c not in moved})
+        unsized = sorted(c for c in unmoved.objects if c not in perceived.object_sizes)
+        if unsized:  # vision measured no box: nothing true to stand in for it
+            a.ik = f"vision measured no size of the {', '.join(unsized)} object for act {a.act}"
+            break
         scene = scene_from(act_workspace_from_scene(unmoved, a.color, {}), object_at=None)
-        size = tuple(perceived.object_sizes.get(a.color) or rec.scenario.object_of(a.color).size)
+        size = tuple(perceived.object_sizes[a.color])
         result = await asyncio.to_thread(follow.follow_act, model, a.path.grip, size, a.path.approach,
                                          a.path.carried, a.path.withdraw, start, scene)
         if not result.ok:

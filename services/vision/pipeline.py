@@ -53,21 +53,33 @@ def scene_from_frame(rig: StereoRig, segmenter: Segmenter, left: np.ndarray, rig
     targets = {"object": color} if color else {}
     obs = StereoObserver(rig, segmenter, targets).observe(t, left, right)
     position, size = obs.position("object") if color else None, None
-    if position is not None and bl.get(color) and br.get(color):
-        try:
-            outlines = [silhouette_outline(segmenter, img, color, blobs[color][0].bbox)
-                        for img, blobs in ((left, bl), (right, br))]
-            box = fit_box([rig.left, rig.right], outlines, position[:2], apparatus.object_size)
-            size = box.size
-            position = np.array([*box.centre, box.size[2] / 2])
-        except VisionError as exc:
-            log.info("the object's size was not measured: %s", exc)
+    if position is not None:
+        position, size = measure_object(rig, segmenter, (left, right), (bl, br), color, position,
+                                        apparatus.object_size)
     bar = True
     with contextlib.suppress(VisionError):  # markers not seen: estimate_scene raises NotVisible below
         m = identify_markers(obs.markers)
         deck, span, top, pillars = bridge_geometry(m, apparatus)
         bar, _ = bar_present([rig.left, rig.right], [left, right], deck, span, top, pillars)
     return estimate_scene(obs.markers, apparatus, position, color, share, size, bar=bar)
+
+
+def measure_object(rig: StereoRig, segmenter: Segmenter, images, blobs, color: str, position,
+                   nominal) -> tuple[np.ndarray, tuple[float, float, float] | None]:
+    """(centre, size) of the `color` object at rest, measured from its silhouettes in both views
+    (services.vision.scene.fit_box, started from the triangulated `position` and the `nominal` size);
+    the centre's z is half the measured height (it stands on the table). When no box fits (the silhouette
+    cut off or covered, or the colour missing from a view), the triangulated `position` and no size
+    (None): an unmeasured size is never replaced by the nominal one."""
+    if not all(b.get(color) for b in blobs):
+        return np.asarray(position, float), None
+    try:
+        outlines = [silhouette_outline(segmenter, img, color, b[color][0].bbox) for img, b in zip(images, blobs)]
+        box = fit_box([rig.left, rig.right], outlines, np.asarray(position)[:2], nominal)
+    except VisionError as exc:
+        log.info("the %s object's size was not measured: %s", color, exc)
+        return np.asarray(position, float), None
+    return np.array([*box.centre, box.size[2] / 2]), box.size
 
 
 def silhouette_outline(segmenter: Segmenter, image: np.ndarray, color: str, bbox) -> np.ndarray:

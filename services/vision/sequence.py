@@ -3,9 +3,10 @@
 Two pieces, both plain functions and classes over images (services/nodes/tracking.py runs them):
 
 `objects_in_frame`: every object colour of the palette (twin.scenario.COLORS, which cognition's CUE
-field shares) seen in both images of the first pair, triangulated: colour -> (centre, size). The
-centre's z and the size are the apparatus's object (it stands on the table), as for the one object of
-services/vision/pipeline.scene_from_frame. What tracking publishes as Scene.objects / .object_sizes.
+field shares) seen in both images of the first pair: colour -> (centre, size). The centre and the
+size are measured from each object's silhouettes (fit_box), its z half its height (it stands on the
+table), as for the one object of services/vision/pipeline.scene_from_frame; size None where no box
+fits. What tracking publishes as Scene.objects / .object_sizes (an unmeasured size left out).
 
 `SequenceTracker`: one services.vision.pipeline.DemonstrationTracker per object seen, each with the scene
 as that object's (its colour and start), observing every frame, so each object's grip, transport and
@@ -39,7 +40,7 @@ import numpy as np
 
 from services.vision.classify import Classification, StreamClassifier, Verdict
 from services.vision.observe import StereoObservation, StereoObserver
-from services.vision.pipeline import OBJECT_COLORS, DemonstrationTracker
+from services.vision.pipeline import OBJECT_COLORS, DemonstrationTracker, measure_object
 from services.vision.scene import Apparatus, SceneEstimate
 from services.vision.segmentation import Segmenter
 from services.vision.stereo import StereoRig
@@ -50,14 +51,23 @@ APPROACH_FRAMES = 256  # at most this many approach frames kept per object (25 s
 
 def objects_in_frame(rig: StereoRig, segmenter: Segmenter, left: np.ndarray, right: np.ndarray,
                      apparatus: Apparatus, colors: tuple[str, ...] = OBJECT_COLORS) -> dict[str, tuple]:
-    """Every object colour seen in both images at rest: colour -> (centre (x, y, z), size) in metres."""
+    """Every object colour seen in both images at rest: colour -> (centre (x, y, z), size) in metres,
+    each measured from its own silhouettes like the single object's (pipeline.measure_object: fit_box
+    from the triangulated blob and the apparatus's nominal size). An object whose box does not fit is
+    reported at its triangulated centre, z half the nominal height, with size None (not measured)."""
+    bl, br = segmenter.blobs(left), segmenter.blobs(right)
     obs = StereoObserver(rig, segmenter, {c: c for c in colors}, marker=None).observe(0.0, left, right)
-    size = tuple(float(v) for v in apparatus.object_size)
+    nominal = tuple(float(v) for v in apparatus.object_size)
     out = {}
     for c in colors:
         p = obs.position(c)
-        if p is not None:
-            out[c] = ((float(p[0]), float(p[1]), size[2] / 2), size)
+        if p is None:
+            continue
+        centre, size = measure_object(rig, segmenter, (left, right), (bl, br), c, p, nominal)
+        if size is None:
+            out[c] = ((float(centre[0]), float(centre[1]), nominal[2] / 2), None)
+        else:
+            out[c] = (tuple(float(v) for v in centre), tuple(float(v) for v in size))
     return out
 
 
@@ -89,7 +99,7 @@ class SequenceTracker:
         self.trackers = {}
         for color, (centre, size) in self.objects.items():
             scene = replace(self.scene, object_position=tuple(centre), object_color=color,
-                            object_color_confidence=1.0, object_size=tuple(size))
+                            object_color_confidence=1.0, object_size=None if size is None else tuple(size))
             self.trackers[color] = DemonstrationTracker(self.rig, self.segmenter, scene, self.apparatus)
         self.approach = {c: deque(maxlen=APPROACH_FRAMES) for c in self.objects}
 

@@ -50,7 +50,17 @@ def test_both_objects_are_found_by_colour(rendered, segmenter):
     for o in scenario.objects:
         centre, size = seen[o.color]
         assert np.linalg.norm(np.subtract(centre[:2], o.position)) < 0.02, (o.color, centre)
-        assert size == pytest.approx(o.size)
+        assert np.abs(np.subtract(size, o.size)).max() < 0.0015, (o.color, size)
+        assert centre[2] == pytest.approx(size[2] / 2)  # it stands on the table
+
+
+def test_each_objects_size_is_measured_not_assumed(rendered, segmenter):
+    """A wrong nominal size (the apparatus's guess) only starts the fit: each object's box is its own."""
+    scenario, rig, first, _, _ = rendered
+    wrong = Apparatus(object_size=(0.06, 0.04, 0.09))
+    seen = objects_in_frame(rig, segmenter, first["left"], first["right"], wrong)
+    for o in scenario.objects:
+        assert np.abs(np.subtract(seen[o.color][1], o.size)).max() < 0.0015, (o.color, seen[o.color])
 
 
 def test_each_act_has_its_object_and_its_own_verdicts(rendered, segmenter):
@@ -85,7 +95,7 @@ def test_tracking_publishes_every_object_and_evidence_per_act(rendered):
     tracker = FrameTracker(rig, Apparatus.of(scenario))
     assert tracker._pair(0, 0.0, first["left"], first["right"]) is not None
     scene = scene_message(tracker.scene, 0.0, tracker.objects)
-    assert set(scene.objects) == {"red", "blue"} and scene.object_sizes["blue"] == pytest.approx([0.05, 0.05, 0.08])
+    assert set(scene.objects) == {"red", "blue"} and np.abs(np.subtract(scene.object_sizes["blue"], [0.05, 0.05, 0.08])).max() < 0.0015
     evidence = [tracker._pair(i + 1, t, left, right) for i, (t, left, right) in enumerate(frames)]
     acts = [(ev.act, ev.color) for ev in evidence if ev is not None]
     assert acts[-1] == (1, "blue") and (0, "red") in acts
