@@ -296,6 +296,7 @@ def run(args: argparse.Namespace) -> int:
         if started:
             demo.down(env)
     lines = [r for r in log.trial_lines() if r["world"] < args.worlds and r["experiment"] in args.experiment_list]
+    lines = cmp.attribute_training(lines, log.lines)  # a failure on unlearned links: classified at its train
     summary = cmp.summarize(lines)
     summary.update(seed=args.seed, out=str(out), wall_s=round(time.perf_counter() - wall, 1),
                    scene_error_cm_p95=summary["scene_error_cm"].get("p95"), not_run=failed)

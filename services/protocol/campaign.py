@@ -23,6 +23,10 @@ and reason (`classify`): perception (vision saw the demonstration or the scene w
 copy was not seen), decision (no complete decision, or one that cannot reach the demonstrated goal),
 plan (the decision was right, the planner found no way, or the imitator's path had no inverse
 kinematics), physics (planned and executed, and the object did not end on the goal without collisions).
+A decision failure on the learned links whose cause is the world's training (the train trial that
+demonstrated that goal failed, so its links were never learned) takes that train trial's class and
+reason in the summary (`attribute_training`; the log keeps the trial's own verdict): the failure is
+classified where it began.
 A world the robot cannot do even with full knowledge (no goal posture for the goal's act on the true
 scene, `feasible` False; asked only where the goal-directed robot failed) is reported as such and left
 out of both robots' rates.
@@ -199,6 +203,48 @@ def classify(facts: dict, robot: str = "goal-directed") -> tuple[str | None, str
         return "physics", f"{o['collisions']} collisions: {', '.join(o['contacts'][:3])}"
     return "physics", f"the object came to rest {'on ' + o['placed_at'] if o['placed_at'] else 'on no target'}" + \
         ("" if o["upright"] else ", tipped over")
+
+
+def untrained(facts: dict, training: list[dict]) -> tuple[str, str] | None:
+    """(class, reason) when the goal-directed robot's decision failure on the learned links goes back to
+    this world's `train` (its goal-directed rows, in trial order): the train trial that demonstrated this
+    trial's goal failed without a plan of the demonstrated act (no plan, or a plan of another decision),
+    so the robot had no reward for that act and its links for that goal were never learned (MODEL.md:
+    learning needs R(t) = 1; a plan that reaches the goal posture gives it even where the physics then
+    fails, so such a train failure is not to blame). The failure then takes that train trial's class, with its
+    reason; None where training is not to blame (every train trial succeeded, or the failure is not a
+    decision's)."""
+    cls, _ = classify(facts)
+    if cls != "decision":
+        return None
+    goal = facts["demonstration"]["goal"]
+    for k, r in enumerate(training):
+        f = r["facts"]
+        d = f["demonstration"]
+        rewarded = (f["plan"] is not None and f["plan"]["ok"] and f["decision"]["goal"] == d["goal"]
+                    and (f["decision"]["grip"], f["decision"]["transport"]) == (d["grip"], d["transport"]))
+        if not r["success"] and d["goal"] == goal and not rewarded:
+            return r["class"] or "decision", (f"the links for {goal} were not learned: train trial {k + 1} "
+                                              f"({d['grip']}+{d['transport']} to {goal}) failed: {r['reason']}")
+    return None
+
+
+def attribute_training(lines: list[dict], log_lines: list[dict]) -> list[dict]:
+    """`lines` (experiment rows) with each goal-directed decision failure that goes back to its world's
+    training (`untrained`, from the train rows among `log_lines`, the last of each trial) re-classified;
+    the row's own verdict is kept as `own_class` / `own_reason`."""
+    train: dict[int, dict[int, dict]] = {}
+    for r in log_lines:
+        if r.get("experiment") == "train" and r.get("robot") == "goal-directed":
+            train.setdefault(r["world"], {})[r.get("trial", 0)] = r
+    out = []
+    for r in lines:
+        got = None
+        if r["robot"] == "goal-directed" and not r["success"] and r["class"] != "infeasible":
+            got = untrained(r["facts"], [t for _, t in sorted(train.get(r["world"], {}).items())])
+        out.append(r if got is None else {**r, "class": got[0], "reason": got[1], "own_class": r["class"],
+                                          "own_reason": r["reason"]})
+    return out
 
 
 def rows(world: int, facts: dict, feasible: dict, cell: str) -> list[dict]:

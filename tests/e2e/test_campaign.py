@@ -162,3 +162,35 @@ def test_the_scene_error_bench_scores_the_bar_and_the_measured_size():
     e = errors(scene_message_of(s, object_size=[0.05, 0.052, 0.08], bar=False), s)
     assert e["bar_wrong"] == 1.0 and e["object_size_y"] == pytest.approx(0.002) and e["deck_front"] == 0.0
     assert errors(scene_message_of(s), s)["bar_wrong"] == 0.0
+
+
+def _train_row(k, goal, **over):
+    d = ({"grip": "PG", "transport": "AT", "goal": "high", "bar": True, "occlusion": "none"},
+         {"grip": "FG", "transport": "BT", "goal": "low", "bar": True, "occlusion": "none"})[k]
+    f = facts(experiment="train", demonstration=d, observed={k2: d[k2] for k2 in ("grip", "transport", "goal")},
+              decision={"goal": d["goal"], "grip": d["grip"], "transport": d["transport"], "t_decision": 1.0})
+    f.update(over)
+    r = cmp.rows(4, f, FEASIBLE, "c")[0]
+    return {**r, "trial": k}
+
+
+def test_a_failure_on_links_never_learned_is_classified_at_the_train_trial_that_failed():
+    """World 1 of seed 1: train's FG + BT trial found no place posture (R = 0, nothing learned), so
+    infer-goal had no FG -> low link and no complete decision; the summary puts it at the plan."""
+    no_plan = _train_row(1, "low", success=False, plan={"ok": False, "reason": "forearm hits bar"}, outcome=None)
+    assert no_plan["class"] == "plan"
+    failed = cmp.rows(4, facts(success=False, decision={"goal": None, "grip": None, "transport": None,
+                                                         "t_decision": None}), FEASIBLE, "c")
+    log = [_train_row(0, "high"), no_plan]
+    got = cmp.attribute_training(failed, log)[0]
+    assert got["class"] == "plan" and "train trial 2 (FG+BT to low)" in got["reason"] and "forearm" in got["reason"]
+    assert got["own_class"] == "decision" and got["own_reason"] == "no complete decision"
+    # a train trial that planned the act (R = 1) and then failed physically taught the link: not to blame
+    fell = _train_row(1, "low", success=False, outcome={"placed_at": None, "collisions": 0, "contacts": [],
+                                                         "upright": True})
+    assert cmp.attribute_training(failed, [_train_row(0, "high"), fell])[0]["class"] == "decision"
+    # another goal's train failure is not to blame either, nor is a success touched
+    assert cmp.attribute_training(failed, [_train_row(0, "high", success=False, plan={"ok": False, "reason": "x"},
+                                                      outcome=None)])[0]["class"] == "decision"
+    ok = cmp.rows(4, facts(), FEASIBLE, "c")
+    assert cmp.attribute_training(ok, log) == ok
