@@ -9,9 +9,14 @@ from numpy's default_rng([S, i]) alone, so it is the same whatever N, whatever c
   centre are mirrored);
 - the object's footprint is U(4.5, 5.5) cm a side, its height U(7.5, 8.5) cm, its colour uniform over
   twin.scenario.COLORS;
-- the bar's underside is U(15, 18) cm above the table: from 0.15 m the FG hand plus the object still fit
-  under it; above 0.18 m the demonstrator's PG hand hits the raised deck placing on the high target
-  (twin.demo_plan), so the paper's protocol cannot be played there;
+- the bar's underside is U(15, 18) cm above the table: from 0.15 m the demonstrator's FG hand plus the
+  object still fit under it; above 0.18 m the demonstrator's PG hand hits the raised deck placing on the
+  high target (twin.demo_plan), so the paper's protocol cannot be played there. The robot needs more:
+  measured on seed 1's first 12 worlds (docs/campaign/README.md), its FG + BT place posture under the
+  deck exists on the true scene from a bar of 0.160 m (none at 0.150-0.155: reported infeasible), and on
+  a perceived scene (bar ~2 mm low, surface ~4 mm high, plus the planner's margins) only from 0.165 m;
+  the worlds between are the distribution's hard edge, kept on purpose (a world the robot cannot do is
+  reported as such, not dropped);
 - render brightness U(0.75, 1.3) and image noise sigma U(0, 6) 8-bit levels;
 - the demonstrator's seed (its human-like jitter) is drawn too.
 A draw is kept only if it validates and every preset's demonstration is playable (twin.scenario.check,
