@@ -30,7 +30,9 @@ from bus.messages import CameraInfo, Frame
 
 def encode_frame(camera: str, index: int, t: float, rgb: np.ndarray) -> Frame:
     """One uint8 RGB image as a PNG Frame (lossless: chroma segmentation sees exactly what was rendered)."""
-    ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    from services.nodes.twin import PNG_PARAMS  # level 1, RLE, "up" filter: the twin's lossless PNG
+
+    ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), PNG_PARAMS)
     if not ok:
         raise ValueError(f"camera {camera}: could not encode frame {index} as PNG")
     h, w = rgb.shape[:2]

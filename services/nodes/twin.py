@@ -55,6 +55,27 @@ log = logging.getLogger(__name__)
 ACTIVITY_QUEUE = 4  # demonstrations / executions in the twin at once (one runs, the others wait their turn)
 
 
+@dataclass
+class FrameCosts:
+    """Where an activity's wall time went, summed over its frames (logged at INFO when a demonstration ends):
+    physics (sim.advance), render (sim.capture: both cameras, lavapipe), encode (PNG/JPEG of both),
+    publish (handing both to the bus), ack_wait (an unpaced twin held at MAX_LAG frames ahead of a
+    consumer: `_wait_for_consumers`). What it answers: whether the twin renders or waits."""
+
+    frames: int = 0
+    physics_s: float = 0.0
+    render_s: float = 0.0
+    encode_s: float = 0.0
+    publish_s: float = 0.0
+    ack_wait_s: float = 0.0
+
+    def line(self, what: str, wall_s: float) -> str:
+        per = 1e3 / max(self.frames, 1)
+        return (f"{what}: {self.frames} frames in {wall_s:.2f} s wall; per frame ms: physics {self.physics_s * per:.1f}, "
+                f"render {self.render_s * per:.1f}, encode {self.encode_s * per:.1f}, "
+                f"publish {self.publish_s * per:.1f}, ack wait {self.ack_wait_s * per:.1f}")
+
+
 class Preempted(RuntimeError):
     """An activity ended (or never began) because a stage, reset or stop arrived; crosses the bus as
     error kind "preempted" (bus.errors.ErrorKind.PREEMPTED)."""
@@ -114,7 +135,8 @@ class TwinConfig:
 
 
 PNG_RLE_STRATEGY = cv2.IMWRITE_PNG_STRATEGY_RLE
-PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, PNG_RLE_STRATEGY]  # encode_image
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, PNG_RLE_STRATEGY,
+              cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]  # encode_image
 
 
 def encode_image(camera: str, index: int, t: float, rgb: np.ndarray, encoding: str = "png") -> Frame:
@@ -124,7 +146,12 @@ def encode_image(camera: str, index: int, t: float, rgb: np.ndarray, encoding: s
     strategy, cheaper and smaller where the campaign's image noise (twin.scenario.RenderSpec.noise) leaves
     deflate's string matching little to find. Measured on a rendered 640 x 480 campaign frame (one core,
     cv2 CPU time per image, load 11): noise 0: 5.6 -> 5.4 ms, 10 -> 8 KB; sigma 3: 18.7 -> 16.2 ms, 497 ->
-    420 KB; sigma 6: 23.1 -> 16.6 ms, 584 -> 519 KB; decoding no slower."""
+    420 KB; sigma 6: 23.1 -> 16.6 ms, 584 -> 519 KB; decoding no slower.
+    And the "up" row filter alone instead of PNG's adaptive choice per row (issue 15): measured on a
+    640 x 480 render of the demonstration (CPU ms to encode / decode one image, median of 15, load 2),
+    RLE with the adaptive filter -> RLE with "up": noise 0: 4.9 / 1.7 -> 2.1 / 1.3 ms, 19.1 -> 18.8 KB;
+    sigma 3: 15.0 / 5.8 -> 8.4 / 5.3 ms, 439 -> 467 KB; sigma 6: 15.0 / 5.9 -> 8.5 / 5.5 ms, 538 -> 574 KB
+    (no filter at all: 1.7 ms clean but 12-15 ms noisy). Lossless either way."""
     bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
     if encoding == "png":
         ok, data = cv2.imencode(".png", bgr, PNG_PARAMS)
@@ -150,6 +177,7 @@ class TwinService:
         self._epoch = 0  # bumped by every preempting request when it arrives (stage, reset, stop)
         self._preempted_by = ""  # what bumped it last
         self._kick = asyncio.Event()  # set (and replaced) on preemption: wakes paced sleeps and ack waits
+        self.costs = FrameCosts()  # the current activity's (reset when one begins; logged when it ends)
 
     # ------------------------------------------------------------ preemption
     def _preempt(self, by: str) -> None:
@@ -200,7 +228,7 @@ class TwinService:
         async with self._lock:
             self._check_not_preempted(epoch, "the demonstration")
             self.sim.check_demonstration()  # DemonstrationError (e.g. through the bar) before anything moves
-            first = self.index
+            first, wall, self.costs = self.index, time.perf_counter(), FrameCosts()
             preempted = await self._play(lambda: None, req.lead_in, epoch=epoch)
             duration = 0.0
             if not preempted:
@@ -211,6 +239,7 @@ class TwinService:
                     self.sim.finish()  # also when cancelled: the twin is idle again for the next request
             if not preempted:
                 preempted = await self._play(lambda: None, 0.3, epoch=epoch)  # the released object settles on camera
+            log.info("%s", self.costs.line("demonstration", time.perf_counter() - wall))
             if preempted:
                 raise Preempted(f"the demonstration was preempted by a {self._preempted_by} at t = {self.sim.t:.3f} s")
             return DemoDone(t=self.sim.t, duration=duration, placed_at=self.sim.placed_at(), frames=self.index - first,
@@ -282,7 +311,9 @@ class TwinService:
                 return False
             target = min(self._next_frame, self._next_state)
             target = target if end is None else min(target, end)
+            w = time.perf_counter()
             sim.advance(target - sim.t)
+            self.costs.physics_s += time.perf_counter() - w
             delay = max(0.0, wall0 + (sim.t - t0) - time.perf_counter()) if cfg.paced else 0.0
             if delay > 0:  # paced: sleep until wall time catches up, unless a preempting request comes
                 with contextlib.suppress(asyncio.TimeoutError):
@@ -295,6 +326,13 @@ class TwinService:
         A preempting request ends the wait at once."""
         if self.cfg.paced or not waiting:
             return waiting
+        wall = time.perf_counter()
+        try:
+            return await self._wait_for_acks(waiting, epoch)
+        finally:
+            self.costs.ack_wait_s += time.perf_counter() - wall
+
+    async def _wait_for_acks(self, waiting: set[str], epoch: int | None) -> set[str]:
         need = self.index - self.cfg.max_lag - 1
         deadline = time.perf_counter() + self.cfg.ack_timeout
         while True:
@@ -322,11 +360,19 @@ class TwinService:
 
     # ------------------------------------------------------------ publishing
     async def publish_frames(self, images=None) -> None:
+        costs, w0 = self.costs, time.perf_counter()
         images = self.sim.capture() if images is None else images
-        for name, rgb in images.items():
+        w1 = time.perf_counter()
+        costs.render_s += w1 - w0
+        for name, rgb in images.items():  # left goes out while right is encoded: tracking decodes it meanwhile
             frame = encode_image(name, self.index, self.sim.t, rgb, self.cfg.encoding)
+            w2 = time.perf_counter()
+            costs.encode_s += w2 - w1
             await self.bus.publish(self.keys.twin_frame(name), frame, block=True)
+            w1 = time.perf_counter()
+            costs.publish_s += w1 - w2
         self.index += 1
+        costs.frames += 1
 
     async def publish_state(self, progress: bool = False) -> None:
         sim = self.sim
