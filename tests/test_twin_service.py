@@ -1,6 +1,7 @@
 """The twin service on the in-memory bus: stage, demonstrate, execute, stream frames bounded by acks."""
 
 import asyncio
+import contextlib
 
 import cv2
 import numpy as np
@@ -253,3 +254,57 @@ def test_an_oversized_trajectory_is_refused_before_any_physics_naming_the_cap(si
         execution.validate(traj, sim.robot)
     with pytest.raises(BadMessage, match="exceed"):  # and the message boundary: it never reaches the twin
         Trajectory(times=times, q=np.repeat(HOME[None], len(times), axis=0))
+
+
+@pytest.mark.asyncio
+@pytest.mark.parametrize("max_lag,ack_late", [(0, False), (2, True)], ids=["lag0-prompt", "lag2-late-acks"])
+async def test_the_frame_pipeline_keeps_every_pair_in_order_within_the_window(sim, max_lag, ack_late):
+    """Issue 15: pairs rendered while physics goes on are published later, but every index arrives once
+    per camera, in order, at its sim time, and never more than max_lag pairs ahead of the acks (lag 0
+    included: the pending pair goes out before the twin waits for its ack)."""
+    cfg = TwinConfig(fps=5.0, state_hz=10.0, paced=False, ack_from=("tester",), max_lag=max_lag, ack_timeout=30.0)
+    network = FakeNetwork()
+    async with open_fake_bus(network, service="twin") as twin_bus, open_fake_bus(network, service="tester") as tester:
+        service = TwinService(twin_bus, sim, cfg)
+        task = asyncio.create_task(service.run())
+        keys, arrivals, ahead = tester.keys, [], []
+        acked = [-1]
+
+        async def ack(frame):
+            acked[0] = frame.index
+            await tester.publish(keys.frame_ack("tester"), FrameAck(t=frame.t, consumer="tester", index=frame.index))
+
+        async def consume():
+            last = None
+            async for frame in tester.subscribe(keys.twin_frames, Frame):
+                arrivals.append((frame.index, frame.camera, frame.t))
+                if frame.camera == "left":
+                    ahead.append(frame.index - acked[0])
+                    if ack_late and last is not None:  # the previous pair, only once this one comes
+                        await ack(last)
+                if frame.camera == "right":
+                    if ack_late:
+                        last = frame
+                    else:
+                        await ack(frame)
+
+        consumer = asyncio.create_task(consume())
+        await asyncio.sleep(0)  # run() declares the queryables as it starts
+        try:
+            await tester.request(keys.twin_stage, Stage(), Ack, timeout=60.0)
+            first = service.index
+            done = await tester.request(keys.twin_demo, PlayDemo(lead_in=0.2), DemoDone, timeout=120.0)
+            async with asyncio.timeout(30.0):  # a lost frame fails here, not by hanging
+                while len(arrivals) < 2 * done.frames:  # noqa: ASYNC110 - the fake bus delivers on the loop
+                    await asyncio.sleep(0.01)
+        finally:
+            consumer.cancel()
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+    indices = list(range(first, first + done.frames))
+    assert [(i, c) for i, c, _ in arrivals] == [(i, c) for i in indices for c in ("left", "right")]
+    assert all(arrivals[k][2] == arrivals[k + 1][2] for k in range(0, len(arrivals), 2))  # a pair, one sim time
+    np.testing.assert_allclose(np.diff([t for _, _, t in arrivals[::2]]), 1.0 / cfg.fps, atol=sim.dt / 2)
+    assert max(ahead) <= max_lag + 1  # the window: a new pair never more than max_lag past the last ack
+    assert service.costs.frames == done.frames and service.costs.ack_wait_s >= 0.0

@@ -152,10 +152,25 @@ class StereoCameras:
 
     def capture(self) -> dict[str, np.ndarray]:
         """Render both cameras at the scene's current state: name -> uint8 RGB (H, W, 3)."""
+        self.submit()
+        return self.collect()
+
+    def submit(self) -> None:
+        """Begin rendering both cameras at the scene's state now; `collect()` returns the pictures.
+
+        `update_render` copies every pose into the renderer and `take_picture` hands lavapipe the work:
+        from here on the pictures no longer depend on the scene, so physics may step (and the
+        demonstrator move) before `collect()` while lavapipe's threads render: the same pixels as
+        `capture()` then stepping (tests/twin/test_cameras.py pins it over a whole demonstration). Both
+        cameras are submitted before either is read. Call `collect()` before the next `submit()`."""
         self.scene.update_render()
+        for cam in self.cameras.values():
+            cam.take_picture()
+
+    def collect(self) -> dict[str, np.ndarray]:
+        """The pictures of the last `submit()` (waits for lavapipe): name -> uint8 RGB (H, W, 3)."""
         images = {}
         for name, cam in self.cameras.items():
-            cam.take_picture()
             rgba = cam.get_picture("Color")
             if rgba.dtype != np.uint8:  # another component switched the format back to float
                 rgba = (np.clip(rgba, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)

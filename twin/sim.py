@@ -177,11 +177,30 @@ class TwinSim:
     def capture(self) -> dict[str, np.ndarray]:
         """Render the stereo pair now: camera name -> uint8 RGB image, with the scenario's [render] noise;
         counts frames."""
-        images = add_noise(self.cameras.capture(), self.scenario.render.noise, self.scenario.seed,
-                           self._staged_frames)
+        return self.begin_capture().images()
+
+    def begin_capture(self) -> "Capture":
+        """Render the stereo pair of the scene as it is now, while the caller goes on (physics may advance):
+        `.images()` waits for the pictures (the same as `capture()` now would give). Counts frames; one
+        capture at a time (take its images before the next begins)."""
+        self.cameras.submit()
+        capture = Capture(self, self._staged_frames)
         self.frames += 1
         self._staged_frames += 1
-        return images
+        return capture
+
+
+class Capture:
+    """A stereo pair being rendered (TwinSim.begin_capture): `images()` once, with the noise of its frame."""
+
+    def __init__(self, sim: TwinSim, frame: int):
+        self._sim, self._frame, self._images = sim, frame, None
+
+    def images(self) -> dict[str, np.ndarray]:
+        if self._images is None:
+            sim = self._sim
+            self._images = add_noise(sim.cameras.collect(), sim.scenario.render.noise, sim.scenario.seed, self._frame)
+        return self._images
 
 
 def add_noise(images: dict[str, np.ndarray], sigma: float, seed: int, frame: int) -> dict[str, np.ndarray]:

@@ -178,6 +178,7 @@ class TwinService:
         self._preempted_by = ""  # what bumped it last
         self._kick = asyncio.Event()  # set (and replaced) on preemption: wakes paced sleeps and ack waits
         self.costs = FrameCosts()  # the current activity's (reset when one begins; logged when it ends)
+        self._pending = None  # (twin.sim.Capture, index, t): the pair being rendered, published at the next frame time
 
     # ------------------------------------------------------------ preemption
     def _preempt(self, by: str) -> None:
@@ -285,7 +286,26 @@ class TwinService:
                     epoch: int | None = None) -> bool:
         """Advance sim time (for `seconds`, or until `done()`), publishing frames (at `fps`, default the
         configured rate) and state on schedule; True when a preempting request (newer than `epoch`)
-        ended it early."""
+        ended it early.
+
+        The frame pipeline: a stereo pair is submitted to the renderer at its sim time and published at
+        the next frame time, after the physics between the two (or before a paced sleep, or when the
+        phase ends): lavapipe's threads render it while this thread steps physics and encodes and
+        publishes the pair before it. The pixels are those of the sim time they carry
+        (StereoCameras.submit); the frames, their indices and their order are the same as rendering and
+        publishing each at once, so the bound on frames ahead of the consumers is the same too."""
+        self._pending = None
+        try:
+            preempted = await self._play_loop(done, seconds, fps, epoch)
+        except BaseException:
+            if self._pending is not None:  # collect it unpublished: the renderer is free for the next capture
+                self._pending[0].images()
+                self._pending = None
+            raise
+        await self._flush_frame()
+        return preempted
+
+    async def _play_loop(self, done, seconds: float | None, fps: float | None, epoch: int | None) -> bool:
         sim, cfg = self.sim, self.cfg
         t0, wall0 = sim.t, time.perf_counter()
         end = None if seconds is None else t0 + seconds
@@ -302,10 +322,12 @@ class TwinService:
                 await self.publish_state(progress=True)
                 self._next_state += state_dt
             if sim.t >= self._next_frame - 1e-9:
+                if waited_on and self._pending is not None and self._pending[1] <= self.index - cfg.max_lag - 1:
+                    await self._flush_frame()  # the frame the wait needs acknowledged (max lag 0) goes out first
                 waited_on = await self._wait_for_consumers(waited_on, epoch)
                 if self._preempted(epoch):
                     return True
-                await self.publish_frames()
+                await self._next_capture()
                 self._next_frame += frame_dt
             if done() or (end is not None and sim.t >= end - 1e-9):
                 return False
@@ -316,10 +338,33 @@ class TwinService:
             self.costs.physics_s += time.perf_counter() - w
             delay = max(0.0, wall0 + (sim.t - t0) - time.perf_counter()) if cfg.paced else 0.0
             if delay > 0:  # paced: sleep until wall time catches up, unless a preempting request comes
+                await self._flush_frame()  # a watcher sees each frame when its time comes, not a frame later
+                delay = max(0.0, wall0 + (sim.t - t0) - time.perf_counter())
                 with contextlib.suppress(asyncio.TimeoutError):
                     await asyncio.wait_for(self._kick.wait(), delay)
             else:
                 await asyncio.sleep(0)
+
+    async def _next_capture(self) -> None:
+        """At a frame time: take the pair being rendered, submit this one, then publish the taken one
+        (its encoding overlaps this one's rendering)."""
+        costs, w = self.costs, time.perf_counter()
+        pending = self._pending
+        images = None if pending is None else pending[0].images()
+        self._pending = (self.sim.begin_capture(), self.index, self.sim.t)
+        self.index += 1
+        costs.render_s += time.perf_counter() - w
+        if pending is not None:
+            await self._publish_images(images, pending[1], pending[2])
+
+    async def _flush_frame(self) -> None:
+        """Publish the pair being rendered, if any (waits for its pictures)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            w = time.perf_counter()
+            images = pending[0].images()
+            self.costs.render_s += time.perf_counter() - w
+            await self._publish_images(images, pending[1], pending[2])
 
     async def _wait_for_consumers(self, waiting: set[str], epoch: int | None = None) -> set[str]:
         """Hold frame `index` until every consumer has acknowledged `index - max_lag - 1`; drop the silent.
@@ -360,18 +405,22 @@ class TwinService:
 
     # ------------------------------------------------------------ publishing
     async def publish_frames(self, images=None) -> None:
-        costs, w0 = self.costs, time.perf_counter()
+        """Render the pair now (or take `images`) and publish it as the next index at the current sim time."""
+        w = time.perf_counter()
         images = self.sim.capture() if images is None else images
-        w1 = time.perf_counter()
-        costs.render_s += w1 - w0
+        self.costs.render_s += time.perf_counter() - w
+        self.index += 1
+        await self._publish_images(images, self.index - 1, self.sim.t)
+
+    async def _publish_images(self, images: dict, index: int, t: float) -> None:
+        costs, w1 = self.costs, time.perf_counter()
         for name, rgb in images.items():  # left goes out while right is encoded: tracking decodes it meanwhile
-            frame = encode_image(name, self.index, self.sim.t, rgb, self.cfg.encoding)
+            frame = encode_image(name, index, t, rgb, self.cfg.encoding)
             w2 = time.perf_counter()
             costs.encode_s += w2 - w1
             await self.bus.publish(self.keys.twin_frame(name), frame, block=True)
             w1 = time.perf_counter()
             costs.publish_s += w1 - w2
-        self.index += 1
         costs.frames += 1
 
     async def publish_state(self, progress: bool = False) -> None:
