@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
@@ -111,6 +112,14 @@ class Segment:
     b: np.ndarray
     holding: bool
 
+    @cached_property
+    def turn(self) -> Slerp | None:
+        """The orientation's interpolation over the move (None: a and b are oriented alike), made once
+        per segment: the demonstrator poses the hand at every physics step (50 per frame)."""
+        if np.allclose(self.a[:3, :3], self.b[:3, :3]):
+            return None
+        return Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([self.a[:3, :3], self.b[:3, :3]])))
+
 
 @dataclass(frozen=True)
 class Plan:
@@ -145,11 +154,7 @@ class Plan:
         u = float(min_jerk((t - s.t0) / max(s.t1 - s.t0, 1e-9)))
         T = np.eye(4)
         T[:3, 3] = (1 - u) * s.a[:3, 3] + u * s.b[:3, 3]
-        if np.allclose(s.a[:3, :3], s.b[:3, :3]):
-            T[:3, :3] = s.b[:3, :3]
-        else:
-            rots = Rotation.from_matrix(np.stack([s.a[:3, :3], s.b[:3, :3]]))
-            T[:3, :3] = Slerp([0.0, 1.0], rots)(u).as_matrix()
+        T[:3, :3] = s.b[:3, :3] if s.turn is None else s.turn(u).as_matrix()
         return T
 
     def holding(self, t: float) -> bool:
@@ -157,7 +162,11 @@ class Plan:
 
     def object_pose(self, t: float) -> np.ndarray:
         """World-from-object while held (only meaningful when `holding(t)`)."""
-        return self.hand_pose(t) @ np.linalg.inv(self.grasp)
+        return self.hand_pose(t) @ self.hand_from_object
+
+    @cached_property
+    def hand_from_object(self) -> np.ndarray:
+        return np.linalg.inv(self.grasp)
 
 
 def _pose(R: np.ndarray, p) -> np.ndarray:

@@ -23,7 +23,10 @@ Paced (MF_TWIN_PACED=1, default) it sleeps so sim time follows wall time (RTF 1,
 Unpaced it runs as fast as it can but never more than MF_TWIN_MAX_LAG stereo frames ahead of each
 consumer named in MF_TWIN_ACK_FROM (they publish FrameAck on <consumer>/frame_ack); a consumer silent
 for MF_TWIN_ACK_TIMEOUT wall seconds is logged and no longer waited for in that activity. Between
-activities sim time stands still; clock, state and infos are repeated once a wall second.
+activities sim time stands still; clock, state and infos are repeated once a wall second. A frame's
+pair is rendered while the physics up to the next frame time steps and published then (`_play`: the
+frame pipeline; same pixels, indices and order); each demonstration logs where its wall time went per
+frame (FrameCosts: physics, render, encode, publish, ack wait).
 
 Environment (read once, TwinConfig): MF_TWIN_FPS (10), MF_TWIN_STATE_HZ (25), MF_TWIN_SIZE (320x240),
 MF_TWIN_ENCODING (png|jpeg), MF_TWIN_PACED (1|0), MF_TWIN_ACK_FROM (comma-separated), MF_TWIN_MAX_LAG

@@ -73,3 +73,28 @@ def test_a_png_frame_decodes_to_the_rendered_pixels(sim, noise):
         np.testing.assert_array_equal(back, rgb)
         assert (frame.width, frame.height, frame.index, frame.encoding) == (320, 240, 3, "png")
     assert PNG_PARAMS[1] == 1 and PNG_PARAMS[3] == cv2.IMWRITE_PNG_FILTER_NONE
+
+
+@pytest.mark.parametrize("demo", ["", '[demonstration]\ngrip = "FG"\ntransport = "BT"\ngoal = "low"\n'],
+                         ids=["default-PG", "FG-BT-low"])
+def test_the_hand_pose_made_once_per_segment_is_the_pose_made_afresh(demo):
+    """The demonstrator poses the hand every physics step; the per-segment Slerp and the inverse grasp
+    are made once, and the poses are bit for bit those of interpolating afresh (physics sees the same)."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from twin.demo_plan import min_jerk
+    from twin.demonstrator import playable
+
+    plan = playable(S.loads(demo) if demo else S.default()).plans[0]
+    for t in np.arange(-0.1, plan.duration + 0.1, 0.01):
+        s = plan.segment_at(t)
+        u = float(min_jerk((t - s.t0) / max(s.t1 - s.t0, 1e-9)))
+        if np.allclose(s.a[:3, :3], s.b[:3, :3]):
+            R = s.b[:3, :3]
+        else:
+            R = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([s.a[:3, :3], s.b[:3, :3]])))(u).as_matrix()
+        T = plan.hand_pose(t)
+        np.testing.assert_array_equal(T[:3, :3], R)
+        np.testing.assert_array_equal(plan.object_pose(t), T @ np.linalg.inv(plan.grasp))
+    if demo:
+        assert any(s.turn is not None for s in plan.segments)  # from the rest pose the hand turns to FG
