@@ -140,7 +140,9 @@ async def test_a_malformed_trajectory_is_refused_naming_the_field(harness):
 
 
 @pytest.mark.parametrize("env, key", [({"MF_TWIN_FPS": "0"}, "MF_TWIN_FPS"), ({"MF_TWIN_SIZE": "big"}, "MF_TWIN_SIZE"),
-                                      ({"MF_TWIN_PACED": "yes"}, "MF_TWIN_PACED")], ids=["fps", "size", "paced"])
+                                      ({"MF_TWIN_PACED": "yes"}, "MF_TWIN_PACED"),
+                                      ({"MF_TWIN_PIPELINE": "on"}, "MF_TWIN_PIPELINE")],
+                         ids=["fps", "size", "paced", "pipeline"])
 def test_bad_environment_is_refused_naming_the_variable(env, key):
     with pytest.raises(ValueError, match=key):
         TwinConfig.from_env(env)
@@ -257,12 +259,14 @@ def test_an_oversized_trajectory_is_refused_before_any_physics_naming_the_cap(si
 
 
 @pytest.mark.asyncio
-@pytest.mark.parametrize("max_lag,ack_late", [(0, False), (2, True)], ids=["lag0-prompt", "lag2-late-acks"])
-async def test_the_frame_pipeline_keeps_every_pair_in_order_within_the_window(sim, max_lag, ack_late):
+@pytest.mark.parametrize("max_lag,ack_late,pipeline", [(0, False, True), (2, True, True), (1, True, False)],
+                         ids=["lag0-prompt", "lag2-late-acks", "no-pipeline"])
+async def test_the_frame_pipeline_keeps_every_pair_in_order_within_the_window(sim, max_lag, ack_late, pipeline):
     """Issue 15: pairs rendered while physics goes on are published later, but every index arrives once
     per camera, in order, at its sim time, and never more than max_lag pairs ahead of the acks (lag 0
     included: the pending pair goes out before the twin waits for its ack)."""
-    cfg = TwinConfig(fps=5.0, state_hz=10.0, paced=False, ack_from=("tester",), max_lag=max_lag, ack_timeout=30.0)
+    cfg = TwinConfig(fps=5.0, state_hz=10.0, paced=False, ack_from=("tester",), max_lag=max_lag, ack_timeout=30.0,
+                     pipeline=pipeline)
     network = FakeNetwork()
     async with open_fake_bus(network, service="twin") as twin_bus, open_fake_bus(network, service="tester") as tester:
         service = TwinService(twin_bus, sim, cfg)

@@ -30,9 +30,10 @@ frame (FrameCosts: physics, render, encode, publish, ack wait).
 
 Environment (read once, TwinConfig): MF_TWIN_FPS (10), MF_TWIN_STATE_HZ (25), MF_TWIN_SIZE (320x240),
 MF_TWIN_ENCODING (png|jpeg), MF_TWIN_PACED (1|0), MF_TWIN_ACK_FROM (comma-separated), MF_TWIN_MAX_LAG
-(2), MF_TWIN_ACK_TIMEOUT (10), MF_TWIN_EXEC_FPS (frames per sim second while the robot executes;
-default MF_TWIN_FPS: vision needs the demonstration's frames, an execution's are for watching),
-MF_SCENARIO (a scenario file; default: the embedded one).
+(2), MF_TWIN_ACK_TIMEOUT (10), MF_TWIN_PIPELINE (1|0: the frame pipeline, or each pair at once),
+MF_TWIN_EXEC_FPS (frames per sim second while the robot executes; default MF_TWIN_FPS: vision needs
+the demonstration's frames, an execution's are for watching), MF_SCENARIO (a scenario file; default:
+the embedded one).
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ class TwinConfig:
     max_lag: int = 2
     ack_timeout: float = 10.0
     scenario: str | None = None
+    pipeline: bool = True  # the frame pipeline (`_play`); False: each pair rendered, encoded, published at once
 
     def __post_init__(self) -> None:
         if not 0 < self.fps <= 120:
@@ -125,16 +127,18 @@ class TwinConfig:
             width, height = (int(v) for v in size.lower().split("x"))
         except ValueError:
             raise ValueError(f"MF_TWIN_SIZE: expected WIDTHxHEIGHT, got {size!r}") from None
-        paced = env.get("MF_TWIN_PACED", "1")
+        paced, pipeline = env.get("MF_TWIN_PACED", "1"), env.get("MF_TWIN_PIPELINE", "1")
         if paced not in ("0", "1"):
             raise ValueError(f"MF_TWIN_PACED: expected 0 or 1, got {paced!r}")
+        if pipeline not in ("0", "1"):
+            raise ValueError(f"MF_TWIN_PIPELINE: expected 0 or 1, got {pipeline!r}")
         return TwinConfig(
             fps=number("MF_TWIN_FPS", "10"),
             execution_fps=number("MF_TWIN_EXEC_FPS", "0") or None, state_hz=number("MF_TWIN_STATE_HZ", "25"), width=width,
             height=height, encoding=env.get("MF_TWIN_ENCODING", "png"), paced=paced == "1",
             ack_from=tuple(s for s in env.get("MF_TWIN_ACK_FROM", "").split(",") if s),
             max_lag=number("MF_TWIN_MAX_LAG", "2", int), ack_timeout=number("MF_TWIN_ACK_TIMEOUT", "10"),
-            scenario=env.get("MF_SCENARIO") or None)
+            scenario=env.get("MF_SCENARIO") or None, pipeline=pipeline == "1")
 
 
 PNG_RLE_STRATEGY = cv2.IMWRITE_PNG_STRATEGY_RLE
@@ -350,7 +354,10 @@ class TwinService:
 
     async def _next_capture(self) -> None:
         """At a frame time: take the pair being rendered, submit this one, then publish the taken one
-        (its encoding overlaps this one's rendering)."""
+        (its encoding overlaps this one's rendering). Without the pipeline: render and publish it now."""
+        if not self.cfg.pipeline:
+            await self.publish_frames()
+            return
         costs, w = self.costs, time.perf_counter()
         pending = self._pending
         images = None if pending is None else pending[0].images()
