@@ -296,9 +296,9 @@ class TwinService:
         ended it early.
 
         The frame pipeline: a stereo pair is submitted to the renderer at its sim time and published at
-        the next frame time, after the physics between the two (or before a paced sleep, or when the
-        phase ends): lavapipe's threads render it while this thread steps physics and encodes and
-        publishes the pair before it. The pixels are those of the sim time they carry
+        the next frame time, after the physics between the two (or before a paced sleep, before waiting
+        for a consumer that is behind, and when the phase ends): lavapipe's threads render it while this
+        thread steps physics and encodes and publishes the pair before it. The pixels are those of the sim time they carry
         (StereoCameras.submit); the frames, their indices and their order are the same as rendering and
         publishing each at once, so the bound on frames ahead of the consumers is the same too."""
         self._pending = None
@@ -329,8 +329,8 @@ class TwinService:
                 await self.publish_state(progress=True)
                 self._next_state += state_dt
             if sim.t >= self._next_frame - 1e-9:
-                if waited_on and self._pending is not None and self._pending[1] <= self.index - cfg.max_lag - 1:
-                    await self._flush_frame()  # the frame the wait needs acknowledged (max lag 0) goes out first
+                if self._pending is not None and self._must_wait(waited_on):
+                    await self._flush_frame()  # a consumer is behind: let it have the rendered pair before waiting
                 waited_on = await self._wait_for_consumers(waited_on, epoch)
                 if self._preempted(epoch):
                     return True
@@ -386,6 +386,12 @@ class TwinService:
             return await self._wait_for_acks(waiting, epoch)
         finally:
             self.costs.ack_wait_s += time.perf_counter() - wall
+
+    def _must_wait(self, waiting: set[str]) -> bool:
+        """Whether frame `index` would wait for a consumer's ack now (with max lag 0: the ack of the pair
+        still being rendered, which must go out first)."""
+        need = self.index - self.cfg.max_lag - 1
+        return not self.cfg.paced and any(self.acked.get(c, -1) < need for c in waiting)
 
     async def _wait_for_acks(self, waiting: set[str], epoch: int | None) -> set[str]:
         need = self.index - self.cfg.max_lag - 1
