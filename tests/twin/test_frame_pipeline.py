@@ -72,7 +72,8 @@ def test_a_png_frame_decodes_to_the_rendered_pixels(sim, noise):
         back = cv2.cvtColor(cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
         np.testing.assert_array_equal(back, rgb)
         assert (frame.width, frame.height, frame.index, frame.encoding) == (320, 240, 3, "png")
-    assert PNG_PARAMS[1] == 1 and PNG_PARAMS[3] == cv2.IMWRITE_PNG_FILTER_NONE
+    params = dict(zip(PNG_PARAMS[::2], PNG_PARAMS[1::2]))
+    assert params[cv2.IMWRITE_PNG_COMPRESSION] == 1 and params[cv2.IMWRITE_PNG_FILTER] == cv2.IMWRITE_PNG_FILTER_UP
 
 
 @pytest.mark.parametrize("demo", ["", '[demonstration]\ngrip = "FG"\ntransport = "BT"\ngoal = "low"\n'],
