@@ -23,14 +23,14 @@ Paced (MF_TWIN_PACED=1, default) it sleeps so sim time follows wall time (RTF 1,
 Unpaced it runs as fast as it can but never more than MF_TWIN_MAX_LAG stereo frames ahead of each
 consumer named in MF_TWIN_ACK_FROM (they publish FrameAck on <consumer>/frame_ack); a consumer silent
 for MF_TWIN_ACK_TIMEOUT wall seconds is logged and no longer waited for in that activity. Between
-activities sim time stands still; clock, state and infos are repeated once a wall second. A frame's
-pair is rendered while the physics up to the next frame time steps and published then (`_play`: the
-frame pipeline; same pixels, indices and order); each demonstration logs where its wall time went per
-frame (FrameCosts: physics, render, encode, publish, ack wait).
+activities sim time stands still; clock, state and infos are repeated once a wall second. With
+MF_TWIN_PIPELINE=1 a frame's pair is rendered while the physics up to the next frame time steps and
+published then (`_play`: the frame pipeline; same pixels, indices and order). Each demonstration logs
+where its wall time went per frame (FrameCosts: physics, render, encode, publish, ack wait).
 
 Environment (read once, TwinConfig): MF_TWIN_FPS (10), MF_TWIN_STATE_HZ (25), MF_TWIN_SIZE (320x240),
 MF_TWIN_ENCODING (png|jpeg), MF_TWIN_PACED (1|0), MF_TWIN_ACK_FROM (comma-separated), MF_TWIN_MAX_LAG
-(2), MF_TWIN_ACK_TIMEOUT (10), MF_TWIN_PIPELINE (1|0: the frame pipeline, or each pair at once),
+(2), MF_TWIN_ACK_TIMEOUT (10), MF_TWIN_PIPELINE (0|1: each pair at once, or the frame pipeline),
 MF_TWIN_EXEC_FPS (frames per sim second while the robot executes; default MF_TWIN_FPS: vision needs
 the demonstration's frames, an execution's are for watching), MF_SCENARIO (a scenario file; default:
 the embedded one).
@@ -100,7 +100,8 @@ class TwinConfig:
     max_lag: int = 2
     ack_timeout: float = 10.0
     scenario: str | None = None
-    pipeline: bool = True  # the frame pipeline (`_play`); False: each pair rendered, encoded, published at once
+    pipeline: bool = False  # the frame pipeline (`_play`, off by default: no wall gain measured yet); False: each
+    #                         pair rendered, encoded, published at once
 
     def __post_init__(self) -> None:
         if not 0 < self.fps <= 120:
@@ -127,7 +128,7 @@ class TwinConfig:
             width, height = (int(v) for v in size.lower().split("x"))
         except ValueError:
             raise ValueError(f"MF_TWIN_SIZE: expected WIDTHxHEIGHT, got {size!r}") from None
-        paced, pipeline = env.get("MF_TWIN_PACED", "1"), env.get("MF_TWIN_PIPELINE", "1")
+        paced, pipeline = env.get("MF_TWIN_PACED", "1"), env.get("MF_TWIN_PIPELINE", "0")
         if paced not in ("0", "1"):
             raise ValueError(f"MF_TWIN_PACED: expected 0 or 1, got {paced!r}")
         if pipeline not in ("0", "1"):
