@@ -270,11 +270,17 @@ def _levels(cam, image: np.ndarray, points: np.ndarray, patch: int = 2) -> np.nd
     the image): averaging the window divides the image noise by its side."""
     uv = np.rint(cam.project(points)).astype(int)
     h, w = image.shape[:2]
-    grey = srgb_to_linear(image.astype(float).mean(axis=2))
     out = np.full(len(uv), np.nan)
-    for k, (u, v) in enumerate(uv):
-        if patch <= u < w - patch and patch <= v < h - patch:
-            out[k] = grey[v - patch:v + patch + 1, u - patch:u + patch + 1].mean()
+    inside = (uv[:, 0] >= patch) & (uv[:, 0] < w - patch) & (uv[:, 1] >= patch) & (uv[:, 1] < h - patch)
+    if not inside.any():
+        return out
+    # only the windows' pixels are converted (tracking judges the bar on every pair before the lift:
+    # the whole image converted four times a pair cost ~30 ms of CPU)
+    d = np.arange(-patch, patch + 1)
+    rows = uv[inside, 1][:, None, None] + d[None, :, None]
+    cols = uv[inside, 0][:, None, None] + d[None, None, :]
+    grey = srgb_to_linear(image[rows, cols].astype(float).mean(axis=-1))
+    out[inside] = grey.mean(axis=(1, 2))
     return out
 
 
