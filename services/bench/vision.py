@@ -111,16 +111,22 @@ def _cost_ratios(left: np.ndarray, right: np.ndarray, params: dict, n: int = 101
     rig = StereoRig(*[PinholeCamera(k, p.K, p.distortion, p.pose, p.width, p.height) for k, p in params.items()])
     seg, apparatus = palette_segmenter(), Apparatus.of(default())
     scene = scene_from_frame(rig, seg, left, right, apparatus)
+    # Two passes over the same frames: interleaving the anchor, whose kept list grows, made the stream's
+    # late frames pay for the anchor's garbage and cache traffic (1.42 interleaved vs 1.05 alone, CPU).
     tracker = DemonstrationTracker(rig, seg, scene, apparatus)
-    kept, stream, batch = [], [], []
+    stream = []
     for i in range(n):
         t0 = time.perf_counter()
-        obs = tracker.add(i / 30, left, right)
+        tracker.add(i / 30, left, right)
         tracker.classify()
-        t1 = time.perf_counter()
-        kept.append(obs)
+        stream.append(time.perf_counter() - t0)
+    tracker = DemonstrationTracker(rig, seg, scene, apparatus)
+    kept, batch = [], []
+    for i in range(n):
+        t0 = time.perf_counter()
+        kept.append(tracker.add(i / 30, left, right))
+        tracker.classify()
         classify(kept, scene, apparatus.object_size[2])
-        stream.append(t1 - t0)
         batch.append(time.perf_counter() - t0)
     early, late = slice(0, 21), slice(n - 21, n)
     return (float(np.median(stream[late]) / np.median(stream[early])),
