@@ -29,6 +29,11 @@ Measured (2 shared cores, 2026-12-15, loaded by seven other engineers' stacks): 
 execute_wall_s 2.1 (executions rendered at 0.5 fps), evidence_after_grasp 2 -> 1 with cognition's lookahead
 (the same decision_streams with MF_COGNITION_LOOKAHEAD 0 and 1). Rendering dominates under load: a 640x480
 stereo pair is ~60 ms of CPU and its frame_interval_ms grows with the load (345-737 ms at load 13-25).
+Quiet (2 cores, load 1.0-2.4, 2026-12-15, after the means hold on the human's bridge, the twin's frame
+path and the planner work): protocol_wall_s 27.2 / 26.8 (36.1 that morning), observe_to_decision_ms
+67.8 / 76.2 (948.5: the means were held until the occluder hid the object), evidence_after_grasp 1 (14),
+frame_interval_ms 49.6 / 48.1 (66.4), planned_ms_cold 406 / 388 (682); MF_TWIN_PIPELINE=1 once: 25.6 s,
+59.9 ms, the same decision_streams.
 The stack is launched like `mirrorfield demo` does (unpaced twin bounded by tracking's acks); `quick`
 changes nothing but is accepted (the protocol is the benchmark).
 """
