@@ -29,14 +29,11 @@ from bus.messages import CameraInfo, Frame
 
 
 def encode_frame(camera: str, index: int, t: float, rgb: np.ndarray) -> Frame:
-    """One uint8 RGB image as a PNG Frame (lossless: chroma segmentation sees exactly what was rendered)."""
-    from services.nodes.twin import PNG_PARAMS  # level 1, RLE, "up" filter: the twin's lossless PNG
+    """One uint8 RGB image as a PNG Frame (lossless: chroma segmentation sees exactly what was rendered),
+    encoded as the twin encodes its frames (services.nodes.twin.encode_image)."""
+    from services.nodes.twin import encode_image
 
-    ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), PNG_PARAMS)
-    if not ok:
-        raise ValueError(f"camera {camera}: could not encode frame {index} as PNG")
-    h, w = rgb.shape[:2]
-    return Frame(t=t, camera=camera, index=index, encoding="png", data=png.tobytes(), width=w, height=h)
+    return encode_image(camera, index, t, rgb, "png")
 
 
 class TwinSource:

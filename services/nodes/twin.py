@@ -142,15 +142,14 @@ class TwinConfig:
             scenario=env.get("MF_SCENARIO") or None, pipeline=pipeline == "1")
 
 
-PNG_RLE_STRATEGY = cv2.IMWRITE_PNG_STRATEGY_RLE
-PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, PNG_RLE_STRATEGY,
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,
               cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]  # encode_image
 
 
 def encode_image(camera: str, index: int, t: float, rgb: np.ndarray, encoding: str = "png") -> Frame:
     """A uint8 RGB image as a Frame (PNG lossless, so chroma segmentation sees what was rendered).
 
-    PNG at zlib level 1 with the run-length strategy (PNG_RLE_STRATEGY): the same pixels as the default
+    PNG at zlib level 1 with the run-length strategy (PNG_PARAMS): the same pixels as the default
     strategy, cheaper and smaller where the campaign's image noise (twin.scenario.RenderSpec.noise) leaves
     deflate's string matching little to find. Measured on a rendered 640 x 480 campaign frame (one core,
     cv2 CPU time per image, load 11): noise 0: 5.6 -> 5.4 ms, 10 -> 8 KB; sigma 3: 18.7 -> 16.2 ms, 497 ->

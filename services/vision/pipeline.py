@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -15,8 +15,8 @@ import numpy as np
 from services.vision.classify import Classification, ClassifierParams, StreamClassifier
 from services.vision.observe import StereoObservation, StereoObserver
 from services.vision.errors import VisionError
-from services.vision.scene import (Apparatus, SceneEstimate, bar_in_view, bar_present, bridge_geometry, estimate_scene,
-                                   fit_box, identify_markers, object_color)
+from services.vision.scene import (Apparatus, SceneEstimate, bar_in_view, estimate_scene,
+                                   fit_box, object_color)
 from services.vision.segmentation import Segmenter, model_from_rgb
 from services.vision.stereo import StereoRig
 from twin.scenario import COLORS as _OBJECT_PALETTE
@@ -56,12 +56,10 @@ def scene_from_frame(rig: StereoRig, segmenter: Segmenter, left: np.ndarray, rig
     if position is not None:
         position, size = measure_object(rig, segmenter, (left, right), (bl, br), color, position,
                                         apparatus.object_size)
-    bar = True
-    with contextlib.suppress(VisionError):  # markers not seen: estimate_scene raises NotVisible below
-        m = identify_markers(obs.markers)
-        deck, span, top, pillars = bridge_geometry(m, apparatus)
-        bar, _ = bar_present([rig.left, rig.right], [left, right], deck, span, top, pillars)
-    return estimate_scene(obs.markers, apparatus, position, color, share, size, bar=bar)
+    scene = estimate_scene(obs.markers, apparatus, position, color, share, size)  # NotVisible without markers
+    with contextlib.suppress(VisionError):  # the bar's place not in view: taken as there (the robot's own bridge)
+        scene = replace(scene, bar=bar_in_view([rig.left, rig.right], [left, right], scene)[0])
+    return scene
 
 
 def measure_object(rig: StereoRig, segmenter: Segmenter, images, blobs, color: str, position,
