@@ -10,6 +10,7 @@ Decoded arrays are read-only views on the received payload (no copy); `.copy()` 
 
 from __future__ import annotations
 
+import functools
 import struct
 import threading
 from typing import Any
@@ -106,10 +107,15 @@ def pack(obj: Any, default: Any = None) -> bytes:
         raise BadMessage(f"cannot encode: {exc}") from exc
 
 
+# msgpack.unpackb with the codec's options, raising msgpack's own errors (`unpack` turns them into
+# BadMessage; bus.fastcheck's compiled decoders call this directly and fall back on any error)
+unpack_raw = functools.partial(msgpack.unpackb, ext_hook=ext_hook, raw=False, strict_map_key=True, use_list=True)
+
+
 def unpack(payload: bytes | bytearray | memoryview) -> Any:
     """Decode one msgpack object; BadMessage if it is not exactly one valid object."""
     try:
-        return msgpack.unpackb(payload, ext_hook=ext_hook, raw=False, strict_map_key=True, use_list=True)
+        return unpack_raw(payload)
     except BadMessage:
         raise
     except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError, TypeError) as exc:

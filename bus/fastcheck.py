@@ -32,7 +32,6 @@ import typing
 from collections.abc import Callable
 from typing import Annotated, Any, Literal, Union
 
-from bus.codec import ext_hook
 from bus.validate import AllowNaN, Check, KeyChunk, MaxLen, Range
 
 FieldsCheck = Callable[[dict], None]  # checks (and converts in place) every field of a message's map
@@ -113,17 +112,17 @@ def compile_decoder(cls: type, fields: list[tuple[str, str, Any, Check]], valida
     raises) is decoded again by `slow(payload)` (bus.messages' general decode), which accepts or raises
     the BadMessage naming what was wrong: results and error texts are exactly the slow path's, and bad
     input costs a second decode. The fast path only skips the calls, the set operations and the map's
-    mutation between them. `unpack(payload, **options)` is msgpack.unpackb with the codec's options
-    (bus.codec.unpack); `validates`: the type's validate() runs after the fields."""
+    mutation between them. `unpack(payload)` is msgpack.unpackb with the codec's options
+    (bus.codec.unpack_raw); `validates`: the type's validate() runs after the fields."""
     name = cls.__name__
     consts: dict[str, Any] = {"_isfinite": math.isfinite, "_cls": cls, "_slow": slow, "_unpack": unpack,
                               "_version": cls.VERSION, "_max": cls.MAX_BYTES, "_new": object.__new__,
-                              "_dict": dict, "_ext_hook": ext_hook}
+                              "_dict": dict}
     lines = ["def decode_payload(payload):",
              "    if len(payload) > _max:",
              "        return _slow(payload)",
              "    try:",
-             "        data = _unpack(payload, ext_hook=_ext_hook, raw=False, strict_map_key=True, use_list=True)",
+             "        data = _unpack(payload)",
              f"        if type(data) is not _dict or len(data) != {len(fields) + 1}:",
              "            return _slow(payload)",
              "        _ver = data['v']"]

@@ -39,7 +39,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar, Literal
 
-import msgpack
 import numpy as np
 
 from bus import codec, semantic
@@ -115,7 +114,7 @@ def _schema(cls: type) -> _Schema:
         required = frozenset(f.name for f in fields if f.default is missing and f.default_factory is missing)
         defaults = tuple((f.name, f.default, f.default_factory) for f in fields if f.name not in required)
         validates = cls.validate is not Message.validate
-        decode_payload = compile_decoder(cls, annotated, validates, msgpack.unpackb,
+        decode_payload = compile_decoder(cls, annotated, validates, codec.unpack_raw,
                                          functools.partial(_decode_slow, cls))
         schema = _SCHEMAS[cls] = _Schema(checks, frozenset(f.name for f in fields), required, defaults,
                                          check_fields, validates, decode_payload)
