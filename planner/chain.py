@@ -16,7 +16,10 @@ clearance: on the stack, sequence-order's act 1 touched the red object 0.04 s in
 Instead act k + 1 begins with a depart: a straight move of the flange up (UP, away from the object it
 released from above or beside, DEPART_STEP m at a time, as goals.offset_paths moves it) until the open
 hand is clear of every object at full margin, checked on the way against the released objects' boxes
-shrunk by the margin (leaving, the hand may start within it, never move into them); the act is then
+shrunk by the margin (leaving, the hand may start within it, never move into them; it may even start
+overlapping one, as the open thumb does after a PG release of an object wider than the grasp frames'
+tuning, beside its near face: straight up, the overlap can only shrink, so the depart is valid once
+every posture after its first clear one stays clear); the act is then
 planned from the depart's end with every margin, and its trajectory starts with the depart. At most
 DEPART_MAX_M: the APPROACH retreat distance (0.06 m) again plus the 5 mm margin and perception's
 error, rounded up to 0.10 m; a start the depart cannot clear is a failed plan that says so.
@@ -33,7 +36,7 @@ import numpy as np
 
 from planner.act import Phase, PlanResult, Segment, Trajectory, plan_act
 from planner.collision import scene_from
-from planner.constraint import Constraint, paths_valid
+from planner.constraint import Constraint, interpolate
 from planner.errors import PlannerInputError
 from planner.goals import offset_paths
 from planner.grasp import UP
@@ -133,8 +136,12 @@ def depart(model: RobotModel, ws: Workspace, leaving: Workspace, start: np.ndarr
         why = "no inverse kinematics" if not ok[0] else f"still {c_full.why(paths[0][-1])}"
         return None, f"no depart up to {DEPART_MAX_M} m from the start: {why}"
     path = paths[0][: int(clear[0]) + 1]
-    if not bool(paths_valid(c_leave, path[None])[0]):
-        return None, f"the depart from the start hits: {c_leave.why(path[int(np.argmin(c_leave.valid(path)))])}"
+    dense = np.concatenate([path[:1], *(interpolate(a, b)[1:] for a, b in zip(path[:-1], path[1:]))])
+    ok = c_leave.valid(dense)
+    out = int(np.argmax(ok)) if ok.any() else len(ok)  # the first posture out of every released object
+    if out == len(ok) or not ok[out:].all():
+        bad = dense[out:][int(np.argmin(ok[out:]))] if out < len(ok) else dense[-1]
+        return None, f"the depart from the start hits: {c_leave.why(bad)}"
     return Phase(path, c_leave), ""
 
 

@@ -104,7 +104,11 @@ PALM = box("palm", (PALM_X[0], -_PY, -_PZ), (PALM_X[1], _PY, _PZ))
 HAND_SHAPES = {
     "open": (
         PALM,
-        box("thumb", (0.005, -0.012, -0.135), (0.045, 0.012, -_PZ)),
+        # down to the distal phalanx's fingertip sphere (twin/assets: r 13.7 mm, lowest at z -0.1447 in F
+        # at the OPEN synergy): a box ending at -0.135 let a reach the planner judged 5 mm clear sweep
+        # the tip through the object's top edge (campaign seed 1 world 19: PG knocked over before the
+        # grasp); tests/planner/test_physical.py checks that every open-hand shape of the twin is inside
+        box("thumb", (0.003, -0.0125, -0.145), (0.041, 0.0125, -_PZ)),
         box("fingers", (PALM_X[1], -_PY, -0.012), (PALM_X[1] + 0.148, _PY, 0.030)),
     ),
     "closed": (

@@ -82,7 +82,9 @@ def test_act_1_departs_from_the_released_object_and_keeps_every_margin(model, ne
     from planner.kinematics import fk
 
     x, y = scn.default().object.position
-    swapped = {"red": ((x, y + 0.07), SIZE), "blue": ((x, y - 0.07), SIZE)}
+    # red 4 mm wider than the grasp frames' tuning: after PG the open thumb hangs beside its near face,
+    # within the margin (with the 5 cm object the retreat ends just clear of it)
+    swapped = {"red": ((x, y + 0.07), (0.054, 0.054, 0.08)), "blue": ((x, y - 0.07), SIZE)}
     r0, r1 = chain.plan_chain(model, net, base, swapped, ACTS, HOME)
     assert r0.ok and r1.ok, (r0.reason, r1.reason)
     full = chain.act_workspace(base, swapped, {"red": "high"}, "blue")

@@ -84,3 +84,57 @@ def test_a_carried_object_in_the_base_column_is_in_p_o(model):
     b.box_c[i][:] = [0.40, 0.0, 0.25]  # 0.4 m out: free of the column
     assert not self_contacts(b)[("object", "base")].any()
     assert c.valid(robot.HOME)[0]  # HOME itself holds the object well clear of the arm
+
+
+def _hand_shapes(state_q):
+    """The twin's hand collision shapes at hand posture `state_q`: (group, link, lo, hi) per shape, its
+    bounding box in the flange frame F (exact for boxes and spheres; a cylinder's or capsule's box in
+    its own frame, turned into F)."""
+    from twin.robot import build_robot
+    from twin.world import World
+
+    world = World(default())  # held: the robot's scene lives as long as the world
+    rb = build_robot(world.scene)
+    rb.reset(rb.arm_q, state_q)
+    inv = np.linalg.inv(rb.link_pose("link_6"))
+    corners = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+    out = []
+    for name, link in rb.links.items():
+        group = next((g for g in ("thumb", "palm") if name.startswith(g)), None)
+        if group is None and name.startswith(("index", "middle", "ring")):
+            group = "fingers"
+        if group is None:
+            continue
+        for shape in link.get_collision_shapes():
+            m = inv @ rb.link_pose(name) @ shape.get_local_pose().to_transformation_matrix()
+            kind = type(shape).__name__
+            if kind.endswith("Box"):
+                half = np.asarray(shape.half_size)
+            elif kind.endswith("Sphere"):
+                half = np.full(3, shape.radius)
+            elif kind.endswith("Capsule"):
+                half = np.array([shape.half_length + shape.radius, shape.radius, shape.radius])
+            else:  # a cylinder along its x axis
+                half = np.array([shape.half_length, shape.radius, shape.radius])
+            pts = (m[:3, :3] @ (corners * half).T).T + m[:3, 3]
+            out.append((group, name, pts.min(0), pts.max(0)))
+    return out
+
+
+def test_the_open_hand_of_the_planner_encloses_the_twins_open_hand():
+    """P_O's open hand (reach, approach, retreat) must enclose the twin's: the thumb's box once ended
+    8 mm above the distal fingertip sphere, and a reach that the planner judged clear by 5 mm swept
+    the tip through the object's top edge and knocked it over before the grasp (campaign seed 1,
+    world 19, PG + AT). Every shape of the twin's open hand lies in a box of its group (the palm's
+    wrist adapter in the flange box), standing, to 0.1 mm; ROBOT_MARGIN covers the PD-held hand's sag."""
+    from twin import hand
+
+    boxes = {b.name: b for b in (*robot.HAND_SHAPES["open"], *robot.ARM_BOXES)}
+    allowed = {"palm": ("palm", "flange"), "thumb": ("thumb",), "fingers": ("fingers",)}
+
+    def inside(lo, hi, b):
+        c, h = np.asarray(b.center), np.asarray(b.half_size)
+        return np.all(lo >= c - h - 1e-4) and np.all(hi <= c + h + 1e-4)
+
+    for group, link, lo, hi in _hand_shapes(hand.OPEN):
+        assert any(inside(lo, hi, boxes[n]) for n in allowed[group]), (link, lo.round(4), hi.round(4))
