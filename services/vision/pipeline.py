@@ -15,8 +15,8 @@ import numpy as np
 from services.vision.classify import Classification, ClassifierParams, StreamClassifier
 from services.vision.observe import StereoObservation, StereoObserver
 from services.vision.errors import VisionError
-from services.vision.scene import (Apparatus, SceneEstimate, bar_in_view, estimate_scene,
-                                   fit_box, object_color)
+from services.vision.scene import (Apparatus, NotVisible, SceneEstimate, bar_in_view, estimate_scene,
+                                   fit_box, fit_marker, identify_markers, marker_half_extents, object_color)
 from services.vision.segmentation import Segmenter, model_from_rgb
 from services.vision.stereo import StereoRig
 from twin.scenario import COLORS as _OBJECT_PALETTE
@@ -56,7 +56,8 @@ def scene_from_frame(rig: StereoRig, segmenter: Segmenter, left: np.ndarray, rig
     if position is not None:
         position, size = measure_object(rig, segmenter, (left, right), (bl, br), color, position,
                                         apparatus.object_size)
-    scene = estimate_scene(obs.markers, apparatus, position, color, share, size)  # NotVisible without markers
+    markers = refine_markers(rig, segmenter, (left, right), (obs.blobs_left, obs.blobs_right), obs.markers, apparatus)
+    scene = estimate_scene(markers, apparatus, position, color, share, size)  # NotVisible without markers
     with contextlib.suppress(VisionError):  # the bar's place not in view: taken as there (the robot's own bridge)
         scene = replace(scene, bar=bar_in_view([rig.left, rig.right], [left, right], scene)[0])
     return scene
@@ -78,6 +79,44 @@ def measure_object(rig: StereoRig, segmenter: Segmenter, images, blobs, color: s
         log.info("the %s object's size was not measured: %s", color, exc)
         return np.asarray(position, float), None
     return np.array([*box.centre, box.size[2] / 2]), box.size
+
+
+MARKER_MATCH_PX = 2.0  # a marker point reprojects within this of the blob centroids it was triangulated from
+
+
+def refine_markers(rig: StereoRig, segmenter: Segmenter, images, blobs, markers: np.ndarray,
+                   apparatus: Apparatus, marker: str = "marker") -> np.ndarray:
+    """The triangulated marker points (M x 3, m) refined by fitting each named marker's known patch to its
+    silhouettes in both views (services.vision.scene.fit_marker; why: its docstring). A marker whose
+    blobs are not found again, or whose fit fails, keeps its triangulated point; markers that cannot be
+    named (no pillar pair) are returned as they are, for estimate_scene to refuse."""
+    markers = np.asarray(markers, float).reshape(-1, 3)
+    try:
+        named = identify_markers(markers)
+    except NotVisible:
+        return markers
+    out = markers.copy()
+    cams = (rig.left, rig.right)
+    for name, point in named.items():
+        row = int(np.argmin(np.linalg.norm(markers - point, axis=1)))
+        outlines = []
+        for cam, image, b in zip(cams, images, blobs):
+            found = b.get(marker, [])
+            uv = cam.project(point[None])[0]
+            near = [bl for bl in found if np.hypot(*np.subtract(bl.centroid, uv)) <= MARKER_MATCH_PX]
+            if not near:
+                break
+            try:
+                outlines.append(silhouette_outline(segmenter, image, marker, near[0].bbox))
+            except VisionError:
+                break
+        if len(outlines) < 2:
+            continue
+        try:
+            out[row], _ = fit_marker(cams, outlines, point, marker_half_extents(name, apparatus))
+        except VisionError as exc:
+            log.debug("marker %s kept at its blobs' point: %s", name, exc)
+    return out
 
 
 def silhouette_outline(segmenter: Segmenter, image: np.ndarray, color: str, bbox) -> np.ndarray:

@@ -45,6 +45,7 @@ class Apparatus:
     target_size: tuple[float, float] = (0.10, 0.10)
     inset: float = 0.014  # target marker centre from the left edge and the front (low) or back (high) edge
     marker_thickness: float = 0.001
+    marker_size: float = 0.02  # side of a square marker patch (twin.world.MARKER_SIZE)
     object_size: tuple[float, float, float] = (0.05, 0.05, 0.08)
 
     @staticmethod
@@ -202,6 +203,35 @@ def _inside_distance(points: np.ndarray, hull: np.ndarray) -> np.ndarray:
     return np.min(points @ n.T - np.sum(a * n, axis=1), axis=1)
 
 
+def outline_residuals(cameras, outlines: list[np.ndarray], corners: np.ndarray,
+                      edge_inset: bool = False) -> np.ndarray:
+    """Per boundary pixel of each view's silhouette outline: its distance (px) into the convex outline of
+    the box `corners` (8 x 3, m) projected into that view, minus the inset expected of a boundary pixel
+    (0 on a perfect fit): BOUNDARY_INSET_PX, or with `edge_inset` that of the pixel's nearest edge.
+
+    `edge_inset`: the twin renders point-sampled (a pixel is inside when its centre is), and a contour
+    pixel is an inside pixel with a 4-neighbour outside, so on an edge of unit normal n it lies within
+    max(|n_x|, |n_y|) px of the edge, on average half that: 0.5 px on an axis-aligned edge, 0.35 px on a
+    diagonal one. A constant 0.5 px is right for the object's large, near axis-aligned silhouette; a
+    marker 6-14 px across is a diamond of diagonal edges, where the constant biases its fitted depth."""
+    out = []
+    for cam, o in zip(cameras, outlines):
+        uv = cam.project(corners).astype(np.float32)
+        hull = cv2.convexHull(uv).reshape(-1, 2).astype(float)
+        if not edge_inset:
+            out.append(_inside_distance(o, hull) - BOUNDARY_INSET_PX)
+            continue
+        a, b = hull, np.roll(hull, -1, axis=0)
+        e = b - a
+        n = np.c_[-e[:, 1], e[:, 0]] / np.linalg.norm(e, axis=1, keepdims=True).clip(1e-9)
+        if np.sum(n * (hull.mean(axis=0) - a), axis=1).mean() < 0:
+            n = -n  # normals point inwards
+        d = o @ n.T - np.sum(a * n, axis=1)
+        k = np.argmin(d, axis=1)
+        out.append(d[np.arange(len(o)), k] - 0.5 * np.abs(n).max(axis=1)[k])
+    return np.concatenate(out)
+
+
 def fit_box(cameras, outlines: list[np.ndarray], centre_guess, size_guess) -> BoxFit:
     """The axis-aligned box on the table whose projection's outline passes through each view's
     silhouette boundary (the object's size measured, not assumed).
@@ -225,12 +255,7 @@ def fit_box(cameras, outlines: list[np.ndarray], centre_guess, size_guess) -> Bo
         raise VisionError(f"the object's silhouette has too few boundary pixels ({[len(o) for o in pts]})")
 
     def residuals(p):
-        out = []
-        for cam, o in zip(cameras, pts):
-            uv = cam.project(box_corners(p)).astype(np.float32)
-            hull = cv2.convexHull(uv).reshape(-1, 2).astype(float)
-            out.append(_inside_distance(o, hull) - BOUNDARY_INSET_PX)
-        return np.concatenate(out)
+        return outline_residuals(cameras, pts, box_corners(p))
 
     x0 = np.array([*centre_guess[:2], *size_guess], float)
     lo = np.r_[x0[:2] - 0.05, 0.005, 0.005, 0.005]
@@ -241,6 +266,51 @@ def fit_box(cameras, outlines: list[np.ndarray], centre_guess, size_guess) -> Bo
     if not r.success or rms > 1.5:
         raise VisionError(f"no box fits the object's silhouettes ({r.message}; {rms:.2f} px RMS)")
     return BoxFit((float(r.x[0]), float(r.x[1])), tuple(float(v) for v in r.x[2:]), rms)
+
+
+def marker_half_extents(name: str, ap: Apparatus) -> tuple[float, float, float]:
+    """Half extents (m) of a named marker's patch (`identify_markers` names): the pillars' stand on their
+    front (-x) faces, the targets' lie on their top surfaces."""
+    h, t = ap.marker_size / 2, ap.marker_thickness / 2
+    return (t, h, h) if name.startswith("pillar") else (h, h, t)
+
+
+def fit_marker(cameras, outlines: list[np.ndarray], centre_guess, half_extents) -> tuple[np.ndarray, float]:
+    """(centre (m), RMS px) of the marker patch of known `half_extents` (an axis-aligned box) whose
+    projected outline passes through each view's silhouette boundary (`outlines`, N x 2 pixel centres),
+    started from the triangulated blob centroids (`centre_guess`).
+
+    Why not the blob centroids (issue 11): the twin renders point-sampled (no MSAA), a marker is 6-14 px
+    across, and its silhouette is the patch's face plus the side faces of its 1 mm thickness that each
+    camera sees, which differ between the two views (each sees the sides facing it). The centroid of
+    that silhouette is 0.1-0.5 px off the face centre's projection, differently in the two views: up to
+    0.4 px of disparity error, 5 mm of depth along the line of sight to the low target's marker at 1.2 m.
+    The fit projects the whole patch (face and sides) in both calibrated views, so each view's side faces
+    are where the model puts them, and uses every boundary pixel rather than the area's first moment.
+    Residuals as in `fit_box` (soft L1, 1 px scale) with each edge's own boundary inset
+    (`outline_residuals`, edge_inset). VisionError when the fit fails, leaves an outline
+    more than 1 px RMS off, or moves the centre more than 1 cm from the guess (not the same marker)."""
+    from scipy.optimize import least_squares
+
+    from services.vision.errors import VisionError
+
+    pts = [np.asarray(o, float).reshape(-1, 2) for o in outlines]
+    if any(len(o) < 6 for o in pts):
+        raise VisionError(f"a marker's silhouette has too few boundary pixels ({[len(o) for o in pts]})")
+    half = np.asarray(half_extents, float)
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+
+    def residuals(c):
+        return outline_residuals(cameras, pts, c + signs * half, edge_inset=True)
+
+    x0 = np.asarray(centre_guess, float).reshape(3)
+    r = least_squares(residuals, x0, bounds=(x0 - 0.02, x0 + 0.02), loss="soft_l1", f_scale=1.0,
+                      x_scale=0.001, diff_step=1e-4)
+    rms = float(np.sqrt(np.mean(residuals(r.x) ** 2)))
+    if not r.success or rms > 1.0 or np.linalg.norm(r.x - x0) > 0.01:
+        raise VisionError(f"no marker patch fits the silhouettes ({r.message}; {rms:.2f} px RMS, "
+                          f"{1e3 * np.linalg.norm(r.x - x0):.1f} mm from the blobs' point)")
+    return r.x, rms
 
 
 # ---------------------------------------------------------------- is the bar there?
