@@ -11,7 +11,10 @@ was seen as it is (`bar_wrong` counts the worlds where not). One JSON line per w
 summary on stdout.
 
 Measured (07:58 UTC, 2-core machine shared with seven other sessions; 24 worlds, seed 1): see
-planner/workspace.py (SCENE_ERROR_MAX_M, PERCEPTION_MARGIN) and the issue's closing note.
+planner/workspace.py (SCENE_ERRORS, PERCEPTION_MARGINS) and the issue's closing note. With the marker
+fit (services.vision.scene.fit_marker; 16:30 UTC, load 8, the same 24 worlds): deck 0.9 mm, bar 1.7 mm,
+pillars 2.2 mm, target footprints 4.3 mm, target surfaces 4.4 mm worst (furniture p95 2.3 mm, max 4.4 mm;
+before it: 1.7, 2.1, 4.6, 6.8, 6.8 mm, p95 3.4 mm).
 """
 
 from __future__ import annotations

@@ -12,6 +12,10 @@ of the other two the higher is the high target.
 The high target's marker sits at its back-left corner instead (inset from the back edge): at the front
 edge it would be 2.5 cm under the robot-side cameras' line of sight over the deck's back edge.
 
+Each marker's point is its patch fitted to its silhouettes in both views (`fit_marker`, started from the
+triangulated blob centroids): on the campaign's worlds that halves the furniture error (p95 4.1 -> 2.2 mm,
+max 6.1 -> 3.4 mm over 30 worlds of seed 1; disparity error p95 0.39 -> 0.21 px; docs/campaign/README.md).
+
 What is measured rather than known (issue 11): the object's centre and size (`fit_box`, from its
 silhouettes in both calibrated views; the apparatus's object size is only the fit's starting point) and
 whether the bar lies on the pillars (`bar_present`, from the grey of its top face against the pillar
