@@ -14,15 +14,18 @@ definition and the planner needs nothing from twin/.
 
 Margins (why these numbers): tracking's scene estimate was measured against the truth over 24
 perturbed worlds (`python -m services.bench.scene_error --worlds 24 --seed 1`: 640 x 480, the rig
-calibrated from the twin's checkerboard at 0.21 px; the module's docstring has the run). Worst errors:
-deck front/back (x) 1.7 mm, bar underside/top (z) 2.1 mm, pillar inner faces (y) 4.6 mm, target
-footprint centres (x, y) 6.8 mm, target surfaces (z) 6.8 mm (p95 of all furniture coordinates 3.4 mm).
+calibrated from the twin's checkerboard at 0.21 px; the module's docstring has the run) and over the
+campaign's worlds 0-29 of seed 1 (docs/campaign/README.md), with each marker's point fitted to its
+silhouettes (services.vision.scene.fit_marker). Worst errors over both: deck front/back (x) 1.07 mm, bar
+underside/top (z) 1.65 mm, pillar inner faces (y) 2.28 mm, target footprint centres (x, y) 4.3 mm,
+target surfaces (z) 4.4 mm (p95 of all furniture coordinates 2.3 mm; with blob centroids they were 1.7,
+2.1, 4.6, 6.8 and 6.8 mm).
 The planner already keeps ROBOT_MARGIN (5 mm, planner/collision.py) to every face for the PD drives'
 tracking error; the perception error is independent of it, so the clearance kept to a perceived face
 is the root sum of squares of the two, sqrt(ROBOT_MARGIN^2 + e^2), with e the worst measured error of
 that coordinate rounded up to the next half millimetre: each face moves out by that minus ROBOT_MARGIN
-(PERCEPTION_MARGINS: deck 0.4 mm, bar 0.6 mm, pillars 2.1 mm, targets 3.6 mm). Why not the plain sum
-(7.5 mm under the bar): FG + BT to the default low target has only 1.5-2 mm to spare between forearm
+(PERCEPTION_MARGINS: deck 0.2 mm, bar 0.4 mm, pillars 0.6 mm, targets 1.7 mm). Why not the plain sum
+(7 mm under the bar): FG + BT to the default low target has only 1.5-2 mm to spare between forearm
 and bar beyond ROBOT_MARGIN on the perceived default scene, so summed worst cases would make the paper's
 infer-goal act impossible although both allowances are worst cases that do not coincide. The target
 surfaces are not raised: the object is put down on them (a surface seen too high is a drop of a few
@@ -65,7 +68,7 @@ class Margins:
 
 EXACT = Margins()  # the truth (tests, the full-knowledge oracle)
 ROBOT_MARGIN = 0.005  # = planner.collision.ROBOT_MARGIN (collision imports this module, not the reverse)
-SCENE_ERRORS = {"deck_x": 0.002, "bar_z": 0.0025, "pillar_y": 0.005, "target_xy": 0.007}  # worst, rounded up
+SCENE_ERRORS = {"deck_x": 0.0015, "bar_z": 0.002, "pillar_y": 0.0025, "target_xy": 0.0045}  # worst, rounded up
 
 
 def beyond_robot_margin(error: float) -> float:

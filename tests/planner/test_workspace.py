@@ -60,11 +60,12 @@ def test_the_margins_grow_each_face_by_its_own_error_but_not_the_target_surfaces
 
 
 def test_the_perception_margins_follow_the_measured_errors():
-    """The figures of services/bench/scene_error.py (24 worlds), combined with the robot's margin."""
+    """The figures of services/bench/scene_error.py (24 worlds) and campaign worlds 0-29 (the marker
+    fit), combined with the robot's margin."""
     from planner.collision import ROBOT_MARGIN
 
     assert workspace.ROBOT_MARGIN == ROBOT_MARGIN
-    worst_mm = {"deck_x": 1.7, "bar_z": 2.1, "pillar_y": 4.6, "target_xy": 6.8}
+    worst_mm = {"deck_x": 1.07, "bar_z": 1.65, "pillar_y": 2.28, "target_xy": 4.3}
     for name, err in worst_mm.items():
         assert 1e3 * workspace.SCENE_ERRORS[name] >= err
         clearance = ROBOT_MARGIN + getattr(workspace.PERCEPTION_MARGINS, name)
