@@ -431,20 +431,22 @@ class FrameAck(Message):
 
 @dataclass(frozen=True, kw_only=True)
 class Frame(Message):
-    """One encoded camera image (PNG or JPEG bytes) with its camera name (a key chunk: camera/frame/<name>)
-    and frame index; `width` x `height` at most MAX_PIXELS (a 12 MP camera). A decoder compares the
-    image's header with them before decoding (bus.semantic.image_size)."""
+    """One camera image with its camera name (a key chunk: camera/frame/<name>) and frame index; `width` x
+    `height` at most MAX_PIXELS (a 12 MP camera). `encoding`: "png" or "jpeg" (the image file's bytes: a
+    decoder compares the image's header with width and height before decoding, bus.semantic.image_size) or
+    "rgb8" (the uint8 RGB pixels themselves, row-major, height x width x 3: exactly width * height * 3
+    bytes, checked here, so a raw frame of another length is a BadMessage naming both lengths)."""
 
     MAX_PIXELS: ClassVar[int] = 4096 * 3072
     camera: Annotated[str, KeyChunk()]
     index: Annotated[int, Range(0, None)]
-    encoding: Literal["png", "jpeg"]
+    encoding: Literal["png", "jpeg", "rgb8"]
     data: bytes
     width: Annotated[int, Range(1, 16384)]
     height: Annotated[int, Range(1, 16384)]
 
     def validate(self) -> None:
-        semantic.check_frame(self.width, self.height, self.MAX_PIXELS)
+        semantic.check_frame(self.width, self.height, self.MAX_PIXELS, self.encoding, self.data)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,7 +1,7 @@
 """Checks of what a message's fields mean, run at the message boundary (bus.messages `Message.validate`).
 
 Field types alone let through values that break a receiver further in: a CameraInfo OpenCV cannot use,
-a rotation that is not one, a frame of more pixels than any camera has. Each function here raises
+a rotation that is not one, a frame of more pixels than any camera has, raw pixels of the wrong length. Each function here raises
 BadMessage naming the field and what was wrong; each is pure and cheap next to what the receiver does
 with the message. `image_size` reads an image's size from its header without decoding it, so a decoder
 can refuse an image whose header disagrees with its Frame (a decompression bomb) before decoding it.
@@ -51,15 +51,20 @@ def image_size(encoding: str, data: bytes) -> tuple[int, int]:
                 raise BadMessage(f"Frame.data: malformed JPEG segment length at byte {i}")
             i += 2 + length
         raise BadMessage("Frame.data: JPEG without a start-of-frame segment")
-    raise BadMessage(f"Frame.encoding: {encoding!r} is not png or jpeg")
+    raise BadMessage(f"Frame.encoding: {encoding!r} is not png or jpeg (an image file with a header)")
 
 
-def check_frame(width: int, height: int, max_pixels: int) -> None:
-    """A Frame's declared size is at most `max_pixels`. (Whether its data is an image of that size is the
-    decoder's to check, with `image_size` before it decodes: an undecodable frame is still a message, which
-    tracking counts as corrupt or wrong_size.)"""
+def check_frame(width: int, height: int, max_pixels: int, encoding: str = "png", data: bytes = b"") -> None:
+    """A Frame's declared size is at most `max_pixels`, and a raw frame ("rgb8") has exactly width *
+    height * 3 bytes: raw pixels carry no header to disagree with, so their length is the whole check and
+    it is made here, at the boundary. (Whether a PNG or JPEG is an image of that size is the decoder's to
+    check, with `image_size` before it decodes: an undecodable frame is still a message, which tracking
+    counts as corrupt or wrong_size.)"""
     if width * height > max_pixels:
         raise BadMessage(f"Frame: {width} x {height} pixels exceed the cap of {max_pixels}")
+    if encoding == "rgb8" and len(data) != width * height * 3:
+        raise BadMessage(f"Frame.data: an rgb8 frame of {width} x {height} pixels has {width * height * 3} bytes "
+                         f"(width * height * 3), got {len(data)}")
 
 
 def check_intrinsics(K: np.ndarray, distortion: np.ndarray, path: str = "CameraInfo") -> None:

@@ -12,6 +12,7 @@ from bus.errors import BadMessage, RemoteError
 from bus.fake import FakeNetwork, open_fake_bus
 from bus.messages import (Ack, Calibrate, CameraInfo, CheckerboardShown, Clock, DemoDone, Frame, FrameAck, Outcome,
                           PlayDemo, Progress, Reset, Stage, Stop, Trajectory)
+from services.nodes.tracking import decode_frame
 from services.nodes.twin import TwinConfig, TwinService, build_sim
 
 pytestmark = [pytest.mark.render, pytest.mark.slow]
@@ -78,7 +79,8 @@ async def test_a_demonstration_streams_acknowledged_frames_and_reports_the_goal(
     lefts = [f for f in frames if f.camera == "left"]
     assert [f.index for f in lefts] == list(range(lefts[0].index, lefts[0].index + len(lefts)))
     np.testing.assert_allclose(np.diff([f.t for f in lefts]), 1.0 / CFG.fps, atol=0.005)
-    img = cv2.imdecode(np.frombuffer(lefts[0].data, np.uint8), cv2.IMREAD_COLOR)
+    assert lefts[0].encoding == "rgb8"  # the default on one host: raw pixels through shared memory
+    img = decode_frame(lefts[0])
     assert img.shape == (CFG.height, CFG.width, 3)
     assert max(lag) <= CFG.max_lag + 1  # never more than max_lag frames ahead of the consumer
     times = [c.t for c in clocks]
@@ -141,8 +143,9 @@ async def test_a_malformed_trajectory_is_refused_naming_the_field(harness):
 
 @pytest.mark.parametrize("env, key", [({"MF_TWIN_FPS": "0"}, "MF_TWIN_FPS"), ({"MF_TWIN_SIZE": "big"}, "MF_TWIN_SIZE"),
                                       ({"MF_TWIN_PACED": "yes"}, "MF_TWIN_PACED"),
-                                      ({"MF_TWIN_PIPELINE": "on"}, "MF_TWIN_PIPELINE")],
-                         ids=["fps", "size", "paced", "pipeline"])
+                                      ({"MF_TWIN_PIPELINE": "on"}, "MF_TWIN_PIPELINE"),
+                                      ({"MF_TWIN_ENCODING": "bmp"}, "MF_TWIN_ENCODING")],
+                         ids=["fps", "size", "paced", "pipeline", "encoding"])
 def test_bad_environment_is_refused_naming_the_variable(env, key):
     with pytest.raises(ValueError, match=key):
         TwinConfig.from_env(env)
@@ -163,7 +166,7 @@ async def test_calibration_shows_a_findable_checkerboard_in_each_frame(harness):
     assert len(frames) == 6
     assert sorted({f.index for f in frames}) == list(range(reply.first, reply.last + 1))  # typed, not a note
     for frame in frames:
-        gray = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        gray = cv2.cvtColor(decode_frame(frame), cv2.COLOR_RGB2GRAY)
         found, _ = cv2.findChessboardCorners(gray, (7, 5))
         assert found, (frame.camera, frame.index)
 

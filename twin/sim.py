@@ -205,9 +205,23 @@ class Capture:
 
 def add_noise(images: dict[str, np.ndarray], sigma: float, seed: int, frame: int) -> dict[str, np.ndarray]:
     """Zero-mean Gaussian pixel noise of `sigma` 8-bit levels on every channel, clipped to [0, 255]; the
-    draw depends only on (seed, frame, camera order), so the same trial renders the same noisy frames."""
+    draw depends only on (seed, frame, camera order), so the same trial renders the same noisy frames.
+
+    Each value is round(pixel + sigma z), z standard normal, clipped: the draw is float32 (numpy's
+    ziggurat in single precision: sigma <= 6 levels needs no more than its 24-bit mantissa), scaled and
+    shifted in place in that one buffer, then clipped and cast once into uint8, with no float64
+    temporaries. Measured on a 640 x 480 x 3 image (CPU ms per image, one process, load 1-min 4.6):
+    float64 normal + rint + clip + astype 17.3 -> 10.0 (the draw itself is 9 of it). The draw differs
+    from the float64 one this replaced (same distribution, other pixel values): a campaign world with
+    noise renders other noisy pixels than before; the default scene has noise 0 and is untouched."""
     if sigma <= 0.0:
         return images
     rng = np.random.default_rng([seed, frame])
-    return {name: np.clip(np.rint(img + rng.normal(0.0, sigma, img.shape)), 0, 255).astype(np.uint8)
-            for name, img in images.items()}
+    out = {}
+    for name, img in images.items():
+        noisy = rng.standard_normal(img.shape, dtype=np.float32)
+        noisy *= np.float32(sigma)
+        noisy += img
+        np.clip(noisy, 0.0, 255.0, out=noisy)
+        out[name] = np.rint(noisy, out=noisy).astype(np.uint8)
+    return out

@@ -66,18 +66,17 @@ def _free_port() -> int:
 
 async def _consume(endpoint: str, lead_in: float) -> dict:
     """The subscriber (its own process): ask for the demonstration, decode and acknowledge every pair."""
-    import cv2
-
     from bus.config import BusConfig
     from bus.messages import DemoDone, Frame, FrameAck, PlayDemo
     from bus.session import open_bus
+    from services.nodes.tracking import decode_frame
 
     async with open_bus(BusConfig(mode="peer", connect=(endpoint,)), service="bench") as bus:
         keys, arrivals = bus.keys, []
 
         async def consume() -> None:
             async for frame in bus.subscribe(keys.twin_frames, Frame):
-                cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_COLOR)
+                decode_frame(frame)  # PNG, JPEG or raw rgb8 (the twin's MF_TWIN_ENCODING), as tracking decodes
                 if frame.camera == "right":
                     arrivals.append(time.perf_counter())
                     await bus.publish(keys.frame_ack("bench"), FrameAck(t=frame.t, consumer="bench", index=frame.index))

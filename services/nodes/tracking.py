@@ -54,9 +54,15 @@ log = logging.getLogger(__name__)
 
 def decode_frame(frame: Frame) -> np.ndarray:
     """Frame -> uint8 RGB; ValueError naming the problem (empty, corrupt, wrong size). The header is read
-    first: an image of another size than the Frame's is never decoded (no decompression bombs)."""
+    first: an image of another size than the Frame's is never decoded (no decompression bombs). A raw
+    "rgb8" frame is its pixels (its length was checked when the message was decoded, Frame.validate): a
+    writable copy of them, no decoding."""
     if not frame.data:
         raise ValueError("empty")
+    if frame.encoding == "rgb8":
+        if len(frame.data) != frame.width * frame.height * 3:
+            raise ValueError("wrong_size")
+        return np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width, 3).copy()
     try:
         size = image_size(frame.encoding, frame.data)
     except BadMessage:

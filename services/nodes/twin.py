@@ -29,7 +29,7 @@ published then (`_play`: the frame pipeline; same pixels, indices and order). Ea
 where its wall time went per frame (FrameCosts: physics, render, encode, publish, ack wait).
 
 Environment (read once, TwinConfig): MF_TWIN_FPS (10), MF_TWIN_STATE_HZ (25), MF_TWIN_SIZE (320x240),
-MF_TWIN_ENCODING (png|jpeg), MF_TWIN_PACED (1|0), MF_TWIN_ACK_FROM (comma-separated), MF_TWIN_MAX_LAG
+MF_TWIN_ENCODING (rgb8|png|jpeg), MF_TWIN_PACED (1|0), MF_TWIN_ACK_FROM (comma-separated), MF_TWIN_MAX_LAG
 (2), MF_TWIN_ACK_TIMEOUT (10), MF_TWIN_PIPELINE (0|1: each pair at once, or the frame pipeline),
 MF_TWIN_EXEC_FPS (frames per sim second while the robot executes; default MF_TWIN_FPS: vision needs
 the demonstration's frames, an execution's are for watching), MF_SCENARIO (a scenario file; default:
@@ -87,6 +87,9 @@ class Preempted(RuntimeError):
     error_kind = "preempted"
 
 
+ENCODINGS = ("rgb8", "png", "jpeg")  # MF_TWIN_ENCODING; see encode_image
+
+
 @dataclass(frozen=True)
 class TwinConfig:
     fps: float = 10.0
@@ -94,7 +97,7 @@ class TwinConfig:
     state_hz: float = 25.0
     width: int = 320
     height: int = 240
-    encoding: str = "png"
+    encoding: str = "rgb8"  # one host: raw pixels through shared memory; PNG where frames cross hosts
     paced: bool = True
     ack_from: tuple[str, ...] = ()
     max_lag: int = 2
@@ -110,8 +113,8 @@ class TwinConfig:
             raise ValueError(f"MF_TWIN_STATE_HZ: {self.state_hz} is outside (0, 500]")
         if self.execution_fps is not None and not 0 < self.execution_fps <= 120:
             raise ValueError(f"MF_TWIN_EXEC_FPS: {self.execution_fps} is outside (0, 120]")
-        if self.encoding not in ("png", "jpeg"):
-            raise ValueError(f"MF_TWIN_ENCODING: expected png or jpeg, got {self.encoding!r}")
+        if self.encoding not in ENCODINGS:
+            raise ValueError(f"MF_TWIN_ENCODING: expected {', '.join(ENCODINGS)}, got {self.encoding!r}")
         if self.max_lag < 0:
             raise ValueError(f"MF_TWIN_MAX_LAG: must be >= 0, got {self.max_lag}")
 
@@ -136,7 +139,7 @@ class TwinConfig:
         return TwinConfig(
             fps=number("MF_TWIN_FPS", "10"),
             execution_fps=number("MF_TWIN_EXEC_FPS", "0") or None, state_hz=number("MF_TWIN_STATE_HZ", "25"), width=width,
-            height=height, encoding=env.get("MF_TWIN_ENCODING", "png"), paced=paced == "1",
+            height=height, encoding=env.get("MF_TWIN_ENCODING", "rgb8"), paced=paced == "1",
             ack_from=tuple(s for s in env.get("MF_TWIN_ACK_FROM", "").split(",") if s),
             max_lag=number("MF_TWIN_MAX_LAG", "2", int), ack_timeout=number("MF_TWIN_ACK_TIMEOUT", "10"),
             scenario=env.get("MF_SCENARIO") or None, pipeline=pipeline == "1")
@@ -147,7 +150,16 @@ PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWR
 
 
 def encode_image(camera: str, index: int, t: float, rgb: np.ndarray, encoding: str = "png") -> Frame:
-    """A uint8 RGB image as a Frame (PNG lossless, so chroma segmentation sees what was rendered).
+    """A uint8 RGB image as a Frame: "rgb8" (the pixels as they are), "png" (lossless) or "jpeg" (lossy).
+
+    Lossless (rgb8, png) is what chroma segmentation must see: the same pixels as rendered, so the same
+    decisions. "rgb8" is the twin's default (TwinConfig.encoding, MF_TWIN_ENCODING): on one host the
+    frames go through zenoh shared memory (bus/shm.py), where 921,600 bytes of a 640 x 480 image cost a
+    memcpy while a PNG costs deflate on the twin and inflate in tracking. Measured per stereo pair at
+    640 x 480 with the campaign's noise (sigma 3; CPU ms in one process, services' own functions, load
+    1-min 3.4): PNG encode 17.6 + decode 11.8 -> rgb8 encode 0.3 + decode 0.3 (figures in
+    docs/configuration.md). Across hosts the 2 x 0.9 MB a pair would cross the network: set "png" there
+    (~460 KB noisy, ~10 KB clean).
 
     PNG at zlib level 1 with the run-length strategy (PNG_PARAMS): the same pixels as the default
     strategy, cheaper and smaller where the campaign's image noise (twin.scenario.RenderSpec.noise) leaves
@@ -159,6 +171,11 @@ def encode_image(camera: str, index: int, t: float, rgb: np.ndarray, encoding: s
     RLE with the adaptive filter -> RLE with "up": noise 0: 4.9 / 1.7 -> 2.1 / 1.3 ms, 19.1 -> 18.8 KB;
     sigma 3: 15.0 / 5.8 -> 8.4 / 5.3 ms, 439 -> 467 KB; sigma 6: 15.0 / 5.9 -> 8.5 / 5.5 ms, 538 -> 574 KB
     (no filter at all: 1.7 ms clean but 12-15 ms noisy). Lossless either way."""
+    h, w = rgb.shape[:2]
+    if encoding == "rgb8":
+        if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise ValueError(f"camera {camera}: frame {index} is {rgb.dtype} {rgb.shape}, not uint8 H x W x 3")
+        return Frame(t=t, camera=camera, index=index, encoding="rgb8", data=rgb.tobytes(), width=w, height=h)
     bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
     if encoding == "png":
         ok, data = cv2.imencode(".png", bgr, PNG_PARAMS)
@@ -166,7 +183,6 @@ def encode_image(camera: str, index: int, t: float, rgb: np.ndarray, encoding: s
         ok, data = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 92])
     if not ok:
         raise ValueError(f"camera {camera}: could not encode frame {index} as {encoding}")
-    h, w = rgb.shape[:2]
     return Frame(t=t, camera=camera, index=index, encoding=encoding, data=data.tobytes(), width=w, height=h)
 
 

@@ -122,11 +122,21 @@ def _point(tele, path: str, xyz, radius: float, colour: tuple, t: float) -> None
 
 
 def log_camera(tele, frame, obs=None, side: int = 0) -> None:
-    """One camera image as it came (its PNG/JPEG bytes) with the blobs and tracks vision found in it."""
+    """One camera image as it came (its PNG/JPEG bytes) with the blobs and tracks vision found in it; a raw
+    "rgb8" frame is PNG-encoded here, only when recording (lossless, as the twin's PNG frames are)."""
     if not tele.enabled:
         return
-    media = "image/png" if frame.encoding == "png" else "image/jpeg"
-    tele.series(f"camera/{frame.camera}/image", (bytes(frame.data), media), _image_columns, t=frame.t)
+    if frame.encoding == "rgb8":
+        import cv2
+
+        rgb = np.frombuffer(frame.data, np.uint8).reshape(frame.height, frame.width, 3)
+        ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        if not ok:
+            return
+        blob, media = png.tobytes(), "image/png"
+    else:
+        blob, media = bytes(frame.data), "image/png" if frame.encoding == "png" else "image/jpeg"
+    tele.series(f"camera/{frame.camera}/image", (blob, media), _image_columns, t=frame.t)
     _overlay(tele, f"camera/{frame.camera}", frame.t, obs, side, 1.0)
 
 

@@ -64,7 +64,8 @@ def _overrides() -> dict[str, dict[str, Any]]:
                       "pillars": {"left": [0.5, 0.18, 0.62, 0.22], "right": [0.5, -0.22, 0.62, -0.18]},
                       "target_sizes": {"high": [0.1, 0.1], "low": [0.1, 0.1]}, "object_size": [0.05, 0.05, 0.08],
                       "objects": {"red": [0.55, -0.25, 0.04]}, "object_sizes": {"red": [0.05, 0.05, 0.08]}},
-            "FieldSnapshot": {"fields": ["PFC", "F5"]}}
+            "FieldSnapshot": {"fields": ["PFC", "F5"]},
+            "Frame": {"encoding": "rgb8", "width": 4, "height": 2, "data": bytes(range(24))}}
 
 
 def example(cls: type[Message], depth: int = 0) -> Message:

@@ -144,6 +144,21 @@ def test_construction_validates_too():
         m.Frame(t=0.0, camera="left", index=0, encoding="bmp", data=b"", width=1, height=1)
 
 
+def test_a_raw_frame_round_trips_and_one_of_the_wrong_length_is_refused_naming_both():
+    rgb = np.random.default_rng(2).integers(0, 256, (3, 5, 3), dtype=np.uint8)
+    frame = m.Frame(t=0.0, camera="left", index=7, encoding="rgb8", data=rgb.tobytes(), width=5, height=3)
+    back = m.decode(m.Frame, m.encode(frame))
+    assert back == frame and np.array_equal(np.frombuffer(back.data, np.uint8).reshape(3, 5, 3), rgb)
+    for data, w, h in [(rgb.tobytes()[:-1], 5, 3), (rgb.tobytes() + b"\0", 5, 3), (rgb.tobytes(), 3, 5 + 1),
+                       (b"", 5, 3), (rgb[..., :2].tobytes(), 5, 3)]:  # short, long, other dims, empty, 2 channels
+        with pytest.raises(BadMessage, match=f"rgb8 frame of {w} x {h} pixels has {w * h * 3} bytes .*got {len(data)}"):
+            m.Frame(t=0.0, camera="left", index=7, encoding="rgb8", data=data, width=w, height=h)
+        payload = msgpack.packb({"v": 1, "t": 0.0, "camera": "left", "index": 7, "encoding": "rgb8", "data": data,
+                                 "width": w, "height": h}, use_bin_type=True)
+        with pytest.raises(BadMessage, match="Frame.data: an rgb8 frame"):
+            m.decode(m.Frame, payload)
+
+
 def test_not_a_map_is_refused():
     with pytest.raises(BadMessage, match="expected a map, got list"):
         m.decode(m.Clock, msgpack.packb([1, 2]))
@@ -164,9 +179,9 @@ def test_an_array_where_a_literal_is_expected_is_a_bad_message_not_a_crash():
     escaped the subscriber's bad-input handling)."""
     payload = msgpack.packb({"v": 1, "t": 0.0, "camera": "left", "index": 0, "encoding": [1, 2],
                              "data": b"", "width": 1, "height": 1}, use_bin_type=True)
-    with pytest.raises(BadMessage, match="Frame.encoding: expected one of 'png', 'jpeg'"):
+    with pytest.raises(BadMessage, match="Frame.encoding: expected one of 'png', 'jpeg', 'rgb8'"):
         m.decode(m.Frame, payload)
     array_payload = m.codec.pack({"v": 1, "t": 0.0, "camera": "left", "index": 0, "encoding": np.zeros(3),
                                   "data": b"", "width": 1, "height": 1})
-    with pytest.raises(BadMessage, match="Frame.encoding: expected one of 'png', 'jpeg'"):
+    with pytest.raises(BadMessage, match="Frame.encoding: expected one of 'png', 'jpeg', 'rgb8'"):
         m.decode(m.Frame, array_payload)

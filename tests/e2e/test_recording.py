@@ -80,3 +80,22 @@ def test_robot_states_are_logged_at_most_every_tenth_of_a_second_of_sim_time(tmp
     tel.close()
     rows = sum(chunk.num_rows for chunk in rerun.chunk.RrdReader(path).stream() if chunk.entity_path == "/world/object")
     assert rows == 4  # t = 0, 0.12, 0.24, 0.36
+
+
+def test_a_raw_frame_is_recorded_as_a_lossless_png(tmp_path):
+    """rgb8 frames (the twin's default on one host) have no media type of their own: the recorder PNG-encodes
+    them, and only then; the recorded image is the frame's pixels exactly."""
+    import cv2
+
+    path = tmp_path / "raw.rrd"
+    tel = Telemetry(TelemetryConfig(mode="file", save_path=str(path), run_id="e2e"), "test")
+    rgb = np.random.default_rng(3).integers(0, 256, (3, 4, 3), dtype=np.uint8)
+    recording.log_camera(tel, Frame(t=0.5, camera="left", index=3, encoding="rgb8", data=rgb.tobytes(), width=4,
+                                    height=3))
+    tel.close()
+    (image,) = [c for c in rerun.chunk.RrdReader(path).stream() if c.entity_path == "/camera/left/image"]
+    batch = image.to_record_batch()
+    blob = bytes(batch.column("EncodedImage:blob").to_pylist()[0][0])
+    assert batch.column("EncodedImage:media_type").to_pylist()[0][0] == "image/png"
+    back = cv2.cvtColor(cv2.imdecode(np.frombuffer(blob, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    assert np.array_equal(back, rgb)
