@@ -186,3 +186,54 @@ async def test_calibration_on_request_uses_the_twins_checkerboard_views(twin_fra
     assert tr.rig is not None and tr.counters["calibration_pairs"] == 12 and tr.counters["pairs"] == 0
     stored = StereoRig.load(reply.saved)
     assert np.linalg.norm(stored.left.world_from_cam[:3, 3] - twin_frames["true_pose_left"][:3, 3]) < 0.01
+
+
+def test_raw_frames_round_trip_and_a_bad_one_is_counted_by_kind(rig, twin_frames):
+    """rgb8 (the twin's default on one host): decoded to exactly the pixels sent, without a codec; raw
+    frames whose pixels are not their declared size are refused at the boundary (Frame.validate), and one
+    that somehow got past it (an unchecked construction) is counted wrong_size by the tracker."""
+    import dataclasses
+
+    from services.nodes.twin import encode_image
+
+    img = twin_frames["scene_left"]
+    frame = encode_image("left", 3, 0.25, img, "rgb8")
+    assert (frame.width, frame.height, frame.encoding, len(frame.data)) == (640, 480, "rgb8", 640 * 480 * 3)
+    back = tracking.decode_frame(frame)
+    assert np.array_equal(back, img) and back.flags.writeable
+    tr = FrameTracker(rig, Apparatus.of(default()))
+    short = object.__new__(Frame)  # past the constructor's check: what a decoder must still refuse
+    for k, v in dataclasses.asdict(frame).items():
+        object.__setattr__(short, k, v)
+    object.__setattr__(short, "data", frame.data[:-3])
+    assert tr.push(short) is None and tr.counters["wrong_size"] == 1
+
+
+@pytest.mark.asyncio
+async def test_the_tracking_service_refuses_bad_raw_frames_and_keeps_going(rig, twin_frames, caplog):
+    """Wrong length and wrong dimensions on the frame key: bad messages (counted per key, logged naming the
+    byte counts), then a good raw stereo pair still gives the scene."""
+    import msgpack
+
+    from services.nodes.twin import encode_image
+
+    net = FakeNetwork()
+    async with open_fake_bus(net, service="camera") as cam, open_fake_bus(net, service="tracking") as trk, \
+            open_fake_bus(net, service="cognition") as cog:
+        scenes = cog.subscribe(cog.keys.tracking_scene, Scene)
+        tr = FrameTracker(rig, Apparatus.of(default()))
+        service = asyncio.create_task(tracking.serve(trk, tr))
+        await asyncio.sleep(0)  # serve() subscribes in its first step
+        key = cam.keys.camera_frame("left")
+        good = {n: encode_image(n, 0, 0.0, twin_frames[f"scene_{n}"], "rgb8") for n in ("left", "right")}
+        data = good["left"].data
+        for payload_data, w, h in [(data[:-1], 640, 480), (data, 480, 640 + 1), (data[: 320 * 240 * 2], 320, 240)]:
+            cam.put_raw(key, msgpack.packb({"v": 1, "t": 0.0, "camera": "left", "index": 0, "encoding": "rgb8",
+                                            "data": payload_data, "width": w, "height": h}, use_bin_type=True))
+        for name, f in good.items():
+            await cam.publish(cam.keys.camera_frame(name), f, block=True)
+        scene = await asyncio.wait_for(scenes.__anext__(), 20)
+        service.cancel()
+    assert trk.bad_counts == {key: 3}
+    assert any("rgb8 frame of 640 x 480 pixels has 921600 bytes" in r.getMessage() for r in caplog.records)
+    assert scene.object_color == "red" and tr.counters["pairs"] == 1
