@@ -123,6 +123,9 @@ services:
     environment:
       <<: *bus-env
       MF_TWIN_SIZE: ${MF_TWIN_SIZE:-640x480}   # vision needs >= 480 px width to see the markers
+      # rgb8: raw pixels through shared memory, for a host that runs twin, camera and tracking (this file's
+      # stacks, the campaign's cells); set png where frames cross hosts (tracking elsewhere than the twin)
+      MF_TWIN_ENCODING: ${MF_TWIN_ENCODING:-rgb8}
     healthcheck: {<<: *alive-check, test: [CMD, python, -m, deploy.probe, alive, twin]}
     depends_on:
       router: {condition: service_healthy, required: false}

@@ -144,8 +144,9 @@ async def test_a_malformed_trajectory_is_refused_naming_the_field(harness):
 @pytest.mark.parametrize("env, key", [({"MF_TWIN_FPS": "0"}, "MF_TWIN_FPS"), ({"MF_TWIN_SIZE": "big"}, "MF_TWIN_SIZE"),
                                       ({"MF_TWIN_PACED": "yes"}, "MF_TWIN_PACED"),
                                       ({"MF_TWIN_PIPELINE": "on"}, "MF_TWIN_PIPELINE"),
-                                      ({"MF_TWIN_ENCODING": "bmp"}, "MF_TWIN_ENCODING")],
-                         ids=["fps", "size", "paced", "pipeline", "encoding"])
+                                      ({"MF_TWIN_ENCODING": "bmp"}, "MF_TWIN_ENCODING"),
+                                      ({"MF_TWIN_SIZE": "2000x1500"}, "MF_TWIN_ENCODING: rgb8 frames")],
+                         ids=["fps", "size", "paced", "pipeline", "encoding", "raw-too-big"])
 def test_bad_environment_is_refused_naming_the_variable(env, key):
     with pytest.raises(ValueError, match=key):
         TwinConfig.from_env(env)

@@ -19,7 +19,6 @@ import asyncio
 import socket
 import time
 
-import numpy as np
 
 
 def _staged(width: int, height: int):

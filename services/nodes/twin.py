@@ -115,6 +115,9 @@ class TwinConfig:
             raise ValueError(f"MF_TWIN_EXEC_FPS: {self.execution_fps} is outside (0, 120]")
         if self.encoding not in ENCODINGS:
             raise ValueError(f"MF_TWIN_ENCODING: expected {', '.join(ENCODINGS)}, got {self.encoding!r}")
+        if self.encoding == "rgb8" and self.width * self.height * 3 + 1024 > Frame.MAX_BYTES:
+            raise ValueError(f"MF_TWIN_ENCODING: rgb8 frames of MF_TWIN_SIZE {self.width}x{self.height} exceed a "
+                             f"Frame's {Frame.MAX_BYTES >> 20} MiB cap; use png")
         if self.max_lag < 0:
             raise ValueError(f"MF_TWIN_MAX_LAG: must be >= 0, got {self.max_lag}")
 
