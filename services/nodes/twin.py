@@ -159,10 +159,10 @@ def encode_image(camera: str, index: int, t: float, rgb: np.ndarray, encoding: s
     decisions. "rgb8" is the twin's default (TwinConfig.encoding, MF_TWIN_ENCODING): on one host the
     frames go through zenoh shared memory (bus/shm.py), where 921,600 bytes of a 640 x 480 image cost a
     memcpy while a PNG costs deflate on the twin and inflate in tracking. Measured per stereo pair at
-    640 x 480 with the campaign's noise (sigma 3; CPU ms in one process, services' own functions, load
-    1-min 3.4): PNG encode 17.6 + decode 11.8 -> rgb8 encode 0.3 + decode 0.3 (figures in
-    docs/configuration.md). Across hosts the 2 x 0.9 MB a pair would cross the network: set "png" there
-    (~460 KB noisy, ~10 KB clean).
+    640 x 480 with the campaign's noise (sigma 3; CPU ms in one process, this function and tracking's
+    decode_frame, load 1-min 5.8): PNG encode 17.8 + decode 11.5 -> rgb8 encode 0.15 + decode 0.13.
+    Across hosts the 2 x 0.9 MB a pair would cross the network: set "png" there (~460 KB a noisy frame,
+    ~10 KB a clean one).
 
     PNG at zlib level 1 with the run-length strategy (PNG_PARAMS): the same pixels as the default
     strategy, cheaper and smaller where the campaign's image noise (twin.scenario.RenderSpec.noise) leaves
