@@ -70,7 +70,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=FIXTURE)
     parser.add_argument("--size", default="640x480")
-    parser.add_argument("--encoding", default="jpeg", choices=("png", "jpeg"))
+    parser.add_argument("--encoding", default="jpeg", choices=("png", "jpeg", "rgb8"))
     args = parser.parse_args()
     run_dir = Path(os.environ.get("TMPDIR", "/tmp")) / f"mf-fixture-{time.strftime('%Y%m%d-%H%M%S')}"
     run_dir.mkdir(parents=True)
