@@ -39,8 +39,19 @@ class FieldParams:
         (preshaped, u ~ -0.7) site sends only f2 ~ 0.06, so Hebbian learning (Eq. 3 uses f2 of the relaxed
         state) hardly associates the goal that was merely preshaped; the gate f1 opens just above u_TH, so
         the interaction switches on where a site has crossed the threshold.
-    a_exc, sigma_exc: 3.0 and 3 sites; Amari: a* = 4.4 sites, max W = 5.27 > -h = 3 (margin 2.3), stable
-        bump width 8.2 sites: four chains fit PF's 64 sites without their peaks touching.
+    a_exc, sigma_exc: 3.3 and 3 sites; Amari: a* = 4.6 sites, max W = 6.25 > -h = 3 (margin 3.25), stable
+        bump width 9.4 sites: four chains fit PF's 64 sites (16 each) without their peaks touching.
+        Why 3.3 and not the 3.0 the inputs are written at (WRITTEN_AT): in the layers that integrate Eq. 1
+        as printed (STS, F5, CUE) the interaction is multiplied by f1(u), which opens only near theta1, so
+        a bump's edge sits at theta1 rather than at u_TH and a self-sustained peak needs max W + h > theta1
+        (cognition.amari.gated_margin), not Amari's max W + h > 0. At A = 3.0 that margin is 1.77 UNIT,
+        less than the corner of the joint +-15 % box takes from it (about 3.4: A 1.46, sigma 0.79, w_inhib
+        0.67, h 0.45), and 6.8 % of 1,000 box points lost the gated layers' peak (Fig. 3A: no memory of
+        the seen grasp, issue 12). A = 3.3 raises it to 2.75 UNIT; measured (`mirrorfield sweep --box 0.15`,
+        ModelParams operating region) the box's regime failures drop to well under 1 %. The plain layers
+        (PF, PFC) keep Amari's margin, larger still. Costs, measured: at h -25 % Fig. 3B's speed-up ratio
+        is 0.504 against the 0.5 required (0.491 at A = 3.0), and "late" fails a little more often around
+        the shipped set (A +25 %, w_sts_pf +25 %, gain_pfc_pf -50 %).
     w_inhib: 1.0 per site; a full peak (about 8 sites) inhibits its competitor by about 8, more than a
         competing peak's margin, so each field (or sub-field) holds one peak: a newer, stronger input
         switches it, a weaker one is suppressed (Fig. 3A).
@@ -52,10 +63,18 @@ class FieldParams:
     beta: float = 4.0 / UNIT
     theta1: float = 0.5 * UNIT
     theta2: float = 0.0 * UNIT
-    a_exc: float = 3.0 * UNIT
+    a_exc: float = 3.3 * UNIT
     sigma_exc: float = 3.0
     w_inhib: float = 1.0 * UNIT
     gated: bool = True
+
+
+WRITTEN_AT = FieldParams(a_exc=3.0 * UNIT)
+"""The field parameters at which every input and coupling number below is written (ModelParams.reference
+defaults to it): the shipped fields but A = 3.0 UNIT. The shipped A (3.3, FieldParams.a_exc) gives the gated
+layers their margin; the numbers keep the meaning they were measured with (fractions of each field's
+threshold distance T and of its peak at A = 3.0, cognition.scales), and enter Eq. 1 rescaled to the shipped
+fields' own scales."""
 
 
 @dataclass(frozen=True)
@@ -194,29 +213,31 @@ class ModelParams:
         Ungated, a layer's global inhibition reaches alternatives still below threshold: one chain and one
         goal win, a stronger new input (the placed object seen) can displace an inferred goal, and the
         losers' f2 stays near 0, so Eq. 3 does not associate them.
-    reference: the field parameters at which the input and coupling numbers are written (None: the
-        shipped FieldParams()); each enters Eq. 1 scaled to the fields' own threshold distance and peak
-        relative to this reference (cognition.scales), so a sweep of `fields.*` keeps every strength at
-        the same fraction of its target's threshold.
+    reference: the field parameters at which the input and coupling numbers are written (None:
+        WRITTEN_AT, the shipped fields with A = 3.0 UNIT); each enters Eq. 1 scaled to the fields' own
+        threshold distance and peak relative to this reference (cognition.scales), so a sweep of `fields.*`
+        keeps every strength at the same fraction of its target's threshold, and the shipped A = 3.3
+        (FieldParams.a_exc) gets the numbers at the fractions they were measured at.
     operating region (issue 12; tests/cognition/test_region.py pins the edges), with every input and
         coupling normalised to its field's scales (cognition.scales: fixed maps to the window between a
         driven and a driven plus a held source peak, learned links from PFC and PF also to a preshaped
-        site's leak), the cue link on tau_s_cue and w_sts_pf = 2.3. `mirrorfield sweep --box 0.15
-        --samples 1000`: the paper's checks (Fig. 3A/B, training, quiet, experiments 1-3, cue) hold in
-        92.7 % (Wilson 95 %: 90.9-94.2 %); 6.8 % leave the bistable regime (the gated layers hold no peak:
-        cognition.amari.gated_margin, max W + h - theta1, below about +0.2 UNIT, driven by A and sigma low,
-        w_inhib and -h high), and of the 93.2 % in it 99.5 % pass. Every check with "late" (a goal seen
-        after another was inferred still overrides) holds in 56.2 %. One at a time (`--around 0.25`): 23 of
-        24; the 24th, A -25 %, leaves the regime (Amari: max W 11.7 < -h 12; the regime check says so);
-        "late" holds in 18 of 24 (fails at h +25 %, sigma -25 %, w_inhib -25 %, gain_pf_pfc +25 %, eta
-        +25 %). Noise of stationary spread 0.25: every check in 64 of 64 seeds. Before the window and leak
-        normalisation: 81.8 % of the same 1000 (87.8 % of those in the regime: one STS primitive decided a
-        chain where the held STS peak is narrow, or the learned chain and goal ignited from the task input
-        where beta or A is low); before any normalisation: 14 of 24 and 10.8 % of 1000. What is left is the
-        regime: the shipped gated margin, 1.77 UNIT, is less than the box's corner takes from it (about 3.4:
-        A 1.46, sigma 0.79, w_inhib 0.67, h 0.45); with A at 3.3 UNIT (the numbers still written at 3.0,
-        ModelParams.reference) the paper's checks held in 98.8 % of 500 box points (0.6 % out of the
-        regime), not shipped (issue 12 note).
+        site's leak), the cue link on tau_s_cue and w_sts_pf = 2.3, A = 3.3 UNIT (numbers written at 3.0).
+        `mirrorfield sweep --box 0.15 --samples 500`: the paper's checks (Fig. 3A/B, training, quiet,
+        experiments 1-3, cue) hold in 98.8 % (Wilson 95 %: 97.4-99.4 %), 0.6 % leave the bistable regime
+        (the gated layers hold no peak), "late" (a goal seen after another was inferred still overrides)
+        in 61 %. One at a time (`--around 0.25`): 22 of 24; A -25 % leaves the regime (the gated layers
+        hold no peak: gated margin 0.11 UNIT; the regime check says so) and h -25 % fails Fig. 3B by a hair
+        (speed-up ratio 0.504 against 0.5); "late" holds in 15 of 24 (fails at h -25 %, h +25 %, beta +25 %,
+        A +25 %, w_inhib -25 %, w_sts_pf +25 %, gain_pf_pfc +25 %, eta +25 %, and A -25 %). Noise of
+        stationary spread 0.25: every check in 3 of 3 seeds (tests/cognition/test_region.py).
+    operating region at A = 3.0 UNIT (before the regime fix, kept for the record): the box's paper checks
+        held in 92.7 % of 1000 (Wilson 90.9-94.2 %); 6.8 % left the bistable regime (gated margin below
+        about +0.2 UNIT, driven by A and sigma low, w_inhib and -h high), and of the 93.2 % in it 99.5 %
+        passed; "late" 56.2 %. One at a time 23 of 24 (A -25 % out of the regime: Amari, max W 11.7 < -h
+        12), "late" 18 of 24; noise 0.25: 64 of 64 seeds. Before the window and leak normalisation: 81.8 %
+        of the same 1000 (87.8 % of those in the regime: one STS primitive decided a chain where the held
+        STS peak is narrow, or the learned chain and goal ignited from the task input where beta or A is
+        low); before any normalisation: 14 of 24 and 10.8 % of 1000.
     operating region, before the normalisation (issue 12, kept for the record). `mirrorfield sweep --around
         0.25`: 14 of the 24 one-at-a-time +-25 % sets hold every check; theta_1, sigma, w_pf_f5,
         gain_pfc_pf and gain_pf_pfc hold at both ends, w_inhib, w_sts_pf, the cue gain and eta at one

@@ -6,8 +6,9 @@ by more (2.26:1 in PF), and beta, A, sigma, w_inhib move it too. With every stre
 times the target field's own threshold distance T (FieldScale.ignition), "strong" and "weak" mean the same
 whatever the field parameters: the decisions depend on ratios of inputs to T, which do not move with h.
 
-`effective(p)` is that normalisation: each input and coupling of ModelParams is written at the shipped
-field parameters (the reference, FieldParams()) and enters the dynamics as
+`effective(p)` is that normalisation: each input and coupling of ModelParams is written at the
+field parameters it was measured at (the reference, cognition.params.WRITTEN_AT: the shipped fields
+with A = 3.0 UNIT; ModelParams.reference) and enters the dynamics as
     value * T(target) / T_ref(target)                              (external inputs, a_expect)
     value * T(target) / T_ref(target) * c_ref(src) / c(src)   (fixed maps, c = sqrt(d (d + s)), d and s
                                   what a source peak pools driven and held: one driven peak and one driven
@@ -15,7 +16,8 @@ field parameters (the reference, FieldParams()) and enters the dynamics as
     value * T(target) / T_ref(target) * [peak energy]_ref / [peak energy]   (learned links, Eq. 3:
                                   a = eta f2 f2^T pools f2^2 of both; from a preshaped source, PFC or PF,
                                   also * min(1, leak_ref / leak), its sub-threshold output: PRESHAPED)
-so the shipped set is unchanged (every factor exactly 1) and Eq. 1 and Eq. 3 are integrated as written:
+so a set at the reference is unchanged (every factor exactly 1), the shipped A = 3.3 gets each number at the
+fraction of its target's scales it was measured at, and Eq. 1 and Eq. 3 are integrated as written:
 only the numbers S_i(x, t) are chosen relative to the layer that receives them.
 """
 
@@ -28,7 +30,7 @@ import numpy as np
 
 from cognition.amari import check_bistable, sigmoid
 from cognition.errors import ParameterError
-from cognition.params import U_TH, FieldParams, ModelParams
+from cognition.params import U_TH, WRITTEN_AT, FieldParams, ModelParams
 
 
 @dataclass(frozen=True)
@@ -194,7 +196,7 @@ def factors(p: ModelParams, scales: dict[bool, FieldScale], ref: dict[bool, Fiel
         return ratio(math.sqrt(dr * (dr + sr)), math.sqrt(d * (d + s)))
 
     f = {name: t(tgt) for name, tgt in TARGETS.items()}
-    rf = ref_fields or FieldParams()
+    rf = ref_fields or WRITTEN_AT
     g = _gated(p, "PFC")
     # the placed object seen must displace a goal already held: T plus the inhibition a rival peak exerts
     f["a_goal"] = ratio(scales[g].ignition + p.fields.w_inhib * scales[g].energy,
@@ -221,7 +223,7 @@ def effective(params: list[ModelParams]) -> list[ModelParams]:
     if not params:
         return []
     n, dt = params[0].n_sites, params[0].dt
-    refs = [p.reference or FieldParams() for p in params]
+    refs = [p.reference or WRITTEN_AT for p in params]
     # a set Amari's condition rejects (h >= 0, tau <= 0, w_inhib >= A, ...) keeps its numbers as written:
     # Model refuses it and the batch's regime check reports it; there is no peak to measure
     valid = [_measurable(p.fields) and _measurable(rf) for p, rf in zip(params, refs)]

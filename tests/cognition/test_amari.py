@@ -6,7 +6,7 @@ import pytest
 
 from cognition.amari import amari_w_integral, check_bistable, sigmoid
 from cognition.errors import ParameterError
-from cognition.params import UNIT, FieldParams
+from cognition.params import UNIT, WRITTEN_AT, FieldParams
 
 
 def test_default_field_is_bistable_with_margin():
@@ -57,9 +57,12 @@ def test_the_gated_margin_names_why_the_gated_layers_lose_their_peak():
     from cognition.amari import gated_margin, regime_batch
 
     shipped = FieldParams()
-    assert gated_margin(shipped) == pytest.approx((5.27 - 3.0 - 0.5) * UNIT, abs=0.01 * UNIT)
-    # A -15 %, sigma -10 %, w_inhib +10 %: Amari's own margin is still positive, the gated one is not
-    weak = replace(shipped, a_exc=0.85 * shipped.a_exc, sigma_exc=0.9 * shipped.sigma_exc, w_inhib=1.1 * shipped.w_inhib)
+    assert gated_margin(shipped) == pytest.approx((6.25 - 3.0 - 0.5) * UNIT, abs=0.01 * UNIT)
+    # at the A the numbers are written at (3.0 UNIT) the margin was 1.77 UNIT, less than the +-15 % box's
+    # corner takes from it: why A is 3.3 (FieldParams.a_exc)
+    assert gated_margin(WRITTEN_AT) == pytest.approx((5.27 - 3.0 - 0.5) * UNIT, abs=0.01 * UNIT)
+    # A -20 %, sigma -10 %, w_inhib +10 %: Amari's own margin is still positive, the gated one is not
+    weak = replace(shipped, a_exc=0.8 * shipped.a_exc, sigma_exc=0.9 * shipped.sigma_exc, w_inhib=1.1 * shipped.w_inhib)
     check_bistable(weak)
     assert gated_margin(weak) < 0
     (r,) = regime_batch([weak], 64, [6.8], [18.0])

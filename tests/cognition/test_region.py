@@ -28,39 +28,44 @@ def _joint(**factors: float) -> ModelParams:
     return p
 
 
-# (id, parameter set, the check that must fail, or None where every check passes)
+# (id, parameter set, the check that must fail, or None where every check passes); BASE is the shipped set,
+# A = 3.3 UNIT with the numbers written at A = 3.0 (cognition.params.WRITTEN_AT)
 CASES = [
     ("shipped", BASE, None),
-    # inside: +-25 % alone, where the threshold distance moves 2.3:1 (h) or the peak changes (beta, A)
-    ("h*0.75", _at("fields.h", 0.75), None),
+    # inside: +-25 % alone, where the threshold distance moves 2.3:1 (h) or the peak changes (beta)
+    ("h*0.8", _at("fields.h", 0.8), None),
     ("beta*0.75", _at("fields.beta", 0.75), None),
-    ("A*1.25", _at("fields.a_exc", 1.25), None),
     ("theta1*0.75", _at("fields.theta1", 0.75), None),
-    ("w_sts_pf*1.25", _at("couplings.w_sts_pf", 1.25), None),
     ("w_sts_pf*0.6", _at("couplings.w_sts_pf", 0.6), None),
     ("gain_cue_pfc*1.25", _at("couplings.gain_cue_pfc", 1.25), None),
     ("eta*0.75", _at("learning.eta", 0.75), None),
-    ("gain_pfc_pf*0.5", _at("couplings.gain_pfc_pf", 0.5), None),
-    # inside, in the joint box: a weak interaction that leaves a narrow held STS peak (the fixed map is
-    # normalised to the driven and the held peak, cognition.scales.FieldScale.driven) and a shallow
-    # sigmoid with low A that makes a preshaped goal leak (learned links normalised to the leak too)
-    ("narrow held peak", _joint(**{"fields.sigma_exc": 0.85, "fields.w_inhib": 1.08, "couplings.w_sts_pf": 1.14}),
-     "late"),
+    ("gain_pfc_pf*0.75", _at("couplings.gain_pfc_pf", 0.75), None),
+    # inside, in the joint box: a shallow sigmoid with low A that makes a preshaped goal leak (learned
+    # links normalised to the leak too, cognition.scales.PRESHAPED)
     ("leaky preshape", _joint(**{"fields.beta": 0.87, "fields.a_exc": 0.88, "learning.eta": 1.1}), None),
     # the open end: the paper's checks hold, a goal seen late no longer displaces the inferred one
+    ("narrow held peak", _joint(**{"fields.sigma_exc": 0.85, "fields.w_inhib": 1.08, "couplings.w_sts_pf": 1.14}),
+     "late"),
+    ("A*1.25", _at("fields.a_exc", 1.25), "late"),
+    ("w_sts_pf*1.25", _at("couplings.w_sts_pf", 1.25), "late"),
+    ("w_sts_pf*2", _at("couplings.w_sts_pf", 2.0), "late"),       # at A = 3.0 1.5x let one primitive decide
+    ("gain_pfc_pf*0.5", _at("couplings.gain_pfc_pf", 0.5), "late"),
     ("h*1.25", _at("fields.h", 1.25), "late"),
-    ("h*1.4", _at("fields.h", 1.4), "late"),
+    ("h*1.8", _at("fields.h", 1.8), "late"),                        # at A = 3.0 1.6x left the regime
     # outside, in the regime: an experiment fails
-    ("w_sts_pf*1.5", _at("couplings.w_sts_pf", 1.5), "train"),      # one primitive decides a chain
+    ("w_sts_pf*5", _at("couplings.w_sts_pf", 5.0), "train"),        # one primitive decides a chain
     ("gain_cue_pfc*2", _at("couplings.gain_cue_pfc", 2.0), "train"),  # one pairing lets the colour decide
     ("eta*0.5", _at("learning.eta", 0.5), "cue"),                     # three pairings no longer decide
+    ("h*0.75", _at("fields.h", 0.75), "fig3b"),   # rest nearer u_TH: the speed-up ratio 0.504 (0.491 at A = 3.0)
     ("h*0.6", _at("fields.h", 0.6), "fig3b"),                         # rest so near u_TH: no speed-up
     # outside the bistable regime: the regime check says so, and why
-    ("A*0.75", _at("fields.a_exc", 0.75), "bistable"),               # no self-sustained peak (Amari)
+    ("A*0.65", _at("fields.a_exc", 0.65), "bistable"),               # no bump at all (Amari)
+    ("A*0.75", _at("fields.a_exc", 0.75), "bistable"),               # the gated layers hold no peak
     ("h=-0.5", with_param(BASE, "fields.h", -0.5 * UNIT), "bistable"),  # the plain field ignites at rest
-    ("h*1.6", _at("fields.h", 1.6), "bistable"),                     # the gated layers hold no peak
+    ("h*2", _at("fields.h", 2.0), "bistable"),                       # the gated layers hold no peak
 ]
-OUT_OF_REGIME = {"A*0.75": "Amari", "h=-0.5": "ignites at rest", "h*1.6": "no self-sustained peak"}
+OUT_OF_REGIME = {"A*0.65": "Amari", "A*0.75": "no self-sustained peak", "h=-0.5": "ignites at rest",
+                 "h*2": "no self-sustained peak"}
 NOISE_SEEDS = 3
 
 

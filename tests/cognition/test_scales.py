@@ -6,16 +6,27 @@ import numpy as np
 import pytest
 
 from cognition.model import Model
-from cognition.params import UNIT, FieldParams, ModelParams
+from cognition.params import UNIT, WRITTEN_AT, FieldParams, ModelParams
 from cognition.scales import effective, field_scales
 from cognition.sweep import with_param
 from cognition.trials import Trial, always, run_trial
 
 
-def test_the_shipped_set_enters_as_written():
+def test_the_numbers_enter_as_written_at_their_reference_and_rescaled_at_the_shipped_fields():
+    # the inputs and couplings are written at WRITTEN_AT (A = 3.0 UNIT): there they enter Eq. 1 unchanged
+    written = ModelParams().with_(fields=WRITTEN_AT)
+    assert effective([written])[0] is written
+    # the shipped fields (A = 3.3 UNIT) get them rescaled to their own scales: one STS primitive keeps its
+    # share of PF's threshold and the task input its share of PFC's
     p = ModelParams()
-    assert effective([p])[0] is p
-    assert Model().effective == p
+    e = effective([p])[0]
+    assert Model().effective == e and e.fields == p.fields and e.learning == p.learning
+    ref, sc = field_scales([WRITTEN_AT, p.fields], 64)
+    assert e.inputs.a_task != p.inputs.a_task
+    assert e.inputs.a_task / sc[False].ignition == pytest.approx(p.inputs.a_task / ref[False].ignition)
+    assert e.inputs.a_vis / sc[True].ignition == pytest.approx(p.inputs.a_vis / ref[True].ignition)
+    assert e.couplings.w_sts_pf * _window(sc[True]) / sc[False].ignition == pytest.approx(
+        p.couplings.w_sts_pf * _window(ref[True]) / ref[False].ignition)
 
 
 def _window(sc) -> float:
@@ -31,9 +42,9 @@ def test_the_threshold_distance_grows_with_minus_h_and_every_input_follows_it():
     assert plain[0] < plain[1] < plain[2] and gated[0] < gated[1] < gated[2]
     assert plain[2] / plain[0] > 2.0          # more than h's own 1.67:1: why fixed inputs could not cope
     eff = effective(sets)
+    ref = field_scales([WRITTEN_AT], 64)[0]           # the numbers are written there
     for p, e, s in zip(sets, eff, scales):
         # one STS primitive's share of PF's threshold and the task input's share of PFC's stay put
-        ref = scales[1]
         share = e.couplings.w_sts_pf * _window(s[True]) / s[False].ignition
         assert share == pytest.approx(ModelParams().couplings.w_sts_pf * _window(ref[True]) / ref[False].ignition)
         assert e.inputs.a_task / s[False].ignition == pytest.approx(ModelParams().inputs.a_task / ref[False].ignition)
@@ -42,10 +53,11 @@ def test_the_threshold_distance_grows_with_minus_h_and_every_input_follows_it():
 
 
 def test_a_narrow_held_peak_does_not_let_one_driven_primitive_decide_a_chain():
-    # sigma -15 %, w_inhib +8 %: the held STS peak pools 0.6 instead of 0.76, the driven one still 0.76;
-    # normalised to the held peak alone, w_sts_pf rose 1.27 times and one primitive ignited PF
-    base, narrow = ModelParams(), with_param(with_param(ModelParams(), "fields.sigma_exc", 2.55),
-                                             "fields.w_inhib", 1.08 * UNIT)
+    # sigma -20 %, w_inhib +10 %: the held STS peak pools 0.6 instead of 0.76, the driven one still 0.76;
+    # normalised to the held peak alone, w_sts_pf rose 1.27 times and one primitive ignited PF (at the
+    # written A = 3.0 UNIT, sigma -15 % with w_inhib +8 % already did)
+    base, narrow = ModelParams(), with_param(with_param(ModelParams(), "fields.sigma_exc", 2.4),
+                                             "fields.w_inhib", 1.1 * UNIT)
     (sb, sn), (eb, en) = field_scales([base.fields, narrow.fields], 64), effective([base, narrow])
     assert sn[True].pooled < 0.85 * sb[True].pooled and sn[True].driven == pytest.approx(sb[True].driven, rel=0.02)
     one = [e.couplings.w_sts_pf * s[True].driven / s[False].ignition for e, s in ((eb, sb), (en, sn))]
@@ -55,9 +67,10 @@ def test_a_narrow_held_peak_does_not_let_one_driven_primitive_decide_a_chain():
 def test_a_leaky_preshaped_goal_sends_no_more_through_its_learned_link_than_at_the_reference():
     # beta and A -12 %: a preshaped PFC site sends about 1.6 times the reference's f2; the learned gains
     # from PFC and PF are lowered by that (cognition.scales.PRESHAPED), the cue's (CUE holds a peak) not
-    base = ModelParams()
+    # (the reference is where the numbers are written, WRITTEN_AT; the shipped fields leak less than it)
+    base, written = ModelParams(), ModelParams().with_(fields=WRITTEN_AT)
     leaky = with_param(with_param(base, "fields.beta", 0.88 * base.fields.beta), "fields.a_exc", 0.88 * base.fields.a_exc)
-    (sb, sl), (eb, el) = field_scales([base.fields, leaky.fields], 64), effective([base, leaky])
+    (sb, sl), (eb, el) = field_scales([written.fields, leaky.fields], 64), effective([written, leaky])
     assert sl[False].leak > 1.3 * sb[False].leak
     drive = [e.couplings.gain_pfc_pf * s[False].leak * s[False].energy / s[False].ignition
              for e, s in ((eb, sb), (el, sl))]
