@@ -9,14 +9,16 @@ from numpy's default_rng([S, i]) alone, so it is the same whatever N, whatever c
   centre are mirrored);
 - the object's footprint is U(4.5, 5.5) cm a side, its height U(7.5, 8.5) cm, its colour uniform over
   twin.scenario.COLORS;
-- the bar's underside is U(15, 18) cm above the table: from 0.15 m the demonstrator's FG hand plus the
-  object still fit under it; above 0.18 m the demonstrator's PG hand hits the raised deck placing on the
-  high target (twin.demo_plan), so the paper's protocol cannot be played there. The robot needs more:
-  measured on seed 1's first 12 worlds (docs/campaign/README.md), its FG + BT place posture under the
-  deck exists on the true scene from a bar of 0.160 m (none at 0.150-0.155: reported infeasible), and on
-  a perceived scene (bar ~2 mm low, surface ~4 mm high, plus the planner's margins) only from 0.165 m;
-  the worlds between are the distribution's hard edge, kept on purpose (a world the robot cannot do is
-  reported as such, not dropped);
+- the bar's underside is U(16, 18) cm above the table, the range the robot can still do (the issue's
+  words): above 0.18 m the demonstrator's PG hand hits the raised deck placing on the high target
+  (twin.demo_plan), so the paper's protocol cannot be played there; below 0.16 m the robot's FG + BT
+  place under the deck has a window of millimetres or none. Measured on seed 1's worlds 0-59 drawn with
+  the bar at U(15, 18) cm (worlds 0-19 in the stack's quick form, 20-59 planned on vision's estimate
+  with the marker fit and executed in the twin; docs/campaign/README.md): every FG + BT to low with the bar at 0.160 m or more was planned
+  and placed; of the 19 worlds below it, 13 have no goal posture even on the true scene, 4 were planned
+  and placed, and 2 (bar 0.1593 and 0.1597 m) have a window of 2 mm in place height on the true scene
+  that 1-2 mm of stereo error closes.
+  A world in range the robot still cannot do (a target against a pillar) is reported as infeasible;
 - render brightness U(0.75, 1.3) and image noise sigma U(0, 6) 8-bit levels;
 - the demonstrator's seed (its human-like jitter) is drawn too.
 A draw is kept only if it validates and every preset's demonstration is playable (twin.scenario.check,
@@ -68,7 +70,7 @@ class WorldDistribution:
     swap_sides: float = 0.5
     footprint: tuple[float, float] = (0.045, 0.055)
     height: tuple[float, float] = (0.075, 0.085)
-    bar_height: tuple[float, float] = (0.15, 0.18)
+    bar_height: tuple[float, float] = (0.16, 0.18)
     brightness: tuple[float, float] = (0.75, 1.3)
     noise: tuple[float, float] = (0.0, 6.0)
     tries: int = 50
