@@ -1,8 +1,8 @@
 """Goal posture sets from inverse kinematics (MODEL.md section 5: P_G1 at X1, P_G2 / P_G3 at targets).
 
-`grasp_candidates` gives, for each sampled hand orientation of a grip at the object, the hold (where the
-object will sit in the hand) and the valid grasp postures; `place_set` gives the valid postures that
-put a held object on a target; `offset_paths` follows a grasp or place posture along a straight
+`posture_sets` gives, for each sampled hand orientation of a grip at the object or a target, the hold
+(where the object will sit in the hand) and the valid postures (planner.ik.closed_form where the arm
+has a spherical wrist, else the iterative planner.ik.solve); `offset_paths` follows a grasp or place posture along a straight
 Cartesian offset (pre-grasp, lift, pre-place, retreat) by IK seeded at that posture, so each pair is
 joined by a short, checked straight joint segment.
 """
@@ -17,7 +17,7 @@ import numpy as np
 
 from planner.constraint import Constraint
 from planner.grasp import Hold, flange_pose, flange_rotations, hold
-from planner.ik import IKParams, seeds_for, solve, unique
+from planner.ik import IKParams, closed_form, seeds_for, solve, spherical_wrist, unique
 from planner.kinematics import fk
 from planner.robot import RobotModel
 
@@ -47,10 +47,33 @@ def _flange_sets(model: RobotModel, poses: np.ndarray, seeds: np.ndarray, params
     _, first, back = np.unique(poses.reshape(len(poses), -1), axis=0, return_index=True, return_inverse=True)
     order = np.sort(first)  # the distinct poses in their first order
     where = {int(i): n for n, i in enumerate(order)}
-    q, ok = solve(model, poses[order], seeds, params)
-    s = len(seeds)
-    sets = [unique(q[p * s:(p + 1) * s][ok[p * s:(p + 1) * s]], params.duplicate) for p in range(len(order))]
+    sets = _solved(model, poses[order], seeds, params)
     return [sets[where[int(first[b])]] for b in np.ravel(back)]
+
+
+def _solved(model: RobotModel, poses: np.ndarray, seeds: np.ndarray, params: IKParams) -> list[np.ndarray]:
+    """The de-duplicated postures of each pose (P, 4, 4). With a spherical wrist: the closed form's two
+    front, elbow-up branches (A1 towards the target, A5 either sign; every angle its value nearest 0
+    within the limits), exact. Why those two: they are the arm shapes the iterative solver's seeds
+    stand for (`seeds_for`: the base turned towards the target, elbow up; over the default scene and
+    campaign worlds 0..2 of seed 1 every posture it converged to was one of them, up to a turn of A4 or
+    A6), so the goal sets keep the arm shapes they had; the other six branches (reaching over the
+    shoulder or elbow down) would add goals the planner never used and the checks they cost. A pose
+    at the wrist singularity, and an arm without a spherical wrist, get the iterative solver's set."""
+    wrist = spherical_wrist(model) if params.closed_form else None
+    todo = np.arange(len(poses))
+    sets: list = [None] * len(poses)
+    if wrist is not None:
+        q, ok, singular = closed_form(model, wrist, poses, front_only=True)
+        for p in np.nonzero(~singular)[0]:
+            sets[p] = unique(q[p][ok[p]], params.duplicate)
+        todo = np.nonzero(singular)[0]
+    if len(todo):
+        q, ok = solve(model, poses[todo], seeds, params)
+        s = len(seeds)
+        for n, p in enumerate(todo):
+            sets[p] = unique(q[n * s:(n + 1) * s][ok[n * s:(n + 1) * s]], params.duplicate)
+    return sets
 
 
 def posture_sets(model: RobotModel, grip: str, center: np.ndarray, holds: list[Hold], rots: np.ndarray,

@@ -1,10 +1,12 @@
 """The whole act is planned as before the planner was made faster (issue 15: the act cold in 300 ms).
 
-Golden plans (tests/planner/act_golden.py, recorded before the speed-up on main b75cbc2): the default
-scene and campaign worlds, perceived margins, PG + AT to high, FG + BT to low and FG + AT to high (no
-place posture: its reason). Every case must give the same success and reason, the same phases (waypoint
-indices) and the same waypoints and times within 1e-6 rad / s (floating-point reordering only), and
-planning twice gives bit-identical trajectories (determinism).
+Golden plans (tests/planner/act_golden.py): the default scene and campaign worlds, perceived margins,
+PG + AT to high, FG + BT to low and FG + AT to high (no place posture: its reason). Every case must give
+the same success and reason, the same phases (waypoint indices) and the same waypoints and times within
+1e-6 rad / s (floating-point reordering only), and planning twice gives bit-identical trajectories
+(determinism). data/act_golden.npz is recorded with the closed-form goal sets (planner.ik.closed_form);
+data/act_golden_iterative.npz holds the plans of the iterative goal sets before it (main b18dea1, itself
+equal to b75cbc2's): every act must keep that success and reason and grasp at the same flange pose.
 """
 
 import numpy as np
@@ -14,6 +16,7 @@ from planner.act import plan_act
 from planner.robot import HOME
 from services.bench.planner import act_cases
 
+from planner.kinematics import fk
 from tests.planner.act_golden import PATH, WORLDS
 
 CASES = {name: (ws, g, p, goal) for name, ws, g, p, goal in act_cases(WORLDS, failing=True)}
@@ -54,3 +57,19 @@ def test_planning_the_same_act_twice_gives_the_same_trajectory(model, net, plann
     again = plan_act(model, net, ws, HOME, g, p, goal)
     assert again.ok and np.array_equal(again.trajectory.q, planned[name].trajectory.q)
     assert np.array_equal(again.trajectory.times, planned[name].trajectory.times)
+
+
+
+def test_closed_form_goal_sets_keep_every_outcome_and_grasp_of_the_iterative_ones(model, planned):
+    """The plans before the closed-form IK: same success and reason, and the grasp (the end of the
+    approach) at the same flange pose within the iterative solver's tolerances (0.2 mm, 0.01 rad)."""
+    with np.load(PATH.with_name("act_golden_iterative.npz")) as data:
+        old = {k: data[k] for k in data.files}
+    for name, r in planned.items():
+        assert bool(old[f"{name}/ok"]) == r.ok and str(old[f"{name}/reason"]) == r.reason, name
+        if r.ok:
+            grasp_old = old[f"{name}/q"][old[f"{name}/segments"][1][1]]
+            grasp_new = r.trajectory.q[r.trajectory.segments[1].last]
+            a, b = fk(model, np.array([grasp_old, grasp_new]))[:, -1]
+            assert np.linalg.norm(a[:3, 3] - b[:3, 3]) < 4e-4, name
+            assert np.arccos(np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2, -1, 1)) < 0.02, name
