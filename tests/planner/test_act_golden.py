@@ -5,8 +5,8 @@ PG + AT to high, FG + BT to low and FG + AT to high (no place posture: its reaso
 the same success and reason, the same phases (waypoint indices) and the same waypoints and times within
 1e-6 rad / s (floating-point reordering only), and planning twice gives bit-identical trajectories
 (determinism). data/act_golden.npz is recorded with the closed-form goal sets (planner.ik.closed_form);
-data/act_golden_iterative.npz holds the plans of the iterative goal sets before it (main b18dea1, itself
-equal to b75cbc2's): every act must keep that success and reason and grasp at the same flange pose.
+data/act_golden_iterative.npz holds the plans of the iterative goal sets before it (main 48b8f92's
+act_golden.npz): every act must keep that success and reason and grasp at the same flange pose.
 """
 
 import numpy as np
