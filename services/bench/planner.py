@@ -25,7 +25,8 @@ other processes' load does not add) and the load average around them. Before/aft
 note of issue 15 (CPU median 991 ms on main b75cbc2 at load 7-11; the same-process A/B of the changes
 is in the commit messages). With the closed-form goal sets (planner.ik.closed_form), against main
 48b8f92 in the same window: act_cold_cpu_ms_p50 266 (was 422), max 727 (was 1515), load 7.8-8.8;
-the interleaved same-process A/B of the 18 acts at load 2.4-4.1 gave p50 229 (was 399).
+the interleaved same-process A/B of the 18 acts gave p50 258 (was 426) at load 7.0-7.4 and, against
+main b18dea1 at load 2.4-4.1, 229 (was 399).
 """
 
 from __future__ import annotations
