@@ -3,7 +3,8 @@
 numpy and scipy only (no zenoh, no SAPIEN). Modules, one idea each:
   robot        the kinematic model and collision shapes (twin/assets/robot.urdf or PLATFORM.md)
   kinematics   forward kinematics of every link frame, the geometric Jacobian (vectorised)
-  ik           damped-least-squares inverse kinematics from many seeds (sets of goal postures)
+  ik           inverse kinematics: closed form for the spherical wrist (sets of goal postures),
+               damped least squares from many seeds (straight moves, the wrist singularity)
   grasp        PG / FG hand orientation sets and where the object sits in the hand
   goals        goal posture sets P_G1 (object), P_G2 / P_G3 (targets), straight Cartesian moves
   workspace    what the planner plans around: the perceived scene (object, bridge, targets), the
