@@ -48,7 +48,7 @@ class FieldParams:
         less than the corner of the joint +-15 % box takes from it (about 3.4: A 1.46, sigma 0.79, w_inhib
         0.67, h 0.45), and 6.8 % of 1,000 box points lost the gated layers' peak (Fig. 3A: no memory of
         the seen grasp, issue 12). A = 3.3 raises it to 2.75 UNIT; measured (`mirrorfield sweep --box 0.15`,
-        ModelParams operating region) the box's regime failures drop to well under 1 %. The plain layers
+        ModelParams operating region) the box's regime failures drop from 6.8 % to 0.4 % of 1,000. The plain layers
         (PF, PFC) keep Amari's margin, larger still. Costs, measured: at h -25 % Fig. 3B's speed-up ratio
         is 0.504 against the 0.5 required (0.491 at A = 3.0), and "late" fails a little more often around
         the shipped set (A +25 %, w_sts_pf +25 %, gain_pfc_pf -50 %).
@@ -222,14 +222,16 @@ class ModelParams:
         coupling normalised to its field's scales (cognition.scales: fixed maps to the window between a
         driven and a driven plus a held source peak, learned links from PFC and PF also to a preshaped
         site's leak), the cue link on tau_s_cue and w_sts_pf = 2.3, A = 3.3 UNIT (numbers written at 3.0).
-        `mirrorfield sweep --box 0.15 --samples 500`: the paper's checks (Fig. 3A/B, training, quiet,
-        experiments 1-3, cue) hold in 98.8 % (Wilson 95 %: 97.4-99.4 %), 0.6 % leave the bistable regime
-        (the gated layers hold no peak), "late" (a goal seen after another was inferred still overrides)
-        in 61 %. One at a time (`--around 0.25`): 22 of 24; A -25 % leaves the regime (the gated layers
-        hold no peak: gated margin 0.11 UNIT; the regime check says so) and h -25 % fails Fig. 3B by a hair
-        (speed-up ratio 0.504 against 0.5); "late" holds in 15 of 24 (fails at h -25 %, h +25 %, beta +25 %,
-        A +25 %, w_inhib -25 %, w_sts_pf +25 %, gain_pf_pfc +25 %, eta +25 %, and A -25 %). Noise of
-        stationary spread 0.25: every check in 3 of 3 seeds (tests/cognition/test_region.py).
+        `mirrorfield sweep --box 0.15 --samples 1000`: the paper's checks (Fig. 3A/B, training, quiet,
+        experiments 1-3, cue) hold in 99.2 % (Wilson 95 %: 98.4-99.6 %); 0.4 % leave the bistable regime
+        (the gated layers hold no peak: A low with -h and w_inhib high), 0.3 % miss Fig. 3B's speed-up (h
+        near -15 %, i.e. rest nearer u_TH, with beta low), 0.1 % fail training (beta and sigma low, w_inhib
+        high). Every check with "late" (a goal seen after another was inferred still overrides): 61.5 %.
+        One at a time (`--around 0.25`): 22 of 24; A -25 % leaves the regime (the gated layers hold no
+        peak: gated margin 0.11 UNIT; the regime check says so) and h -25 % misses Fig. 3B by a hair
+        (speed-up ratio 0.504 against 0.5); every check with "late" holds in 15 of 24 ("late" fails at h
+        +-25 %, beta +25 %, A +25 %, w_inhib -25 %, w_sts_pf +25 %, gain_pf_pfc +25 %, eta +25 %). Noise of
+        stationary spread 0.25 (`--noise 0.25 --seeds 64`): every check, "late" included, in 64 of 64 seeds.
     operating region at A = 3.0 UNIT (before the regime fix, kept for the record): the box's paper checks
         held in 92.7 % of 1000 (Wilson 90.9-94.2 %); 6.8 % left the bistable regime (gated margin below
         about +0.2 UNIT, driven by A and sigma low, w_inhib and -h high), and of the 93.2 % in it 99.5 %
