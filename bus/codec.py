@@ -89,8 +89,15 @@ class _Packers(threading.local):
     def get(self, default: Any) -> msgpack.Packer:
         packer = self.by_default.get(default)
         if packer is None:
-            packer = self.by_default[default] = msgpack.Packer(default=default, use_bin_type=True)
+            packer = self.by_default[default] = new_packer(default)
         return packer
+
+
+def new_packer(default: Any = None) -> msgpack.Packer:
+    """A msgpack Packer with the codec's options (`pack` holds one per thread; one used by a single thread
+    may be kept by its user, as a bus does for its loop: bus.messages.encoder). Raises msgpack's own
+    errors: TypeError, ValueError, OverflowError (`pack` turns them into BadMessage)."""
+    return msgpack.Packer(default=default or _default, use_bin_type=True)
 
 
 _PACKERS = _Packers()

@@ -26,6 +26,7 @@ by the general path, which gives the result or the error. Measured with callgrin
 
 from __future__ import annotations
 
+import functools
 import math
 import types
 import typing
@@ -118,11 +119,19 @@ def compile_decoder(cls: type, fields: list[tuple[str, str, Any, Check]], valida
     consts: dict[str, Any] = {"_isfinite": math.isfinite, "_cls": cls, "_slow": slow, "_unpack": unpack,
                               "_version": cls.VERSION, "_max": cls.MAX_BYTES, "_new": object.__new__,
                               "_dict": dict}
+    call = "_unpack(payload)"
+    if isinstance(unpack, functools.partial) and not unpack.args and all(k.isidentifier() for k in unpack.keywords):
+        # the partial's function called with its keywords written out: a partial with keywords merges
+        # them into a fresh dict per call (measured 8.4k -> 6.8k instructions for a 93-byte Ping)
+        consts["_unpack"] = unpack.func
+        for i, value in enumerate(unpack.keywords.values()):
+            consts[f"_uo{i}"] = value
+        call = "_unpack(payload, " + ", ".join(f"{name}=_uo{i}" for i, name in enumerate(unpack.keywords)) + ")"
     lines = ["def decode_payload(payload):",
              "    if len(payload) > _max:",
              "        return _slow(payload)",
              "    try:",
-             "        data = _unpack(payload)",
+             f"        data = {call}",
              f"        if type(data) is not _dict or len(data) != {len(fields) + 1}:",
              "            return _slow(payload)",
              "        _ver = data['v']"]

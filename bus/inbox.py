@@ -196,12 +196,16 @@ class Staging:
                 break
             self._taken_bytes += entry[1]
             out.append(entry)
+        return out, self.take_drops()
+
+    def take_drops(self) -> dict[str, int]:
+        """The drops (per key) since the last take (consumer side)."""
         if not self._dropped:
-            return out, {}
+            return {}
         with self._lock:
             dropped = dict(self._dropped)
             self._dropped.clear()
-        return out, dropped
+        return dropped
 
 
 _handler_log = RateLimitedLog(log)
@@ -255,7 +259,9 @@ class Inbox(Generic[M]):
 
     def __init__(self, key: str, msg_type: type[M] | None, policy: Policy, extract: Extract,
                  bad_log: BadInputLog, on_close: Callable[[], None], payload_of: PayloadOf | None = None,
-                 size_of: SizeOf | None = None) -> None:
+                 size_of: SizeOf | None = None, key_of: Callable[[Any], str] | None = None,
+                 shared_of: Callable[[Any], bool] | None = None, shared_min: int = 0,
+                 staging: Staging | None = None) -> None:
         if not isinstance(policy, (Latest, Queue)):
             raise BusError(f"policy must be Latest() or Queue(maxsize), got {policy!r}")
         self.key = key
@@ -283,6 +289,22 @@ class Inbox(Generic[M]):
         self._held = 0
         self._waiter: asyncio.Future[None] | None = None
         self._closed = False
+        # push_staged (the zenoh bus's drain): the concrete key of a raw item (Latest needs it; a key without
+        # wildcards is every sample's key, so it is not opened per message) and whether one of at least
+        # `shared_min` bytes arrived through shared memory (stats.shared; small payloads never do)
+        self._key_of = key_of if self._latest and "*" in key else None
+        self._shared_of = shared_of
+        self._shared_min = shared_min if shared_of is not None else float("inf")
+        # A typed Queue with a Staging (the zenoh bus): the staged deque *is* the queue. zenoh's thread appends to it
+        # (bounded there, oldest shed, stats.received and stats.shared counted there: their only writer) and
+        # the consumer takes from it directly, so a message is moved once, not twice; the drain only wakes
+        # the consumer and folds the staged drops in. Latest keeps its slots (one per key) and moves items.
+        # (typed subscriptions only; raw ones, for tools, have items moved like Latest)
+        self._staging = staging if staging is not None and not self._latest and self._payload_of else None
+        self.owns_staging = self._staging is not None  # then the backend counts received and shared
+        if self._staging is not None:
+            self._items = self._staging._items
+            self._take = self._take_staged  # no branch per message
 
     # -- producer side, called in the event loop's thread only
     def push(self, item: Any, key: str | None = None, size: int | None = None) -> None:
@@ -292,6 +314,10 @@ class Inbox(Generic[M]):
         self.stats.received += 1
         if size is None:
             size = self._size_of(item)
+        if self._staging is not None:  # (tools and tests only: the zenoh bus stages from its thread)
+            if self._staging.put(item, size):
+                self.push_staged(self._staging)
+            return
         if self._latest:
             store: Any = self._slots
             old = store.pop(key, None)
@@ -311,13 +337,84 @@ class Inbox(Generic[M]):
         if len(store) >= TRIM_AFTER_ITEMS and self._held < TRIM_AFTER_BYTES:
             self._held = TRIM_AFTER_BYTES  # a backlog of many small messages is a flood too
         waiter = self._waiter
-        if waiter is not None and not waiter.done():
-            waiter.set_result(None)
+        if waiter is not None:
+            self._waiter = None  # the consumer parks on a fresh one next time
+            if not waiter.done():
+                waiter.set_result(None)
+
+    def push_staged(self, staging: Staging) -> None:
+        """Move everything `staging` holds into the inbox (the zenoh bus's drain, in the loop's thread, once
+        per burst): the same as `dropped(drops)` and `push(item, key, size)` for each staged item in turn,
+        with the consumer woken once, the key given by `key_of` (the subscription's own key unless it has
+        wildcards) and stats.shared counted through `shared_of` for payloads of at least `shared_min` bytes.
+        One loop without a call per message: this is every subscription's receive path."""
+        if staging is self._staging:  # the staged deque is the queue: nothing to move
+            staging._pending = False  # first: an item put from now on schedules another drain
+            if staging._dropped:
+                self.dropped(staging.take_drops())
+            # push's footprint bookkeeping, once per burst: the bytes and items waiting now
+            waiting = staging._put_bytes - staging._shed_bytes - staging._taken_bytes
+            if waiting > self._held:
+                self._held = waiting
+            if len(self._items) >= TRIM_AFTER_ITEMS and self._held < TRIM_AFTER_BYTES:
+                self._held = TRIM_AFTER_BYTES  # a backlog of many small messages is a flood too
+            waiter = self._waiter
+            if waiter is not None:
+                self._waiter = None
+                if not waiter.done():
+                    waiter.set_result(None)
+            return
+        entries, drops = staging.take()  # from now on a new item schedules another drain
+        if drops:
+            self.dropped(drops)
+        if self._closed or not entries:
+            return
+        stats = self.stats
+        stats.received += len(entries)
+        shared_of, shared_min, max_bytes, maxsize = self._shared_of, self._shared_min, self.max_bytes, self._maxsize
+        if self._latest:
+            slots, key_of, key = self._slots, self._key_of, self.key
+            for entry in entries:
+                item, size = entry
+                if size >= shared_min and shared_of(item):
+                    stats.shared += 1
+                k = key if key_of is None else key_of(item)
+                old = slots.pop(k, None)
+                if old is not None:
+                    stats.skipped += 1
+                    self._bytes -= old[1]
+                    self._held += old[1]
+                slots[k] = entry
+                self._bytes += size
+                if self._bytes > max_bytes or len(slots) > maxsize:
+                    self._shed()
+                if self._bytes > self._held:
+                    self._held = self._bytes
+        else:
+            store = self._items
+            for entry in entries:
+                size = entry[1]
+                if size >= shared_min and shared_of(entry[0]):
+                    stats.shared += 1
+                store.append(entry)
+                self._bytes += size
+                if self._bytes > max_bytes or len(store) > maxsize:
+                    self._shed()
+                if self._bytes > self._held:
+                    self._held = self._bytes
+                if len(store) >= TRIM_AFTER_ITEMS and self._held < TRIM_AFTER_BYTES:
+                    self._held = TRIM_AFTER_BYTES
+        waiter = self._waiter
+        if waiter is not None:
+            self._waiter = None
+            if not waiter.done():
+                waiter.set_result(None)
 
     def dropped(self, counts: dict[str, int]) -> None:
         """Items dropped before they reached this inbox (by its Staging), per key."""
         for key, n in counts.items():
-            self.stats.received += n
+            if self._staging is None:  # staged: zenoh's thread counted them when they arrived
+                self.stats.received += n
             self._count_drop(key, n)
         self._held = max(self._held, TRIM_AFTER_BYTES)  # the hand-off overflowed: a flood, trim once drained
 
@@ -361,11 +458,8 @@ class Inbox(Generic[M]):
                     return taken[1]
             if self._closed:
                 raise StopAsyncIteration
-            waiter = self._waiter = asyncio.get_running_loop().create_future()
-            try:
-                await waiter
-            finally:
-                self._waiter = None
+            self._waiter = asyncio.get_running_loop().create_future()
+            await self._waiter  # whoever wakes it (push, push_staged, close) clears self._waiter first
 
     async def items(self):
         """Async iterator of (key, message): for wildcard subscriptions."""
@@ -415,6 +509,31 @@ class Inbox(Generic[M]):
             return item, msg
         return None
 
+    def _take_staged(self) -> tuple[Any, Any] | None:
+        """_take of a typed Queue inbox over a Staging (the zenoh bus's subscriptions; see __init__, which
+        installs it as self._take): the staged deque is popped directly, its bytes counted as taken there
+        (zenoh's thread may shed from its left meanwhile)."""
+        items, staging, payload_of, decode = self._items, self._staging, self._payload_of, self._decode
+        while items:
+            try:
+                item, size = items.popleft()
+            except IndexError:  # shed meanwhile (counted at the next drain)
+                return None
+            staging._taken_bytes += size
+            if not items and self._held >= TRIM_AFTER_BYTES:
+                self._held = 0
+                malloc.trim_soon()  # the flood is over: give its memory back
+            try:
+                msg = decode(payload_of(item))
+            except BadMessage as exc:
+                self.stats.bad += 1
+                key, _, source = self._extract(item)
+                self._bad_log.record(str(key), source_name(source), exc)
+                continue
+            self.stats.delivered += 1
+            return item, msg
+        return None
+
     async def _next(self, timeout: float | None = None) -> tuple[Any, Any]:
         timer = None
         try:
@@ -443,8 +562,10 @@ class Inbox(Generic[M]):
         self._closed = True
         self._on_close()
         waiter = self._waiter
-        if waiter is not None and not waiter.done():
-            waiter.set_result(None)
+        if waiter is not None:
+            self._waiter = None
+            if not waiter.done():
+                waiter.set_result(None)
 
     @property
     def closed(self) -> bool:

@@ -30,7 +30,7 @@ from bus.health import Health
 from bus.inbox import BadInputLog, Inbox, Latest, Policy, Queue, Staging
 from bus.keys import Keys
 from bus.malloc import tune_for_large_payloads
-from bus.messages import Message, encode
+from bus.messages import Message, encode, encoder
 from bus.server import TIMEOUT_PARAMETER, Server, reply_value
 from bus.shm import SHM_MIN_BYTES, SharedMemory
 from bus.zcompat import callback
@@ -58,6 +58,11 @@ def _key_of(sample: zenoh.Sample) -> str:
     return str(sample.key_expr)
 
 
+def _in_shm(sample: zenoh.Sample) -> bool:
+    """Whether the payload arrived in shared memory (asked only of large ones: bus.shm.SHM_MIN_BYTES)."""
+    return sample.payload.as_shm() is not None
+
+
 def _zenoh_refuses(what: str, key: str, exc: Exception) -> BusError:
     return BusError(f"zenoh refuses to {what} {key!r}: {str(exc).split(' at /')[0]}")
 
@@ -76,6 +81,7 @@ class Bus:
         # the attachment every put and request carries, converted to zenoh's type once, not per put
         self._source = zenoh.ZBytes(service.encode())
         self._publishers: dict[tuple[str, bool], zenoh.Publisher] = {}
+        self._encode = encoder()  # encode with a Packer of the bus's own: publishing runs in its loop alone
         # large payloads to this host's processes through shared memory (bus.shm); None: the network only
         self.shm = SharedMemory(config.shm_pool_bytes) if config.shm_enabled() else None
         self._shm_min = self.shm.min_bytes if self.shm is not None else None
@@ -103,7 +109,7 @@ class Bus:
         """Encode and send `msg` on `key`. block=True waits for room instead of dropping under congestion."""
         if self._closed:  # publish_nowait's body, inlined: this is every service's send hot path
             raise BusClosed(f"bus of {self.service} is closed")
-        payload = encode(msg)
+        payload = self._encode(msg)
         publisher = self._publishers.get((key, block))
         if publisher is None or (self._shm_min is not None and len(payload) >= self._shm_min):
             self.put_raw(key, payload, block=block)  # a new key, or a payload for shared memory
@@ -115,7 +121,7 @@ class Bus:
 
     def publish_nowait(self, key: str, msg: Message, *, block: bool = False) -> None:
         self._check_open()
-        self.put_raw(key, encode(msg), block=block)
+        self.put_raw(key, self._encode(msg), block=block)
 
     def put_raw(self, key: str, payload: bytes, *, block: bool = False) -> None:
         """Send raw bytes (tools and tests; services publish typed messages). A payload of at least
@@ -151,27 +157,29 @@ class Bus:
         def on_sample(sample: zenoh.Sample) -> None:
             # zenoh thread: hand over, nothing else. One wake-up per burst: while a drain is pending,
             # further samples only join the stage (saves a syscall and a loop pass each).
-            if staging.put(sample, len(sample.payload)):
+            size = len(sample.payload)
+            if fused:  # the staged deque is the (typed Queue) inbox's own (bus.inbox.Inbox): arrivals count here
+                stats = inbox.stats
+                stats.received += 1
+                if size >= SHM_MIN_BYTES and sample.payload.as_shm() is not None:
+                    stats.shared += 1  # only large payloads can be in shared memory (bus.shm)
+            if staging.put(sample, size):
                 try:
                     loop.call_soon_threadsafe(drain)
                 except RuntimeError:  # loop closed during shutdown
                     pass
 
-        def drain() -> None:  # event loop thread
-            items, dropped = staging.take()  # from now on a new sample schedules another drain
-            if dropped:
-                inbox.dropped(dropped)
-            for sample, size in items:
-                if size >= SHM_MIN_BYTES and sample.payload.as_shm() is not None:
-                    inbox.stats.shared += 1  # only large payloads can be in shared memory (bus.shm)
-                inbox.push(sample, str(sample.key_expr) if latest else None, size)
+        def drain() -> None:  # event loop thread: the consumer woken once per burst (Latest: items moved)
+            inbox.push_staged(staging)
 
         def on_close() -> None:
             self._subs.discard(inbox)
             with contextlib.suppress(Exception):
                 zsub[0].undeclare()
 
-        inbox = Inbox(key, msg_type, policy, _extract, self.bad_input, on_close, _payload_of, _size_of)
+        inbox = Inbox(key, msg_type, policy, _extract, self.bad_input, on_close, _payload_of, _size_of,
+                      key_of=_key_of, shared_of=_in_shm, shared_min=SHM_MIN_BYTES, staging=staging)
+        fused = inbox.owns_staging
         try:
             zsub.append(self._session.declare_subscriber(key, callback(on_sample)))
         except zenoh.ZError as exc:

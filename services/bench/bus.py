@@ -218,13 +218,18 @@ class _AioPinger:
             self.future.set_result(sample.payload.to_bytes())
 
     async def run(self, n: int) -> list[int]:
+        """The same waiting as _BusPinger's: one future per round trip (the bus's subscription parks on one
+        too), one deadline for the whole block (asyncio.wait_for per message would add a future, a done
+        callback, a timer and a loop pass per round trip to the anchor alone)."""
         out = []
-        for _ in range(n):
-            start = time.perf_counter_ns()
-            self.future = self.loop.create_future()
-            self.pub.put(self.payload)
-            await asyncio.wait_for(self.future, 5.0)
-            out.append(time.perf_counter_ns() - start)
+        loop, put, payload = self.loop, self.pub.put, self.payload
+        async with asyncio.timeout(5.0 + 0.05 * n):
+            for _ in range(n):
+                start = time.perf_counter_ns()
+                future = self.future = loop.create_future()
+                put(payload)
+                await future
+                out.append(time.perf_counter_ns() - start)
         return out
 
     def close(self) -> None:
