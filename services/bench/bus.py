@@ -6,7 +6,11 @@ the same payloads, through the router:
     frame-like payload, raw zenoh over TCP (sessions with shared memory off; blocking channel recv in plain
     threads) and the bus (asyncio API, validated typed messages: Ping and Frame);
   - the same round trips through raw zenoh with only the minimal asyncio bridge (callback ->
-    call_soon_threadsafe), which separates what asyncio's thread hand-off costs from what the bus adds;
+    call_soon_threadsafe -> a future the caller awaits), which separates what asyncio's thread hand-off
+    costs from what the bus adds. It waits as the bus pinger does (a future per round trip, one deadline
+    per block); `raw_asyncio_wait_for_p50_us` is the same anchor with asyncio.wait_for per round trip, as
+    figures before issue 15 were measured (an extra future, callback, timer and loop pass each: the bus
+    looked about 0.2x closer to it than it is, `overhead_ratio_p50_vs_raw_asyncio_wait_for`);
   - the 300 KB round trip three more ways: the bus as services run it on one host (bus.shm: the frame
     written into the sender's shared-memory pool, `bus_p50_us_300kb_shm`), the bus with shared memory off
     (`bus_p50_us_300kb`: msgpack and TCP, what crosses hosts), and raw zenoh with a shared-memory buffer
@@ -205,8 +209,9 @@ class _AioPinger:
     """Raw zenoh through the minimal asyncio bridge (callback -> call_soon_threadsafe -> future): the
     cost of asyncio itself, without the bus's codec, validation and bookkeeping."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, topic: str, payload: bytes) -> None:
-        self.payload = payload
+    def __init__(self, session: zenoh.Session, keys: Keys, topic: str, payload: bytes,
+                 wait_for: bool = False) -> None:
+        self.payload, self.wait_for = payload, wait_for
         self.loop = asyncio.get_running_loop()
         self.future: asyncio.Future | None = None
         self.pub = session.declare_publisher(keys.bench(f"aio-{topic}-ping"), congestion_control=_BLOCK)
@@ -220,7 +225,10 @@ class _AioPinger:
     async def run(self, n: int) -> list[int]:
         """The same waiting as _BusPinger's: one future per round trip (the bus's subscription parks on one
         too), one deadline for the whole block (asyncio.wait_for per message would add a future, a done
-        callback, a timer and a loop pass per round trip to the anchor alone)."""
+        callback, a timer and a loop pass per round trip to the anchor alone). wait_for=True is the anchor
+        as it was measured before issue 15 (`raw_asyncio_wait_for_p50_us`, for comparing with old figures)."""
+        if self.wait_for:
+            return await self._run_wait_for(n)
         out = []
         loop, put, payload = self.loop, self.pub.put, self.payload
         async with asyncio.timeout(5.0 + 0.05 * n):
@@ -230,6 +238,16 @@ class _AioPinger:
                 put(payload)
                 await future
                 out.append(time.perf_counter_ns() - start)
+        return out
+
+    async def _run_wait_for(self, n: int) -> list[int]:
+        out = []
+        for _ in range(n):
+            start = time.perf_counter_ns()
+            self.future = self.loop.create_future()
+            self.pub.put(self.payload)
+            await asyncio.wait_for(self.future, 5.0)
+            out.append(time.perf_counter_ns() - start)
         return out
 
     def close(self) -> None:
@@ -311,8 +329,10 @@ async def _measure(quick: bool) -> dict:
             got, cpu_small = await _interleaved({
                 "raw": _RawPinger(raw, keys, "small", small_bytes),
                 "aio": _AioPinger(raw, keys, "small", small_bytes),
+                "aio_wait_for": _AioPinger(raw, keys, "small", small_bytes, wait_for=True),
                 "bus": _BusPinger(bus, keys, "small", small)}, n_small)
-            raw_small, aio_small, bus_small = (_percentiles(got[k]) for k in ("raw", "aio", "bus"))
+            raw_small, aio_small, aio_wf_small, bus_small = (
+                _percentiles(got[k]) for k in ("raw", "aio", "aio_wait_for", "bus"))
             bus_shm_pinger = _BusPinger(bus, keys, "shmlarge", large)
             got, _ = await _interleaved({
                 "raw": _RawPinger(raw, keys, "large", large_bytes),
@@ -343,6 +363,8 @@ async def _measure(quick: bool) -> dict:
         "overhead_ratio_p50": round(bus_small[0] / raw_small[0], 3),
         "raw_asyncio_p50_us": round(aio_small[0], 1), "raw_asyncio_p99_us": round(aio_small[1], 1),
         "overhead_ratio_p50_vs_raw_asyncio": round(bus_small[0] / aio_small[0], 3),
+        "raw_asyncio_wait_for_p50_us": round(aio_wf_small[0], 1),
+        "overhead_ratio_p50_vs_raw_asyncio_wait_for": round(bus_small[0] / aio_wf_small[0], 3),
         "raw_cpu_us_per_rt": round(cpu_small["raw"], 1), "raw_asyncio_cpu_us_per_rt": round(cpu_small["aio"], 1),
         "bus_cpu_us_per_rt": round(cpu_small["bus"], 1),
         "cpu_ratio_vs_raw_asyncio": round(cpu_small["bus"] / cpu_small["aio"], 3),

@@ -9,7 +9,8 @@ from services.bench import bus as bench_bus
 REQUIRED = ["raw_p50_us", "bus_p50_us", "bus_p99_us", "overhead_ratio_p50", "bus_msgs_per_s",
             "raw_p50_us_300kb", "bus_p50_us_300kb", "raw_asyncio_p50_us", "raw_msgs_per_s",
             "overhead_ratio_p50_vs_raw_asyncio", "bus_p50_us_300kb_shm", "ratio_300kb_shm_vs_raw_tcp",
-            "raw_shm_p50_us_300kb", "bus_cpu_us_per_rt", "raw_asyncio_cpu_us_per_rt", "cpu_ratio_vs_raw_asyncio"]
+            "raw_shm_p50_us_300kb", "bus_cpu_us_per_rt", "raw_asyncio_cpu_us_per_rt", "cpu_ratio_vs_raw_asyncio",
+            "raw_asyncio_wait_for_p50_us", "overhead_ratio_p50_vs_raw_asyncio_wait_for"]
 
 
 @pytest.mark.slow
