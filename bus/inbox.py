@@ -9,8 +9,10 @@ Two visibly different policies (STYLE.md habit 5):
 Both are bounded in bytes as well as in count (`max_bytes` of undelivered payloads; Latest also holds at
 most `max_keys` keys of a wildcard, a peer choosing the keys): beyond a bound the oldest undelivered
 message goes, counted in `stats.overflowed` and per key in the bus's `drop_counts`. The hand-off from
-zenoh's thread to the loop (`Staging`) has the same bounds, so a loop that is busy for a while holds at
-most twice them. When an inbox that held more than TRIM_AFTER_BYTES or TRIM_AFTER_ITEMS (or skipped or shed that much, or
+zenoh's thread to the loop (`Staging`) has the same bounds. A typed Queue subscription of the zenoh bus
+takes its messages from the hand-off's deque itself (one queue: zenoh's thread appends, the consumer pops,
+the drain only wakes it; no move per message), so it holds at most its bounds; a Latest or raw one has
+its items moved into the inbox once per burst, so a loop that is busy for a while holds at most twice them. When an inbox that held more than TRIM_AFTER_BYTES or TRIM_AFTER_ITEMS (or skipped or shed that much, or
 whose hand-off overflowed) drains, freed memory goes back to the system (bus.malloc.trim), so a flood
 leaves no lasting footprint.
 

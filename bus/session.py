@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any, TypeVar
@@ -169,9 +170,6 @@ class Bus:
                 except RuntimeError:  # loop closed during shutdown
                     pass
 
-        def drain() -> None:  # event loop thread: the consumer woken once per burst (Latest: items moved)
-            inbox.push_staged(staging)
-
         def on_close() -> None:
             self._subs.discard(inbox)
             with contextlib.suppress(Exception):
@@ -180,6 +178,8 @@ class Bus:
         inbox = Inbox(key, msg_type, policy, _extract, self.bad_input, on_close, _payload_of, _size_of,
                       key_of=_key_of, shared_of=_in_shm, shared_min=SHM_MIN_BYTES, staging=staging)
         fused = inbox.owns_staging
+        # the drain, in the loop's thread once per burst: the consumer woken (Latest and raw: items moved)
+        drain = functools.partial(inbox.push_staged, staging)  # a C-level call, no Python frame of its own
         try:
             zsub.append(self._session.declare_subscriber(key, callback(on_sample)))
         except zenoh.ZError as exc:

@@ -9,8 +9,9 @@ the same payloads, through the router:
     call_soon_threadsafe -> a future the caller awaits), which separates what asyncio's thread hand-off
     costs from what the bus adds. It waits as the bus pinger does (a future per round trip, one deadline
     per block); `raw_asyncio_wait_for_p50_us` is the same anchor with asyncio.wait_for per round trip, as
-    figures before issue 15 were measured (an extra future, callback, timer and loop pass each: the bus
-    looked about 0.2x closer to it than it is, `overhead_ratio_p50_vs_raw_asyncio_wait_for`);
+    figures before issue 15 were measured (an extra future, done callback, timer and loop pass each:
+    about 22k more instructions per round trip in this process, callgrind; in wall time within this
+    machine's noise), and `overhead_ratio_p50_vs_raw_asyncio_wait_for` the bus against that one;
   - the 300 KB round trip three more ways: the bus as services run it on one host (bus.shm: the frame
     written into the sender's shared-memory pool, `bus_p50_us_300kb_shm`), the bus with shared memory off
     (`bus_p50_us_300kb`: msgpack and TCP, what crosses hosts), and raw zenoh with a shared-memory buffer
