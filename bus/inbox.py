@@ -453,8 +453,27 @@ class Inbox(Generic[M]):
         return self
 
     async def __anext__(self) -> M:
+        staging = self._staging
         while True:
-            if self._slots or self._items:
+            items = self._items
+            if staging is not None:  # _take_staged, inlined: every message of a typed zenoh Queue
+                while items:
+                    try:
+                        item, size = items.popleft()
+                    except IndexError:  # shed meanwhile (counted at the next drain)
+                        break
+                    staging._taken_bytes += size
+                    if not items and self._held >= TRIM_AFTER_BYTES:
+                        self._held = 0
+                        malloc.trim_soon()  # the flood is over: give its memory back
+                    try:
+                        msg = self._decode(self._payload_of(item))
+                    except BadMessage as exc:
+                        self._bad(item, exc)
+                        continue
+                    self.stats.delivered += 1
+                    return msg
+            elif self._slots or items:
                 taken = self._take()
                 if taken is not None:
                     return taken[1]
@@ -528,13 +547,17 @@ class Inbox(Generic[M]):
             try:
                 msg = decode(payload_of(item))
             except BadMessage as exc:
-                self.stats.bad += 1
-                key, _, source = self._extract(item)
-                self._bad_log.record(str(key), source_name(source), exc)
+                self._bad(item, exc)
                 continue
             self.stats.delivered += 1
             return item, msg
         return None
+
+    def _bad(self, item: Any, exc: BadMessage) -> None:
+        """Count and log (rate-limited) one bad payload; the caller goes on with the next item."""
+        self.stats.bad += 1
+        key, _, source = self._extract(item)
+        self._bad_log.record(str(key), source_name(source), exc)
 
     async def _next(self, timeout: float | None = None) -> tuple[Any, Any]:
         timer = None
