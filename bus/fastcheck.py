@@ -21,7 +21,8 @@ inline tests only ever accept, never reject: behaviour is exactly that of callin
 subscription through bus.messages.decoder): unpacking, the version, the exact field set, the same inline
 tests and the construction in one generated function; anything it does not accept whole is decoded again
 by the general path, which gives the result or the error. Measured with callgrind (93-byte Ping): decode
-18.6k -> 15.8k instructions, of which msgpack's unpackb is 7.4k and building the frozen instance about 3.5k.
+18.6k -> 15.8k instructions, 14.4k with unpackb called with the codec's options written out (no partial), of
+which msgpack's unpackb is 6.8k and building the frozen instance about 3.5k.
 """
 
 from __future__ import annotations
