@@ -29,6 +29,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from scipy.linalg.blas import get_blas_funcs
+
 from cognition.amari import regime_batch
 from cognition.couplings import LINK_TIMESCALES, fixed_terms
 from cognition.errors import InputError, ParameterError
@@ -74,6 +76,12 @@ def get_param(p: ModelParams, dotted: str):
     return obj
 
 
+BLAS_BLOCK = 32
+"""The products over the element axis (the fixed pathway's two, and the lateral one when the batch shares its
+kernel) run in blocks of at most this many elements: beyond about 10^6 multiply-adds a call OpenBLAS goes
+multi-threaded, and on a shared 2-core machine its threads spin and wait (measured: the fixed pathway's gemm
+for 256 elements 890 us of CPU time multi-threaded under load against 60 us on one thread)."""
+
 CHUNK = 32
 """Parameter sets stepped together as one chunk. A step() of several dt advances the batch chunk by chunk,
 each chunk through every step before the next starts (the elements are independent and share the input
@@ -88,18 +96,20 @@ of 256 7.2-8.4, the engine before chunking 7.7-11.3 (it varies most with the oth
 
 class _Chunk:
     """Consecutive elements of a batch stepped together: views of the batch arrays on its slice, its own
-    scratch buffers, its readout watch, and the noise generators of the chunks it covers."""
+    scratch buffers, its readout watch, and the noise generators of the chunks it covers. Every array a
+    step touches with a ufunc is contiguous (a strided view of part of the rows costs numpy's general
+    iterator, some 3 us a call at these sizes, more than the arithmetic)."""
 
-    def __init__(self, sl: slice, shape: tuple[int, int, int, int], dtype, noise: list):
-        size, L, n, K, T = sl.stop - sl.start, *shape[:2], *shape[2:]
+    def __init__(self, sl: slice, shape: tuple[int, int, int], dtype, noise: list, stepped: bool = True):
+        size, L, n, K = sl.stop - sl.start, *shape
         self.sl, self.size = sl, size
-        self.g = np.empty((2, size, L, n), dtype)        # 2 f2 (row 0) and 2 f1 (row 1), contiguous
-        self.j = np.empty((size, L, n), dtype)
-        self.xi = np.empty((size, L, n), dtype)
-        self.pooled = np.empty((size, K), dtype)
-        self.s = np.empty((size, T * n), dtype)
+        if stepped:
+            self.g = np.empty((2, size, L, n), dtype)    # 2 f2 (row 0) and 2 f1 (row 1), contiguous
+            self.j = np.empty((size, L, n), dtype)
+            self.xi = np.empty((size, L, n), dtype)
+            self.pooled = np.empty((size, K), dtype)
         self.noise = noise                               # (generator, slice of xi) per chunk covered
-        self.links: list = []
+        self.links: tuple = ()
         self.watch_at = None
         self.watch_bytes = b""
 
@@ -158,22 +168,23 @@ class BatchModel:
         # one kernel for the whole batch (e.g. noise seeds of one set): one flat product instead of B small
         self._m_shared = self._m[0] if np.all(self._m == self._m[:1]) else None
         # the fixed pathway STS -> PF -> F5: maps shared, weights per element: pooled = (2 f2) Q, times
-        # k hb c / 2, then S = pooled P
+        # k hb c / 2, then S = pooled P, P over all rows (zero outside the targets), so that one gemm adds S
+        # to the whole state (with the decay 1 - k folded in as its beta: v <- (1 - k) v + S)
         terms = fixed_terms(lay, p0.couplings)
         self._src = sorted({lay.row(t.source) for t in terms})
-        self._tgt = sorted({lay.row(t.target) for t in terms})
         K = len(terms)
         self._Q = np.zeros((len(self._src) * n, K), f)
-        self._P = np.zeros((K, len(self._tgt) * n), f)
+        self._P = np.zeros((K, L * n), f)
         for i, t in enumerate(terms):
-            rs, rt = self._src.index(lay.row(t.source)), self._tgt.index(lay.row(t.target))
+            rs, rt = self._src.index(lay.row(t.source)), lay.row(t.target)
             self._Q[rs * n:(rs + 1) * n, i] = t.q
             self._P[i, rt * n:(rt + 1) * n] = t.p
         self._Q, self._P = _flush(self._Q, f), _flush(self._P, f)
-        # source and target rows as slices where they are consecutive (views: no gather, no scatter)
+        self._Pt = self._P.T                                 # Fortran-ordered: the gemm takes it as is
+        self._gemm = get_blas_funcs("gemm", dtype=f)
+        # the source rows as a slice where they are consecutive (a view: no gather)
         self._src_at = _rows(self._src)
-        self._tgt_at = _rows(self._tgt)
-        self._K, self._T = K, len(self._tgt)
+        self._K = K
         self.C = np.array([[t.c for t in fixed_terms(lay, p.couplings)] for p in params])
         self._ck = (0.5 * self._khb[:, None] * self.C).astype(f)
         self.gains = {"PFC-PF": (col("couplings.gain_pfc_pf"), col("couplings.gain_pf_pfc")),
@@ -190,6 +201,9 @@ class BatchModel:
         self._v = np.empty((B, L, n), f)
         self._v[...] = (hb * col_h)[:, None, None]
         self._hext = np.zeros((B, L, n), f)
+        # what a step adds besides the lateral term and the fixed pathway: k hb (h + S_ext), plus the learned
+        # links' input on the rows they drive (rewritten at every step there by one product, see _euler)
+        self._drive = np.zeros((B, L, n), f)
         self.ext = np.zeros((B, L, n))
         # learned links a(x, y) = sum_r c_r p_r(x) q_r(y) per element (Eq. 3 adds one term per window)
         self.links = {"PFC-PF": ("PF", "PFC", True), "CUE-PFC": ("PFC", "CUE", False)}
@@ -202,17 +216,27 @@ class BatchModel:
         # one noise generator per chunk, so an element's draws do not depend on how step() is called
         cuts = list(range(0, B, int(chunk))) + [B]
         rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(cuts) - 1)]
-        shape = (L, n, K, len(self._tgt))
+        shape = (L, n, K)
         self._chunks = [_Chunk(slice(a, b), shape, f, [(rng, slice(0, b - a))])
                         for a, b, rng in zip(cuts[:-1], cuts[1:], rngs)]
-        # a step() of one dt gains nothing from the cache: the whole batch at once (fewer numpy calls)
-        self._whole = (self._chunks[0] if len(self._chunks) == 1 else
-                       _Chunk(slice(0, B), shape, f, [(rng, ch.sl) for rng, ch in zip(rngs, self._chunks)]))
-        for ch in self._chunks + [self._whole]:
+        # the whole batch as one chunk for the readout of every element at once (it is never stepped)
+        self._whole = (self._chunks[0] if len(self._chunks) == 1 else _Chunk(slice(0, B), shape, f, [], False))
+        self._whole.v = self._v
+        for ch in self._chunks:
             sl = ch.sl
-            ch.v, ch.c, ch.m, ch.hext, ch.ck = self._v[sl], self._c[:, sl], self._m[sl], self._hext[sl], self._ck[sl]
+            ch.v, ch.m, ch.ck, ch.drive = self._v[sl], self._m[sl], self._ck[sl], self._drive[sl]
+            ch.c = np.ascontiguousarray(self._c[:, sl])         # contiguous: one SIMD loop (see _Chunk)
+            ch.vt = ch.v.reshape(ch.size, L * n).T              # v as the gemm's (Fortran-ordered) C
             ch.omk = self._omk if np.ndim(self._omk) == 0 else self._omk[sl]
             ch.noise_sd = self._noise[sl]
+            # the products over the element axis in blocks of BLAS_BLOCK elements (see there)
+            f2, cuts = ch.g[0], list(range(0, ch.size, BLAS_BLOCK)) + [ch.size]
+            blocks = [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:])]
+            src = (f2[:, self._src_at].reshape(ch.size, -1) if isinstance(self._src_at, slice) else None)
+            ch.pool_blocks = [(None if src is None else src[s], ch.pooled[s], s) for s in blocks]
+            ch.gemm_blocks = [(ch.pooled[s].T, ch.vt[:, s]) for s in blocks]
+            ch.flat_blocks = [(f2[s].reshape(-1, n), ch.j[s].reshape(-1, n)) for s in blocks]
+        self._check_gemm_in_place()
         self._set_link_coefficients()
         self.r = np.zeros(B)
         self._open = np.zeros(B, bool)
@@ -248,7 +272,7 @@ class BatchModel:
             return
         learning, steps0, since0 = self._learning, self.steps, self._since_refresh
         since = since0
-        for ch in (self._chunks if count > 1 else (self._whole,)):   # chunk by chunk (CHUNK)
+        for ch in self._chunks:                                    # chunk by chunk (CHUNK)
             since = since0
             for i in range(count):
                 self._euler(ch)
@@ -266,42 +290,52 @@ class BatchModel:
         return bool(self.r.any())
 
     def _euler(self, ch: _Chunk) -> None:
-        """One forward-Euler step of Eq. 1 for the chunk's elements, in v = beta u / 2 with constants folded."""
+        """One forward-Euler step of Eq. 1 for the chunk's elements, in v = beta u / 2 with constants folded:
+        v <- (1 - k) v + S + [k hb (h + S_ext) + learned links] + 2 f1 J, in about 14 numpy calls, all on
+        contiguous arrays (see _Chunk)."""
         v, g, j = ch.v, ch.g, ch.j
-        B, L, n = v.shape
         np.subtract(v[None], ch.c, out=g)
         np.tanh(g, out=g)
         g += 1.0                                                  # g = 2 f2 (row 0) and 2 f1 (row 1)
         f2, f1 = g[0], g[1]
         if self._m_shared is not None:                            # J = k hb / 2 (K f2)
-            np.matmul(f2.reshape(B * L, n), self._m_shared, out=j.reshape(B * L, n))
+            for f2_flat, j_flat in ch.flat_blocks:
+                np.matmul(f2_flat, self._m_shared, out=j_flat)
         else:
             np.matmul(f2, ch.m, out=j)
         f1 *= j                                                   # 2 f1 J = k hb f1 (K f2)
-        v *= ch.omk
-        v += ch.hext
+        for src, pooled, s in ch.pool_blocks:                     # the fixed pathway's pools, times
+            if src is None:
+                src = f2[s][:, self._src].reshape(s.stop - s.start, -1)
+            np.matmul(src, self._Q, out=pooled)
+        ch.pooled *= ch.ck                                        # k hb c / 2
+        if ch.links:                                              # the learned links, every term at once:
+            y, at, pools, pools1, e, out = ch.links
+            np.vecdot(y, f2[:, at], out=pools)                    # 2 c <q, f2(source row)> (c folded into y)
+            np.matmul(pools1, e, out=out)                         # sum_r pool_r e_r + k hb (h + S_ext) on
+        if ch.beta is None:                                       # the rows they drive, into `drive`
+            v *= ch.omk
+        beta = 1.0 if ch.beta is None else ch.beta                # v <- (1 - k) v + pooled P, in place
+        for pooled_t, vt in ch.gemm_blocks:
+            self._gemm(1.0, self._Pt, pooled_t, beta=beta, c=vt, overwrite_c=1)
+        v += ch.drive
         v += f1
-        src = f2[:, self._src_at]
-        np.matmul(src.reshape(B, -1), self._Q, out=ch.pooled)
-        ch.pooled *= ch.ck
-        np.matmul(ch.pooled, self._P, out=ch.s)
-        v[:, self._tgt_at] += ch.s.reshape(B, -1, n)
-        if ch.links:                                          # the learned links, every term at once
-            y, e, src, sel, out = ch.links
-            np.take(f2, self._lk_src, axis=1, out=src)          # (B, R, n): each term's source row
-            pool = np.vecdot(y, src)                             # (B, R): 2 c <q, f2> (c folded into y)
-            np.multiply(pool[:, None, :], self._lk_mask, out=sel)   # (B, targets, R): a term to its target
-            np.matmul(sel, e, out=out)                           # (B, targets, n): sum_r pool_r e_r
-            if isinstance(self._lk_tgt, slice):
-                v[:, self._lk_tgt] += out
-            else:
-                for i, row in enumerate(self._lk_tgt):
-                    v[:, row] += out[:, i]
         if self._noisy:
             for rng, at in ch.noise:
                 rng.standard_normal(out=ch.xi[at], dtype=self.dtype)
             ch.xi *= ch.noise_sd
             v += ch.xi
+
+    def _check_gemm_in_place(self) -> None:
+        """The fixed pathway's gemm must write into the state's memory (a C-ordered (elements, sites) block
+        is a Fortran-ordered (sites, elements) one, which the BLAS wrapper takes without a copy)."""
+        for ch in self._chunks:
+            ch.beta = None if np.ndim(ch.omk) else float(ch.omk)
+            ch.pooled[...] = 0.0
+            for pooled_t, vt in ch.gemm_blocks:
+                out = self._gemm(1.0, self._Pt, pooled_t, beta=1.0, c=vt, overwrite_c=1)
+                if not np.shares_memory(out, ch.v):
+                    raise RuntimeError("the BLAS gemm wrapper copied the state instead of writing in place")
 
     def f2(self) -> np.ndarray:
         """f2(u) of every field, (B, fields, n), float64."""
@@ -313,12 +347,14 @@ class BatchModel:
                          self._lq[name].astype(float))
 
     def _set_link_coefficients(self, sl: slice | None = None) -> None:
-        """The learned terms folded for the step, all R of them in one pair of (B, R, n) arrays, so that a
-        step handles every term in five calls: gather each term's source row of 2 f2, pool it with c q
-        (c = k hb gain c_r / 2 folded into q), route the pools to their target rows, and add them times the
-        output vectors e (p; balanced, p - balance sum(p), for CUE -> PFC) to the target rows. With `sl`
-        only the coefficients c of those elements changed (a learning refresh): their rows of the folded
-        c q are rewritten in place."""
+        """The learned terms folded for the step, all R of them in one (B, R, n) array of pooling vectors and
+        one (B, R + 1, span) array of output vectors, so that a step handles every term in two calls: pool
+        each term's source row of 2 f2 with c q (c = k hb gain c_r / 2 folded into q: np.vecdot over a
+        gather of the source rows), then one product of the pools (and a constant 1) with the output
+        vectors e (p; balanced, p - balance sum(p), for CUE -> PFC), each placed at its target row within
+        the span of target rows, and k hb (h + S_ext) over that span (row R), written into `drive`. With
+        `sl` only the coefficients c of those elements changed (a learning refresh): their rows of the
+        folded c q are rewritten in place."""
         n = self.n
         if sl is not None:
             for name, y_of, gain, at, rank in self._lk_fold:
@@ -339,40 +375,47 @@ class BatchModel:
                 sides.append((ry, rx, p, gyx, q, lambda name=name: self._lp[name]))
             for target, source, y, gain, e, y_of in sides:
                 groups.append((name, target, source, y, gain, e, y_of))
-        for ch in self._chunks + [self._whole]:
+        for ch in self._chunks:
             ch.links = ()
         self._lk_fold = []
+        self._lk_span = None
         if not groups:
+            self._set_drive()
             return
-        targets = sorted({g[1] for g in groups})
-        step = targets[1] - targets[0] if len(targets) > 1 else 1
-        # the target rows as one strided view where they are evenly spaced (PF and PFC: rows 2 and 5)
-        self._lk_tgt = (slice(targets[0], targets[-1] + 1, step) if targets == list(
-            range(targets[0], targets[-1] + 1, step)) else targets)
+        lo, hi = min(g[1] for g in groups), max(g[1] for g in groups) + 1
+        self._lk_span = slice(lo, hi)
         rank = sum(g[3].shape[1] for g in groups)
         self._lk_y = np.empty((self.B, rank, n), self.dtype)
-        self._lk_e = np.empty((self.B, rank, n), self.dtype)
+        self._lk_e = np.zeros((self.B, rank + 1, (hi - lo) * n), self.dtype)
         self._lk_src = np.empty(rank, int)
-        self._lk_mask = np.zeros((len(targets), rank), self.dtype)
         at = 0
         for name, target, source, y, gain, e, y_of in groups:
             r = y.shape[1]
             cy = 0.5 * self._khb[:, None] * gain[:, None] * self._lc[name]
             self._lk_y[:, at:at + r] = _flush(cy[:, :, None] * y, self.dtype)
-            self._lk_e[:, at:at + r] = _flush(e, self.dtype)
+            self._lk_e[:, at:at + r, (target - lo) * n:(target - lo + 1) * n] = _flush(e, self.dtype)
             self._lk_src[at:at + r] = source
-            self._lk_mask[targets.index(target), at:at + r] = 1.0
             fold.append((name, y_of, gain, at, r))
             at += r
         self._lk_fold = fold
-        T, f = len(targets), self.dtype
-        for ch in self._chunks + [self._whole]:
-            ch.links = (self._lk_y[ch.sl], self._lk_e[ch.sl], np.empty((ch.size, rank, n), f),
-                        np.empty((ch.size, T, rank), f), np.empty((ch.size, T, n), f))
+        L = self.L
+        for ch in self._chunks:
+            pools = np.ones((ch.size, rank + 1), self.dtype)         # the last pool is the constant 1
+            out = ch.drive.reshape(ch.size, 1, L * n)[:, :, lo * n:hi * n]
+            ch.links = (self._lk_y[ch.sl], self._lk_src, pools[:, :rank], pools[:, None, :], self._lk_e[ch.sl], out)
+        self._set_drive()
 
     def _set_hext(self) -> None:
         """What a step adds that does not depend on the state: k hb (h + S_ext)."""
         self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext), self.dtype)
+        self._set_drive()
+
+    def _set_drive(self) -> None:
+        """`drive` is k hb (h + S_ext) where no learned link enters; the links' product writes the span of
+        rows they drive at every step, k hb (h + S_ext) there included (the last row of its output vectors)."""
+        self._drive[...] = self._hext
+        if self._lk_span is not None:
+            self._lk_e[:, -1] = self._hext[:, self._lk_span].reshape(self.B, -1)
 
     # --- readout ----------------------------------------------------------------------------------------
     def _set_readout_sites(self) -> None:
