@@ -465,25 +465,24 @@ class BatchModel:
         return self._v.reshape(self.B, -1)[:, self._idx].max(axis=2) > U_TH
 
     def _read(self, ch: _Chunk | None = None, t: float | None = None, force: bool = False) -> None:
-        """Re-read the categories of the chunk's elements (default: the whole batch) where some population
-        crossed u_TH since the chunk's last step (the watch: one gather of the readout windows' sites into a
-        preallocated buffer, one compare, and the bytes of the result against the last step's); `t` is the
-        time of the chunk's step (default: the batch's)."""
+        """Re-read the categories of the chunk's elements (default: the whole batch) where some site changed
+        side of u_TH since the chunk's last step (the watch: one compare of the whole state into a
+        preallocated buffer, and its bytes against the last step's; cheaper than gathering the readout
+        windows first, and a crossing outside them only re-reads the same labels); `t` is the time of the
+        chunk's step (default: the batch's)."""
         ch = self._whole if ch is None else ch
         if ch.watch_at is None:
-            ch.watch = np.empty((ch.size, self._idx.size), self.dtype)
-            ch.watch_above = np.empty((ch.size, self._idx.size), bool)
+            ch.watch_above = np.empty(ch.v.shape, bool)
             ch.watch_at = (np.arange(ch.size)[:, None] * (self.L * self.n) + self._idx.reshape(1, -1)).ravel()
             ch.watch_bytes = b""
-        np.take(ch.v.reshape(-1), ch.watch_at, out=ch.watch.reshape(-1))
-        np.greater(ch.watch, U_TH, out=ch.watch_above)
+        np.greater(ch.v, U_TH, out=ch.watch_above)               # v and u have the same sign (u_TH = 0)
         now = ch.watch_above.tobytes()
         if not force and now == ch.watch_bytes:
             return
         for other in (self._chunks if ch is self._whole else (self._whole,)):
             other.watch_bytes = b""                  # an overlapping watch re-reads at its next step
         ch.watch_bytes = now
-        above = ch.watch_above.reshape(ch.size, -1, self._idx.shape[1]).any(axis=2)
+        above = ch.watch_above.reshape(-1)[ch.watch_at].reshape(ch.size, -1, self._idx.shape[1]).any(axis=2)
         t, sl = (self.t if t is None else t), ch.sl
         hit = above[:, :, None] & self._member                    # (elements, populations, categories)
         count = hit.sum(axis=1)
