@@ -152,13 +152,17 @@ class BatchModel:
         self._omk = (f.type(1.0 - k[0]) if np.all(k == k[0]) else
                      np.ascontiguousarray(np.broadcast_to((1.0 - k).astype(f)[:, None, None], (B, L, n))))
         self._khb = k * hb                                   # v = hb u advances by k hb (du terms)
-        # g = 1 + tanh(v - c) = 2 f: row 0 for f2 (theta2), row 1 for f1 (theta1; -1e4 in a plain row, so
-        # f1 = 1: finite, because tanh(inf) takes a slow path); c as a full array (see _omk)
+        # the state is w = hb (u - theta2), so that g = 1 + tanh(w - c) = 2 f needs no subtraction for f2
+        # (row 0: c = 0) and one for f1 (row 1: c = hb (theta1 - theta2); -1e4 in a plain row, so f1 = 1:
+        # finite, because tanh(inf) takes a slow path); c as a full array (see _omk)
         plain = {lay.row(x) for x in p0.plain_fields} | (set(range(L)) if not p0.fields.gated else set())
-        c1 = np.repeat((hb * col("fields.theta1"))[:, None], L, axis=1)
+        self._c2 = hb * col("fields.theta2")                 # w = v - c2, v = hb u
+        c1 = np.repeat((hb * col("fields.theta1") - self._c2)[:, None], L, axis=1)
         c1[:, sorted(plain)] = -1e4
-        c2 = np.repeat((hb * col("fields.theta2"))[:, None], L, axis=1)
-        self._c = np.ascontiguousarray(np.broadcast_to(np.stack([c2, c1]).astype(f)[..., None], (2, B, L, n)))
+        self._c1 = np.ascontiguousarray(np.broadcast_to(c1.astype(f)[..., None], (B, L, n)))
+        # u > u_TH = 0 where w > -c2: the readout's threshold, one number when the batch shares theta2
+        self._wth = (f.type(-self._c2[0]) if np.all(self._c2 == self._c2[0]) else
+                     np.ascontiguousarray(np.broadcast_to((-self._c2).astype(f)[:, None, None], (B, L, n))))
         # lateral: k hb f1 (K f2) = (2 f1) J, J = k hb / 4 K (2 f2): one batched gemm (2 f2) @ M_b, M_b =
         # k hb K_b / 4 (K symmetric), or one flat gemm when the whole batch shares its kernel
         d = np.arange(n)[:, None] - np.arange(n)[None, :]
@@ -197,9 +201,9 @@ class BatchModel:
                     ("a_vis", "a_goal", "a_task", "a_cue", "a_expect", "sigma", "evidence_floor")}
         self._noise = (hb * col("noise") * math.sqrt(self.dt) / tau).astype(f)[:, None, None]
         self._noisy = bool(np.any(self._noise))
-        # state v = hb u, buffers
+        # state w = hb (u - theta2) (called v in the code), buffers
         self._v = np.empty((B, L, n), f)
-        self._v[...] = (hb * col_h)[:, None, None]
+        self._v[...] = (hb * col_h - self._c2)[:, None, None]
         self._hext = np.zeros((B, L, n), f)
         # what a step adds besides the lateral term and the fixed pathway: k hb (h + S_ext), plus the learned
         # links' input on the rows they drive (rewritten at every step there by one product, see _euler)
@@ -222,10 +226,12 @@ class BatchModel:
         # the whole batch as one chunk for the readout of every element at once (it is never stepped)
         self._whole = (self._chunks[0] if len(self._chunks) == 1 else _Chunk(slice(0, B), shape, f, [], False))
         self._whole.v = self._v
+        for ch in self._chunks + [self._whole]:
+            ch.wth = self._wth if np.ndim(self._wth) == 0 else self._wth[ch.sl]
         for ch in self._chunks:
             sl = ch.sl
             ch.v, ch.m, ch.ck, ch.drive = self._v[sl], self._m[sl], self._ck[sl], self._drive[sl]
-            ch.c = np.ascontiguousarray(self._c[:, sl])         # contiguous: one SIMD loop (see _Chunk)
+            ch.c1 = self._c1[sl]
             ch.vt = ch.v.reshape(ch.size, L * n).T              # v as the gemm's (Fortran-ordered) C
             ch.omk = self._omk if np.ndim(self._omk) == 0 else self._omk[sl]
             ch.noise_sd = self._noise[sl]
@@ -259,10 +265,10 @@ class BatchModel:
     @property
     def u(self) -> np.ndarray:
         """Activation u, (B, fields, n), float64."""
-        return self._v / self._hb.astype(float)
+        return (self._v + self._c2[:, None, None]) / self._hb.astype(float)
 
     def set_u(self, u: np.ndarray) -> None:
-        self._v[...] = self._hb * np.asarray(u, float).reshape(self._v.shape)
+        self._v[...] = self._hb * np.asarray(u, float).reshape(self._v.shape) - self._c2[:, None, None]
         self._read(force=True)
 
     def step(self, duration: float) -> None:
@@ -294,10 +300,11 @@ class BatchModel:
         v <- (1 - k) v + S + [k hb (h + S_ext) + learned links] + 2 f1 J, in about 14 numpy calls, all on
         contiguous arrays (see _Chunk)."""
         v, g, j = ch.v, ch.g, ch.j
-        np.subtract(v[None], ch.c, out=g)
-        np.tanh(g, out=g)
-        g += 1.0                                                  # g = 2 f2 (row 0) and 2 f1 (row 1)
         f2, f1 = g[0], g[1]
+        np.tanh(v, out=f2)                                        # w = hb (u - theta2): f2 needs no shift
+        np.subtract(v, ch.c1, out=f1)
+        np.tanh(f1, out=f1)
+        g += 1.0                                                  # g = 2 f2 (row 0) and 2 f1 (row 1)
         if self._m_shared is not None:                            # J = k hb / 2 (K f2)
             for f2_flat, j_flat in ch.flat_blocks:
                 np.matmul(f2_flat, self._m_shared, out=j_flat)
@@ -339,7 +346,7 @@ class BatchModel:
 
     def f2(self) -> np.ndarray:
         """f2(u) of every field, (B, fields, n), float64."""
-        return 0.5 * (1.0 + np.tanh(self._v.astype(float) - self._c[0].astype(float)))
+        return 0.5 * (1.0 + np.tanh(self._v.astype(float)))
 
     def dense(self, name: str) -> np.ndarray:
         """a(x, y) of a learned connection, (B, n, n)."""
@@ -406,8 +413,9 @@ class BatchModel:
         self._set_drive()
 
     def _set_hext(self) -> None:
-        """What a step adds that does not depend on the state: k hb (h + S_ext)."""
-        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext), self.dtype)
+        """What a step adds that does not depend on the state: k hb (h + S_ext) - k c2 (w = v - c2)."""
+        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext)
+                                 - (self._khb * self._c2 / self.hb)[:, None, None], self.dtype)
         self._set_drive()
 
     def _set_drive(self) -> None:
@@ -462,7 +470,7 @@ class BatchModel:
     def above(self) -> np.ndarray:
         """(B, populations) whether each population's activation exceeds u_TH (readout order; v and u
         have the same sign, u_TH = 0)."""
-        return self._v.reshape(self.B, -1)[:, self._idx].max(axis=2) > U_TH
+        return self.u.reshape(self.B, -1)[:, self._idx].max(axis=2) > U_TH
 
     def _read(self, ch: _Chunk | None = None, t: float | None = None, force: bool = False) -> None:
         """Re-read the categories of the chunk's elements (default: the whole batch) where some site changed
@@ -475,7 +483,7 @@ class BatchModel:
             ch.watch_above = np.empty(ch.v.shape, bool)
             ch.watch_at = (np.arange(ch.size)[:, None] * (self.L * self.n) + self._idx.reshape(1, -1)).ravel()
             ch.watch_bytes = b""
-        np.greater(ch.v, U_TH, out=ch.watch_above)               # v and u have the same sign (u_TH = 0)
+        np.greater(ch.v, ch.wth, out=ch.watch_above)             # u > u_TH = 0 where w > -hb theta2
         now = ch.watch_above.tobytes()
         if not force and now == ch.watch_bytes:
             return
@@ -614,7 +622,7 @@ class BatchModel:
     def reset_activity(self) -> None:
         """Between trials: fields at rest, evidence and cue cleared, R = 0; links and task kept."""
         self.set_reinforcement(np.zeros(self.B))
-        self._v[...] = (self.hb * self.h)[:, None, None]
+        self._v[...] = (self.hb * self.h - self._c2)[:, None, None]
         self._inputs = {k: (None, 0.0) for k in self._inputs}
         self._cue = None
         self._update_inputs()
