@@ -3,17 +3,23 @@
 The batch axis carries parameter sets (and noise seeds): element b integrates Eq. 1 with its own tau, h,
 beta, theta_1, theta_2, A, sigma, w_inhib, coupling gains, learning rate and input strengths, while every
 element sees the same input schedule (one trial for all). So a parameter sweep is one array program:
-- f1, f2: one tanh each over the whole (B, L, n) state (f = (1 + tanh(beta (u - theta) / 2)) / 2, the
-  sigmoid of Eq. 1 without overflow); a layer in the plain Amari form has theta_1 = -inf (f1 = 1);
+- the state is w = beta (u - theta_2) / 2, so that f2 = (1 + tanh w) / 2 and f1 = (1 + tanh(w - c)) / 2
+  (the sigmoid of Eq. 1 without overflow; c = beta (theta_1 - theta_2) / 2) take one tanh each over the
+  whole (B, L, n) state; a layer in the plain Amari form has theta_1 = -inf (f1 = 1);
 - the lateral term: one batched matrix product f2 @ K_b^T, K_b = A_b Gaussian(sigma_b) - w_inhib_b;
 - the fixed pathway STS -> PF -> F5: two matrix products for the whole batch (the population maps are the
-  same for every element; only their weights differ: pooled = f2 Q, S = (pooled * C_b) P);
-- the learned links a(x, y) (PFC <-> PF, CUE -> PFC) as dense (B, n, n) arrays, updated with the exact
-  solution of Eq. 3 at every refresh while R > 0, as the single model does.
-- a step() of several dt runs the batch chunk by chunk (CHUNK sets, each through every step before the
-  next starts), so that a chunk's kernels and state stay in the core's cache from step to step; the
-  elements are independent, so the chunking changes no decision (tests: an element decides the same
-  alone, in another place and in chunks of any size; its fields agree to float32 rounding).
+  same for every element; only their weights differ: pooled = f2 Q, S = (pooled * C_b) P), the second a
+  BLAS gemm that adds S to the state in place with the decay (1 - dt / tau) as its beta;
+- the learned links a(x, y) (PFC <-> PF, CUE -> PFC) as low-rank terms (Eq. 3 adds one per window),
+  updated with the exact solution of Eq. 3 at every refresh while R > 0, as the single model does: one
+  pooling (np.vecdot) and one product whose output is the links' input plus the external input on the
+  rows they drive;
+- step() runs the batch chunk by chunk (CHUNK sets, each through every step before the next starts), so
+  that a chunk's kernels and state stay in the core's cache from step to step; the elements are
+  independent, so the chunking changes no decision (tests: an element decides the same alone, in another
+  place and in chunks of any size; its fields agree to float32 rounding; step(n dt) and n step(dt) give
+  the same numbers). Every ufunc of a step runs on contiguous arrays (_Chunk says why), about 16 numpy
+  calls a chunk-step.
 The single-model engine (cognition.model.Model) is the oracle: tests/cognition/test_batch.py runs the
 same trials on both and compares decisions, peak times and activations. Noise (per element standard
 deviation) comes from one generator per chunk (seeded from the batch's seed), so with noise on an
@@ -83,15 +89,15 @@ multi-threaded, and on a shared 2-core machine its threads spin and wait (measur
 for 256 elements 890 us of CPU time multi-threaded under load against 60 us on one thread)."""
 
 CHUNK = 32
-"""Parameter sets stepped together as one chunk. A step() of several dt advances the batch chunk by chunk,
-each chunk through every step before the next starts (the elements are independent and share the input
-schedule, so the order changes no decision). One set's working set is about 35 KB (its 64 x 64 kernel
-16 KB, state, thresholds, input, scratch and links about 19 KB): 32 sets, about 1.1 MB, stay in a core's
-2 MB L2 cache from step to step, where 256 sets (about 9 MB) stream every array from L3 at every step.
-Smaller chunks pay numpy's call overhead (about 20 calls a step) more often. Measured on the shared 2-core
-development machine (CPU time, batch 256 of the +-15 % box, the variants taking turns in one process, load
-about 12): chunks of 32 7.0-7.3 ns per site-step in four runs, 48 about the same, 16-24 about 8, one chunk
-of 256 7.2-8.4, the engine before chunking 7.7-11.3 (it varies most with the other processes' cache use)."""
+"""Parameter sets stepped together as one chunk. step() advances the batch chunk by chunk, each chunk
+through every step before the next starts (the elements are independent and share the input schedule, so
+the order changes no decision). One set's working set is about 40 KB (its 64 x 64 kernel 16 KB, the links'
+output vectors 7 KB, state, thresholds, input and scratch about 17 KB): 32 sets, about 1.3 MB, stay in a
+core's 2 MB L2 cache from step to step. Smaller chunks pay numpy's call overhead (about 16 calls a step)
+more often, larger ones leave L2 (and beyond BLAS_BLOCK split their products). Measured on the shared
+2-core development machine (CPU time, batch 256 of the +-15 % box, the variants taking turns in one
+process, load 7.6): chunks of 16 / 24 / 32 / 40 / 48 / 64 gave 5.49 / 5.03 / 4.76 / 5.45 / 5.75 / 5.5 ns
+per site-step."""
 
 
 class _Chunk:
@@ -296,9 +302,9 @@ class BatchModel:
         return bool(self.r.any())
 
     def _euler(self, ch: _Chunk) -> None:
-        """One forward-Euler step of Eq. 1 for the chunk's elements, in v = beta u / 2 with constants folded:
-        v <- (1 - k) v + S + [k hb (h + S_ext) + learned links] + 2 f1 J, in about 14 numpy calls, all on
-        contiguous arrays (see _Chunk)."""
+        """One forward-Euler step of Eq. 1 for the chunk's elements, in w = hb (u - theta2) (hb = beta / 2,
+        `v` in the code) with constants folded: w <- (1 - k) w + S + [k hb (h - theta2 + S_ext) + learned
+        links] + 2 f1 J, in about 14 numpy calls, all on contiguous arrays (see _Chunk)."""
         v, g, j = ch.v, ch.g, ch.j
         f2, f1 = g[0], g[1]
         np.tanh(v, out=f2)                                        # w = hb (u - theta2): f2 needs no shift

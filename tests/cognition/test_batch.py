@@ -117,8 +117,7 @@ def test_an_element_decides_the_same_alone_in_another_place_and_in_chunks_of_any
 
 
 def test_chunked_steps_equal_single_steps():
-    """step(n dt) runs chunk by chunk, step(dt) the whole batch at once: the same numbers either way
-    (chunks of the same shapes: the arithmetic of each element is the same)."""
+    """step(n dt) and n step(dt) both run chunk by chunk: the same arithmetic, the same numbers."""
     _, params = sample(ModelParams(), OPERATING, 0.15, 4, seed=5)
     a, b = BatchModel(params, chunk=2), BatchModel(params, chunk=2)
     for bm in (a, b):
@@ -128,10 +127,36 @@ def test_chunked_steps_equal_single_steps():
     for _ in range(60):
         b.step(b.dt)
     assert a.steps == b.steps == 60
-    assert np.abs(a.u - b.u).max() <= 1e-5 * np.abs(a.u).max()
+    assert np.array_equal(a.u, b.u)
     for cat in a.labels:
         assert (a.labels[cat] == b.labels[cat]).all()
         assert np.array_equal(a.times[cat], b.times[cat], equal_nan=True)
+
+
+def test_products_split_into_blas_blocks_compute_the_same(monkeypatch):
+    """A chunk larger than BLAS_BLOCK runs its element-axis products (the fixed pathway's, the shared
+    kernel's) in blocks (OpenBLAS would go multi-threaded on a large one): the same decisions and crossing
+    times as one block, fields to float32 rounding; the fixed pathway's gemm writes into the state itself."""
+    import cognition.batch as batch
+
+    _, params = sample(ModelParams(), OPERATING, 0.15, 5, seed=3)
+    whole = _run(BatchModel(params, chunk=5))
+    for shared in (False, True):
+        ps = [params[0]] * 5 if shared else params
+        ref = _run(BatchModel(ps, chunk=5)) if shared else whole
+        monkeypatch.setattr(batch, "BLAS_BLOCK", 2)
+        bm = BatchModel(ps, chunk=5)
+        monkeypatch.undo()
+        assert [len(ch.gemm_blocks) for ch in bm._chunks] == [3]
+        assert (bm._m_shared is not None) == shared
+        for ch in bm._chunks:
+            for _, vt in ch.gemm_blocks:
+                assert np.shares_memory(vt, ch.v)
+        split = _run(bm)
+        for k in range(len(CHUNK_TRIALS)):
+            for b in range(5):
+                _same_decisions(split[k], ref[k], b, b)
+            assert np.abs(split[k].u_end - ref[k].u_end).max() <= 1e-4 * np.abs(ref[k].u_end).max()
 
 
 def test_noise_draws_do_not_depend_on_how_the_batch_is_stepped():
