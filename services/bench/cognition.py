@@ -10,8 +10,12 @@ cognition.batch.CHUNK sets) is timed on `batch` = 256 sets drawn from the joint 
 parameters, trained links and the same inputs, 50 steps per repetition (a step() of many dt, as a trial
 makes): `batched_ns_per_site_step` (and `batched_us_per_step`) is the process's CPU time (target <= 5 at batch >= 256; on the shared
 machine the wall figure, `batched_wall_ns_per_site_step`, mostly measures how often the process was
-scheduled). `batched_unchunked_ns_per_site_step` times the same batch as one chunk, the repetitions
-taking turns with the chunked run (the anchor: its ratio is `batched_chunk_speedup`).
+scheduled). `batched_unchunked_ns_per_site_step` times the same batch as one chunk (its element-axis
+products still in blocks of cognition.batch.BLAS_BLOCK, so that OpenBLAS stays on one thread), the
+repetitions taking turns with the chunked run (the anchor: its ratio is `batched_chunk_speedup`).
+Measured on the shared 2-core machine under load 6-9 (2026-12-15, the runs taking turns in one process with
+the engine before this bench's last change): 4.8-5.9 CPU ns per site-step at chunks of 32 against 6.1-7.2
+for the earlier engine (ratio 0.67-0.82); the target of 5 is met in some of those runs and not in others.
 `batched_matches_single` runs a training demonstration and experiment 2 on a batch of 4 sets (in chunks of
 2) and on one single Model per set (the oracle, both in float64: a sampled set can hold a peak whose
 plateau is two sites wide, and float32 rounding alone then decides on which site it settles) and says
