@@ -22,9 +22,10 @@ element sees the same input schedule (one trial for all). So a parameter sweep i
   calls a chunk-step.
 The single-model engine (cognition.model.Model) is the oracle: tests/cognition/test_batch.py runs the
 same trials on both and compares decisions, peak times and activations. Noise (per element standard
-deviation) comes from one generator per chunk (seeded from the batch's seed), so with noise on an
-element's draws depend on its chunk and its place in it (deterministic for the same batch, seed and
-chunk size, the same whether step() is called once or step by step; not equal to a lone Model's draws).
+deviation) comes from one generator per chunk (seeded from the batch's seed; standard normal draws by the
+Box-Muller transform of its uniform draws, _normal), so with noise on an element's draws depend on its
+chunk and its place in it (deterministic for the same batch, seed and chunk size, the same whether step()
+is called once or step by step; not equal to a lone Model's draws).
 """
 
 from __future__ import annotations
@@ -72,6 +73,25 @@ def _cue_balance(p: ModelParams) -> float:
 def _rows(rows: list[int]) -> slice | list[int]:
     """`rows` as a slice when they are consecutive (a view of the state instead of a gathered copy)."""
     return slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else rows
+
+
+def _normal(rng: np.random.Generator, out: np.ndarray) -> None:
+    """Standard normal draws into the flat array `out` (even length) by the Box-Muller transform of uniform
+    draws, z = sqrt(-2 ln(1 - u1)) (cos, sin)(2 pi u2): some 3 times cheaper than Generator.standard_normal
+    in float32 on the development machine (137 us against 55 us of CPU time for 32 sets' 14,336 sites; the noise
+    of a noisy sweep otherwise costs more than the rest of its step). In float32 the tails end at 5.8
+    standard deviations (1 - u1 >= 2^-24), a draw beyond that has probability 1e-8."""
+    h = out.size // 2
+    u = rng.random(out.size, dtype=out.dtype)
+    r = np.subtract(1.0, u[:h], out=u[:h])
+    np.log(r, out=r)
+    r *= -2.0
+    np.sqrt(r, out=r)
+    t = np.multiply(u[h:], 2.0 * np.pi, out=u[h:])
+    np.cos(t, out=out[:h])
+    np.sin(t, out=out[h:])
+    out[:h] *= r
+    out[h:] *= r
 
 
 def get_param(p: ModelParams, dotted: str):
@@ -335,7 +355,7 @@ class BatchModel:
         v += f1
         if self._noisy:
             for rng, at in ch.noise:
-                rng.standard_normal(out=ch.xi[at], dtype=self.dtype)
+                _normal(rng, ch.xi[at].reshape(-1))
             ch.xi *= ch.noise_sd
             v += ch.xi
 

@@ -193,3 +193,23 @@ def test_batched_engine_matches_the_single_model_on_random_parameter_sets(seed):
                 if t is not None:
                     assert abs(bt.times[cat][b] - t) <= 2 * bm.dt + 1e-9, (seed, b, cat)
             assert np.abs(bt.u_end[b] - r.history[-1]).max() <= 0.03 * np.abs(r.history[-1]).max()
+
+
+def test_the_noise_draws_are_standard_normal():
+    """The Box-Muller draws (cognition.batch._normal): zero mean, unit variance, Gaussian kurtosis and tail,
+    the two halves of each pair uncorrelated, in float32 and float64; another seed gives other draws."""
+    from cognition.batch import _normal
+
+    for dtype in (np.float32, np.float64):
+        z = np.empty(400_000, dtype)
+        _normal(np.random.default_rng(3), z)
+        se = 1.0 / np.sqrt(z.size)
+        assert abs(z.mean()) < 5 * se
+        assert abs(z.std() - 1.0) < 0.01
+        assert abs(((z / z.std()) ** 4).mean() - 3.0) < 0.05
+        assert abs((np.abs(z) > 3.0).mean() - 0.0027) < 0.0006
+        a, b = z[: z.size // 2], z[z.size // 2:]
+        assert abs(np.corrcoef(a, b)[0, 1]) < 5 * se * 1.5 and abs(np.corrcoef(a * a, b * b)[0, 1]) < 0.01
+        other = np.empty_like(z)
+        _normal(np.random.default_rng(4), other)
+        assert not np.allclose(z, other)
