@@ -213,3 +213,24 @@ def test_the_noise_draws_are_standard_normal():
         other = np.empty_like(z)
         _normal(np.random.default_rng(4), other)
         assert not np.allclose(z, other)
+
+
+def test_a_batch_with_theta2_off_zero_matches_the_single_model():
+    """The batch integrates w = beta (u - theta2) / 2: with theta2 != 0 (different in each element) the
+    shift must not move a decision, a crossing of u_TH = 0 or the fields against the single model (float64)."""
+    params = [with_param(ModelParams(), "fields.theta2", t) for t in (-0.4, 0.3)]
+    bm = BatchModel(params, dtype=np.float64, chunk=1)
+    assert not np.all(bm._c2 == 0)
+    models = [Model(p, dtype=np.float64) for p in params]
+    for trial, learn in CHUNK_TRIALS:
+        bt = run_batch_trial(bm, trial, reinforce=learn)
+        for b, m in enumerate(models):
+            r = run_trial(m, trial, always(1.0) if learn else None)
+            for cat in ("goal", "grip", "transport", "chain"):
+                i = bt.labels[cat][b]
+                assert (bm._pops[cat][i] if i >= 0 else None) == getattr(r.decision, cat), (b, cat)
+                t = getattr(r.decision, f"t_{cat}")
+                if t is not None:
+                    assert abs(bt.times[cat][b] - t) <= 2 * bm.dt + 1e-9, (b, cat)
+            assert np.abs(bt.u_end[b] - r.history[-1]).max() <= 0.03 * np.abs(r.history[-1]).max()
+            assert (bt.end_above[b] == (r.history[-1].reshape(-1)[bm._idx].max(axis=1) > 0)).all()
