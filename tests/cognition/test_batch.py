@@ -117,8 +117,7 @@ def test_an_element_decides_the_same_alone_in_another_place_and_in_chunks_of_any
 
 
 def test_chunked_steps_equal_single_steps():
-    """step(n dt) runs chunk by chunk, step(dt) the whole batch at once: the same numbers either way
-    (chunks of the same shapes: the arithmetic of each element is the same)."""
+    """step(n dt) and n step(dt) both run chunk by chunk: the same arithmetic, the same numbers."""
     _, params = sample(ModelParams(), OPERATING, 0.15, 4, seed=5)
     a, b = BatchModel(params, chunk=2), BatchModel(params, chunk=2)
     for bm in (a, b):
@@ -128,10 +127,36 @@ def test_chunked_steps_equal_single_steps():
     for _ in range(60):
         b.step(b.dt)
     assert a.steps == b.steps == 60
-    assert np.abs(a.u - b.u).max() <= 1e-5 * np.abs(a.u).max()
+    assert np.array_equal(a.u, b.u)
     for cat in a.labels:
         assert (a.labels[cat] == b.labels[cat]).all()
         assert np.array_equal(a.times[cat], b.times[cat], equal_nan=True)
+
+
+def test_products_split_into_blas_blocks_compute_the_same(monkeypatch):
+    """A chunk larger than BLAS_BLOCK runs its element-axis products (the fixed pathway's, the shared
+    kernel's) in blocks (OpenBLAS would go multi-threaded on a large one): the same decisions and crossing
+    times as one block, fields to float32 rounding; the fixed pathway's gemm writes into the state itself."""
+    import cognition.batch as batch
+
+    _, params = sample(ModelParams(), OPERATING, 0.15, 5, seed=3)
+    whole = _run(BatchModel(params, chunk=5))
+    for shared in (False, True):
+        ps = [params[0]] * 5 if shared else params
+        ref = _run(BatchModel(ps, chunk=5)) if shared else whole
+        monkeypatch.setattr(batch, "BLAS_BLOCK", 2)
+        bm = BatchModel(ps, chunk=5)
+        monkeypatch.undo()
+        assert [len(ch.gemm_blocks) for ch in bm._chunks] == [3]
+        assert (bm._m_shared is not None) == shared
+        for ch in bm._chunks:
+            for _, vt in ch.gemm_blocks:
+                assert np.shares_memory(vt, ch.v)
+        split = _run(bm)
+        for k in range(len(CHUNK_TRIALS)):
+            for b in range(5):
+                _same_decisions(split[k], ref[k], b, b)
+            assert np.abs(split[k].u_end - ref[k].u_end).max() <= 1e-4 * np.abs(ref[k].u_end).max()
 
 
 def test_noise_draws_do_not_depend_on_how_the_batch_is_stepped():
@@ -168,3 +193,44 @@ def test_batched_engine_matches_the_single_model_on_random_parameter_sets(seed):
                 if t is not None:
                     assert abs(bt.times[cat][b] - t) <= 2 * bm.dt + 1e-9, (seed, b, cat)
             assert np.abs(bt.u_end[b] - r.history[-1]).max() <= 0.03 * np.abs(r.history[-1]).max()
+
+
+def test_the_noise_draws_are_standard_normal():
+    """The Box-Muller draws (cognition.batch._normal): zero mean, unit variance, Gaussian kurtosis and tail,
+    the two halves of each pair uncorrelated, in float32 and float64; another seed gives other draws."""
+    from cognition.batch import _normal
+
+    for dtype in (np.float32, np.float64):
+        z = np.empty(400_000, dtype)
+        _normal(np.random.default_rng(3), z)
+        se = 1.0 / np.sqrt(z.size)
+        assert abs(z.mean()) < 5 * se
+        assert abs(z.std() - 1.0) < 0.01
+        assert abs(((z / z.std()) ** 4).mean() - 3.0) < 0.05
+        assert abs((np.abs(z) > 3.0).mean() - 0.0027) < 0.0006
+        a, b = z[: z.size // 2], z[z.size // 2:]
+        assert abs(np.corrcoef(a, b)[0, 1]) < 5 * se * 1.5 and abs(np.corrcoef(a * a, b * b)[0, 1]) < 0.01
+        other = np.empty_like(z)
+        _normal(np.random.default_rng(4), other)
+        assert not np.allclose(z, other)
+
+
+def test_a_batch_with_theta2_off_zero_matches_the_single_model():
+    """The batch integrates w = beta (u - theta2) / 2: with theta2 != 0 (different in each element) the
+    shift must not move a decision, a crossing of u_TH = 0 or the fields against the single model (float64)."""
+    params = [with_param(ModelParams(), "fields.theta2", t) for t in (-0.4, 0.3)]
+    bm = BatchModel(params, dtype=np.float64, chunk=1)
+    assert not np.all(bm._c2 == 0)
+    models = [Model(p, dtype=np.float64) for p in params]
+    for trial, learn in CHUNK_TRIALS:
+        bt = run_batch_trial(bm, trial, reinforce=learn)
+        for b, m in enumerate(models):
+            r = run_trial(m, trial, always(1.0) if learn else None)
+            for cat in ("goal", "grip", "transport", "chain"):
+                i = bt.labels[cat][b]
+                assert (bm._pops[cat][i] if i >= 0 else None) == getattr(r.decision, cat), (b, cat)
+                t = getattr(r.decision, f"t_{cat}")
+                if t is not None:
+                    assert abs(bt.times[cat][b] - t) <= 2 * bm.dt + 1e-9, (b, cat)
+            assert np.abs(bt.u_end[b] - r.history[-1]).max() <= 0.03 * np.abs(r.history[-1]).max()
+            assert (bt.end_above[b] == (r.history[-1].reshape(-1)[bm._idx].max(axis=1) > 0)).all()
