@@ -227,6 +227,11 @@ class FakeBus:
         await asyncio.sleep(0)
         return set(self._network.tokens)
 
+    def routers(self) -> int | None:
+        """A fake network has no routers to count: None (the caller asks liveliness instead)."""
+        self._check_open()
+        return None
+
     async def cells(self, service: str, timeout: float = 1.0) -> set[str]:
         """A fake network is one cell: this bus's, when `service` is alive in it."""
         return {self.keys.cell} if service in await self.alive(timeout) else set()

@@ -270,6 +270,13 @@ class Bus:
         self._check_open()
         return await self.health.cells(service, timeout)
 
+    def routers(self) -> int:
+        """How many zenoh routers this session has a transport to now (zenoh's own link state: a router
+        that dies closes its TCP links at once). Unlike a liveliness query it needs no answer, so a loaded
+        machine cannot make a live router look gone (services.protocol.trial)."""
+        self._check_open()
+        return len(list(self._session.info.routers_zid()))
+
     async def members(self, timeout: float = 1.0):
         """service -> the processes (bus.health.Incarnation: pid, zenoh id) holding its health tokens now."""
         self._check_open()

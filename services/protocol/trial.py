@@ -99,8 +99,14 @@ class Monitor:
             now = await self.bus.alive(0.5)
         except BusError:
             now = set()
-        if not now and "router" in self.seen:
-            return "router"  # no answer at all: no router to give one
+        routers = getattr(self.bus, "routers", lambda: None)()
+        if not now and routers:  # linked to a router that answered late (a loaded machine): ask again
+            with contextlib.suppress(BusError):
+                now = await self.bus.alive(2.0)
+        if not now and "router" in self.seen and not routers:
+            return "router"  # no answer at all, and no router linked (or none to count): no router to give one
+        if not now and routers:
+            return None  # a linked router that does not answer in time names no one
         gone = self.seen - now - ({"router"} if now else set())  # an answer came: a router gave it
         return None if not gone else "router" if "router" in gone else sorted(gone)[0]
 
@@ -119,8 +125,9 @@ class Monitor:
 
     async def _router_lost(self, within: float = ROUTER_BURST_S) -> bool:
         """Whether a service's loss is the router's: its own token goes in the same burst (a lost router takes
-        every token with it), or no liveliness answer comes at all. A partial answer is not evidence: a
-        router answered it."""
+        every token with it), or this session has no link to a router left (Bus.routers). Only where the
+        bus cannot count its routers does a liveliness query decide (no answer at all: the router's); a
+        query that a loaded machine answered after 0.5 s once blamed the router for a killed tracking."""
         with contextlib.suppress(TimeoutError):
             async with asyncio.timeout(within):
                 async for service, alive in self._watch:  # the same watch: the burst's next events
@@ -128,6 +135,9 @@ class Monitor:
                         return True
                     if alive and service in self.services:
                         self.seen.add(service)
+        routers = getattr(self.bus, "routers", lambda: None)()
+        if routers is not None:  # zenoh's link state: no answer to wait for, so load cannot fake a loss
+            return routers == 0
         try:
             return not await self.bus.alive(0.5)
         except BusError:

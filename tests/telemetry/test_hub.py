@@ -157,7 +157,8 @@ def test_a_saver_that_dies_is_replaced_on_the_next_segment_and_nothing_is_lost(t
         rec = rr.RecordingStream("mirrorfield", recording_id="hub-test")
         rec.connect_grpc(f"rerun+http://127.0.0.1:{port}/proxy")
         sent = _log_rows(rec, 0, 500)
-        _wait(lambda: (tmp_path / "run.rrd").stat().st_size > 10_000, 20, "the first rows saved")
+        saved = tmp_path / "run.rrd"  # the saver creates it when the first rows reach it: none before then
+        _wait(lambda: saved.exists() and saved.stat().st_size > 10_000, 20, "the first rows saved")
         saver = next(c for c in _children(proc) if "--save" in c.cmdline())
         saver.kill()
         _wait(lambda: (tmp_path / "run.1.rrd").exists(), 20, "a new saver on run.1.rrd")
