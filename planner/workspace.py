@@ -104,6 +104,15 @@ class Target:
     height: float
     size: tuple[float, float]
 
+    @property
+    def surface(self) -> float:
+        """Where a placed object's bottom rests: the perceived height, never below the table top. The
+        table is the cell's own furniture, known exactly; a thin pad on it seen a few mm too low (stereo
+        depth error, up to 4.4 mm measured) is on the table, not under it. Without this a pad seen below
+        z = 0 made an inverted target box that the held object 'hit' at every place posture (campaign
+        seed 1 worlds 19 and 52: no FG place posture on the perceived scene, one on the true one)."""
+        return max(float(self.height), TABLE_TOP)
+
 
 @dataclass(frozen=True)
 class Bridge:
@@ -146,7 +155,7 @@ class Workspace:
     def place_position(self, goal: str) -> np.ndarray:
         """Where the object's centre is once placed on target `goal` (m)."""
         t = self.targets[goal]
-        return np.array([*t.position, t.height + self.object_size[2] / 2])
+        return np.array([*t.position, t.surface + self.object_size[2] / 2])
 
     def place_positions(self, goal: str) -> list[np.ndarray]:
         """Where the object's centre may be put down on `goal`, best first: the footprint's centre, then
@@ -184,8 +193,10 @@ class Workspace:
             box = Box("bar", "bar", (b.deck[0], ry, b.bar_height), (b.deck[1], ly, b.bar_top))
             out.append(box.grown(m.deck_x, m.pillar_y, m.bar_z))
         for name, t in sorted(self.targets.items()):
+            if t.surface <= TABLE_TOP:
+                continue  # a mark on the table top: the table's own box is the obstacle there
             (tx, ty), (sx, sy) = t.position, t.size
-            box = Box(f"target_{name}", "target", (tx - sx / 2, ty - sy / 2, TABLE_TOP), (tx + sx / 2, ty + sy / 2, t.height))
+            box = Box(f"target_{name}", "target", (tx - sx / 2, ty - sy / 2, TABLE_TOP), (tx + sx / 2, ty + sy / 2, t.surface))
             out.append(box.grown(m.target_xy, m.target_xy, 0.0, top=False))
         return out + list(self.others)
 

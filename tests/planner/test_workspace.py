@@ -120,3 +120,20 @@ def test_capsule_against_oriented_box_hand_computed():
 
 def test_the_table_is_defined_once():
     assert layout.TABLE_EXTENT is workspace.TABLE_EXTENT and layout.TABLE_THICKNESS == workspace.TABLE_THICKNESS
+
+
+def test_a_pad_seen_below_the_table_is_on_the_table():
+    """Stereo error can put a 4 mm pad's surface a few mm under z = 0 (campaign seed 1 worlds 19 and 52:
+    4.2 mm low). The table is known: the object is put down on the table top there, and no inverted box
+    (top under its bottom) is left for the held object to 'hit' at every place posture."""
+    from dataclasses import replace
+
+    from planner.collision import scene_from
+
+    ws = layout.workspace_of(default())
+    low = ws.targets["low"]
+    sunk = replace(ws, targets={**ws.targets, "low": replace(low, height=-0.0002)})
+    assert sunk.place_position("low")[2] == pytest.approx(ws.object_size[2] / 2)
+    scene = scene_from(sunk, object_at=None)
+    assert "target_low" not in scene.names and np.all(scene.hi >= scene.lo)
+    assert "target_low" in scene_from(ws, object_at=None).names  # a pad seen above the table stays one
