@@ -15,7 +15,8 @@ a scenario file. Phases and their constraints (scene S = table, bridge, targets;
   lift      grasp -> LIFT up       hand closed holding the object, S, the primitive, straight
   transport lift -> pre-place      the same                                (posture network)
   lower     pre-place -> place     the same, straight
-  open      dwell OPEN_S at the place
+  open      dwell OPEN_S at the place  the place posture with the hand opening ("opening-<grip>": its
+                                       fingers' sweep, planner/robot.py), S
   retreat   place -> APPROACH back hand open, S, straight
 """
 
@@ -219,6 +220,7 @@ def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: lis
     (reason -> count, worked out only when called: a failure's reason) and how many IK solved."""
     place_rots = flange_rotations(model, grip, target)
     plans, solved, rejects = [], 0, []
+    c_opening = Constraint(model, c_open.scene, f"opening-{grip}", None)
     flat_holds = [f.grasp.held for f in families for _ in place_rots]
     flat_rots = np.concatenate([place_rots for _ in families])
     all_sets = posture_sets(model, grip, target, flat_holds, flat_rots, carry)  # one batched IK
@@ -237,8 +239,13 @@ def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: lis
             retreat = np.zeros(len(cand), bool)
             retreat[lowering] = paths_valid(c_open, back[cand[lowering]])
             rejects.append((s, (c_carry, up[cand[~lowering]], cand[~lowering],
-                                back[cand[lowering & ~retreat]], cand[lowering & ~retreat])))
-            for i in cand[lowering & retreat]:
+                                back[cand[lowering & ~retreat]], cand[lowering & ~retreat], [], up)))
+            placed = cand[lowering & retreat]
+            if len(placed):  # the hand opening at the place sweeps its fingers out (robot.py "opening-<grip>")
+                free = c_opening.valid(up[placed, 0])
+                rejects[-1][1][5].extend(placed[~free])
+                placed = placed[free]
+            for i in placed:
                 lowers.append(up[i][::-1])
                 retreats.append(back[i])
         if lowers:
@@ -251,9 +258,11 @@ def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: lis
                 place_rejected[k] = place_rejected.get(k, 0) + v
             if paths is None:
                 continue
-            c_carry, up_bad, i_up, back_bad, i_back = paths
+            c_carry, up_bad, i_up, back_bad, i_back, i_open, up_all = paths
             why = dict(zip(i_up, (f"lowering onto the target: {w}" for w in first_invalid(c_carry, up_bad))))
             why.update(zip(i_back, (f"retreat with the open hand: {w}" for w in first_invalid(c_open, back_bad))))
+            if i_open:
+                why.update(zip(i_open, (f"opening the hand: {w}" for w in c_opening.whys(up_all[i_open, 0]))))
             for i in sorted(why):  # counted in candidate order: the most frequent reason, ties to the first
                 place_rejected[why[i]] = place_rejected.get(why[i], 0) + 1
         return place_rejected

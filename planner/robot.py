@@ -27,6 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from planner.errors import RobotModelError
+from planner.hand_sweep import SWEEP
 
 DEG = math.pi / 180.0
 URDF = Path(__file__).resolve().parent.parent / "twin" / "assets" / "robot.urdf"
@@ -121,6 +122,12 @@ HAND_SHAPES = {
         box("fingertips", (0.050, -_PY, -0.112), (PALM_X[1], _PY, -0.040)),
     ),
 }
+# The hand while it opens at the place (twin.hand.opening from the grip's closed posture to OPEN): the
+# phalanges sweep through postures neither the closed nor the open boxes hold (a FG beside a pillar
+# touched it with three fingertips 0.37 s into the release: campaign seed 1 worlds 27, 31, 44). Boxes
+# measured in the twin over spans of the opening (planner/hand_sweep.py, tests/planner/hand_sweep.py).
+HAND_SHAPES.update({f"opening-{grip}": (PALM, *(box(f"opening_{name}", lo, hi) for name, lo, hi in rows))
+                    for grip, rows in SWEEP.items()})
 HAND_STATES = tuple(HAND_SHAPES)
 
 

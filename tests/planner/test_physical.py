@@ -138,3 +138,45 @@ def test_the_open_hand_of_the_planner_encloses_the_twins_open_hand():
 
     for group, link, lo, hi in _hand_shapes(hand.OPEN):
         assert any(inside(lo, hi, boxes[n]) for n in allowed[group]), (link, lo.round(4), hi.round(4))
+
+
+@pytest.mark.parametrize("grip", ["PG", "FG"])
+def test_the_opening_hands_boxes_enclose_the_twins_hand_as_it_opens(grip):
+    """The place is checked with the hand opening (planner/robot.py "opening-<grip>"): at progress steps
+    between the measured ones, every collision shape of the twin's fingers and thumb, as it leaves the
+    closed grip (after the first span: the hand still round the object, the "closed" boxes), lies in one
+    of the sweep's boxes (across the fingers as wide as the closed hand's boxes)."""
+    from tests.planner.hand_sweep import PALM_Y, SPANS, part_of, shape_points
+    from twin import hand
+    from twin.robot import build_robot
+    from twin.world import World
+
+    world = World(default())
+    rb = build_robot(world.scene)
+    boxes = [(np.asarray(b.center) - b.half_size, np.asarray(b.center) + b.half_size)
+             for b in robot.HAND_SHAPES[f"opening-{grip}"] if b.name.startswith("opening_")]
+    for part, (first, last, spans) in SPANS.items():
+        start = first + (last - first) / spans
+        for p in np.linspace(start, last, 23):
+            rb.reset(rb.arm_q, hand.opening(hand.CLOSED[grip], float(p)))
+            for link, c in shape_points(rb):
+                if part_of(link)[0] != part:
+                    continue
+                lo, hi = c.min(0), c.max(0)
+                lo[1], hi[1] = max(lo[1], -PALM_Y), min(hi[1], PALM_Y)
+                assert any(np.all(lo >= a - 1e-4) and np.all(hi <= b + 1e-4) for a, b in boxes), (grip, link, p)
+
+
+def test_a_fg_beside_a_pillar_opens_its_hand_clear_of_it(model, net):
+    """Campaign seed 1 world 27 (the low target 8.8 cm toward the left pillar): the FG place the planner
+    chose before the opening hand was modelled left three fingertips on the pillar as the hand opened.
+    The place is now chosen with the opening hand clear, and the object rests on the low target with
+    no contact. Planned, as the stack plans, on vision's estimate of the rendered world."""
+    from services.bench.scene_error import Perceiver
+    from services.protocol.campaign import draw_world
+
+    s = draw_world(1, 27)
+    r = plan_act(model, net, Perceiver().workspace(s), robot.HOME, "FG", "BT", "low")
+    assert r.ok, r.reason
+    out = execute(s, r)
+    assert out.placed_at == "low" and out.collisions == 0, out
