@@ -33,7 +33,11 @@ Quiet (2 cores, load 1.0-2.4, 2026-12-15, after the means hold on the human's br
 path and the planner work): protocol_wall_s 27.2 / 26.8 (36.1 that morning), observe_to_decision_ms
 67.8 / 76.2 (948.5: the means were held until the occluder hid the object), evidence_after_grasp 1 (14),
 frame_interval_ms 49.6 / 48.1 (66.4), planned_ms_cold 406 / 388 (682); MF_TWIN_PIPELINE=1 once: 25.6 s,
-59.9 ms, the same decision_streams.
+59.9 ms, the same decision_streams. Evening (load 1.1-2.7, main 9b444ce: raw rgb8 frames, the marker fit,
+the closed-form IK, A = 3.3): protocol_wall_s 23.5 / 23.8, observe_to_decision_ms (infer-goal) 58.7 / 52.1,
+frame_interval_ms 39.6 / 41.7, planned_ms_cold 283 / 330 (max 374 / 458), the same decision_streams both
+runs (train:6bd42806ac7ffaa2, train:6b4411b3eccffd12, copy-means:2914030e9e03b10c,
+infer-goal:6bc955dac404b325, goal-override:eea7647bd8af2f18).
 The stack is launched like `mirrorfield demo` does (unpaced twin bounded by tracking's acks); `quick`
 changes nothing but is accepted (the protocol is the benchmark).
 """
