@@ -25,9 +25,12 @@ PALM_Y = 0.0565  # planner.robot.PALM_HALF[0]: the hand boxes' extent across the
 
 
 def part_of(link: str) -> tuple[str, str] | None:
-    """(part, row) of a hand link: ("fingers", "distal") for index_distal, ("thumb", "thumb"), or None."""
+    """(part, row) of a hand link: ("fingers", "distal") for index_distal, ("thumb", "thumb"), ("palm",
+    "palm"), or None."""
     if link.startswith("thumb"):
         return "thumb", "thumb"
+    if link.startswith("palm"):
+        return "palm", "palm"
     if link.startswith(("index", "middle", "ring")):
         for row in ROWS["fingers"]:
             if link.endswith(row):
@@ -36,13 +39,14 @@ def part_of(link: str) -> tuple[str, str] | None:
     return None
 
 
-def shape_points(rb) -> list[tuple[str, np.ndarray]]:
-    """(link, the 8 corners in F of each collision shape's bounding box) for the hand's finger links."""
+def shape_points(rb, parts=("fingers", "thumb")) -> list[tuple[str, np.ndarray]]:
+    """(link, the 8 corners in F of each collision shape's bounding box) for the hand's links of `parts`
+    (exact for boxes and spheres; a cylinder's or capsule's box in its own frame, turned into F)."""
     inv = np.linalg.inv(rb.link_pose("link_6"))
     corners = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
     out = []
     for name, link in rb.links.items():
-        if part_of(name) is None:
+        if part_of(name) is None or part_of(name)[0] not in parts:
             continue
         for sh in link.get_collision_shapes():
             m = inv @ rb.link_pose(name) @ sh.get_local_pose().to_transformation_matrix()

@@ -93,31 +93,14 @@ def _hand_shapes(state_q):
     from twin.robot import build_robot
     from twin.world import World
 
+    from tests.planner.hand_sweep import part_of, shape_points
+
     world = World(default())  # held: the robot's scene lives as long as the world
     rb = build_robot(world.scene)
     rb.reset(rb.arm_q, state_q)
-    inv = np.linalg.inv(rb.link_pose("link_6"))
-    corners = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
     out = []
-    for name, link in rb.links.items():
-        group = next((g for g in ("thumb", "palm") if name.startswith(g)), None)
-        if group is None and name.startswith(("index", "middle", "ring")):
-            group = "fingers"
-        if group is None:
-            continue
-        for shape in link.get_collision_shapes():
-            m = inv @ rb.link_pose(name) @ shape.get_local_pose().to_transformation_matrix()
-            kind = type(shape).__name__
-            if kind.endswith("Box"):
-                half = np.asarray(shape.half_size)
-            elif kind.endswith("Sphere"):
-                half = np.full(3, shape.radius)
-            elif kind.endswith("Capsule"):
-                half = np.array([shape.half_length + shape.radius, shape.radius, shape.radius])
-            else:  # a cylinder along its x axis
-                half = np.array([shape.half_length, shape.radius, shape.radius])
-            pts = (m[:3, :3] @ (corners * half).T).T + m[:3, 3]
-            out.append((group, name, pts.min(0), pts.max(0)))
+    for name, pts in shape_points(rb, ("palm", "thumb", "fingers")):
+        out.append((part_of(name)[0], name, pts.min(0), pts.max(0)))
     return out
 
 
