@@ -238,14 +238,13 @@ def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: lis
             lowering = paths_valid(c_carry, up[cand])
             retreat = np.zeros(len(cand), bool)
             retreat[lowering] = paths_valid(c_open, back[cand[lowering]])
-            rejects.append((s, (c_carry, up[cand[~lowering]], cand[~lowering],
-                                back[cand[lowering & ~retreat]], cand[lowering & ~retreat], [], up)))
             placed = cand[lowering & retreat]
-            if len(placed):  # the hand opening at the place sweeps its fingers out (robot.py "opening-<grip>")
-                free = c_opening.valid(up[placed, 0])
-                rejects[-1][1][5].extend(placed[~free])
-                placed = placed[free]
-            for i in placed:
+            # the hand opening at the place sweeps its fingers out (robot.py "opening-<grip>")
+            free = c_opening.valid(up[placed, 0]) if len(placed) else np.zeros(0, bool)
+            rejects.append((s, (c_carry, up[cand[~lowering]], cand[~lowering],
+                                back[cand[lowering & ~retreat]], cand[lowering & ~retreat],
+                                up[placed[~free], 0], placed[~free])))
+            for i in placed[free]:
                 lowers.append(up[i][::-1])
                 retreats.append(back[i])
         if lowers:
@@ -258,11 +257,11 @@ def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: lis
                 place_rejected[k] = place_rejected.get(k, 0) + v
             if paths is None:
                 continue
-            c_carry, up_bad, i_up, back_bad, i_back, i_open, up_all = paths
+            c_carry, up_bad, i_up, back_bad, i_back, open_bad, i_open = paths
             why = dict(zip(i_up, (f"lowering onto the target: {w}" for w in first_invalid(c_carry, up_bad))))
             why.update(zip(i_back, (f"retreat with the open hand: {w}" for w in first_invalid(c_open, back_bad))))
-            if i_open:
-                why.update(zip(i_open, (f"opening the hand: {w}" for w in c_opening.whys(up_all[i_open, 0]))))
+            if len(i_open):
+                why.update(zip(i_open, (f"opening the hand: {w}" for w in c_opening.whys(open_bad))))
             for i in sorted(why):  # counted in candidate order: the most frequent reason, ties to the first
                 place_rejected[why[i]] = place_rejected.get(why[i], 0) + 1
         return place_rejected

@@ -99,7 +99,7 @@ class Monitor:
             now = await self.bus.alive(0.5)
         except BusError:
             now = set()
-        routers = getattr(self.bus, "routers", lambda: None)()
+        routers = self.bus.routers()
         if not now and routers:  # linked to a router that answered late (a loaded machine): ask again
             with contextlib.suppress(BusError):
                 now = await self.bus.alive(2.0)
@@ -135,7 +135,7 @@ class Monitor:
                         return True
                     if alive and service in self.services:
                         self.seen.add(service)
-        routers = getattr(self.bus, "routers", lambda: None)()
+        routers = self.bus.routers()
         if routers is not None:  # zenoh's link state: no answer to wait for, so load cannot fake a loss
             return routers == 0
         try:
