@@ -309,6 +309,8 @@ class Trial:
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await task
         if monitor.fault.done():  # a fault explains a failed request better than the request's own error
+            if not task.cancelled():
+                task.exception()  # retrieved: the request's own error (zenoh ends it when its server dies)
             service, what = monitor.fault.result()
             raise ServiceFault(service, step, what)
         if not task.cancelled() and isinstance(task.exception(), BusError) \
