@@ -5,8 +5,12 @@ i), and in each: `train` from a naive model, then copy-means, infer-goal, infer-
 for the goal-directed robot, each followed by the via-point imitator on the same observation. The worlds
 are spread over every cell alive on the bus (each cell's own trial service, trial/run; one world at a time
 per cell, its train right before its experiments on that cell, so a world's results do not depend on which
-cell ran it); with no cell alive it starts a local stack (like `mirrorfield demo`, in DIR/stack) and takes it
-down after (also on SIGTERM or Ctrl-C; a stack left by a killed campaign is taken down when it resumes).
+cell ran it); with no cell alive it starts a local stack (like `mirrorfield demo`, in DIR/stack, the twin
+unpaced) and takes it down after (also on SIGTERM or Ctrl-C; a stack left by a killed campaign is taken down
+when it resumes). `--local-cells N` starts N such cells on this machine instead of one: cell0 with the router
+in DIR/stack, cell1..cellN-1 joining it (`up --no-deps`, each its own cell name, run directory, launcher
+state and links file in DIR/stack1...), all taken down after; on 2 cores two cells run a world's rows in
+about half the wall time of one (the twin, single-threaded in physics, is a cell's bottleneck).
 When the goal-directed robot fails a trial, the planner's goal-posture sets on the true scene
 (planner.act.prepare_act, full knowledge) say whether the robot can do that goal in that world at all
 (logged once per world and goal); rows of a world it cannot do are reported as infeasible, not as failures.
@@ -44,6 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser, command: str) -> None:
                         help=f"comma-separated subset of {','.join(cmp.EXPERIMENTS)} (default: all)")
     parser.add_argument("--cells", help="comma-separated cells to use (default: every cell with a trial service)")
     parser.add_argument("--no-stack", action="store_true", help="never start a local stack; fail without cells")
+    parser.add_argument("--local-cells", type=int, default=1, metavar="N",
+                        help="with no cell on the bus, start N local cells (default 1)")
     parser.add_argument("--trial-timeout", type=float, default=900.0, help="seconds per experiment request")
 
 
@@ -257,6 +263,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"mirrorfield campaign: --experiments: unknown {', '.join(bad)} "
               f"(expected some of {', '.join(cmp.EXPERIMENTS)})", file=sys.stderr)
         return 2
+    if args.local_cells < 1:
+        print(f"mirrorfield campaign: --local-cells {args.local_cells}: at least 1", file=sys.stderr)
+        return 2
     args.experiment_list = [e for e in cmp.EXPERIMENTS if e in args.experiments.split(",")]
     out = (args.out or Path("var/campaigns") / f"seed-{args.seed}").resolve()
     wall = time.perf_counter()
@@ -272,16 +281,15 @@ def run(args: argparse.Namespace) -> int:
     trains = sum(any((i, e) not in done and EXPERIMENTS[e].weights == "links" for e in args.experiment_list)
                  for i in range(args.worlds))
     progress = Progress(left + trains)  # + one train per world whose experiments need its links
-    env, started = None, False
+    envs: list[dict] = []
     failed: list[int] = []
     signal.signal(signal.SIGTERM, _interrupt)  # a terminated campaign still takes its local stack down
     try:
         if left:
             args.wait = 3.0  # s to find the cells on the bus
             if not args.cells and not args.no_stack:
-                env = _cells_or_stack(out, progress)
-                started = env is not None
-                if started:
+                envs = _cells_or_stack(out, progress, args.local_cells)
+                if envs:
                     args.wait = 120.0
             failed = asyncio.run(_campaign(args, log, progress))
     except Exception as exc:  # noqa: BLE001 - one line for the user; the log keeps what was done
@@ -293,7 +301,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
     finally:
         progress.close()
-        if started:
+        for env in reversed(envs):  # the joining cells first, the router's last
             demo.down(env)
     lines = [r for r in log.trial_lines() if r["world"] < args.worlds and r["experiment"] in args.experiment_list]
     lines = cmp.attribute_training(lines, log.lines)  # a failure on unlearned links: classified at its train
@@ -323,8 +331,9 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def _cells_or_stack(out: Path, progress: Progress) -> dict | None:
-    """None when a trial service is alive on the bus already; else start a local stack (its env)."""
+def _cells_or_stack(out: Path, progress: Progress, cells: int = 1) -> list[dict]:
+    """[] when a trial service is alive on the bus already; else start `cells` local cells (their envs,
+    the router's cell first; this process takes the first's, a client of its router)."""
     from services.commands import demo
 
     async def any_cell() -> bool:
@@ -339,12 +348,40 @@ def _cells_or_stack(out: Path, progress: Progress) -> dict | None:
             return False
 
     if asyncio.run(any_cell()):
-        return None
-    run_dir = out / "stack"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    env = demo.stack_env(run_dir, paced=False)
-    demo.down(env)  # a stack a killed campaign left behind in this directory (no-op when there is none)
-    progress.say(f"campaign: no cell on the bus; starting a local stack (router :{env['MF_ROUTER_PORT']}) in {run_dir}")
-    demo.up(run_dir, env, only=(*demo.STACK, "trial"))
-    os.environ.update(env)
-    return env
+        return []
+    for k in reversed(range(cells)):  # cells a killed campaign left behind in this directory (no-op when none)
+        demo.down(local_cell_env(out, k, demo.stack_env(out / "stack", paced=False)))
+    base = demo.stack_env(out / "stack", paced=False)  # after the downs: their router's port is free again
+    envs = [local_cell_env(out, k, base) for k in range(cells)]
+    progress.say(f"campaign: no cell on the bus; starting {cells} local cell(s) (router "
+                 f":{envs[0]['MF_ROUTER_PORT']}) in {out / 'stack'}")
+    started: list[dict] = []
+    try:
+        for k, env in enumerate(envs):
+            Path(env["MF_RUN_DIR"]).mkdir(parents=True, exist_ok=True)
+            if k == 0:
+                demo.up(Path(env["MF_RUN_DIR"]), env, only=(*demo.STACK, "trial"))
+            else:
+                demo.up(Path(env["MF_RUN_DIR"]), env, only=CELL_SERVICES, no_deps=True)
+            started.append(env)
+    except BaseException:
+        for env in reversed(started):
+            demo.down(env)
+        raise
+    os.environ.update(envs[0])
+    return envs
+
+
+CELL_SERVICES = ("twin", "camera", "tracking", "cognition", "planner", "trial")
+"""What a joining local cell runs: everything of a cell but the router and the viewer, which it shares."""
+
+
+def local_cell_env(out: Path, k: int, env: dict[str, str]) -> dict[str, str]:
+    """Local cell k's environment: cell 0 is the stack's `env` (DIR/stack, cell0); cell k > 0 joins its
+    router with its own cell name, run directory, launcher state and links file (DIR/stack<k>), so the
+    cells share nothing but the bus."""
+    if k == 0:
+        return dict(env, MF_CELL=env.get("MF_CELL") or "cell0")
+    run_dir = out / f"stack{k}"
+    return dict(env, MF_CELL=f"cell{k}", MF_RUN_ID=run_dir.name, MF_RUN_DIR=str(run_dir),
+                MF_STATE_DIR=str(run_dir / "launcher"), MF_COGNITION_WEIGHTS=str(run_dir / "cognition" / "links.npz"))

@@ -73,10 +73,11 @@ def stack_env(run_dir: Path, paced: bool, base: dict | None = None) -> dict[str,
     return env
 
 
-def up(run_dir: Path, env: dict[str, str], only=STACK, timeout: float = 240.0) -> None:
-    """Start the stack in the background (launcher `up -d`); RuntimeError with its last words if not."""
+def up(run_dir: Path, env: dict[str, str], only=STACK, timeout: float = 240.0, no_deps: bool = False) -> None:
+    """Start the stack in the background (launcher `up -d`; `no_deps`: only the services in `only`, joining
+    the router and viewer of a stack already up); RuntimeError with its last words if not."""
     argv = [sys.executable, "-m", "services.cli", "up", "-d", "--run-dir", str(run_dir), "--only", ",".join(only),
-            "--wait-timeout", str(timeout)]
+            "--wait-timeout", str(timeout), *(["--no-deps"] if no_deps else [])]
     proc = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout + 60)
     if proc.returncode != 0:
         raise RuntimeError(f"the stack did not come up: {(proc.stderr or proc.stdout).strip()[-800:]}")

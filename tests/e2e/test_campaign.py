@@ -194,3 +194,32 @@ def test_a_failure_on_links_never_learned_is_classified_at_the_train_trial_that_
                                                       outcome=None)])[0]["class"] == "decision"
     ok = cmp.rows(4, facts(), FEASIBLE, "c")
     assert cmp.attribute_training(ok, log) == ok
+
+
+def test_local_cells_share_the_router_and_nothing_else(tmp_path):
+    """`--local-cells N`: cell0 is the stack's own environment; every other cell joins its router (and its
+    viewer) under its own cell name, run directory, launcher state and links file, so two cells never
+    write each other's state or learn into each other's links."""
+    from services.commands.campaign import local_cell_env
+    from services.commands.demo import stack_env
+
+    base = stack_env(tmp_path / "stack", paced=False, base={})
+    envs = [local_cell_env(tmp_path, k, base) for k in range(3)]
+    assert [e["MF_CELL"] for e in envs] == ["cell0", "cell1", "cell2"]
+    assert envs[0]["MF_RUN_DIR"] == str(tmp_path / "stack")
+    for key in ("MF_CELL", "MF_RUN_DIR", "MF_STATE_DIR", "MF_COGNITION_WEIGHTS"):
+        assert len({e[key] for e in envs}) == 3, key
+    for key in ("MF_ROUTER_PORT", "MF_ZENOH_CONNECT", "MF_ZENOH_MODE", "MF_RERUN_URL", "MF_TWIN_PACED"):
+        assert len({e[key] for e in envs}) == 1, key
+    assert envs[1]["MF_TWIN_PACED"] == "0"  # a campaign's twin runs as fast as it can, as cell0's
+
+
+def test_the_campaign_refuses_fewer_than_one_local_cell(tmp_path, capsys):
+    from services.commands import campaign
+
+    parser = __import__("argparse").ArgumentParser()
+    campaign.add_arguments(parser, "campaign")
+    args = parser.parse_args(["--worlds", "1", "--seed", "1", "--out", str(tmp_path), "--local-cells", "0"])
+    assert campaign.run(args) == 2
+    assert "--local-cells 0" in capsys.readouterr().err
+    assert not (tmp_path / "trials.jsonl").exists()  # refused before anything was written
