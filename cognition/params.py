@@ -50,8 +50,9 @@ class FieldParams:
         the seen grasp, issue 12). A = 3.3 raises it to 2.75 UNIT; measured (`mirrorfield sweep --box 0.15`,
         ModelParams operating region) the box's regime failures drop from 6.8 % to 0.4 % of 1,000. The plain layers
         (PF, PFC) keep Amari's margin, larger still. Costs, measured: at h -25 % Fig. 3B's speed-up ratio
-        is 0.504 against the 0.5 required (0.491 at A = 3.0), and "late" fails a little more often around
-        the shipped set (A +25 %, w_sts_pf +25 %, gain_pfc_pf -50 %).
+        is 0.504 against the 0.5 required (0.491 at A = 3.0: a larger A lowers the plain PFC's own ignition
+        level, which bounds the preshape's head start, InputParams.a_task), and "late" fails a little more
+        often around the shipped set (A +25 %, w_sts_pf +25 %, gain_pfc_pf -50 %).
     w_inhib: 1.0 per site; a full peak (about 8 sites) inhibits its competitor by about 8, more than a
         competing peak's margin, so each field (or sub-field) holds one peak: a newer, stronger input
         switches it, a weaker one is suppressed (Fig. 3A).
@@ -166,6 +167,23 @@ class InputParams:
     a_task: 1.7, the task input at the most probable goal; PFC (plain form) ignites above about +2.1, so the
         goals are preshaped to about -1.3, below u_TH; other goals get a_task * p / p_max. Swept: 1.5
         keeps every experiment; 1.9 lets preshaped goals and their chains ignite each other.
+        It enters Eq. 1 as a share of PFC's threshold distance T (cognition.scales), not of the distance from
+        rest to u_TH (-h). Why: the plain PFC's own interaction ignites it about 1 UNIT below u_TH whatever
+        h (-h - T = 1.05, 1.00, 0.97 UNIT at h x0.75, x1, x1.25; 1.2 where beta is 13 % low), so "close to,
+        but below, that threshold" (MODEL.md) can only mean below that ignition level: the preshape covers
+        0.83 of the way from rest to where the field ignites itself. Its head start towards u_TH, the share
+        0.83 T / -h of the way from rest, is then 0.56 at the shipped set but 0.45 at h -25 %, where the
+        room T / -h is 0.54; Fig. 3B's half time needs about 0.45 (measured: the three points of the joint
+        +-15 % box that miss Fig. 3B are its three lowest shares, 0.439-0.444; 0.451 passes, and h -25 % at
+        0.447 misses with a speed-up ratio of 0.504). Measured alternatives, each the identity at the
+        shipped set (issue 12; tests/cognition/test_region.py, test_scales.py): keeping the share of -h
+        (x1.24 at h -25 %) crosses T there, the task input alone ignites PFC (out of the regime), and at h
+        +25 % (x0.90) the cue no longer decides: 21 of the 24 one-at-a-time sets; the geometric centre of
+        the two rules (x1.12 at h -25 %) lifts the preshaped goal to h + T, where the field ignites itself
+        (-1.03 UNIT in training's second trial), and its learned chain ignites from the task input
+        (training, quiet and experiment 2 fail): 22 of 24. At h -25 % only x1.02-1.07 hold every paper
+        check, a window of a few per cent that no rule for the preshape selects: the edge is the plain
+        field's ignition level, not the task input's scale.
     a_expect: 1.0, the task's expectation of means (paper: "the robot's expectation about possible goals
         and means"): each task goal preshapes the PF chains learned for it, through a(x, y) from the goal's
         PFC site (unit mass), times p / p_max, normalised so the strongest learned chain gets a_expect: the
@@ -225,13 +243,19 @@ class ModelParams:
         `mirrorfield sweep --box 0.15 --samples 1000`: the paper's checks (Fig. 3A/B, training, quiet,
         experiments 1-3, cue) hold in 99.2 % (Wilson 95 %: 98.4-99.6 %); 0.4 % leave the bistable regime
         (the gated layers hold no peak: A low with -h and w_inhib high), 0.3 % miss Fig. 3B's speed-up (h
-        near -15 %, i.e. rest nearer u_TH, with beta low), 0.1 % fail training (beta and sigma low, w_inhib
-        high). Every check with "late" (a goal seen after another was inferred still overrides): 61.5 %.
-        One at a time (`--around 0.25`): 22 of 24; A -25 % leaves the regime (the gated layers hold no
-        peak: gated margin 0.11 UNIT; the regime check says so) and h -25 % misses Fig. 3B by a hair
-        (speed-up ratio 0.504 against 0.5); every check with "late" holds in 15 of 24 ("late" fails at h
-        +-25 %, beta +25 %, A +25 %, w_inhib -25 %, w_sts_pf +25 %, gain_pf_pfc +25 %, eta +25 %). Noise of
+        near -15 %, i.e. rest nearer u_TH, with beta low: the box's three smallest preshape head starts,
+        InputParams.a_task), 0.1 % fail training (beta and sigma low, w_inhib high). Every check with
+        "late" (a goal seen after another was inferred still overrides): 61.5 %. One at a time (`--around
+        0.25`): 22 of 24; A -25 % leaves the regime (the gated layers hold no peak: gated margin max W + h -
+        theta1 = 0.11 UNIT, below the +0.2 a peak needs, a property of the fields alone that no input or
+        coupling scale can restore; the regime check says so) and h -25 % misses Fig. 3B by a hair (speed-up
+        ratio 0.504 against 0.5; rest nearer u_TH: the preshape's head start is bounded by the plain PFC's
+        own ignition level, and no rule for the task input that is the identity at the shipped set passes
+        it, InputParams.a_task); every check with "late" holds in 15 of 24 ("late" fails at h +-25 %, beta
+        +25 %, A +25 %, w_inhib -25 %, w_sts_pf +25 %, gain_pf_pfc +25 %, eta +25 %). Noise of
         stationary spread 0.25 (`--noise 0.25 --seeds 64`): every check, "late" included, in 64 of 64 seeds.
+        Re-measured on main a345fa9 (the batched engine's Box-Muller noise included): the same 22 of 24,
+        99.2 % of the box ("late" 61.9 %, every check 61.5 %) and 64 of 64 seeds.
     operating region at A = 3.0 UNIT (before the regime fix, kept for the record): the box's paper checks
         held in 92.7 % of 1000 (Wilson 90.9-94.2 %); 6.8 % left the bistable regime (gated margin below
         about +0.2 UNIT, driven by A and sigma low, w_inhib and -h high), and of the 93.2 % in it 99.5 %

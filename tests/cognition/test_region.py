@@ -7,11 +7,14 @@ outside the region fails a named check; one that leaves the bistable regime is r
 check ("bistable", with its reason) and counted apart from experiment failures (summarise).
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from cognition.batch import get_param
 from cognition.params import UNIT, ModelParams
+from cognition.scales import effective
 from cognition.sweep import CHECKS, PAPER_CHECKS, evaluate, noise_for_spread, summarise, with_param
 
 BASE = ModelParams()
@@ -19,6 +22,13 @@ BASE = ModelParams()
 
 def _at(name: str, factor: float) -> ModelParams:
     return with_param(BASE, name, get_param(BASE, name) * factor)
+
+
+def _task_times(p: ModelParams, factor: float) -> ModelParams:
+    """p as it enters Eq. 1 (cognition.scales.effective) with the task input times `factor`, entered as it
+    stands (its own fields as the reference): what another rule for the task input would give."""
+    e = effective([p])[0]
+    return replace(e, inputs=replace(e.inputs, a_task=e.inputs.a_task * factor), reference=e.fields)
 
 
 def _joint(**factors: float) -> ModelParams:
@@ -58,6 +68,13 @@ CASES = [
     ("eta*0.5", _at("learning.eta", 0.5), "cue"),                     # three pairings no longer decide
     ("h*0.75", _at("fields.h", 0.75), "fig3b"),   # rest nearer u_TH: the speed-up ratio 0.504 (0.491 at A = 3.0)
     ("h*0.6", _at("fields.h", 0.6), "fig3b"),                         # rest so near u_TH: no speed-up
+    # h*0.75 is the edge itself: the plain PFC ignites about 1 UNIT below u_TH, so the task input has a
+    # window of a few per cent between Fig. 3B's head start (x1.0 misses it) and a preshaped goal so near
+    # ignition that its learned chain ignites from the task input (x1.1; measured: x1.02-1.07 pass,
+    # x1.08 fails); a task input that kept its share of -h (x1.24) would cross T: the regime check fails
+    ("h*0.75 task x1.05", _task_times(_at("fields.h", 0.75), 1.05), "late"),
+    ("h*0.75 task x1.1", _task_times(_at("fields.h", 0.75), 1.1), "quiet"),
+    ("h*0.75 task x1.24", _task_times(_at("fields.h", 0.75), 1.24), "bistable"),
     # outside the bistable regime: the regime check says so, and why
     ("A*0.65", _at("fields.a_exc", 0.65), "bistable"),               # no bump at all (Amari)
     ("A*0.75", _at("fields.a_exc", 0.75), "bistable"),               # the gated layers hold no peak
@@ -65,7 +82,7 @@ CASES = [
     ("h*2", _at("fields.h", 2.0), "bistable"),                       # the gated layers hold no peak
 ]
 OUT_OF_REGIME = {"A*0.65": "Amari", "A*0.75": "no self-sustained peak", "h=-0.5": "ignites at rest",
-                 "h*2": "no self-sustained peak"}
+                 "h*2": "no self-sustained peak", "h*0.75 task x1.24": "the task input alone"}
 NOISE_SEEDS = 3
 
 

@@ -52,6 +52,25 @@ def test_the_threshold_distance_grows_with_minus_h_and_every_input_follows_it():
         assert e.fields == p.fields and e.learning == p.learning
 
 
+def test_the_plain_field_ignites_a_fixed_distance_below_u_th_so_a_preshape_nearer_rest_has_less_room():
+    # the plain field's own interaction ignites it about 1 UNIT below u_TH whatever h (-h - T = 1.05, 1.00,
+    # 0.97 UNIT at h x0.75, x1, x1.25), so the room below ignition, T, shrinks faster than the distance from
+    # rest to u_TH: at h -25 % a task input that kept the shipped preshape's share of -h (0.56) would cross T
+    # (the task input alone ignites PFC), and the preshape keeps its share of T instead, 0.45 of -h: why
+    # Fig. 3B's head start shrinks there (tests/cognition/test_region.py, cognition.params.ModelParams)
+    base = ModelParams()
+    sets = [with_param(base, "fields.h", f * base.fields.h) for f in (0.75, 1.0, 1.25)]
+    scales = field_scales([p.fields for p in sets], 64)
+    lateral = [(-p.fields.h - s[False].ignition) / UNIT for p, s in zip(sets, scales)]
+    assert lateral[0] > lateral[1] > lateral[2] and lateral[0] - lateral[2] < 0.1 and 0.9 < lateral[1] < 1.1
+    eff = effective(sets)
+    share = eff[1].inputs.a_task / -base.fields.h
+    assert share * -sets[0].fields.h > scales[0][False].ignition
+    assert eff[0].inputs.a_task / -sets[0].fields.h < 0.85 * share
+    assert eff[0].inputs.a_task / scales[0][False].ignition == pytest.approx(
+        eff[1].inputs.a_task / scales[1][False].ignition)
+
+
 def test_a_narrow_held_peak_does_not_let_one_driven_primitive_decide_a_chain():
     # sigma -20 %, w_inhib +10 %: the held STS peak pools 0.6 instead of 0.76, the driven one still 0.76;
     # normalised to the held peak alone, w_sts_pf rose 1.27 times and one primitive ignited PF (at the
