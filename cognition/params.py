@@ -181,7 +181,7 @@ class InputParams:
         +25 % (x0.90) the cue no longer decides: 21 of the 24 one-at-a-time sets; the geometric centre of
         the two rules (x1.12 at h -25 %) lifts the preshaped goal to h + T, where the field ignites itself
         (-1.03 UNIT in training's second trial), and its learned chain ignites from the task input
-        (training, quiet and experiment 2 fail): 22 of 24. At h -25 % only x1.02-1.07 hold every paper
+        (training, quiet and experiment 2 fail): 22 of 24. At h -25 % only x1.01-1.06 hold every paper
         check, a window of a few per cent that no rule for the preshape selects: the edge is the plain
         field's ignition level, not the task input's scale.
     a_expect: 1.0, the task's expectation of means (paper: "the robot's expectation about possible goals

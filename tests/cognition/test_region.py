@@ -70,9 +70,9 @@ CASES = [
     ("h*0.6", _at("fields.h", 0.6), "fig3b"),                         # rest so near u_TH: no speed-up
     # h*0.75 is the edge itself: the plain PFC ignites about 1 UNIT below u_TH, so the task input has a
     # window of a few per cent between Fig. 3B's head start (x1.0 misses it) and a preshaped goal so near
-    # ignition that its learned chain ignites from the task input (x1.1; measured: x1.02-1.07 pass,
-    # x1.08 fails); a task input that kept its share of -h (x1.24) would cross T: the regime check fails
-    ("h*0.75 task x1.05", _task_times(_at("fields.h", 0.75), 1.05), "late"),
+    # ignition that its learned chain ignites from the task input (x1.1; measured: x1.01-1.06 pass,
+    # x1.07 fails); a task input that kept its share of -h (x1.24) would cross T: the regime check fails
+    ("h*0.75 task x1.03", _task_times(_at("fields.h", 0.75), 1.03), "late"),
     ("h*0.75 task x1.1", _task_times(_at("fields.h", 0.75), 1.1), "quiet"),
     ("h*0.75 task x1.24", _task_times(_at("fields.h", 0.75), 1.24), "bistable"),
     # outside the bistable regime: the regime check says so, and why
