@@ -17,6 +17,19 @@ def point_box_distance2(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.nda
     return np.einsum("...i,...i->...", d, d)
 
 
+def _overlap(first: np.ndarray, axis) -> np.ndarray:
+    """(M, K) bool: the shapes' and boxes' intervals overlap on all three world axes, given the test of
+    axis 0 for every pair (`first`) and `axis(i)` giving the (M, K) test of axis i. The broad phase of
+    the overlap tests: one (M, K) array per axis, each op element for element the one of the (M, K, 3)
+    form `np.all(..., axis=-1)` (so bit for bit its result) without the 3-wide last axis that made the
+    reduction the planner's single most expensive line (most pairs are far apart: 0.6 % of a node mask's
+    hand boxes are near a scene box)."""
+    near = first
+    for i in (1, 2):
+        near &= axis(i)
+    return near
+
+
 def _segment_hits_box(p0: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Slab test: does the segment p0 + t d, t in [0, 1], meet the box? (broadcasting over leading axes)"""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -42,7 +55,8 @@ def capsules_hit_boxes(p0: np.ndarray, p1: np.ndarray, radius: np.ndarray | floa
     # the rounded box lies inside the box grown by r, so no slab hit -> no overlap
     out = np.zeros((len(p0), len(lo)), dtype=bool)
     cap_lo, cap_hi = np.minimum(p0, p1) - radius[:, None], np.maximum(p0, p1) + radius[:, None]
-    near = np.all((cap_lo[:, None, :] <= hi[None]) & (cap_hi[:, None, :] >= lo[None]), axis=-1)
+    near = _overlap((cap_lo[:, 0, None] <= hi[None, :, 0]) & (cap_hi[:, 0, None] >= lo[None, :, 0]),
+                    lambda i: (cap_lo[:, i, None] <= hi[None, :, i]) & (cap_hi[:, i, None] >= lo[None, :, i]))
     mi, ki = np.nonzero(near)
     if mi.size == 0:
         return out
@@ -114,7 +128,8 @@ def obbs_hit_boxes(center: np.ndarray, rot: np.ndarray, half: np.ndarray,
     m = center.shape[0]
     half = np.broadcast_to(np.asarray(half, float), (m, 3))
     ext = (np.abs(rot) @ half[:, :, None])[..., 0]  # (M, 3) half extents of the bounding box
-    near = np.all(np.abs(center[:, None, :] - bc[None]) <= ext[:, None, :] + be[None] + 1e-12, axis=-1)
+    near = _overlap(np.abs(center[:, 0, None] - bc[None, :, 0]) <= (ext[:, 0, None] + be[None, :, 0]) + 1e-12,
+                    lambda i: np.abs(center[:, i, None] - bc[None, :, i]) <= (ext[:, i, None] + be[None, :, i]) + 1e-12)
     mi, ki = np.nonzero(near)
     if mi.size == 0:
         return near
