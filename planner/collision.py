@@ -20,6 +20,7 @@ box, exact) with ROBOT_MARGIN; the forearm only against the carried object (the 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -97,9 +98,75 @@ class Bodies:
     box_hand: np.ndarray  # (B,) bool: wrist, hand or held object
 
 
+class _Shapes(NamedTuple):
+    """A model's shapes in one hand state as index tables for `bodies`: every shape point's frame and
+    local coordinates (the capsules' first ends, their second ends, then the boxes' centres)."""
+
+    frame: np.ndarray  # (K,) link frame of each point
+    local: np.ndarray  # (K, 3) the point in that frame
+    box_frame: np.ndarray  # (B,)
+    cap_names: tuple[str, ...]
+    cap_r: np.ndarray
+    box_names: tuple[str, ...]
+    box_half: np.ndarray
+    box_hand: np.ndarray
+
+
+BATCHED_BODIES = 512  # postures up to which `bodies` gathers all shape points into one product (CPU time, both bit for bit)
+_SHAPES: dict[tuple[int, str], tuple[RobotModel, _Shapes]] = {}
+
+
+def _shapes(model: RobotModel, hand: str) -> _Shapes:
+    """The shape tables of `model` with the hand `hand`, made once per model and hand state."""
+    got = _SHAPES.get((id(model), hand))
+    if got is not None and got[0] is model:
+        return got[1]
+    caps, boxes = model.capsules, (*model.boxes, *model.hand_boxes(hand))
+    frame = [c.a for c in caps] + [c.b for c in caps] + [b.frame for b in boxes]
+    local = [c.pa for c in caps] + [c.pb for c in caps] + [b.center for b in boxes]
+    tables = _Shapes(np.array(frame, np.intp), np.array(local, float).reshape(-1, 3),
+                     np.array([b.frame for b in boxes], np.intp), tuple(c.name for c in caps),
+                     np.array([c.radius for c in caps]), tuple(b.name for b in boxes),
+                     np.array([b.half_size for b in boxes], float), np.array([b.hand for b in boxes]))
+    if len(_SHAPES) > 64:  # models made in a loop (tests): keep the cache small
+        _SHAPES.clear()
+    _SHAPES[(id(model), hand)] = (model, tables)
+    return tables
+
+
 def bodies(model: RobotModel, frames: np.ndarray, hand: str, held: Hold | None) -> Bodies:
     """Shapes of postures with link frames (M, 7, 4, 4), the hand `hand` ("open" | "closed"), holding
-    `held` or nothing."""
+    `held` or nothing.
+
+    Every shape point is R_f @ p + t_f of its link frame f; up to BATCHED_BODIES postures all of them
+    in one batched product (each (3, 3) @ (3, 1) the product the per-shape `frames[:, f, :3, :3] @ p`
+    makes, bit for bit: tests/planner/test_speed.py), from precomputed shape tables either way."""
+    t = _shapes(model, hand)
+    if len(frames) <= BATCHED_BODIES:  # one product for all points: fewer, larger array operations
+        f = np.swapaxes(frames, 0, 1)[t.frame]  # (K, M, 4, 4)
+        pts = (f[:, :, :3, :3] @ t.local[:, None, :, None])[..., 0] + f[:, :, :3, 3]
+    else:  # many postures: the per-point products stream better than the gathered (K, M, 4, 4) copy
+        pts = np.stack([frames[:, i, :3, :3] @ p + frames[:, i, :3, 3] for i, p in zip(t.frame, t.local)])
+    c = len(t.cap_names)
+    box_c = pts[2 * c:]
+    box_rot = np.stack([frames[:, i, :3, :3] for i in t.box_frame])
+    names, halves, is_hand = t.box_names, t.box_half, t.box_hand
+    margins = np.full(len(names), ROBOT_MARGIN)
+    if held is not None:
+        flange = frames[:, -1]
+        names = (*names, "object")
+        box_c = np.concatenate([box_c, (flange[:, :3, :3] @ held.center + flange[:, :3, 3])[None]])
+        box_rot = np.concatenate([box_rot, (flange[:, :3, :3] @ held.rot)[None]])
+        halves = np.concatenate([halves, np.asarray(held.half, float)[None]])
+        margins = np.append(margins, OBJECT_MARGIN)
+        is_hand = np.append(is_hand, True)
+    return Bodies(cap_names=t.cap_names, cap_p0=pts[:c], cap_p1=pts[c:2 * c], cap_r=t.cap_r,
+                  box_names=names, box_c=box_c, box_rot=box_rot, box_half=halves, box_margin=margins,
+                  box_hand=is_hand)
+
+
+def _bodies_shape_by_shape(model: RobotModel, frames: np.ndarray, hand: str, held: Hold | None) -> Bodies:
+    """`bodies` one shape at a time (the reference of its batched product)."""
     def at(frame_index: int, point: tuple[float, float, float]) -> np.ndarray:
         f = frames[:, frame_index]
         return f[:, :3, :3] @ np.asarray(point, float) + f[:, :3, 3]

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from bus.files import save_npz
 from planner.collision import Scene, bodies, in_collision
@@ -36,6 +37,7 @@ DEG = math.pi / 180.0
 SAMPLE_BOX = np.array([[-120, 120], [-170, 30], [-60, 156], [-185, 185], [-120, 120], [-180, 180]]) * DEG
 WORK_BOX = np.array([[0.15, 0.95], [-0.50, 0.50], [0.0, 0.45]])  # flange x, y, z (m)
 FORMAT = 2  # 2: nodes whose open hand meets the base or the upper arm are dropped too
+NEAR = 24  # neighbours kept per node for the queries' kNN graphs (3 k: a query keeps 77-90 % of the nodes)
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,7 @@ class PostureNetwork:
     model_key: str
     build_s: float = 0.0
     _frames: tuple | None = field(default=None, repr=False, compare=False)  # (model, fk of the nodes)
+    _near: tuple | None = field(default=None, repr=False, compare=False)  # (dist, idx) of `neighbours`
 
     @property
     def size(self) -> int:
@@ -71,8 +74,21 @@ class PostureNetwork:
             self._frames = (model, fk(model, self.nodes))
         return self._frames[1]
 
+    def neighbours(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The NEAR nearest other nodes of each of the network's first nodes, (dist, idx) (N0, NEAR)
+        by distance (scipy cKDTree), computed once per network: planner/search.py takes a query's k
+        nearest valid neighbours from them (N0 = the size when first asked; nodes added later by
+        refinement are not in them). None when two nodes coincide (a node would not be its own
+        nearest: search.py then queries every row itself)."""
+        if self._near is None:
+            n = min(NEAR + 1, len(self.nodes))
+            dist, idx = cKDTree(self.nodes).query(self.nodes, k=n)
+            own = np.array_equal(idx[:, 0], np.arange(len(self.nodes))) and bool((dist[:, 1:2] > 0).all())
+            self._near = (dist[:, 1:], idx[:, 1:]) if own else ()
+        return self._near or None
+
     def copy(self) -> "PostureNetwork":
-        return PostureNetwork(self.nodes.copy(), self.params, self.model_key, self.build_s, self._frames)
+        return PostureNetwork(self.nodes.copy(), self.params, self.model_key, self.build_s, self._frames, self._near)
 
     def add(self, q: np.ndarray) -> None:
         q = np.atleast_2d(q)

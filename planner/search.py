@@ -49,12 +49,54 @@ class Motion:
     start_index: int = -1  # which start posture it leaves from
 
 
-def _graph(x: np.ndarray, k: int, banned: set[tuple[int, int]], ids: np.ndarray) -> sp.csr_matrix:
+def _knn(x: np.ndarray, kk: int, ids: np.ndarray, near: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
+    """`cKDTree(x).query(x, k=kk)` without its first column (each point itself): (dist, idx) (n, kk - 1).
+
+    With `near` (PostureNetwork.neighbours: the NEAR nearest other nodes of the network's first N0
+    nodes), a row of such a node (ids < N0) is taken from them: its nearest among the nodes in x, merged
+    with its nearest among the other points of x (the query's starts and goals, nodes added by
+    refinement; one small tree). That is the query's answer whenever the last one kept is nearer than
+    the node's NEAR-th cached neighbour (every node of x nearer than that is among the cached ones), is
+    not tied with the next candidate and no point of x coincides with the node; every other row (and
+    every row without `near`) is queried on the tree of x itself. The distances are cKDTree's own, so
+    the graph is bit for bit the one of the plain query (tests/planner/test_speed.py)."""
+    n = len(x)
+    ids = np.asarray(ids)
+    cached = np.zeros(n, bool) if near is None or n <= 2 * kk else ids < len(near[0])
+    rows, others = np.nonzero(cached)[0], np.nonzero(~cached)[0]
+    dist, idx = np.empty((n, kk - 1)), np.empty((n, kk - 1), np.intp)
+    todo = others
+    if len(rows):
+        cd, ci = near[0][ids[rows]], near[1][ids[rows]]
+        pos = np.full(len(near[0]), -1, np.intp)
+        pos[ids[rows]] = rows
+        cand_i = pos[ci]  # (r, NEAR): the cached neighbours' rows in x, -1 where not in x
+        cand_d = np.where(cand_i >= 0, cd, np.inf)
+        if len(others):
+            ko = min(kk, len(others))
+            od, oi = cKDTree(x[others]).query(x[rows], k=ko)
+            cand_d = np.concatenate([cand_d, np.reshape(od, (len(rows), ko))], axis=1)
+            cand_i = np.concatenate([cand_i, others[np.reshape(oi, (len(rows), ko))]], axis=1)
+        order = np.argsort(cand_d, axis=1, kind="stable")[:, :kk]
+        top_d = np.take_along_axis(cand_d, order, axis=1)
+        top_i = np.take_along_axis(cand_i, order, axis=1)
+        last = top_d[:, kk - 2]
+        exact = (last < cd[:, -1]) & (last < top_d[:, kk - 1]) & (top_d[:, 0] > 0)
+        dist[rows[exact]], idx[rows[exact]] = top_d[exact, :kk - 1], top_i[exact, :kk - 1]
+        todo = np.sort(np.concatenate([others, rows[~exact]]))
+    if len(todo):
+        d, i = cKDTree(x).query(x[todo], k=kk)
+        dist[todo], idx[todo] = np.reshape(d, (len(todo), kk))[:, 1:], np.reshape(i, (len(todo), kk))[:, 1:]
+    return dist, idx
+
+
+def _graph(x: np.ndarray, k: int, banned: set[tuple[int, int]], ids: np.ndarray,
+           near: tuple[np.ndarray, np.ndarray] | None = None) -> sp.csr_matrix:
     n = len(x)
     kk = min(k + 1, n)
-    dist, idx = cKDTree(x).query(x, k=kk)
+    dist, idx = _knn(x, kk, ids, near)
     rows = np.repeat(np.arange(n), kk - 1)
-    cols, d = idx[:, 1:].ravel(), dist[:, 1:].ravel()
+    cols, d = idx.ravel(), dist.ravel()
     keep = np.isfinite(d) & (cols < n)
     rows, cols, d = rows[keep], cols[keep], d[keep]
     if banned:
@@ -104,7 +146,8 @@ def connect(net: PostureNetwork, c: Constraint, start: np.ndarray, goals: np.nda
     s_map, g_map = np.nonzero(s_ok)[0], np.nonzero(g_ok)[0]
     starts, goals = starts[s_ok], goals[g_ok]
     ns, ng = len(starts), len(goals)
-    net.frames(c.model)  # the nodes' link frames, kept by the network itself for the next queries
+    net.frames(c.model)  # the nodes' link frames and nearest neighbours, kept by the network itself
+    net.neighbours()  # for the next queries (the copy below shares them)
     net = net if learn else net.copy()
     rng = np.random.default_rng(budget.seed)
     valid = c.valid_frames(net.frames(c.model))
@@ -122,7 +165,7 @@ def connect(net: PostureNetwork, c: Constraint, start: np.ndarray, goals: np.nda
         ids = np.concatenate([node_ids, big + np.arange(ns), 2 * big + np.arange(ng)])
         s_local = np.arange(n_nodes, n_nodes + ns)
         goal_local = np.arange(n_nodes + ns, n_nodes + ns + ng)
-        adj = _graph(x, net.params.k, banned, ids)
+        adj = _graph(x, net.params.k, banned, ids, net.neighbours())
         for _ in range(budget.lazy):
             wave = wavefront(adj, goal_local, start=s_local)
             tele["wavefront_reach"] = wave.reach
@@ -167,7 +210,7 @@ def _candidates(net: PostureNetwork, x: np.ndarray, adj: sp.csr_matrix, s: int, 
     half = budget.per_round // 2
     # around a rough path: the wave over all nodes, obstacles ignored
     allx = np.concatenate([net.nodes, start[None], goals])
-    full = _graph(allx, net.params.k, set(), np.arange(len(allx)))
+    full = _graph(allx, net.params.k, set(), np.arange(len(allx)), net.neighbours())
     n = net.size
     rough_wave = wavefront(full, np.arange(n + 1, n + 1 + len(goals)), start=n)
     if rough_wave.reached_start:
