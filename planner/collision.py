@@ -20,6 +20,7 @@ box, exact) with ROBOT_MARGIN; the forearm only against the carried object (the 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -236,6 +237,23 @@ def self_contacts(b: Bodies) -> dict[tuple[str, str], np.ndarray]:
     return out
 
 
+@lru_cache(maxsize=64)
+def _carried_margins(kinds: tuple[str, ...]) -> np.ndarray:
+    """(K, 1) the carried object's margin to each scene box: OBJECT_MARGIN to its supports, else CARRIED_MARGIN."""
+    out = np.where(np.isin(np.array(kinds), SUPPORTS)[:, None], OBJECT_MARGIN, CARRIED_MARGIN)
+    out.flags.writeable = False
+    return out
+
+
+@lru_cache(maxsize=64)
+def _self_pairs(box_names: tuple[str, ...], cap_names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The SELF_PAIRS present as (box index, capsule index) arrays."""
+    pairs = [(box_names.index(x), cap_names.index(y)) for x, y in SELF_PAIRS if x in box_names and y in cap_names]
+    i, j = np.array(pairs, np.intp).reshape(-1, 2).T
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
+
+
 def in_collision(scene: Scene, b: Bodies) -> np.ndarray:
     """(M,) True where any shape overlaps any scene box, or the hand or the carried object meets the
     arm: membership of P_O. The same tests as `contacts` and `self_contacts` (which name the shapes
@@ -248,26 +266,25 @@ def in_collision(scene: Scene, b: Bodies) -> np.ndarray:
                                   scene.lo, scene.hi, ROBOT_MARGIN)
         hit |= caps.reshape(c, m, -1).any(axis=(0, 2))
         robot = np.nonzero(b.box_margin != OBJECT_MARGIN)[0]
-        for margin in np.unique(b.box_margin[robot]):  # one call per margin (all ROBOT_MARGIN today)
+        for margin in sorted(set(b.box_margin[robot].tolist())):  # one call per margin (all ROBOT_MARGIN today)
             use = robot[b.box_margin[robot] == margin]
             half = np.repeat(b.box_half[use], m, axis=0)
             boxes = obbs_hit_boxes(b.box_c[use].reshape(-1, 3), b.box_rot[use].reshape(-1, 3, 3), half,
                                    scene.lo, scene.hi, float(margin))
             hit |= boxes.reshape(len(use), m, -1).any(axis=(0, 2))
-        support = np.isin(np.array(scene.kinds), SUPPORTS)[:, None]
         for i in np.nonzero(b.box_margin == OBJECT_MARGIN)[0]:  # the carried object (see `contacts`)
-            mg = np.where(support, OBJECT_MARGIN, CARRIED_MARGIN)
+            mg = _carried_margins(scene.kinds)
             hit |= obbs_hit_boxes(b.box_c[i], b.box_rot[i], b.box_half[i], scene.lo - mg, scene.hi + mg, 0.0).any(axis=1)
-    pairs = [(b.box_names.index(x), b.cap_names.index(y)) for x, y in SELF_PAIRS
-             if x in b.box_names and y in b.cap_names]
-    if pairs:
-        i, j = np.array(pairs).T
+    i, j = _self_pairs(b.box_names, b.cap_names)
+    if len(i):
         p0, p1 = b.cap_p0[j].reshape(-1, 3), b.cap_p1[j].reshape(-1, 3)
         r = np.repeat(b.cap_r[j], m)
         c, half = b.box_c[i].reshape(-1, 3), np.repeat(b.box_half[i], m, axis=0)
         d = p1 - p0
         t = np.clip(np.einsum("mi,mi->m", c - p0, d) / np.maximum(np.einsum("mi,mi->m", d, d), 1e-12), 0.0, 1.0)
-        far = np.linalg.norm(c - (p0 + t[:, None] * d), axis=1) > r + np.linalg.norm(half, axis=1) + ROBOT_MARGIN
+        # each box's |half| once, repeated: row for row the norm of the repeated half sizes
+        far = (np.linalg.norm(c - (p0 + t[:, None] * d), axis=1)
+               > r + np.repeat(np.linalg.norm(b.box_half[i], axis=1), m) + ROBOT_MARGIN)
         near = np.nonzero(~far)[0]
         if near.size:
             self_hit = capsules_hit_obbs(p0[near], p1[near], r[near] + ROBOT_MARGIN, c[near],

@@ -33,10 +33,23 @@ def _axis_rotations(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
     return np.eye(3) + s * k + (1.0 - c) * (k @ k)
 
 
+_TABLES: dict[int, tuple] = {}
+
+
 def _joint_tables(model: RobotModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per joint: the cross-product matrix K of its axis (J, 3, 3), K @ K, and its origin (J, 3)."""
+    """Per joint: the cross-product matrix K of its axis (J, 3, 3), K @ K, and its origin (J, 3); made
+    once per model (the planner calls `fk` thousands of times per act, most with a few postures)."""
+    got = _TABLES.get(id(model))
+    if got is not None and got[0] is model:
+        return got[1]
     k = np.array([[[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]] for x, y, z in (j.axis for j in model.joints)])
-    return k, k @ k, np.array([j.origin for j in model.joints], float)
+    tables = (k, k @ k, np.array([j.origin for j in model.joints], float))
+    for a in tables:
+        a.flags.writeable = False
+    if len(_TABLES) > 64:  # models made in a loop (tests): keep the cache small
+        _TABLES.clear()
+    _TABLES[id(model)] = (model, tables)
+    return tables
 
 
 def fk(model: RobotModel, q: np.ndarray) -> np.ndarray:

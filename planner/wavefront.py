@@ -71,13 +71,15 @@ def wavefront(adj: sp.spmatrix, goals: np.ndarray, start: int | np.ndarray | Non
     mant[goals] = 1.0
     frontier = goals
     t = 0
-    pattern = adj.astype(bool).astype(np.int8)
+    f = np.zeros((n, 2))
     while frontier.size and not (starts is not None and (step[starts] >= 0).any()):
         t += 1
-        f = np.zeros(n)
-        f[frontier] = mant[frontier]
-        contrib = adj @ f  # sum_j w(i, j) v_j(t-1); only frontier nodes are non-zero
-        touch = pattern @ (step == t - 1).astype(np.int8)
+        f[:] = 0.0
+        f[frontier, 0] = mant[frontier]
+        f[frontier, 1] = 1.0  # the frontier: the nodes activated at t - 1
+        both = adj @ f  # one pass over the matrix for both columns (each the sum its matvec makes)
+        contrib = both[:, 0]  # sum_j w(i, j) v_j(t-1); only frontier nodes are non-zero
+        touch = both[:, 1]  # > 0 exactly where an (i, j) entry meets the frontier: every w > 0
         new = np.nonzero((touch > 0) & (step < 0))[0]
         if new.size == 0:
             break
