@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from planner.collision import scene_from
-from planner.constraint import Constraint, first_invalid, paths_valid
+from planner.constraint import Constraint, first_invalid, paths_valid_each, valid_each
 from planner.errors import PlannerInputError
 from planner.goals import PostureSet, grasp_holds, offset_paths, posture_sets
 from planner.grasp import APPROACH, LIFT, UP, approach_direction, check_grip, flange_rotations
@@ -166,12 +166,13 @@ def prepare_act(model: RobotModel, ws: Workspace, grip: str, primitive: str, goa
     grasps = posture_sets(model, grip, x1, holds, rots, carry)
     families = []
     paths = _offsets(model, grip, grasps)
-    for ps, (back, ok1, up, ok2) in zip(grasps, paths):
-        if len(ps.q) == 0:
-            continue
-        cand = np.nonzero(ok1 & ok2)[0]  # the checks batched over every candidate (constraint.paths_valid)
-        fine = c_reach.valid(back[cand, -1]) & paths_valid(c_open, back[cand]) & paths_valid(carry(ps.held), up[cand])
-        keep = cand[fine]
+    # the checks batched over every candidate of every set (constraint.paths_valid_each: the same answers)
+    sets = [(ps, back, up, np.nonzero(ok1 & ok2)[0]) for ps, (back, ok1, up, ok2) in zip(grasps, paths) if len(ps.q)]
+    at_grasp = valid_each([c_reach] * len(sets), [back[cand, -1] for _, back, _, cand in sets])
+    backs = paths_valid_each([c_open] * len(sets), [back[cand] for _, back, _, cand in sets])
+    lifts = paths_valid_each([carry(ps.held) for ps, *_ in sets], [up[cand] for _, _, up, cand in sets])
+    for (ps, back, up, cand), f1, f2, f3 in zip(sets, at_grasp, backs, lifts):
+        keep = cand[f1 & f2 & f3]
         if len(keep):
             families.append(Family(ps, back[keep][:, ::-1], up[keep]))
     tele["grasp_postures"] = int(sum(len(f.approaches) for f in families))
@@ -225,22 +226,34 @@ def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: lis
     flat_rots = np.concatenate([place_rots for _ in families])
     all_sets = posture_sets(model, grip, target, flat_holds, flat_rots, carry)  # one batched IK
     all_paths = _offsets(model, grip, all_sets)  # place -> retreat, place -> pre-place
+    # every set's checks in one batched test per stage (constraint.paths_valid_each / valid_each: the
+    # same answers as one call per set): lowering first, the retreat only where it passed, then the
+    # hand opening at the place, which sweeps its fingers out (robot.py "opening-<grip>")
+    c_carries = [carry(fam.grasp.held) for fam in families]
+    jobs = [(k, n, s, up, back, np.nonzero(ok1 & ok2)[0])
+            for k, (s, (back, ok2, up, ok1)) in enumerate(zip(all_sets, all_paths))
+            for n in (k // len(place_rots),) if len(s.q)]
+    lowering_all = paths_valid_each([c_carries[n] for _, n, *_ in jobs], [up[cand] for *_, up, _, cand in jobs])
+    retreat_all = paths_valid_each([c_open] * len(jobs),
+                                   [back[cand[low]] for (*_, back, cand), low in zip(jobs, lowering_all)])
+    placed_all = [cand[low][ret] for (*_, cand), low, ret in zip(jobs, lowering_all, retreat_all)]
+    free_all = valid_each([c_opening] * len(jobs), [up[placed, 0] for (*_, up, _, _), placed in zip(jobs, placed_all)])
+    checked = {k: (low, ret, free) for (k, *_), low, ret, free in zip(jobs, lowering_all, retreat_all, free_all)}
     for n, fam in enumerate(families):
-        c_carry = carry(fam.grasp.held)
+        c_carry = c_carries[n]
         sets = all_sets[n * len(place_rots):(n + 1) * len(place_rots)]
         lowers, retreats = [], []
-        for s, (back, ok2, up, ok1) in zip(sets, all_paths[n * len(place_rots):(n + 1) * len(place_rots)]):
+        for k, (s, (back, ok2, up, ok1)) in enumerate(zip(sets, all_paths[n * len(place_rots):(n + 1) * len(place_rots)]),
+                                                      start=n * len(place_rots)):
             solved += s.solved
             if len(s.q) == 0:
                 rejects.append((s, None))
                 continue
-            cand = np.nonzero(ok1 & ok2)[0]  # lowering checked first, the retreat only where it passed
-            lowering = paths_valid(c_carry, up[cand])
+            cand = np.nonzero(ok1 & ok2)[0]
+            lowering, passed, free = checked[k]
             retreat = np.zeros(len(cand), bool)
-            retreat[lowering] = paths_valid(c_open, back[cand[lowering]])
+            retreat[lowering] = passed
             placed = cand[lowering & retreat]
-            # the hand opening at the place sweeps its fingers out (robot.py "opening-<grip>")
-            free = c_opening.valid(up[placed, 0]) if len(placed) else np.zeros(0, bool)
             rejects.append((s, (c_carry, up[cand[~lowering]], cand[~lowering],
                                 back[cand[lowering & ~retreat]], cand[lowering & ~retreat],
                                 up[placed[~free], 0], placed[~free])))

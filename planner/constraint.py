@@ -9,11 +9,11 @@ the farthest any robot point, hand and held object included, lies from joint i's
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from planner.collision import Scene, bodies, contacts, first_contact, in_collision, self_contacts
+from planner.collision import Bodies, Scene, bodies, contacts, first_contact, in_collision, self_contacts
 from planner.grasp import Hold
 from planner.kinematics import fk
 from planner.primitive import check_primitive, compatible
@@ -74,6 +74,97 @@ def _reason(c: Constraint, scene: Scene, hits: dict, selfs: dict, fits: np.ndarr
         side = "below" if c.primitive == "AT" else "above"
         return f"{c.primitive} needs the {'arm and hand above' if c.primitive == 'AT' else 'hand below'} the bar, a part is {side} it over the bridge"
     return "valid"
+
+
+def _batch_key(c: Constraint) -> tuple:
+    """Constraints with the same key differ at most in where the object sits in the hand: one test."""
+    half = None if c.held is None else np.asarray(c.held.half, float).tobytes()
+    return id(c.model), id(c.scene), c.hand, c.primitive, c.held is None, half
+
+
+def _concat_bodies(parts: list[Bodies]) -> Bodies:
+    """Bodies of the same shapes for several sets of postures, as one set (postures in order)."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    return replace(first, cap_p0=np.concatenate([b.cap_p0 for b in parts], axis=1),
+                   cap_p1=np.concatenate([b.cap_p1 for b in parts], axis=1),
+                   box_c=np.concatenate([b.box_c for b in parts], axis=1),
+                   box_rot=np.concatenate([b.box_rot for b in parts], axis=1))
+
+
+def valid_each(cs: list[Constraint], qs: list[np.ndarray], chunk: int = 4096) -> list[np.ndarray]:
+    """`[c.valid(q) for c, q in zip(cs, qs)]` in as few vectorised tests as the constraints allow: the
+    postures of every group of constraints that differ only in the hold (the same model, scene object,
+    hand state, primitive and object size: one grasp or place set per hand orientation) are tested
+    together, each posture's shapes from `bodies` with its own constraint's hold. Every test is element-
+    wise per posture (forward kinematics, shapes, overlaps), so each answer is bit for bit the one call
+    per constraint gives (tests/planner/test_speed.py); the planner makes ~50 such calls per act, and
+    each costs ~0.3 ms of NumPy call overhead whatever its size."""
+    qs = [np.atleast_2d(np.asarray(q, float)) for q in qs]
+    out: list = [None] * len(cs)
+    groups: dict[tuple, list[int]] = {}
+    for i, c in enumerate(cs):
+        groups.setdefault(_batch_key(c), []).append(i)
+    for members in groups.values():
+        c0 = cs[members[0]]
+        sizes = [len(qs[i]) for i in members]
+        total = sum(sizes)
+        if total == 0:
+            for i in members:
+                out[i] = np.zeros(0, bool)
+            continue
+        q = np.concatenate([qs[i] for i in members])
+        owner = np.repeat(np.arange(len(members)), sizes)
+        res = np.empty(total, bool)
+        for a in range(0, total, chunk):
+            z = slice(a, min(a + chunk, total))
+            frames = fk(c0.model, q[z])
+            who = owner[z]
+            cut = np.flatnonzero(np.diff(who)) + 1
+            parts = [bodies(c0.model, f, c0.hand, cs[members[w[0]]].held)
+                     for f, w in zip(np.split(frames, cut), np.split(who, cut))]
+            b = _concat_bodies(parts)
+            res[z] = ~in_collision(c0.scene, b) & compatible(c0.scene, b, c0.primitive)
+        for i, r in zip(members, np.split(res, np.cumsum(sizes)[:-1])):
+            out[i] = r
+    return out
+
+
+def owners_valid_each(cs: list[Constraint], jobs: list[tuple[np.ndarray, np.ndarray, int]],
+                      stride: int = 8) -> list[np.ndarray]:
+    """`[owners_valid(c, points, owner, n) for c, (points, owner, n) in zip(cs, jobs)]`, with the coarse
+    and the fine pass of every job in one `valid_each` call each (each owner's answer depends on its own
+    postures only: the same answers)."""
+    oks = [np.ones(n, bool) for _, _, n in jobs]
+    coarse_idx = []
+    for points, _, _ in jobs:
+        coarse = np.zeros(len(points), bool)
+        coarse[::stride] = True
+        coarse_idx.append((coarse, np.nonzero(coarse)[0]))
+    first = valid_each(cs, [p[f] for (p, _, _), (_, f) in zip(jobs, coarse_idx)])
+    rests = []
+    for (points, owner, _), ok, (coarse, f), v in zip(jobs, oks, coarse_idx, first):
+        if len(points):
+            ok[owner[f[~v]]] = False
+            rests.append(np.nonzero(~coarse & ok[owner])[0])
+        else:
+            rests.append(np.zeros(0, np.intp))
+    second = valid_each(cs, [p[r] for (p, _, _), r in zip(jobs, rests)])
+    for (_, owner, _), ok, r, v in zip(jobs, oks, rests, second):
+        if len(r):
+            ok[owner[r[~v]]] = False
+    return oks
+
+
+def paths_valid_each(cs: list[Constraint], paths: list[np.ndarray], step: float = DENSE_STEP) -> list[np.ndarray]:
+    """`[paths_valid(c, p) for c, p in zip(cs, paths)]` in two vectorised tests (`owners_valid_each`)."""
+    jobs = []
+    for p in paths:
+        p = np.asarray(p, float)
+        points, owner = dense_paths(p, step)
+        jobs.append((points, owner, len(p)))
+    return owners_valid_each(cs, jobs)
 
 
 def owners_valid(c: Constraint, points: np.ndarray, owner: np.ndarray, n: int, stride: int = 8) -> np.ndarray:

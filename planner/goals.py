@@ -15,7 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
-from planner.constraint import Constraint
+from planner.constraint import Constraint, valid_each
 from planner.grasp import Hold, flange_pose, flange_rotations, hold
 from planner.ik import IKParams, closed_form, seeds_for, solve, spherical_wrist, unique
 from planner.kinematics import fk
@@ -82,11 +82,11 @@ def posture_sets(model: RobotModel, grip: str, center: np.ndarray, holds: list[H
     the postures valid under constraint_for(hold)."""
     poses = np.array([flange_pose(center, r, h) for r, h in zip(rots, holds)])
     sols = _flange_sets(model, poses, seeds_for(center), params)
+    cs: list[Constraint] = [constraint_for(h) for h in holds]
+    oks = valid_each(cs, sols)  # every orientation's postures in one test where the holds allow
     out = []
-    for r, h, qs in zip(rots, holds, sols):
-        c: Constraint = constraint_for(h)
+    for r, h, qs, c, ok in zip(rots, holds, sols, cs, oks):
         if len(qs):
-            ok = c.valid(qs)
             out.append(PostureSet(qs[ok], r, h, len(qs), qs[~ok][:8], c))
         else:
             out.append(PostureSet(qs, r, h, 0, qs, c))
