@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from planner import collision
+from planner import collision, network
 from planner.act import prepare_act
 from planner.constraint import first_invalid, interpolate, motion_valid, paths_valid
 from planner.geometry import point_box_distance2, segment_box_distance2
@@ -206,3 +206,113 @@ def test_the_network_keeps_its_nodes_frames(model, net):
     extra = net.nodes[:5] + 0.01
     grown.add(extra)
     assert np.array_equal(grown.frames(model), fk(model, grown.nodes)) and net.frames(model) is frames
+
+
+# ---- the whole act cold, third round (issue 15, item 4): each fast path against its plain form, bit for bit
+
+
+def _acts(model):
+    """The default scene's two paper acts, prepared: their reach, open-hand and carry constraints."""
+    out = []
+    for grip, prim, goal in (("PG", "AT", "high"), ("FG", "BT", "low")):
+        p = prepare_act(model, WS, grip, prim, goal)
+        out.append((p, [p.c_reach, p.c_open, *(p.carry(pp.family.grasp.held) for pp in p.plans[:2])]))
+    return out
+
+
+def _postures(model, net, prepared, rng):
+    """Network nodes, random postures and postures near the act's place paths (near contacts)."""
+    lowers = prepared.plans[0].lowers.reshape(-1, 6)
+    near = np.clip(np.repeat(lowers, 20, axis=0) + rng.normal(0.0, 0.05, (20 * len(lowers), 6)), model.lower, model.upper)
+    return [net.nodes, rng.uniform(model.lower, model.upper, (5000, 6)), near, net.nodes[:7]]
+
+
+def test_overlap_broad_phase_is_the_all_of_the_three_axes():
+    from planner.geometry import _overlap
+
+    rng = np.random.default_rng(10)
+    c, e = rng.uniform(-1, 1, (500, 3)), rng.uniform(0, 0.3, (500, 3))
+    bc, be = rng.uniform(-1, 1, (9, 3)), rng.uniform(0, 0.3, (9, 3))
+    want = np.all(np.abs(c[:, None, :] - bc[None]) <= e[:, None, :] + be[None] + 1e-12, axis=-1)
+    got = _overlap(np.abs(c[:, 0, None] - bc[None, :, 0]) <= (e[:, 0, None] + be[None, :, 0]) + 1e-12,
+                   lambda i: np.abs(c[:, i, None] - bc[None, :, i]) <= (e[:, i, None] + be[None, :, i]) + 1e-12)
+    assert np.array_equal(got, want) and want.any() and not want.all()
+
+
+def test_bodies_from_shape_tables_are_the_shapes_one_by_one(model, prepared):
+    from dataclasses import fields
+
+    rng = np.random.default_rng(11)
+    held = prepared.plans[0].family.grasp.held
+    for m in (1, 7, collision.BATCHED_BODIES + 100):  # both of `bodies`' ways
+        frames = fk(model, rng.uniform(model.lower, model.upper, (m, 6)))
+        for hand in ("open", "closed", "opening-FG"):
+            for h in (None, held):
+                a, b = collision.bodies(model, frames, hand, h), collision._bodies_shape_by_shape(model, frames, hand, h)
+                for f in fields(a):
+                    x, y = getattr(a, f.name), getattr(b, f.name)
+                    assert (x == y) if isinstance(x, tuple) else (np.array_equal(x, y) and x.dtype == y.dtype), f.name
+
+
+def test_compatible_tests_exactly_what_every_probe_point_says(model, net):
+    from planner.primitive import _compatible_all_points, compatible
+
+    rng = np.random.default_rng(12)
+    for prepared, cs in _acts(model):
+        for c in cs[2:]:  # the carry constraints hold the primitive
+            for q in _postures(model, net, prepared, rng):
+                b = collision.bodies(model, fk(model, q), c.hand, c.held)
+                want = _compatible_all_points(c.scene, b, c.primitive)
+                assert np.array_equal(compatible(c.scene, b, c.primitive), want)
+        b = collision.bodies(model, fk(model, net.nodes), cs[2].hand, cs[2].held)
+        fits = compatible(cs[2].scene, b, cs[2].primitive)
+        assert fits.any() and not fits.all()  # both answers occur over the network
+
+
+def test_valid_each_answers_what_one_call_per_constraint_answers(model, net):
+    from planner.constraint import owners_valid, owners_valid_each, paths_valid, paths_valid_each, valid_each
+
+    rng = np.random.default_rng(13)
+    for prepared, cs in _acts(model):
+        qs = _postures(model, net, prepared, rng)
+        many = [c for c in cs for _ in qs]  # several holds in one group, other constraints beside them
+        got = valid_each(many, qs * len(cs), chunk=1000)  # chunks cut across the constraints' postures
+        want = [c.valid(q) for c, q in zip(many, qs * len(cs))]
+        assert all(np.array_equal(g, w) for g, w in zip(got, want))
+        assert any(w.any() and not w.all() for w in want)
+        assert [len(v) for v in valid_each(cs[:2], [np.zeros((0, 6)), qs[3]])] == [0, 7]
+        paths = [p.lowers for p in prepared.plans[:2]]
+        noisy = [np.clip(p + rng.normal(0.0, 0.2, p.shape), model.lower, model.upper) for p in paths]
+        pc = [cs[2], cs[-1], cs[2], cs[1]]
+        pp = [paths[0], paths[-1], noisy[0], noisy[-1][:0]]
+        assert all(np.array_equal(g, paths_valid(c, p)) for g, c, p in zip(paths_valid_each(pc, pp), pc, pp))
+        q = qs[2]
+        owner = np.sort(rng.integers(0, 30, len(q)))
+        jobs = [(q, owner, 31), (q[:0], owner[:0], 2), (q[::2], owner[::2], 31)]
+        for g, (pts, own, n), c in zip(owners_valid_each(cs[1:4], jobs), jobs, cs[1:4]):
+            assert np.array_equal(g, owners_valid(c, pts, own, n))
+
+
+def test_knn_graph_from_the_networks_neighbours_is_the_plain_graph(model, net):
+    from planner.search import _graph
+
+    rng = np.random.default_rng(14)
+    near = net.neighbours()
+    big = 1 << 40
+    assert near is not None and near[0].shape == (net.size, network.NEAR)
+    for prepared, cs in _acts(model):
+        for c in cs:
+            valid = c.valid_frames(net.frames(model))
+            ids = np.nonzero(valid)[0]
+            starts = prepared.plans[0].family.lifts[:, -1]
+            goals = np.concatenate([prepared.plans[0].lowers[:, 0], net.nodes[ids[:1]]])  # a goal on a node
+            added = rng.uniform(model.lower, model.upper, (50, 6))  # nodes refinement added (ids >= N0)
+            for extra, extra_ids in ((np.zeros((0, 6)), np.zeros(0, int)), (added, net.size + np.arange(50))):
+                x = np.concatenate([net.nodes[ids], extra, starts, goals])
+                gid = np.concatenate([ids, extra_ids, big + np.arange(len(starts)), 2 * big + np.arange(len(goals))])
+                banned = {(int(gid[0]), int(gid[5]))}
+                a, b = _graph(x, net.params.k, banned, gid, near), _graph(x, net.params.k, banned, gid)
+                assert a.shape == b.shape and np.array_equal(a.indptr, b.indptr)
+                assert np.array_equal(a.indices, b.indices) and np.array_equal(a.data, b.data)
+    tiny = network.PostureNetwork(np.repeat(net.nodes[:5], 2, axis=0), net.params, net.model_key)
+    assert tiny.neighbours() is None  # coinciding nodes: every row is queried
