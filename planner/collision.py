@@ -19,7 +19,7 @@ box, exact) with ROBOT_MARGIN; the forearm only against the carried object (the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -156,14 +156,22 @@ def bodies(model: RobotModel, frames: np.ndarray, hand: str, held: Hold | None) 
     if held is not None:
         flange = frames[:, -1]
         names = (*names, "object")
-        box_c = np.concatenate([box_c, (flange[:, :3, :3] @ held.center + flange[:, :3, 3])[None]])
-        box_rot = np.concatenate([box_rot, (flange[:, :3, :3] @ held.rot)[None]])
+        box_c = np.concatenate([box_c, _object_centre(flange, held)[None]])
+        box_rot = np.concatenate([box_rot, _object_rot(flange, held)[None]])
         halves = np.concatenate([halves, np.asarray(held.half, float)[None]])
         margins = np.append(margins, OBJECT_MARGIN)
         is_hand = np.append(is_hand, True)
     return Bodies(cap_names=t.cap_names, cap_p0=pts[:c], cap_p1=pts[c:2 * c], cap_r=t.cap_r,
                   box_names=names, box_c=box_c, box_rot=box_rot, box_half=halves, box_margin=margins,
                   box_hand=is_hand)
+
+
+def _object_centre(flange: np.ndarray, held: Hold) -> np.ndarray:
+    return flange[:, :3, :3] @ held.center + flange[:, :3, 3]
+
+
+def _object_rot(flange: np.ndarray, held: Hold) -> np.ndarray:
+    return flange[:, :3, :3] @ held.rot
 
 
 def _bodies_shape_by_shape(model: RobotModel, frames: np.ndarray, hand: str, held: Hold | None) -> Bodies:
@@ -254,6 +262,50 @@ def _self_pairs(box_names: tuple[str, ...], cap_names: tuple[str, ...]) -> tuple
     return i, j
 
 
+def _cap_hits(b: Bodies, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(M, K): any arm capsule of posture m overlaps box k (ROBOT_MARGIN), all capsules in one call."""
+    m, c = b.cap_p0.shape[1], len(b.cap_names)
+    caps = capsules_hit_boxes(b.cap_p0.reshape(-1, 3), b.cap_p1.reshape(-1, 3), np.repeat(b.cap_r, m),
+                              lo, hi, ROBOT_MARGIN)
+    return caps.reshape(c, m, -1).any(axis=0)
+
+
+def _box_hits(b: Bodies, use: np.ndarray, lo: np.ndarray, hi: np.ndarray, margin: float) -> np.ndarray:
+    """(U, M, K): robot box use[u] of posture m overlaps box k, the boxes stacked into one call."""
+    m = b.cap_p0.shape[1]
+    half = np.repeat(b.box_half[use], m, axis=0)
+    boxes = obbs_hit_boxes(b.box_c[use].reshape(-1, 3), b.box_rot[use].reshape(-1, 3, 3), half, lo, hi, margin)
+    return boxes.reshape(len(use), m, -1)
+
+
+def _object_hits(b: Bodies, i: int, scene: Scene) -> np.ndarray:
+    """(M,): the carried object (box i) overlaps a scene box (see `contacts`)."""
+    mg = _carried_margins(scene.kinds)
+    return obbs_hit_boxes(b.box_c[i], b.box_rot[i], b.box_half[i], scene.lo - mg, scene.hi + mg, 0.0).any(axis=1)
+
+
+def _self_hits(b: Bodies, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """(P, M): robot box i[p] meets arm capsule j[p] (ROBOT_MARGIN), exact, the pairs in one call."""
+    m = b.cap_p0.shape[1]
+    out = np.zeros(len(i) * m, bool)
+    if len(i) == 0:
+        return out.reshape(0, m)
+    p0, p1 = b.cap_p0[j].reshape(-1, 3), b.cap_p1[j].reshape(-1, 3)
+    r = np.repeat(b.cap_r[j], m)
+    c, half = b.box_c[i].reshape(-1, 3), np.repeat(b.box_half[i], m, axis=0)
+    d = p1 - p0
+    t = np.clip(np.einsum("mi,mi->m", c - p0, d) / np.maximum(np.einsum("mi,mi->m", d, d), 1e-12), 0.0, 1.0)
+    # cheap exact rejection: the box's bounding sphere (each box's |half| once, repeated: row for row
+    # the norm of the repeated half sizes) is farther than the radius from the segment
+    far = (np.linalg.norm(c - (p0 + t[:, None] * d), axis=1)
+           > r + np.repeat(np.linalg.norm(b.box_half[i], axis=1), m) + ROBOT_MARGIN)
+    near = np.nonzero(~far)[0]
+    if near.size:
+        out[near] = capsules_hit_obbs(p0[near], p1[near], r[near] + ROBOT_MARGIN, c[near],
+                                      b.box_rot[i].reshape(-1, 3, 3)[near], half[near])
+    return out.reshape(len(i), m)
+
+
 def in_collision(scene: Scene, b: Bodies) -> np.ndarray:
     """(M,) True where any shape overlaps any scene box, or the hand or the carried object meets the
     arm: membership of P_O. The same tests as `contacts` and `self_contacts` (which name the shapes
@@ -261,36 +313,105 @@ def in_collision(scene: Scene, b: Bodies) -> np.ndarray:
     m = b.cap_p0.shape[1]
     hit = np.zeros(m, bool)
     if scene.lo.shape[0]:
-        c = len(b.cap_names)
-        caps = capsules_hit_boxes(b.cap_p0.reshape(-1, 3), b.cap_p1.reshape(-1, 3), np.repeat(b.cap_r, m),
-                                  scene.lo, scene.hi, ROBOT_MARGIN)
-        hit |= caps.reshape(c, m, -1).any(axis=(0, 2))
+        hit |= _cap_hits(b, scene.lo, scene.hi).any(axis=1)
         robot = np.nonzero(b.box_margin != OBJECT_MARGIN)[0]
         for margin in sorted(set(b.box_margin[robot].tolist())):  # one call per margin (all ROBOT_MARGIN today)
             use = robot[b.box_margin[robot] == margin]
-            half = np.repeat(b.box_half[use], m, axis=0)
-            boxes = obbs_hit_boxes(b.box_c[use].reshape(-1, 3), b.box_rot[use].reshape(-1, 3, 3), half,
-                                   scene.lo, scene.hi, float(margin))
-            hit |= boxes.reshape(len(use), m, -1).any(axis=(0, 2))
+            hit |= _box_hits(b, use, scene.lo, scene.hi, float(margin)).any(axis=(0, 2))
         for i in np.nonzero(b.box_margin == OBJECT_MARGIN)[0]:  # the carried object (see `contacts`)
-            mg = _carried_margins(scene.kinds)
-            hit |= obbs_hit_boxes(b.box_c[i], b.box_rot[i], b.box_half[i], scene.lo - mg, scene.hi + mg, 0.0).any(axis=1)
+            hit |= _object_hits(b, int(i), scene)
     i, j = _self_pairs(b.box_names, b.cap_names)
     if len(i):
-        p0, p1 = b.cap_p0[j].reshape(-1, 3), b.cap_p1[j].reshape(-1, 3)
-        r = np.repeat(b.cap_r[j], m)
-        c, half = b.box_c[i].reshape(-1, 3), np.repeat(b.box_half[i], m, axis=0)
-        d = p1 - p0
-        t = np.clip(np.einsum("mi,mi->m", c - p0, d) / np.maximum(np.einsum("mi,mi->m", d, d), 1e-12), 0.0, 1.0)
-        # each box's |half| once, repeated: row for row the norm of the repeated half sizes
-        far = (np.linalg.norm(c - (p0 + t[:, None] * d), axis=1)
-               > r + np.repeat(np.linalg.norm(b.box_half[i], axis=1), m) + ROBOT_MARGIN)
-        near = np.nonzero(~far)[0]
-        if near.size:
-            self_hit = capsules_hit_obbs(p0[near], p1[near], r[near] + ROBOT_MARGIN, c[near],
-                                         b.box_rot[i].reshape(-1, 3, 3)[near], half[near])
-            hit[near[self_hit] % m] = True
+        hit |= _self_hits(b, i, j).any(axis=0)
     return hit
+
+
+class NodeMasks:
+    """What the network's nodes (link frames `frames` (N, 7, 4, 4)) hit, memoised per robot shape and
+    scene box: the arm capsules against box k, robot box s (a LinkBox of the model) against box k, s
+    against the arm's capsule c. A query's P_O over the nodes (planner/search.py) is the union of these,
+    of the carried object's tests (its hold differs per query: never memoised) and of the primitive's;
+    the reach and the transport of an act test the same obstacles, acts in one scene the same shapes,
+    and every act the same table. Each entry is the test `in_collision` makes of those shapes, so the
+    union is bit for bit its answer (tests/planner/test_speed.py). At most LIMIT entries (N bools each)
+    are kept, the least recently used dropped first."""
+
+    LIMIT = 4096  # entries of N bools: 12 MB for 3000 nodes
+
+    def __init__(self, model: RobotModel, frames: np.ndarray):
+        self.model, self.frames = model, frames
+        self._memo: dict = {}
+        self._bodies: dict = {}
+
+    def _get(self, key):
+        got = self._memo.pop(key, None)
+        if got is not None:
+            self._memo[key] = got  # most recently used last
+        return got
+
+    def _put(self, key, value: np.ndarray) -> None:
+        self._memo[key] = value
+        while len(self._memo) > self.LIMIT:
+            self._memo.pop(next(iter(self._memo)))
+
+    def bodies(self, hand: str, held: Hold | None) -> Bodies:
+        """The nodes' shapes: the arm and hand once per hand state, the held object added per call."""
+        b = self._bodies.get(hand)
+        if b is None:
+            b = self._bodies[hand] = bodies(self.model, self.frames, hand, None)
+        if held is None:
+            return b
+        flange = self.frames[:, -1]
+        return replace(b, box_names=(*b.box_names, "object"),
+                       box_c=np.concatenate([b.box_c, _object_centre(flange, held)[None]]),
+                       box_rot=np.concatenate([b.box_rot, _object_rot(flange, held)[None]]),
+                       box_half=np.concatenate([b.box_half, np.asarray(held.half, float)[None]]),
+                       box_margin=np.append(b.box_margin, OBJECT_MARGIN), box_hand=np.append(b.box_hand, True))
+
+    def in_collision(self, scene: Scene, b: Bodies, hand: str) -> np.ndarray:
+        """`in_collision(scene, b)` for the nodes' bodies `b` (from `bodies(hand, ...)`), from the memo."""
+        m = len(self.frames)
+        hit = np.zeros(m, bool)
+        shapes = (*self.model.boxes, *self.model.hand_boxes(hand))
+        keys = [(lo.tobytes(), hi.tobytes()) for lo, hi in zip(scene.lo, scene.hi)]
+        if keys:
+            hit |= self._union(("caps",), keys, lambda miss: _cap_hits(b, scene.lo[miss], scene.hi[miss]))
+            for i, shape in enumerate(shapes):
+                margin = float(b.box_margin[i])
+                hit |= self._union(("box", shape, margin), keys,
+                                   lambda miss, i=i, margin=margin: _box_hits(b, np.array([i]), scene.lo[miss],
+                                                                              scene.hi[miss], margin)[0])
+            for i in np.nonzero(b.box_margin == OBJECT_MARGIN)[0]:
+                hit |= _object_hits(b, int(i), scene)
+        si, sj = _self_pairs(b.box_names, b.cap_names)
+        held_pairs = []
+        for i, j in zip(si, sj):
+            if i >= len(shapes):  # the carried object against the arm: its hold differs per query
+                held_pairs.append((i, j))
+                continue
+            key = ("self", shapes[i], b.cap_names[j])
+            got = self._get(key)
+            if got is None:
+                got = _self_hits(b, np.array([i]), np.array([j]))[0]
+                self._put(key, got)
+            hit |= got
+        if held_pairs:
+            i, j = np.array(held_pairs).T
+            hit |= _self_hits(b, i, j).any(axis=0)
+        return hit
+
+    def _union(self, prefix: tuple, keys: list, compute) -> np.ndarray:
+        """OR over the scene boxes `keys` of the memoised (N,) hits of one shape; the missing boxes are
+        computed in one call (`compute(missing box indices)` -> (N, len(missing)))."""
+        cols = [self._get((*prefix, *k)) for k in keys]
+        miss = [n for n, col in enumerate(cols) if col is None]
+        if miss:
+            fresh = compute(np.array(miss))
+            for n, col in zip(miss, fresh.T):
+                col = np.ascontiguousarray(col)
+                self._put((*prefix, *keys[n]), col)
+                cols[n] = col
+        return np.logical_or.reduce(cols)
 
 
 def first_contact(scene: Scene, b: Bodies | None, index: int, hits: dict | None = None,

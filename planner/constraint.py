@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from planner.collision import Bodies, Scene, bodies, contacts, first_contact, in_collision, self_contacts
+from planner.collision import Bodies, NodeMasks, Scene, bodies, contacts, first_contact, in_collision, self_contacts
 from planner.grasp import Hold
 from planner.kinematics import fk
 from planner.primitive import check_primitive, compatible
@@ -37,6 +37,11 @@ class Constraint:
     def valid_frames(self, frames: np.ndarray) -> np.ndarray:
         b = bodies(self.model, frames, self.hand, self.held)
         return ~in_collision(self.scene, b) & compatible(self.scene, b, self.primitive)
+
+    def valid_nodes(self, masks: NodeMasks) -> np.ndarray:
+        """`valid_frames(masks.frames)`, the network nodes' validity, with their memoised shape tests."""
+        b = masks.bodies(self.hand, self.held)
+        return ~masks.in_collision(self.scene, b, self.hand) & compatible(self.scene, b, self.primitive)
 
     def valid(self, q: np.ndarray, chunk: int = 4096) -> np.ndarray:
         """(M,) True for postures in P_F5 minus P_O."""

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from bus.files import save_npz
-from planner.collision import Scene, bodies, in_collision
+from planner.collision import NodeMasks, Scene, bodies, in_collision
 from planner.errors import NetworkCacheError, PlannerInputError
 from planner.kinematics import fk
 from planner.robot import RobotModel
@@ -62,6 +62,7 @@ class PostureNetwork:
     build_s: float = 0.0
     _frames: tuple | None = field(default=None, repr=False, compare=False)  # (model, fk of the nodes)
     _near: tuple | None = field(default=None, repr=False, compare=False)  # (dist, idx) of `neighbours`
+    _masks: NodeMasks | None = field(default=None, repr=False, compare=False)  # of `masks`
 
     @property
     def size(self) -> int:
@@ -87,8 +88,17 @@ class PostureNetwork:
             self._near = (dist[:, 1:], idx[:, 1:]) if own else ()
         return self._near or None
 
+    def masks(self, model: RobotModel) -> NodeMasks:
+        """The memo of what the nodes' shapes hit (planner.collision.NodeMasks), kept for the nodes'
+        current frames: the queries of one scene, and every query's table, test the same shapes."""
+        frames = self.frames(model)
+        if self._masks is None or self._masks.frames is not frames:
+            self._masks = NodeMasks(model, frames)
+        return self._masks
+
     def copy(self) -> "PostureNetwork":
-        return PostureNetwork(self.nodes.copy(), self.params, self.model_key, self.build_s, self._frames, self._near)
+        return PostureNetwork(self.nodes.copy(), self.params, self.model_key, self.build_s, self._frames, self._near,
+                              self._masks)
 
     def add(self, q: np.ndarray) -> None:
         q = np.atleast_2d(q)

@@ -146,11 +146,12 @@ def connect(net: PostureNetwork, c: Constraint, start: np.ndarray, goals: np.nda
     s_map, g_map = np.nonzero(s_ok)[0], np.nonzero(g_ok)[0]
     starts, goals = starts[s_ok], goals[g_ok]
     ns, ng = len(starts), len(goals)
-    net.frames(c.model)  # the nodes' link frames and nearest neighbours, kept by the network itself
-    net.neighbours()  # for the next queries (the copy below shares them)
+    # the nodes' link frames, nearest neighbours and memoised shape tests, kept by the network itself
+    # for the next queries (the copy below shares them)
+    valid = c.valid_nodes(net.masks(c.model))  # = c.valid_frames(net.frames(c.model)), bit for bit
+    net.neighbours()
     net = net if learn else net.copy()
     rng = np.random.default_rng(budget.seed)
-    valid = c.valid_frames(net.frames(c.model))
     banned: set[tuple[int, int]] = set()
     good: set[tuple[int, int]] = set()
     tele = {"network_size": net.size, "valid_nodes": int(valid.sum()), "rounds": 0, "edges_removed": 0,

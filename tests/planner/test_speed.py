@@ -316,3 +316,25 @@ def test_knn_graph_from_the_networks_neighbours_is_the_plain_graph(model, net):
                 assert np.array_equal(a.indices, b.indices) and np.array_equal(a.data, b.data)
     tiny = network.PostureNetwork(np.repeat(net.nodes[:5], 2, axis=0), net.params, net.model_key)
     assert tiny.neighbours() is None  # coinciding nodes: every row is queried
+
+
+def test_memoised_node_masks_are_the_plain_node_masks(model, net):
+    """Every constraint of two acts in one scene, a moved scene and a fresh network's memo: the node
+    mask from the memo (NodeMasks, filled by the constraints before it) is bit for bit valid_frames'."""
+    from dataclasses import replace
+
+    from planner.collision import NodeMasks
+
+    frames = net.frames(model)
+    memo = NodeMasks(model, frames)
+    cs = [c for _, group in _acts(model) for c in group]
+    shift = np.array([0.03, 0.02, 0.0])  # every box moved over the table
+    moved = replace(cs[0], scene=replace(cs[0].scene, lo=cs[0].scene.lo + shift, hi=cs[0].scene.hi + shift))
+    for c in (*cs, moved, *cs[:3]):
+        want = c.valid_frames(frames)
+        assert np.array_equal(c.valid_nodes(memo), want) and want.any() and not want.all()
+    assert len(memo._memo) > 0 and net.masks(model) is net.masks(model)
+    small = NodeMasks(model, frames)
+    small.LIMIT = 5  # entries dropped as it fills: still the same answers
+    for c in cs[:4]:
+        assert np.array_equal(c.valid_nodes(small), c.valid_frames(frames)) and len(small._memo) <= 5
