@@ -31,7 +31,7 @@ import numpy as np
 from planner.collision import scene_from
 from planner.constraint import Constraint, first_invalid, paths_valid_each, valid_each
 from planner.errors import PlannerInputError
-from planner.goals import PostureSet, grasp_holds, offset_paths, posture_sets
+from planner.goals import PostureSet, grasp_holds, offset_paths_each, posture_sets
 from planner.grasp import APPROACH, LIFT, UP, approach_direction, check_grip, flange_rotations
 from planner.network import PostureNetwork
 from planner.primitive import check_primitive
@@ -285,13 +285,12 @@ def _place_plans(model: RobotModel, grip: str, target: np.ndarray, families: lis
 def _offsets(model: RobotModel, grip: str, sets: list[PostureSet]) -> list[tuple]:
     """For each posture set: (back, ok_back, up, ok_up), the straight moves of its postures APPROACH
     back along the approach direction (grasp -> pre-grasp, place -> retreat) and LIFT up (grasp -> lift,
-    place -> pre-place), from goals.offset_paths; one batched IK per step for all the sets' postures
+    place -> pre-place), from goals.offset_paths_each; one batched IK per step for all the sets' postures
     (each posture's path is what its own call would give: the IK rows are independent)."""
     q = np.concatenate([s.q for s in sets]) if sets else np.zeros((0, model.dof))
     back_dir = np.concatenate([np.tile(-APPROACH * approach_direction(model, grip, s.rot_f), (len(s.q), 1))
                                for s in sets]) if sets else np.zeros((0, 3))
-    back, ok_back = offset_paths(model, q, back_dir)
-    up, ok_up = offset_paths(model, q, LIFT * UP)
+    (back, ok_back), (up, ok_up) = offset_paths_each(model, [(q, back_dir), (q, LIFT * UP)])
     out, i = [], 0
     for s in sets:
         j = i + len(s.q)

@@ -105,21 +105,44 @@ def offset_paths(model: RobotModel, q: np.ndarray, offset: np.ndarray, step: flo
     poses `step` m apart, each seeded at the previous one, so the joint path follows the line (a
     joint-space straight segment between the ends could dip by centimetres).
     Returns (paths (P, n + 1, 6) starting at q, ok (P,))."""
-    q = np.atleast_2d(q)
-    n = max(1, int(np.ceil(max((np.linalg.norm(o) for o in np.atleast_2d(offset)), default=0.0) / step)))
-    out = np.empty((len(q), n + 1, q.shape[1]))
-    out[:, 0] = q
-    ok = np.ones(len(q), bool)
-    if len(q) == 0:
-        return out, ok
-    base = fk(model, q)[:, -1]
-    for i in range(1, n + 1):
-        poses = base.copy()
-        poses[:, :3, 3] += offset * (i / n)
-        qi, oki = solve(model, poses, out[:, i - 1], params, paired=True)
-        out[:, i] = qi
-        ok &= oki & (np.abs(qi - out[:, i - 1]).max(axis=1) < 0.3)  # no jump to another IK branch
-    return out, ok
+    return offset_paths_each(model, [(q, offset)], step, params)[0]
+
+
+def offset_paths_each(model: RobotModel, jobs: list[tuple[np.ndarray, np.ndarray]], step: float = 0.01,
+                      params: IKParams = IKParams()) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`[offset_paths(model, q, offset) for q, offset in jobs]` with one batched IK per step for every
+    job that still has that step (the retreat's 6 and the lift's 3 steps: 6 IK calls, not 9). The IK
+    rows are independent (planner.ik.solve: each row converges, then leaves the batch), so each path
+    is bit for bit the one its own call gives (tests/planner/test_speed.py)."""
+    qs = [np.atleast_2d(q) for q, _ in jobs]
+    ns = [max(1, int(np.ceil(max((np.linalg.norm(o) for o in np.atleast_2d(off)), default=0.0) / step)))
+          for _, off in jobs]
+    outs = [np.empty((len(q), n + 1, q.shape[1])) for q, n in zip(qs, ns)]
+    oks = [np.ones(len(q), bool) for q in qs]
+    for q, out in zip(qs, outs):
+        out[:, 0] = q
+    live = [g for g, q in enumerate(qs) if len(q)]
+    if not live:
+        return list(zip(outs, oks))
+    sizes = [len(qs[g]) for g in live]
+    bases = np.split(fk(model, np.concatenate([qs[g] for g in live]))[:, -1], np.cumsum(sizes)[:-1])
+    base_of = dict(zip(live, bases))
+    for i in range(1, max(ns[g] for g in live) + 1):
+        todo = [g for g in live if ns[g] >= i]
+        poses = []
+        for g in todo:
+            p = base_of[g].copy()
+            p[:, :3, 3] += jobs[g][1] * (i / ns[g])
+            poses.append(p)
+        prev = np.concatenate([outs[g][:, i - 1] for g in todo])
+        qi, oki = solve(model, np.concatenate(poses), prev, params, paired=True)
+        a = 0
+        for g in todo:
+            z = slice(a, a + len(qs[g]))
+            a = z.stop
+            outs[g][:, i] = qi[z]
+            oks[g] &= oki[z] & (np.abs(qi[z] - outs[g][:, i - 1]).max(axis=1) < 0.3)  # no jump to another IK branch
+    return list(zip(outs, oks))
 
 
 def summary(rejected: Counter) -> str:

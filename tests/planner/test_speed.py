@@ -338,3 +338,16 @@ def test_memoised_node_masks_are_the_plain_node_masks(model, net):
     small.LIMIT = 5  # entries dropped as it fills: still the same answers
     for c in cs[:4]:
         assert np.array_equal(c.valid_nodes(small), c.valid_frames(frames)) and len(small._memo) <= 5
+
+
+def test_offset_paths_of_several_lengths_in_one_ik_per_step_are_each_its_own(model, prepared):
+    from planner.goals import offset_paths_each
+    from planner.grasp import LIFT, UP
+
+    q = np.concatenate([p.family.grasp.q for p in prepared.plans[:2]])
+    back = np.tile(-APPROACH * approach_direction(model, "FG", prepared.plans[0].family.grasp.rot_f), (len(q), 1))
+    jobs = [(q, back), (q, LIFT * UP), (q[:0], LIFT * UP), (q[:3], 0.045 * UP)]  # 6, 3, no and 5 steps
+    for (paths, ok), (qj, off) in zip(offset_paths_each(model, jobs), jobs):
+        one, one_ok = offset_paths(model, qj, off)
+        assert np.array_equal(paths, one) and np.array_equal(ok, one_ok)
+    assert offset_paths_each(model, [(q, back)])[0][1].any()
