@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from planner.constraint import Constraint, interpolate, owners_valid
+from planner.constraint import Constraint, interpolate, owners_valid, valid_each
 from planner.errors import PlannerInputError
 from planner.network import PostureNetwork
 from planner.wavefront import backtrack, wavefront
@@ -137,10 +137,9 @@ def connect(net: PostureNetwork, c: Constraint, start: np.ndarray, goals: np.nda
     empty = np.empty((0, starts.shape[1]))
     if goals.shape[0] == 0:
         return Motion(False, empty, "the goal set is empty")
-    s_ok = c.valid(starts)
+    s_ok, g_ok = valid_each([c, c], [starts, goals])  # one test for both (the same answers)
     if not s_ok.any():
         return Motion(False, empty, f"the start posture is not valid: {c.why(starts[0])}")
-    g_ok = c.valid(goals)
     if not g_ok.any():
         return Motion(False, empty, f"no goal posture is valid: {c.why(goals[0])}")
     s_map, g_map = np.nonzero(s_ok)[0], np.nonzero(g_ok)[0]

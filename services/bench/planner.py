@@ -234,6 +234,8 @@ def measure(quick: bool = False) -> dict:
     model = robot.load_or_default()
     t0 = time.perf_counter()
     net = network.build(model)
+    net.frames(model)  # the per-network work of the first query (as the planner service does at start-up)
+    net.neighbours()
     build_s = time.perf_counter() - t0
     acts = act_cold(model, net, 1 if quick else ACT_WORLDS)
     n = 4 if quick else 50

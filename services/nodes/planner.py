@@ -172,6 +172,8 @@ class PlannerService:
         self.model = robot.load_or_default()
         self.net = net or network.load_or_build(self.model, network.NetworkParams(nodes=config.nodes),
                                                 config.cache_dir)
+        self.net.frames(self.model)  # the per-network work of the first query, done at start-up
+        self.net.neighbours()
         self.plans = 0
         self.memo = PlanMemo(config.memo)
 
