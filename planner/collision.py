@@ -113,7 +113,7 @@ class _Shapes(NamedTuple):
     box_hand: np.ndarray
 
 
-BATCHED_BODIES = 512  # postures up to which `bodies` gathers all shape points into one product (CPU time, both bit for bit)
+BATCHED_BODIES = 320  # postures up to which `bodies` gathers all shape points into one product (CPU time, both bit for bit)
 _SHAPES: dict[tuple[int, str], tuple[RobotModel, _Shapes]] = {}
 
 

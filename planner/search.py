@@ -77,11 +77,12 @@ def _knn(x: np.ndarray, kk: int, ids: np.ndarray, near: tuple[np.ndarray, np.nda
             od, oi = cKDTree(x[others]).query(x[rows], k=ko)
             cand_d = np.concatenate([cand_d, np.reshape(od, (len(rows), ko))], axis=1)
             cand_i = np.concatenate([cand_i, others[np.reshape(oi, (len(rows), ko))]], axis=1)
-        order = np.argsort(cand_d, axis=1, kind="stable")[:, :kk]
+        # the kk - 1 nearest candidates (in no particular order: the graph's matrix sorts them) and the next
+        order = np.argpartition(cand_d, kk - 1, axis=1)[:, :kk]
         top_d = np.take_along_axis(cand_d, order, axis=1)
         top_i = np.take_along_axis(cand_i, order, axis=1)
-        last = top_d[:, kk - 2]
-        exact = (last < cd[:, -1]) & (last < top_d[:, kk - 1]) & (top_d[:, 0] > 0)
+        last = top_d[:, :kk - 1].max(axis=1)
+        exact = (last < cd[:, -1]) & (last < top_d[:, kk - 1]) & (top_d[:, :kk - 1].min(axis=1) > 0)
         dist[rows[exact]], idx[rows[exact]] = top_d[exact, :kk - 1], top_i[exact, :kk - 1]
         todo = np.sort(np.concatenate([others, rows[~exact]]))
     if len(todo):
