@@ -9,7 +9,8 @@ validity (not in P_O and in P_F5, planner.constraint) and the same dense motion 
 MotionValidator calling planner.constraint.motion_valid), and their paths are smoothed (Mel:
 planner.trajectory.shortcut, OMPL: SimpleSetup.simplifySolution) inside the timed call. Mel's time
 includes the per-query P_O / P_F5 tests of all network nodes, the wavefront, lazy edge checks and
-refinement; the network is built once (network_build_s) and shared by all scenes.
+refinement; the network is built once (network_build_s, with its nodes' link frames and nearest
+neighbours) and shared by all scenes.
 
 Measured on the shared 2-core CI-like machine (50 scenes, OMPL timeout 5 s): goal sets in 43 (the other 7
 are FG + BT scenes whose bar is too low for the side-grasping hand); success Mel 43, RRTConnect 25, PRM 25
@@ -26,7 +27,14 @@ note of issue 15 (CPU median 991 ms on main b75cbc2 at load 7-11; the same-proce
 is in the commit messages). With the closed-form goal sets (planner.ik.closed_form), against main
 48b8f92 in the same window: act_cold_cpu_ms_p50 266 (was 422), max 727 (was 1515), load 7.8-8.8;
 the interleaved same-process A/B of the 18 acts gave p50 258 (was 426) at load 7.0-7.4 and, against
-main b18dea1 at load 2.4-4.1, 229 (was 399).
+main b18dea1 at load 2.4-4.1, 229 (was 399). With the exact speed-ups of the validity tests, the kNN
+graph and the node masks (the same plans bit for bit: collision.NodeMasks, PostureNetwork.neighbours,
+constraint.valid_each), against main bb0977f run the same way in the same window (load 6.5-6.8):
+act_cold_cpu_ms_p50 166 / 142 (was 352 / 345), max 403 / 386 (was 650 / 849); `bench planner --json`
+at load 7.5-8.5: act_cold_cpu_ms_p50 147, max 357; the interleaved same-process A/B of 27 acts (with
+FG + AT to high) against main a345fa9: p50 260 (was 472), median per-act ratio 0.54, load 7.3-8.6.
+The network is built with its link frames and nearest neighbours (network_build_s), as the planner
+service does at start-up.
 """
 
 from __future__ import annotations
