@@ -471,13 +471,16 @@ class BatchModel:
         for ch in self._chunks + [self._whole]:
             ch.watch_at = None                          # the readout watches are rebuilt for these sites
         self._slices, start = {}, 0
-        # (populations, categories): which category a population belongs to, and its index there + 1
-        self._member = np.zeros((len(idx), len(CATEGORIES)), bool)
-        self._rank = np.zeros((len(idx), len(CATEGORIES)), int)
+        # (populations, 2 x categories): the product of a (elements, populations) above-u_TH mask with it
+        # counts the populations above u_TH in each category (columns :C) and sums their indices there
+        # (columns C:), so that the one above in a category is read off without a search (small integers:
+        # exact in float32)
+        C = len(CATEGORIES)
+        self._tally = np.zeros((len(idx), 2 * C), self.dtype)
         for k, cat in enumerate(CATEGORIES):
-            self._slices[cat] = slice(start, start + len(self._pops[cat]))
-            self._member[self._slices[cat], k] = True
-            self._rank[self._slices[cat], k] = np.arange(1, len(self._pops[cat]) + 1)
+            self._slices[cat] = sl = slice(start, start + len(self._pops[cat]))
+            self._tally[sl, k] = 1.0
+            self._tally[sl, C + k] = np.arange(len(self._pops[cat]))
             start += len(self._pops[cat])
 
     def reset_readout(self) -> None:
@@ -499,30 +502,41 @@ class BatchModel:
         return self.u.reshape(self.B, -1)[:, self._idx].max(axis=2) > U_TH
 
     def _read(self, ch: _Chunk | None = None, t: float | None = None, force: bool = False) -> None:
-        """Re-read the categories of the chunk's elements (default: the whole batch) where some site changed
-        side of u_TH since the chunk's last step (the watch: one compare of the whole state into a
-        preallocated buffer, and its bytes against the last step's; cheaper than gathering the readout
-        windows first, and a crossing outside them only re-reads the same labels); `t` is the time of the
-        chunk's step (default: the batch's)."""
+        """Re-read the categories of the chunk's elements (default: the whole batch) where some population
+        changed side of u_TH since the chunk's last step; `t` is the time of the chunk's step (default: the
+        batch's). The watch looks at the readout windows only: one gather of every window of the chunk
+        (window site first, so that the max over a window is one contiguous fmax reduction), one compare with
+        the threshold, and the bytes of that (elements x populations) mask against the last step's. A peak
+        that widens, moves within its window or forms outside every window changes no label and costs no
+        re-read (the watch of the whole state re-read at every such step: measured in the bench's window,
+        grip seen, 30-80 % of chunk-steps re-read at some 60 us of CPU time each)."""
         ch = self._whole if ch is None else ch
         if ch.watch_at is None:
-            ch.watch_above = np.empty(ch.v.shape, bool)
-            ch.watch_at = (np.arange(ch.size)[:, None] * (self.L * self.n) + self._idx.reshape(1, -1)).ravel()
+            pops, w = self._idx.shape
+            at = np.arange(ch.size)[:, None, None] * (self.L * self.n) + self._idx[None]  # (elements, pops, w)
+            ch.watch_at = np.ascontiguousarray(at.transpose(2, 0, 1).reshape(w, -1))   # (w, elements x pops)
+            ch.watch_win = np.empty(ch.watch_at.shape, self.dtype)
+            ch.watch_peak = np.empty(ch.watch_at.shape[1], self.dtype)
+            ch.watch_above = np.empty(ch.watch_at.shape[1], self.dtype)    # 1.0 where above u_TH
+            # the threshold -hb theta2 is one number per element (the same at every site)
+            ch.watch_th = ch.wth if np.ndim(ch.wth) == 0 else np.ascontiguousarray(
+                ch.wth.reshape(-1)[ch.watch_at[0]])
             ch.watch_bytes = b""
-        np.greater(ch.v, ch.wth, out=ch.watch_above)             # u > u_TH = 0 where w > -hb theta2
+        np.take(ch.v.reshape(-1), ch.watch_at, out=ch.watch_win, mode="clip")
+        np.fmax.reduce(ch.watch_win, axis=0, out=ch.watch_peak)   # fmax: a NaN site does not hide the others
+        np.greater(ch.watch_peak, ch.watch_th, out=ch.watch_above)  # u > u_TH = 0 where w > -hb theta2
         now = ch.watch_above.tobytes()
         if not force and now == ch.watch_bytes:
             return
         for other in (self._chunks if ch is self._whole else (self._whole,)):
             other.watch_bytes = b""                  # an overlapping watch re-reads at its next step
         ch.watch_bytes = now
-        above = ch.watch_above.reshape(-1)[ch.watch_at].reshape(ch.size, -1, self._idx.shape[1]).any(axis=2)
-        t, sl = (self.t if t is None else t), ch.sl
-        hit = above[:, :, None] & self._member                    # (elements, populations, categories)
-        count = hit.sum(axis=1)
+        C, t, sl = len(CATEGORIES), (self.t if t is None else t), ch.sl
+        tally = np.matmul(ch.watch_above.reshape(ch.size, -1), self._tally)    # (elements, 2 x categories)
+        count = tally[:, :C]
         # the one population above u_TH in a category (its index there), else -1 (none, or ambiguous)
-        label = np.where(count == 1, (hit * self._rank).max(axis=1, initial=0) - 1, -1)
-        amb = count > 1
+        label = np.where(count == 1.0, tally[:, C:], -1.0).astype(int)
+        amb = count > 1.0
         changed = label != self._lab[sl]
         if changed.any() or not np.array_equal(amb, self._amb[sl]):
             self._lab, self._tim, self._amb = self._lab.copy(), self._tim.copy(), self._amb.copy()
