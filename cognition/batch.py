@@ -137,7 +137,7 @@ class _Chunk:
         self.noise = noise                               # (generator, slice of xi) per chunk covered
         self.links: tuple = ()
         self.watch_at = None
-        self.watch_bytes = b""
+        self.watch_bytes = self.watch_site_bytes = b""
 
 
 class BatchModel:
@@ -504,12 +504,15 @@ class BatchModel:
     def _read(self, ch: _Chunk | None = None, t: float | None = None, force: bool = False) -> None:
         """Re-read the categories of the chunk's elements (default: the whole batch) where some population
         changed side of u_TH since the chunk's last step; `t` is the time of the chunk's step (default: the
-        batch's). The watch looks at the readout windows only: one gather of every window of the chunk
-        (window site first, so that the max over a window is one contiguous fmax reduction), one compare with
-        the threshold, and the bytes of that (elements x populations) mask against the last step's. A peak
-        that widens, moves within its window or forms outside every window changes no label and costs no
-        re-read (the watch of the whole state re-read at every such step: measured in the bench's window,
-        grip seen, 30-80 % of chunk-steps re-read at some 60 us of CPU time each)."""
+        batch's). The watch has two stages. First one compare of the whole state with the threshold and its
+        bytes against the last step's (about 2 us of CPU time a chunk-step: most steps end here). Where some
+        site crossed, the readout windows: one gather of every window of the chunk (window site first, so
+        that the max over a window is one contiguous fmax reduction), one compare, and the bytes of that
+        (elements x populations) mask against the last one; the labels are re-read only where that changed.
+        A peak that widens, moves within its window or forms outside every window so costs one gather, not a
+        re-read (watching the whole state alone re-read at every such step: in the bench's window, grip
+        seen, 30-80 % of chunk-steps, some 50 us of CPU time each; watching the windows alone costs some
+        8 us a chunk-step)."""
         ch = self._whole if ch is None else ch
         if ch.watch_at is None:
             pops, w = self._idx.shape
@@ -518,18 +521,24 @@ class BatchModel:
             ch.watch_win = np.empty(ch.watch_at.shape, self.dtype)
             ch.watch_peak = np.empty(ch.watch_at.shape[1], self.dtype)
             ch.watch_above = np.empty(ch.watch_at.shape[1], self.dtype)    # 1.0 where above u_TH
+            ch.watch_sites = np.empty(ch.v.shape, bool)
             # the threshold -hb theta2 is one number per element (the same at every site)
             ch.watch_th = ch.wth if np.ndim(ch.wth) == 0 else np.ascontiguousarray(
                 ch.wth.reshape(-1)[ch.watch_at[0]])
-            ch.watch_bytes = b""
+            ch.watch_bytes = ch.watch_site_bytes = b""
+        np.greater(ch.v, ch.wth, out=ch.watch_sites)              # u > u_TH = 0 where w > -hb theta2
+        sites = ch.watch_sites.tobytes()
+        if not force and sites == ch.watch_site_bytes:
+            return
+        ch.watch_site_bytes = sites
         np.take(ch.v.reshape(-1), ch.watch_at, out=ch.watch_win, mode="clip")
         np.fmax.reduce(ch.watch_win, axis=0, out=ch.watch_peak)   # fmax: a NaN site does not hide the others
-        np.greater(ch.watch_peak, ch.watch_th, out=ch.watch_above)  # u > u_TH = 0 where w > -hb theta2
+        np.greater(ch.watch_peak, ch.watch_th, out=ch.watch_above)
         now = ch.watch_above.tobytes()
         if not force and now == ch.watch_bytes:
             return
         for other in (self._chunks if ch is self._whole else (self._whole,)):
-            other.watch_bytes = b""                  # an overlapping watch re-reads at its next step
+            other.watch_bytes = other.watch_site_bytes = b""   # an overlapping watch re-reads at its next step
         ch.watch_bytes = now
         C, t, sl = len(CATEGORIES), (self.t if t is None else t), ch.sl
         tally = np.matmul(ch.watch_above.reshape(ch.size, -1), self._tally)    # (elements, 2 x categories)
