@@ -108,6 +108,15 @@ kernel) run in blocks of at most this many elements: beyond about 10^6 multiply-
 multi-threaded, and on a shared 2-core machine its threads spin and wait (measured: the fixed pathway's gemm
 for 256 elements 890 us of CPU time multi-threaded under load against 60 us on one thread)."""
 
+ROWS = ("STS_G", "STS_T", "PF", "PFC", "CUE", "F5_G", "F5_T")
+"""The order of the fields in the batch's state (what a caller sees, u, f2(), ext and the readout windows
+`_idx`, keeps FIELDS' order). Chosen so that every product of a step reads and writes contiguous rows: the
+fixed pathway's sources (STS_G, STS_T, PF) are rows 0-2; the learned links' sources (PF, PFC, CUE) rows
+2-4, so that with equal ranks one np.vecdot over that span pools every term without gathering its source
+rows first; their targets (PF, PFC) rows 2-3, so that the links' output vectors span 2 rows (in FIELDS'
+order the span PF .. PFC holds F5_G and F5_T too: twice the memory, half of it zeros). Measured in a
+chunk-step (32 sets of the bench's batch, CPU time under load 7.8): 79 -> 73 us."""
+
 CHUNK = 32
 """Parameter sets stepped together as one chunk. step() advances the batch chunk by chunk, each chunk
 through every step before the next starts (the elements are independent and share the input schedule, so
@@ -133,6 +142,7 @@ class _Chunk:
             self.g = np.empty((2, size, L, n), dtype)    # 2 f2 (row 0) and 2 f1 (row 1), contiguous
             self.j = np.empty((size, L, n), dtype)
             self.xi = np.empty((size, L, n), dtype)
+            self.drawn = np.empty((size, L, n), dtype)
             self.pooled = np.empty((size, K), dtype)
         self.noise = noise                               # (generator, slice of xi) per chunk covered
         self.links: tuple = ()
@@ -160,6 +170,12 @@ class BatchModel:
         self.layout = lay = Layout.from_params(p0)
         n, B, L = lay.n, self.B, self.L
         self.n, self.dt, self.dtype = n, float(p0.dt), np.dtype(dtype)
+        # the state's rows in the order ROWS: row(field) there; _perm[i] is the FIELDS index of state row i
+        if sorted(ROWS) != sorted(FIELDS):
+            raise RuntimeError(f"ROWS {ROWS} must order exactly the fields {FIELDS}")
+        row = {name: ROWS.index(name) for name in FIELDS}.__getitem__
+        self._perm = np.array([FIELDS.index(name) for name in ROWS])
+        self._inv = np.argsort(self._perm)                   # FIELDS index j is state row _inv[j]
         self.regime = regime_batch([p.fields for p in params], n, [p.inputs.a_task for p in params],
                                    [p.inputs.a_vis for p in params], self.dt)
         self.bistable = np.array([r.ok for r in self.regime])
@@ -181,7 +197,7 @@ class BatchModel:
         # the state is w = hb (u - theta2), so that g = 1 + tanh(w - c) = 2 f needs no subtraction for f2
         # (row 0: c = 0) and one for f1 (row 1: c = hb (theta1 - theta2); -1e4 in a plain row, so f1 = 1:
         # finite, because tanh(inf) takes a slow path); c as a full array (see _omk)
-        plain = {lay.row(x) for x in p0.plain_fields} | (set(range(L)) if not p0.fields.gated else set())
+        plain = {row(x) for x in p0.plain_fields} | (set(range(L)) if not p0.fields.gated else set())
         self._c2 = hb * col("fields.theta2")                 # w = v - c2, v = hb u
         c1 = np.repeat((hb * col("fields.theta1") - self._c2)[:, None], L, axis=1)
         c1[:, sorted(plain)] = -1e4
@@ -201,12 +217,12 @@ class BatchModel:
         # k hb c / 2, then S = pooled P, P over all rows (zero outside the targets), so that one gemm adds S
         # to the whole state (with the decay 1 - k folded in as its beta: v <- (1 - k) v + S)
         terms = fixed_terms(lay, p0.couplings)
-        self._src = sorted({lay.row(t.source) for t in terms})
+        self._src = sorted({row(t.source) for t in terms})
         K = len(terms)
         self._Q = np.zeros((len(self._src) * n, K), f)
         self._P = np.zeros((K, L * n), f)
         for i, t in enumerate(terms):
-            rs, rt = self._src.index(lay.row(t.source)), lay.row(t.target)
+            rs, rt = self._src.index(row(t.source)), row(t.target)
             self._Q[rs * n:(rs + 1) * n, i] = t.q
             self._P[i, rt * n:(rt + 1) * n] = t.p
         self._Q, self._P = _flush(self._Q, f), _flush(self._P, f)
@@ -237,7 +253,7 @@ class BatchModel:
         self.ext = np.zeros((B, L, n))
         # learned links a(x, y) = sum_r c_r p_r(x) q_r(y) per element (Eq. 3 adds one term per window)
         self.links = {"PFC-PF": ("PF", "PFC", True), "CUE-PFC": ("PFC", "CUE", False)}
-        self._link_rows = {name: (lay.row(x), lay.row(y)) for name, (x, y, _) in self.links.items()}
+        self._link_rows = {name: (row(x), row(y)) for name, (x, y, _) in self.links.items()}
         self.balance = {"PFC-PF": np.zeros(B), "CUE-PFC": np.array([_cue_balance(p) for p in params])}
         self._lp = {name: np.zeros((B, 0, n), f) for name in self.links}
         self._lq = {name: np.zeros((B, 0, n), f) for name in self.links}
@@ -279,7 +295,7 @@ class BatchModel:
         self.goal_counts: dict[str, np.ndarray] = {}
         self._inputs: dict[str, tuple[str | None, float]] = {k: (None, 0.0) for k in ("grip", "transport", "placed")}
         self._cue: str | None = None
-        self._rows = {c: lay.row(fl) for c, fl in CATEGORY_FIELDS.items()}
+        self._rows = {c: lay.row(fl) for c, fl in CATEGORY_FIELDS.items()}      # FIELDS' order
         self._set_readout_sites()
         self.reset_readout()
 
@@ -290,11 +306,12 @@ class BatchModel:
 
     @property
     def u(self) -> np.ndarray:
-        """Activation u, (B, fields, n), float64."""
-        return (self._v + self._c2[:, None, None]) / self._hb.astype(float)
+        """Activation u, (B, fields, n) in FIELDS' order, float64."""
+        return ((self._v + self._c2[:, None, None]) / self._hb.astype(float))[:, self._inv]
 
     def set_u(self, u: np.ndarray) -> None:
-        self._v[...] = self._hb * np.asarray(u, float).reshape(self._v.shape) - self._c2[:, None, None]
+        u = np.asarray(u, float).reshape(self._v.shape)[:, self._perm]
+        self._v[...] = self._hb * u - self._c2[:, None, None]
         self._read(force=True)
 
     def step(self, duration: float) -> None:
@@ -343,8 +360,8 @@ class BatchModel:
             np.matmul(src, self._Q, out=pooled)
         ch.pooled *= ch.ck                                        # k hb c / 2
         if ch.links:                                              # the learned links, every term at once:
-            y, at, pools, pools1, e, out = ch.links
-            np.vecdot(y, f2[:, at], out=pools)                    # 2 c <q, f2(source row)> (c folded into y)
+            y, at, src, pools, pools1, e, out = ch.links
+            np.vecdot(y, f2[:, at] if src is None else src, out=pools)   # 2 c <q, f2(source row)> (c in y)
             np.matmul(pools1, e, out=out)                         # sum_r pool_r e_r + k hb (h + S_ext) on
         if ch.beta is None:                                       # the rows they drive, into `drive`
             v *= ch.omk
@@ -354,8 +371,9 @@ class BatchModel:
         v += ch.drive
         v += f1
         if self._noisy:
-            for rng, at in ch.noise:
-                _normal(rng, ch.xi[at].reshape(-1))
+            for rng, at in ch.noise:                              # drawn in FIELDS' order (as they were
+                _normal(rng, ch.drawn[at].reshape(-1))            # before ROWS), then put in state order
+            np.take(ch.drawn, self._perm, axis=1, out=ch.xi, mode="clip")
             ch.xi *= ch.noise_sd
             v += ch.xi
 
@@ -371,8 +389,8 @@ class BatchModel:
                     raise RuntimeError("the BLAS gemm wrapper copied the state instead of writing in place")
 
     def f2(self) -> np.ndarray:
-        """f2(u) of every field, (B, fields, n), float64."""
-        return 0.5 * (1.0 + np.tanh(self._v.astype(float)))
+        """f2(u) of every field, (B, fields, n) in FIELDS' order, float64."""
+        return 0.5 * (1.0 + np.tanh(self._v.astype(float)))[:, self._inv]
 
     def dense(self, name: str) -> np.ndarray:
         """a(x, y) of a learned connection, (B, n, n)."""
@@ -382,8 +400,9 @@ class BatchModel:
     def _set_link_coefficients(self, sl: slice | None = None) -> None:
         """The learned terms folded for the step, all R of them in one (B, R, n) array of pooling vectors and
         one (B, R + 1, span) array of output vectors, so that a step handles every term in two calls: pool
-        each term's source row of 2 f2 with c q (c = k hb gain c_r / 2 folded into q: np.vecdot over a
-        gather of the source rows), then one product of the pools (and a constant 1) with the output
+        each term's source row of 2 f2 with c q (c = k hb gain c_r / 2 folded into q: np.vecdot; the terms
+        ordered by source row, so that where the sources are consecutive rows with the same number of terms
+        each, as in ROWS, it runs on a view of those rows, else on a gather of them), then one product of the pools (and a constant 1) with the output
         vectors e (p; balanced, p - balance sum(p), for CUE -> PFC), each placed at its target row within
         the span of target rows, and k hb (h + S_ext) over that span (row R), written into `drive`. With
         `sl` only the coefficients c of those elements changed (a learning refresh): their rows of the
@@ -408,6 +427,7 @@ class BatchModel:
                 sides.append((ry, rx, p, gyx, q, lambda name=name: self._lp[name]))
             for target, source, y, gain, e, y_of in sides:
                 groups.append((name, target, source, y, gain, e, y_of))
+        groups.sort(key=lambda g: g[2])                 # by source row (stable: a target's terms keep their order)
         for ch in self._chunks:
             ch.links = ()
         self._lk_fold = []
@@ -432,15 +452,25 @@ class BatchModel:
             at += r
         self._lk_fold = fold
         L = self.L
+        # the sources as consecutive rows a .. b - 1 with `each` terms per row: pool on a view, no gather
+        a, b = int(self._lk_src[0]), int(self._lk_src[-1]) + 1
+        each = rank // (b - a)
+        span = bool(np.array_equal(self._lk_src, np.repeat(np.arange(a, b), each)))
         for ch in self._chunks:
             pools = np.ones((ch.size, rank + 1), self.dtype)         # the last pool is the constant 1
             out = ch.drive.reshape(ch.size, 1, L * n)[:, :, lo * n:hi * n]
-            ch.links = (self._lk_y[ch.sl], self._lk_src, pools[:, :rank], pools[:, None, :], self._lk_e[ch.sl], out)
+            y, pooled = self._lk_y[ch.sl], pools[:, :rank]
+            src = None
+            if span:
+                y, pooled = y.reshape(ch.size, b - a, each, n), pooled.reshape(ch.size, b - a, each)
+                src = ch.g[0][:, a:b, None, :]                    # (elements, rows, 1, n): 2 f2 of each source
+                assert np.shares_memory(pooled, pools)
+            ch.links = (y, self._lk_src, src, pooled, pools[:, None, :], self._lk_e[ch.sl], out)
         self._set_drive()
 
     def _set_hext(self) -> None:
         """What a step adds that does not depend on the state: k hb (h + S_ext) - k c2 (w = v - c2)."""
-        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext)
+        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext[:, self._perm])
                                  - (self._khb * self._c2 / self.hb)[:, None, None], self.dtype)
         self._set_drive()
 
@@ -468,6 +498,7 @@ class BatchModel:
                 win = np.clip(np.arange(c - w, c + w + 1), 0, min(n - 1, c + w))
                 idx.append(self._rows[cat] * n + win)
         self._idx = np.array(idx, int).reshape(-1, 2 * w + 1) if idx else np.zeros((0, 2 * w + 1), int)
+        self._watch_idx = self._inv[self._idx // n] * n + self._idx % n     # the same sites in state order
         for ch in self._chunks + [self._whole]:
             ch.watch_at = None                          # the readout watches are rebuilt for these sites
         self._slices, start = {}, 0
@@ -515,8 +546,8 @@ class BatchModel:
         8 us a chunk-step)."""
         ch = self._whole if ch is None else ch
         if ch.watch_at is None:
-            pops, w = self._idx.shape
-            at = np.arange(ch.size)[:, None, None] * (self.L * self.n) + self._idx[None]  # (elements, pops, w)
+            pops, w = self._watch_idx.shape
+            at = np.arange(ch.size)[:, None, None] * (self.L * self.n) + self._watch_idx[None]  # (elements, pops, w)
             ch.watch_at = np.ascontiguousarray(at.transpose(2, 0, 1).reshape(w, -1))   # (w, elements x pops)
             ch.watch_win = np.empty(ch.watch_at.shape, self.dtype)
             ch.watch_peak = np.empty(ch.watch_at.shape[1], self.dtype)
