@@ -234,3 +234,98 @@ def test_a_batch_with_theta2_off_zero_matches_the_single_model():
                     assert abs(bt.times[cat][b] - t) <= 2 * bm.dt + 1e-9, (b, cat)
             assert np.abs(bt.u_end[b] - r.history[-1]).max() <= 0.03 * np.abs(r.history[-1]).max()
             assert (bt.end_above[b] == (r.history[-1].reshape(-1)[bm._idx].max(axis=1) > 0)).all()
+
+
+# --- the readout watch and the state's row order (issue 12: cheaper steps, the same readout) ---
+def _brute_readout(bm):
+    """Labels and ambiguity per category from bm.above() alone (every population's window, every step)."""
+    above = bm.above()
+    labels, amb = {}, {}
+    for cat, sl in bm._slices.items():
+        hit = above[:, sl]
+        count = hit.sum(axis=1)
+        labels[cat] = np.where(count == 1, hit.argmax(axis=1), -1)
+        amb[cat] = count > 1
+    return labels, amb
+
+
+@pytest.mark.parametrize("theta2", [(0.0, 0.0, 0.0), (-0.4, 0.3, 0.1)], ids=["shared", "per-element"])
+def test_the_readout_watch_misses_no_change_of_a_population(theta2):
+    """The two-stage watch (the whole state, then the windows) re-reads only where a window changed side of
+    u_TH: after every step of a demonstration and of experiment 2 the labels, ambiguity and crossing times
+    equal a brute-force readout of every window (with one threshold for the batch and one per element)."""
+    _, params = sample(ModelParams(), OPERATING, 0.15, 3, seed=9)
+    params = [with_param(p, "fields.theta2", t) for p, t in zip(params, theta2)]
+    bm = BatchModel(params, chunk=2)
+    changes = 0
+    for grip, goal in (("PG", "high"), (EXPERIMENTS["infer-goal"].grip, None)):
+        bm.reset_activity()
+        bm.set_task(EXPERIMENTS["infer-goal"].goals)
+        if goal is not None:
+            bm.set_placed(goal)
+        last = {c: bm.labels[c].copy() for c in bm.labels}
+        events = {25: (bm.set_grip, grip), 150: (bm.set_transport, "AT"), 250: (bm.set_grip, None),
+                  350: (bm.set_transport, None)}
+        for i in range(450):
+            if i in events:
+                events[i][0](events[i][1])
+            bm.step(bm.dt)
+            labels, amb = _brute_readout(bm)
+            for cat in labels:
+                assert np.array_equal(bm.labels[cat], labels[cat]), (i, cat)
+                assert np.array_equal(bm.ambiguous[cat], amb[cat]), (i, cat)
+                moved = bm.labels[cat] != last[cat]
+                decided = moved & (bm.labels[cat] >= 0)
+                assert np.all(bm.times[cat][decided] == bm.t), (i, cat)
+                changes += int(moved.sum())
+            last = {c: bm.labels[c].copy() for c in bm.labels}
+    assert changes >= 24                  # grips, transports, chains, goals and seen evidence decided and undone
+
+
+def test_the_state_is_in_rows_order_and_the_public_arrays_in_fields_order():
+    """u, set_u, f2() and the external input speak FIELDS' order; the state holds the rows in ROWS' order
+    (the links' sources consecutive, their targets adjacent)."""
+    from cognition.batch import ROWS
+    from cognition.layout import FIELDS
+
+    bm = BatchModel(PARAMS)
+    u = np.random.default_rng(1).normal(0.0, 2.0, (len(PARAMS), len(FIELDS), bm.n))
+    bm.set_u(u)
+    assert np.allclose(bm.u, u, atol=1e-5)
+    for i, field in enumerate(FIELDS):
+        w = bm.hb[:, None] * (u[:, i] - np.array([p.fields.theta2 for p in bm.params])[:, None])
+        assert np.allclose(bm._v[:, ROWS.index(field)], w, atol=1e-5), field
+        assert np.allclose(bm.f2()[:, i], 0.5 * (1.0 + np.tanh(w)), atol=1e-6), field
+    ext = np.zeros_like(u)
+    ext[:, FIELDS.index("CUE")] = 1.0
+    bm.set_external(ext)
+    k = bm.dt / np.array([p.fields.tau for p in bm.params])
+    rows = [ROWS.index(f) for f in FIELDS if f != "CUE"]
+    assert np.allclose(bm._hext[:, ROWS.index("CUE")] - bm._hext[:, rows[0]],
+                       (k * bm.hb)[:, None], rtol=1e-5)
+    assert np.allclose(bm._hext[:, rows] - bm._hext[:, rows[:1]], 0.0, atol=1e-7)
+
+
+def test_links_pooled_from_a_gather_give_the_same_fields_as_from_a_view():
+    """With the same number of terms per source row the links pool on a view of the source rows; a link with
+    one term more (here a zero-weight one, so the same physics) takes the gather: the same decisions and
+    fields."""
+    single = Model()
+    run_trial(single, Trial("PG", "AT", "high"), always(1.0))
+    bms = []
+    for extra in (False, True):
+        bm = BatchModel(PARAMS, chunk=2)
+        bm.load_links(single)
+        if extra:
+            for part in ("_lp", "_lq"):
+                a = getattr(bm, part)["CUE-PFC"]
+                getattr(bm, part)["CUE-PFC"] = np.concatenate([a, np.zeros_like(a[:, :1])], axis=1)
+            bm._lc["CUE-PFC"] = np.concatenate([bm._lc["CUE-PFC"], np.zeros((bm.B, 1))], axis=1)
+            bm._set_link_coefficients()
+        assert all((ch.links[2] is None) == extra for ch in bm._chunks)
+        bms.append(bm)
+    view, gather = (run_batch_trial(bm, Trial(EXPERIMENTS["infer-goal"].grip, None, None, colour="red"))
+                    for bm in bms)
+    for b in range(len(PARAMS)):
+        _same_decisions(view, gather, b, b)
+    assert np.abs(view.u_end - gather.u_end).max() <= 1e-5 * np.abs(view.u_end).max()
