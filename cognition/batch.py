@@ -19,7 +19,12 @@ element sees the same input schedule (one trial for all). So a parameter sweep i
   independent, so the chunking changes no decision (tests: an element decides the same alone, in another
   place and in chunks of any size; its fields agree to float32 rounding; step(n dt) and n step(dt) give
   the same numbers). Every ufunc of a step runs on contiguous arrays (_Chunk says why), about 16 numpy
-  calls a chunk-step.
+  calls a chunk-step; the state holds the fields in the order ROWS (not FIELDS: the rows each product
+  reads or writes are then consecutive), behind u, set_u, f2() and the external input in FIELDS' order;
+- the readout watches each chunk in two stages after every step (_read): one compare of the whole state
+  with u_TH, then, only where some site crossed, one gather of the populations' windows; the labels are
+  re-read only where a window changed side (a peak that widens or forms outside every window costs no
+  re-read).
 The single-model engine (cognition.model.Model) is the oracle: tests/cognition/test_batch.py runs the
 same trials on both and compares decisions, peak times and activations. Noise (per element standard
 deviation) comes from one generator per chunk (seeded from the batch's seed; standard normal draws by the
