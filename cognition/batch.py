@@ -59,11 +59,42 @@ SHARED = ("n_sites", "dt", "pfc_heights", "colours", "plain_fields", "fields.gat
 CATEGORIES = tuple(CATEGORY_FIELDS)
 
 
+ALIGN = 64
+"""Byte boundary of the data of every array a step touches (a cache line, one AVX-512 register). numpy's
+allocator aligns to 16 bytes only (an array of more than 128 KB starts 16 bytes past a page), and
+OpenBLAS's small-matrix sgemm runs the lateral product on 64-byte-aligned kernels some 25 % faster:
+measured for a chunk's 32 products of 7 x 64 by 64 x 64, 15 against 20 us of CPU time (the alignment of
+f2 and J does not matter, that of the kernels does; elementwise ufuncs are indifferent)."""
+
+
+def _empty(shape, dtype) -> np.ndarray:
+    """An uninitialised C-contiguous array whose data start on an ALIGN-byte boundary."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    buf = np.empty(nbytes + ALIGN, np.uint8)
+    start = -buf.ctypes.data % ALIGN
+    return buf[start:start + nbytes].view(dtype).reshape(shape)
+
+
+def _zeros(shape, dtype) -> np.ndarray:
+    out = _empty(shape, dtype)
+    out[...] = 0
+    return out
+
+
+def _aligned(a, dtype) -> np.ndarray:
+    """`a` (any array-like, broadcast views included) as a C-contiguous ALIGN-aligned array of `dtype`."""
+    a = np.asarray(a)
+    out = _empty(a.shape, dtype)
+    out[...] = a
+    return out
+
+
 def _flush(a: np.ndarray, dtype) -> np.ndarray:
-    """`a` as `dtype` with magnitudes below 1e-30 set to 0: float32 subnormals (a Gaussian's far tail)
-    make every matrix product that touches them some 50 times slower."""
+    """`a` as `dtype` (ALIGN-aligned) with magnitudes below 1e-30 set to 0: float32 subnormals (a
+    Gaussian's far tail) make every matrix product that touches them some 50 times slower."""
     a = np.asarray(a, float)
-    return np.ascontiguousarray(np.where(np.abs(a) < 1e-30, 0.0, a), dtype=dtype)
+    return _aligned(np.where(np.abs(a) < 1e-30, 0.0, a), dtype)
 
 
 def _cue_balance(p: ModelParams) -> float:
@@ -144,11 +175,11 @@ class _Chunk:
         size, L, n, K = sl.stop - sl.start, *shape
         self.sl, self.size = sl, size
         if stepped:
-            self.g = np.empty((2, size, L, n), dtype)    # 2 f2 (row 0) and 2 f1 (row 1), contiguous
-            self.j = np.empty((size, L, n), dtype)
-            self.xi = np.empty((size, L, n), dtype)
-            self.drawn = np.empty((size, L, n), dtype)
-            self.pooled = np.empty((size, K), dtype)
+            self.g = _empty((2, size, L, n), dtype)    # 2 f2 (row 0) and 2 f1 (row 1), contiguous
+            self.j = _empty((size, L, n), dtype)
+            self.xi = _empty((size, L, n), dtype)
+            self.drawn = _empty((size, L, n), dtype)
+            self.pooled = _empty((size, K), dtype)
         self.noise = noise                               # (generator, slice of xi) per chunk covered
         self.links: tuple = ()
         self.watch_at = None
@@ -197,7 +228,7 @@ class BatchModel:
         # (full operands keep every ufunc on its contiguous SIMD loop: broadcasting a (B, 1, 1) or
         # (B, L, 1) operand runs a short inner loop per row, some 2-3 times slower)
         self._omk = (f.type(1.0 - k[0]) if np.all(k == k[0]) else
-                     np.ascontiguousarray(np.broadcast_to((1.0 - k).astype(f)[:, None, None], (B, L, n))))
+                     _aligned(np.broadcast_to((1.0 - k).astype(f)[:, None, None], (B, L, n)), f))
         self._khb = k * hb                                   # v = hb u advances by k hb (du terms)
         # the state is w = hb (u - theta2), so that g = 1 + tanh(w - c) = 2 f needs no subtraction for f2
         # (row 0: c = 0) and one for f1 (row 1: c = hb (theta1 - theta2); -1e4 in a plain row, so f1 = 1:
@@ -206,10 +237,10 @@ class BatchModel:
         self._c2 = hb * col("fields.theta2")                 # w = v - c2, v = hb u
         c1 = np.repeat((hb * col("fields.theta1") - self._c2)[:, None], L, axis=1)
         c1[:, sorted(plain)] = -1e4
-        self._c1 = np.ascontiguousarray(np.broadcast_to(c1.astype(f)[..., None], (B, L, n)))
+        self._c1 = _aligned(np.broadcast_to(c1.astype(f)[..., None], (B, L, n)), f)
         # u > u_TH = 0 where w > -c2: the readout's threshold, one number when the batch shares theta2
         self._wth = (f.type(-self._c2[0]) if np.all(self._c2 == self._c2[0]) else
-                     np.ascontiguousarray(np.broadcast_to((-self._c2).astype(f)[:, None, None], (B, L, n))))
+                     _aligned(np.broadcast_to((-self._c2).astype(f)[:, None, None], (B, L, n)), f))
         # lateral: k hb f1 (K f2) = (2 f1) J, J = k hb / 4 K (2 f2): one batched gemm (2 f2) @ M_b, M_b =
         # k hb K_b / 4 (K symmetric), or one flat gemm when the whole batch shares its kernel
         d = np.arange(n)[:, None] - np.arange(n)[None, :]
@@ -249,12 +280,12 @@ class BatchModel:
         self._noise = (hb * col("noise") * math.sqrt(self.dt) / tau).astype(f)[:, None, None]
         self._noisy = bool(np.any(self._noise))
         # state w = hb (u - theta2) (called v in the code), buffers
-        self._v = np.empty((B, L, n), f)
+        self._v = _empty((B, L, n), f)
         self._v[...] = (hb * col_h - self._c2)[:, None, None]
-        self._hext = np.zeros((B, L, n), f)
+        self._hext = _zeros((B, L, n), f)
         # what a step adds besides the lateral term and the fixed pathway: k hb (h + S_ext), plus the learned
         # links' input on the rows they drive (rewritten at every step there by one product, see _euler)
-        self._drive = np.zeros((B, L, n), f)
+        self._drive = _zeros((B, L, n), f)
         self.ext = np.zeros((B, L, n))
         # learned links a(x, y) = sum_r c_r p_r(x) q_r(y) per element (Eq. 3 adds one term per window)
         self.links = {"PFC-PF": ("PF", "PFC", True), "CUE-PFC": ("PFC", "CUE", False)}
@@ -443,8 +474,8 @@ class BatchModel:
         lo, hi = min(g[1] for g in groups), max(g[1] for g in groups) + 1
         self._lk_span = slice(lo, hi)
         rank = sum(g[3].shape[1] for g in groups)
-        self._lk_y = np.empty((self.B, rank, n), self.dtype)
-        self._lk_e = np.zeros((self.B, rank + 1, (hi - lo) * n), self.dtype)
+        self._lk_y = _empty((self.B, rank, n), self.dtype)
+        self._lk_e = _zeros((self.B, rank + 1, (hi - lo) * n), self.dtype)
         self._lk_src = np.empty(rank, int)
         at = 0
         for name, target, source, y, gain, e, y_of in groups:
@@ -462,7 +493,8 @@ class BatchModel:
         each = rank // (b - a)
         span = bool(np.array_equal(self._lk_src, np.repeat(np.arange(a, b), each)))
         for ch in self._chunks:
-            pools = np.ones((ch.size, rank + 1), self.dtype)         # the last pool is the constant 1
+            pools = _empty((ch.size, rank + 1), self.dtype)         # the last pool is the constant 1
+            pools[...] = 1.0
             out = ch.drive.reshape(ch.size, 1, L * n)[:, :, lo * n:hi * n]
             y, pooled = self._lk_y[ch.sl], pools[:, :rank]
             src = None
