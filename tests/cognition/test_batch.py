@@ -329,3 +329,21 @@ def test_links_pooled_from_a_gather_give_the_same_fields_as_from_a_view():
     for b in range(len(PARAMS)):
         _same_decisions(view, gather, b, b)
     assert np.abs(view.u_end - gather.u_end).max() <= 1e-5 * np.abs(view.u_end).max()
+
+
+def test_the_arrays_a_step_touches_are_aligned_to_cache_lines():
+    """OpenBLAS's small sgemm is some 25 % faster on 64-byte-aligned kernels (cognition.batch.ALIGN): the
+    state, the kernels of every chunk and element, the links' vectors and the chunks' buffers start there."""
+    from cognition.batch import ALIGN
+
+    single = Model()
+    run_trial(single, Trial("PG", "AT", "high"), always(1.0))
+    _, params = sample(ModelParams(), OPERATING, 0.15, 5, seed=1)
+    bm = BatchModel(params, chunk=2)
+    bm.load_links(single)
+    arrays = [bm._v, bm._drive, bm._hext, bm._c1, bm._Q, bm._P, bm._lk_y, bm._lk_e]
+    arrays += [bm._m[b] for b in range(bm.B)]
+    for ch in bm._chunks:
+        arrays += [ch.v, ch.m, ch.g, ch.j, ch.xi, ch.pooled, ch.links[0], ch.links[5]]
+    assert all(a.ctypes.data % ALIGN == 0 for a in arrays)
+    assert all(a.flags.c_contiguous for a in arrays)
