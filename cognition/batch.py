@@ -156,13 +156,14 @@ chunk-step (32 sets of the bench's batch, CPU time under load 7.8): 79 -> 73 us.
 CHUNK = 32
 """Parameter sets stepped together as one chunk. step() advances the batch chunk by chunk, each chunk
 through every step before the next starts (the elements are independent and share the input schedule, so
-the order changes no decision). One set's working set is about 40 KB (its 64 x 64 kernel 16 KB, the links'
-output vectors 7 KB, state, thresholds, input and scratch about 17 KB): 32 sets, about 1.3 MB, stay in a
+the order changes no decision). One set's working set is about 36 KB (its 64 x 64 kernel 16 KB, the links'
+output vectors 3.5 KB, state, thresholds, input and scratch about 17 KB): 32 sets, about 1.2 MB, stay in a
 core's 2 MB L2 cache from step to step. Smaller chunks pay numpy's call overhead (about 16 calls a step)
 more often, larger ones leave L2 (and beyond BLAS_BLOCK split their products). Measured on the shared
 2-core development machine (CPU time, batch 256 of the +-15 % box, the variants taking turns in one
-process, load 7.6): chunks of 16 / 24 / 32 / 40 / 48 / 64 gave 5.49 / 5.03 / 4.76 / 5.45 / 5.75 / 5.5 ns
-per site-step."""
+process from the same state, best of 10): chunks of 16 / 24 / 32 / 48 / 64 gave 6.0 / 5.55 / 5.31 / 6.04 /
+6.4 ns per site-step under load 6.7-7.2 (earlier, before ROWS and ALIGN, under load 7.6: 16 / 24 / 32 / 40
+/ 48 / 64 gave 5.49 / 5.03 / 4.76 / 5.45 / 5.75 / 5.5)."""
 
 
 class _Chunk:
