@@ -184,7 +184,7 @@ class _Chunk:
         self.noise = noise                               # (generator, slice of xi) per chunk covered
         self.links: tuple = ()
         self.watch_at = None
-        self.watch_bytes = self.watch_site_bytes = b""
+        self.watch_bytes = self.watch_site_bytes = self.watch_code = b""
 
 
 class BatchModel:
@@ -540,30 +540,50 @@ class BatchModel:
         for ch in self._chunks + [self._whole]:
             ch.watch_at = None                          # the readout watches are rebuilt for these sites
         self._slices, start = {}, 0
-        # (populations, 2 x categories): the product of a (elements, populations) above-u_TH mask with it
-        # counts the populations above u_TH in each category (columns :C) and sums their indices there
-        # (columns C:), so that the one above in a category is read off without a search (small integers:
-        # exact in float32)
-        C = len(CATEGORIES)
-        self._tally = np.zeros((len(idx), 2 * C), self.dtype)
+        # (populations, categories): the product of an (elements, populations) above-u_TH mask with it gives
+        # per category the code K x (populations above) + (the sum of their indices there), K = the most
+        # populations of a category + 1: the one above reads off as code - K where K <= code < 2 K, none is
+        # 0, two or more are >= 2 K (small integers: exact in float32); _code_label and _code_ambiguous
+        # map every code to the readout
+        C, K = len(CATEGORIES), max(len(p) for p in self._pops.values()) + 1
+        self._code_w = np.zeros((len(idx), C), self.dtype)
         for k, cat in enumerate(CATEGORIES):
             self._slices[cat] = sl = slice(start, start + len(self._pops[cat]))
-            self._tally[sl, k] = 1.0
-            self._tally[sl, C + k] = np.arange(len(self._pops[cat]))
+            self._code_w[sl, k] = K + np.arange(len(self._pops[cat]))
             start += len(self._pops[cat])
+        codes = np.arange(int(self._code_w.sum(axis=0).max()) + 1)
+        self._code_label = np.where((codes >= K) & (codes < 2 * K), codes - K, -1)
+        self._code_ambiguous = codes >= 2 * K
 
     def reset_readout(self) -> None:
         B, C = self.B, len(CATEGORIES)
         self._lab, self._tim, self._amb = np.full((B, C), -1), np.full((B, C), np.nan), np.zeros((B, C), bool)
-        self._publish()
+        self._published = None
         self._read(force=True)
 
-    def _publish(self) -> None:
-        """labels, times and ambiguous per category: columns of the (B, categories) readout arrays (a read
-        that changes them writes new arrays, so what a caller took before stays as it was)."""
-        self.labels = {c: self._lab[:, k] for k, c in enumerate(CATEGORIES)}
-        self.times = {c: self._tim[:, k] for k, c in enumerate(CATEGORIES)}
-        self.ambiguous = {c: self._amb[:, k] for k, c in enumerate(CATEGORIES)}
+    def _publish(self) -> tuple[dict, dict, dict]:
+        """labels, times and ambiguous per category: columns of the (B, categories) readout arrays, built
+        when first asked for after a change (a read that changes them writes new arrays, so what a caller
+        took before stays as it was)."""
+        if self._published is None:
+            self._published = tuple({c: a[:, k] for k, c in enumerate(CATEGORIES)}
+                                    for a in (self._lab, self._tim, self._amb))
+        return self._published
+
+    @property
+    def labels(self) -> dict[str, np.ndarray]:
+        """The decided population per category, (B,) each: its index in the category, -1 where none."""
+        return self._publish()[0]
+
+    @property
+    def times(self) -> dict[str, np.ndarray]:
+        """When each category's label last changed to a population, (B,) each: model time, NaN where none."""
+        return self._publish()[1]
+
+    @property
+    def ambiguous(self) -> dict[str, np.ndarray]:
+        """Whether two or more populations of a category are above u_TH, (B,) each."""
+        return self._publish()[2]
 
     def above(self) -> np.ndarray:
         """(B, populations) whether each population's activation exceeds u_TH (readout order; v and u
@@ -607,21 +627,24 @@ class BatchModel:
         if not force and now == ch.watch_bytes:
             return
         for other in (self._chunks if ch is self._whole else (self._whole,)):
-            other.watch_bytes = other.watch_site_bytes = b""   # an overlapping watch re-reads at its next step
+            # an overlapping watch re-reads at its next step
+            other.watch_bytes = other.watch_site_bytes = other.watch_code = b""
         ch.watch_bytes = now
-        C, t, sl = len(CATEGORIES), (self.t if t is None else t), ch.sl
-        tally = np.matmul(ch.watch_above.reshape(ch.size, -1), self._tally)    # (elements, 2 x categories)
-        count = tally[:, :C]
-        # the one population above u_TH in a category (its index there), else -1 (none, or ambiguous)
-        label = np.where(count == 1.0, tally[:, C:], -1.0).astype(int)
-        amb = count > 1.0
+        code = np.matmul(ch.watch_above.reshape(ch.size, -1), self._code_w)      # (elements, categories)
+        key = code.tobytes()
+        if not force and key == ch.watch_code:
+            return                                   # e.g. a third population above: still ambiguous
+        ch.watch_code = key
+        t, sl = (self.t if t is None else t), ch.sl
+        code = code.astype(np.intp)
+        label, amb = self._code_label[code], self._code_ambiguous[code]
         changed = label != self._lab[sl]
-        if changed.any() or not np.array_equal(amb, self._amb[sl]):
+        if changed.any() or (amb != self._amb[sl]).any():
             self._lab, self._tim, self._amb = self._lab.copy(), self._tim.copy(), self._amb.copy()
             self._amb[sl] = amb
-            self._lab[sl] = np.where(changed, label, self._lab[sl])
-            self._tim[sl] = np.where(changed, np.where(label >= 0, t, np.nan), self._tim[sl])
-            self._publish()
+            self._lab[sl] = label
+            np.copyto(self._tim[sl], np.where(label >= 0, t, np.nan), where=changed)
+            self._published = None
 
     def label(self, cat: str) -> np.ndarray:
         """The decided population of category `cat` per element (object array, None where undecided)."""
