@@ -13,9 +13,11 @@ machine the wall figure, `batched_wall_ns_per_site_step`, mostly measures how of
 scheduled). `batched_unchunked_ns_per_site_step` times the same batch as one chunk (its element-axis
 products still in blocks of cognition.batch.BLAS_BLOCK, so that OpenBLAS stays on one thread), the
 repetitions taking turns with the chunked run (the anchor: its ratio is `batched_chunk_speedup`).
-Measured on the shared 2-core machine under load 6-9 (2026-12-15, the runs taking turns in one process with
-the engine before this bench's last change): 4.8-5.9 CPU ns per site-step at chunks of 32 against 6.1-7.2
-for the earlier engine (ratio 0.67-0.82); the target of 5 is met in some of those runs and not in others.
+Measured on the shared 2-core machine (2026-12-15, never quiet that evening): this bench gave 4.59 / 4.52 /
+4.12 CPU ns per site-step in three runs under load 4-6; with this bench's timing, the engine before the
+readout watch, ROWS and ALIGN (cognition.batch) taking turns in one process gave 6.12 against 4.41 (load
+3.0). From one saved state (identical work), 12 repetitions: ratio 0.73 in the steady state, 0.63 in the
+window right after the grasp is seen, where most labels change.
 `batched_matches_single` runs a training demonstration and experiment 2 on a batch of 4 sets (in chunks of
 2) and on one single Model per set (the oracle, both in float64: a sampled set can hold a peak whose
 plateau is two sites wide, and float32 rounding alone then decides on which site it settles) and says
