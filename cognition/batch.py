@@ -19,7 +19,12 @@ element sees the same input schedule (one trial for all). So a parameter sweep i
   independent, so the chunking changes no decision (tests: an element decides the same alone, in another
   place and in chunks of any size; its fields agree to float32 rounding; step(n dt) and n step(dt) give
   the same numbers). Every ufunc of a step runs on contiguous arrays (_Chunk says why), about 16 numpy
-  calls a chunk-step.
+  calls a chunk-step; the state holds the fields in the order ROWS (not FIELDS: the rows each product
+  reads or writes are then consecutive), behind u, set_u, f2() and the external input in FIELDS' order;
+- the readout watches each chunk in two stages after every step (_read): one compare of the whole state
+  with u_TH, then, only where some site crossed, one gather of the populations' windows; the labels are
+  re-read only where a window changed side (a peak that widens or forms outside every window costs no
+  re-read).
 The single-model engine (cognition.model.Model) is the oracle: tests/cognition/test_batch.py runs the
 same trials on both and compares decisions, peak times and activations. Noise (per element standard
 deviation) comes from one generator per chunk (seeded from the batch's seed; standard normal draws by the
@@ -54,11 +59,42 @@ SHARED = ("n_sites", "dt", "pfc_heights", "colours", "plain_fields", "fields.gat
 CATEGORIES = tuple(CATEGORY_FIELDS)
 
 
+ALIGN = 64
+"""Byte boundary of the data of every array a step touches (a cache line, one AVX-512 register). numpy's
+allocator aligns to 16 bytes only (an array of more than 128 KB starts 16 bytes past a page), and
+OpenBLAS's small-matrix sgemm runs the lateral product on 64-byte-aligned kernels some 25 % faster:
+measured for a chunk's 32 products of 7 x 64 by 64 x 64, 15 against 20 us of CPU time (the alignment of
+f2 and J does not matter, that of the kernels does; elementwise ufuncs are indifferent)."""
+
+
+def _empty(shape, dtype) -> np.ndarray:
+    """An uninitialised C-contiguous array whose data start on an ALIGN-byte boundary."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    buf = np.empty(nbytes + ALIGN, np.uint8)
+    start = -buf.ctypes.data % ALIGN
+    return buf[start:start + nbytes].view(dtype).reshape(shape)
+
+
+def _zeros(shape, dtype) -> np.ndarray:
+    out = _empty(shape, dtype)
+    out[...] = 0
+    return out
+
+
+def _aligned(a, dtype) -> np.ndarray:
+    """`a` (any array-like, broadcast views included) as a C-contiguous ALIGN-aligned array of `dtype`."""
+    a = np.asarray(a)
+    out = _empty(a.shape, dtype)
+    out[...] = a
+    return out
+
+
 def _flush(a: np.ndarray, dtype) -> np.ndarray:
-    """`a` as `dtype` with magnitudes below 1e-30 set to 0: float32 subnormals (a Gaussian's far tail)
-    make every matrix product that touches them some 50 times slower."""
+    """`a` as `dtype` (ALIGN-aligned) with magnitudes below 1e-30 set to 0: float32 subnormals (a
+    Gaussian's far tail) make every matrix product that touches them some 50 times slower."""
     a = np.asarray(a, float)
-    return np.ascontiguousarray(np.where(np.abs(a) < 1e-30, 0.0, a), dtype=dtype)
+    return _aligned(np.where(np.abs(a) < 1e-30, 0.0, a), dtype)
 
 
 def _cue_balance(p: ModelParams) -> float:
@@ -108,16 +144,26 @@ kernel) run in blocks of at most this many elements: beyond about 10^6 multiply-
 multi-threaded, and on a shared 2-core machine its threads spin and wait (measured: the fixed pathway's gemm
 for 256 elements 890 us of CPU time multi-threaded under load against 60 us on one thread)."""
 
+ROWS = ("STS_G", "STS_T", "PF", "PFC", "CUE", "F5_G", "F5_T")
+"""The order of the fields in the batch's state (what a caller sees, u, f2(), ext and the readout windows
+`_idx`, keeps FIELDS' order). Chosen so that every product of a step reads and writes contiguous rows: the
+fixed pathway's sources (STS_G, STS_T, PF) are rows 0-2; the learned links' sources (PF, PFC, CUE) rows
+2-4, so that with equal ranks one np.vecdot over that span pools every term without gathering its source
+rows first; their targets (PF, PFC) rows 2-3, so that the links' output vectors span 2 rows (in FIELDS'
+order the span PF .. PFC holds F5_G and F5_T too: twice the memory, half of it zeros). Measured in a
+chunk-step (32 sets of the bench's batch, CPU time under load 7.8): 79 -> 73 us."""
+
 CHUNK = 32
 """Parameter sets stepped together as one chunk. step() advances the batch chunk by chunk, each chunk
 through every step before the next starts (the elements are independent and share the input schedule, so
-the order changes no decision). One set's working set is about 40 KB (its 64 x 64 kernel 16 KB, the links'
-output vectors 7 KB, state, thresholds, input and scratch about 17 KB): 32 sets, about 1.3 MB, stay in a
+the order changes no decision). One set's working set is about 36 KB (its 64 x 64 kernel 16 KB, the links'
+output vectors 3.5 KB, state, thresholds, input and scratch about 17 KB): 32 sets, about 1.2 MB, stay in a
 core's 2 MB L2 cache from step to step. Smaller chunks pay numpy's call overhead (about 16 calls a step)
 more often, larger ones leave L2 (and beyond BLAS_BLOCK split their products). Measured on the shared
 2-core development machine (CPU time, batch 256 of the +-15 % box, the variants taking turns in one
-process, load 7.6): chunks of 16 / 24 / 32 / 40 / 48 / 64 gave 5.49 / 5.03 / 4.76 / 5.45 / 5.75 / 5.5 ns
-per site-step."""
+process from the same state, best of 10): chunks of 16 / 24 / 32 / 48 / 64 gave 6.0 / 5.55 / 5.31 / 6.04 /
+6.4 ns per site-step under load 6.7-7.2 (earlier, before ROWS and ALIGN, under load 7.6: 16 / 24 / 32 / 40
+/ 48 / 64 gave 5.49 / 5.03 / 4.76 / 5.45 / 5.75 / 5.5)."""
 
 
 class _Chunk:
@@ -130,14 +176,15 @@ class _Chunk:
         size, L, n, K = sl.stop - sl.start, *shape
         self.sl, self.size = sl, size
         if stepped:
-            self.g = np.empty((2, size, L, n), dtype)    # 2 f2 (row 0) and 2 f1 (row 1), contiguous
-            self.j = np.empty((size, L, n), dtype)
-            self.xi = np.empty((size, L, n), dtype)
-            self.pooled = np.empty((size, K), dtype)
+            self.g = _empty((2, size, L, n), dtype)    # 2 f2 (row 0) and 2 f1 (row 1), contiguous
+            self.j = _empty((size, L, n), dtype)
+            self.xi = _empty((size, L, n), dtype)
+            self.drawn = _empty((size, L, n), dtype)
+            self.pooled = _empty((size, K), dtype)
         self.noise = noise                               # (generator, slice of xi) per chunk covered
         self.links: tuple = ()
         self.watch_at = None
-        self.watch_bytes = b""
+        self.watch_bytes = self.watch_site_bytes = self.watch_code = b""
 
 
 class BatchModel:
@@ -160,6 +207,12 @@ class BatchModel:
         self.layout = lay = Layout.from_params(p0)
         n, B, L = lay.n, self.B, self.L
         self.n, self.dt, self.dtype = n, float(p0.dt), np.dtype(dtype)
+        # the state's rows in the order ROWS: row(field) there; _perm[i] is the FIELDS index of state row i
+        if sorted(ROWS) != sorted(FIELDS):
+            raise RuntimeError(f"ROWS {ROWS} must order exactly the fields {FIELDS}")
+        row = {name: ROWS.index(name) for name in FIELDS}.__getitem__
+        self._perm = np.array([FIELDS.index(name) for name in ROWS])
+        self._inv = np.argsort(self._perm)                   # FIELDS index j is state row _inv[j]
         self.regime = regime_batch([p.fields for p in params], n, [p.inputs.a_task for p in params],
                                    [p.inputs.a_vis for p in params], self.dt)
         self.bistable = np.array([r.ok for r in self.regime])
@@ -176,19 +229,19 @@ class BatchModel:
         # (full operands keep every ufunc on its contiguous SIMD loop: broadcasting a (B, 1, 1) or
         # (B, L, 1) operand runs a short inner loop per row, some 2-3 times slower)
         self._omk = (f.type(1.0 - k[0]) if np.all(k == k[0]) else
-                     np.ascontiguousarray(np.broadcast_to((1.0 - k).astype(f)[:, None, None], (B, L, n))))
+                     _aligned(np.broadcast_to((1.0 - k).astype(f)[:, None, None], (B, L, n)), f))
         self._khb = k * hb                                   # v = hb u advances by k hb (du terms)
         # the state is w = hb (u - theta2), so that g = 1 + tanh(w - c) = 2 f needs no subtraction for f2
         # (row 0: c = 0) and one for f1 (row 1: c = hb (theta1 - theta2); -1e4 in a plain row, so f1 = 1:
         # finite, because tanh(inf) takes a slow path); c as a full array (see _omk)
-        plain = {lay.row(x) for x in p0.plain_fields} | (set(range(L)) if not p0.fields.gated else set())
+        plain = {row(x) for x in p0.plain_fields} | (set(range(L)) if not p0.fields.gated else set())
         self._c2 = hb * col("fields.theta2")                 # w = v - c2, v = hb u
         c1 = np.repeat((hb * col("fields.theta1") - self._c2)[:, None], L, axis=1)
         c1[:, sorted(plain)] = -1e4
-        self._c1 = np.ascontiguousarray(np.broadcast_to(c1.astype(f)[..., None], (B, L, n)))
+        self._c1 = _aligned(np.broadcast_to(c1.astype(f)[..., None], (B, L, n)), f)
         # u > u_TH = 0 where w > -c2: the readout's threshold, one number when the batch shares theta2
         self._wth = (f.type(-self._c2[0]) if np.all(self._c2 == self._c2[0]) else
-                     np.ascontiguousarray(np.broadcast_to((-self._c2).astype(f)[:, None, None], (B, L, n))))
+                     _aligned(np.broadcast_to((-self._c2).astype(f)[:, None, None], (B, L, n)), f))
         # lateral: k hb f1 (K f2) = (2 f1) J, J = k hb / 4 K (2 f2): one batched gemm (2 f2) @ M_b, M_b =
         # k hb K_b / 4 (K symmetric), or one flat gemm when the whole batch shares its kernel
         d = np.arange(n)[:, None] - np.arange(n)[None, :]
@@ -201,12 +254,12 @@ class BatchModel:
         # k hb c / 2, then S = pooled P, P over all rows (zero outside the targets), so that one gemm adds S
         # to the whole state (with the decay 1 - k folded in as its beta: v <- (1 - k) v + S)
         terms = fixed_terms(lay, p0.couplings)
-        self._src = sorted({lay.row(t.source) for t in terms})
+        self._src = sorted({row(t.source) for t in terms})
         K = len(terms)
         self._Q = np.zeros((len(self._src) * n, K), f)
         self._P = np.zeros((K, L * n), f)
         for i, t in enumerate(terms):
-            rs, rt = self._src.index(lay.row(t.source)), lay.row(t.target)
+            rs, rt = self._src.index(row(t.source)), row(t.target)
             self._Q[rs * n:(rs + 1) * n, i] = t.q
             self._P[i, rt * n:(rt + 1) * n] = t.p
         self._Q, self._P = _flush(self._Q, f), _flush(self._P, f)
@@ -228,16 +281,16 @@ class BatchModel:
         self._noise = (hb * col("noise") * math.sqrt(self.dt) / tau).astype(f)[:, None, None]
         self._noisy = bool(np.any(self._noise))
         # state w = hb (u - theta2) (called v in the code), buffers
-        self._v = np.empty((B, L, n), f)
+        self._v = _empty((B, L, n), f)
         self._v[...] = (hb * col_h - self._c2)[:, None, None]
-        self._hext = np.zeros((B, L, n), f)
+        self._hext = _zeros((B, L, n), f)
         # what a step adds besides the lateral term and the fixed pathway: k hb (h + S_ext), plus the learned
         # links' input on the rows they drive (rewritten at every step there by one product, see _euler)
-        self._drive = np.zeros((B, L, n), f)
+        self._drive = _zeros((B, L, n), f)
         self.ext = np.zeros((B, L, n))
         # learned links a(x, y) = sum_r c_r p_r(x) q_r(y) per element (Eq. 3 adds one term per window)
         self.links = {"PFC-PF": ("PF", "PFC", True), "CUE-PFC": ("PFC", "CUE", False)}
-        self._link_rows = {name: (lay.row(x), lay.row(y)) for name, (x, y, _) in self.links.items()}
+        self._link_rows = {name: (row(x), row(y)) for name, (x, y, _) in self.links.items()}
         self.balance = {"PFC-PF": np.zeros(B), "CUE-PFC": np.array([_cue_balance(p) for p in params])}
         self._lp = {name: np.zeros((B, 0, n), f) for name in self.links}
         self._lq = {name: np.zeros((B, 0, n), f) for name in self.links}
@@ -279,7 +332,7 @@ class BatchModel:
         self.goal_counts: dict[str, np.ndarray] = {}
         self._inputs: dict[str, tuple[str | None, float]] = {k: (None, 0.0) for k in ("grip", "transport", "placed")}
         self._cue: str | None = None
-        self._rows = {c: lay.row(fl) for c, fl in CATEGORY_FIELDS.items()}
+        self._rows = {c: lay.row(fl) for c, fl in CATEGORY_FIELDS.items()}      # FIELDS' order
         self._set_readout_sites()
         self.reset_readout()
 
@@ -290,11 +343,12 @@ class BatchModel:
 
     @property
     def u(self) -> np.ndarray:
-        """Activation u, (B, fields, n), float64."""
-        return (self._v + self._c2[:, None, None]) / self._hb.astype(float)
+        """Activation u, (B, fields, n) in FIELDS' order, float64."""
+        return ((self._v + self._c2[:, None, None]) / self._hb.astype(float))[:, self._inv]
 
     def set_u(self, u: np.ndarray) -> None:
-        self._v[...] = self._hb * np.asarray(u, float).reshape(self._v.shape) - self._c2[:, None, None]
+        u = np.asarray(u, float).reshape(self._v.shape)[:, self._perm]
+        self._v[...] = self._hb * u - self._c2[:, None, None]
         self._read(force=True)
 
     def step(self, duration: float) -> None:
@@ -343,8 +397,8 @@ class BatchModel:
             np.matmul(src, self._Q, out=pooled)
         ch.pooled *= ch.ck                                        # k hb c / 2
         if ch.links:                                              # the learned links, every term at once:
-            y, at, pools, pools1, e, out = ch.links
-            np.vecdot(y, f2[:, at], out=pools)                    # 2 c <q, f2(source row)> (c folded into y)
+            y, at, src, pools, pools1, e, out = ch.links
+            np.vecdot(y, f2[:, at] if src is None else src, out=pools)   # 2 c <q, f2(source row)> (c in y)
             np.matmul(pools1, e, out=out)                         # sum_r pool_r e_r + k hb (h + S_ext) on
         if ch.beta is None:                                       # the rows they drive, into `drive`
             v *= ch.omk
@@ -354,8 +408,9 @@ class BatchModel:
         v += ch.drive
         v += f1
         if self._noisy:
-            for rng, at in ch.noise:
-                _normal(rng, ch.xi[at].reshape(-1))
+            for rng, at in ch.noise:                              # drawn in FIELDS' order (as they were
+                _normal(rng, ch.drawn[at].reshape(-1))            # before ROWS), then put in state order
+            np.take(ch.drawn, self._perm, axis=1, out=ch.xi, mode="clip")
             ch.xi *= ch.noise_sd
             v += ch.xi
 
@@ -371,8 +426,8 @@ class BatchModel:
                     raise RuntimeError("the BLAS gemm wrapper copied the state instead of writing in place")
 
     def f2(self) -> np.ndarray:
-        """f2(u) of every field, (B, fields, n), float64."""
-        return 0.5 * (1.0 + np.tanh(self._v.astype(float)))
+        """f2(u) of every field, (B, fields, n) in FIELDS' order, float64."""
+        return 0.5 * (1.0 + np.tanh(self._v.astype(float)))[:, self._inv]
 
     def dense(self, name: str) -> np.ndarray:
         """a(x, y) of a learned connection, (B, n, n)."""
@@ -382,8 +437,9 @@ class BatchModel:
     def _set_link_coefficients(self, sl: slice | None = None) -> None:
         """The learned terms folded for the step, all R of them in one (B, R, n) array of pooling vectors and
         one (B, R + 1, span) array of output vectors, so that a step handles every term in two calls: pool
-        each term's source row of 2 f2 with c q (c = k hb gain c_r / 2 folded into q: np.vecdot over a
-        gather of the source rows), then one product of the pools (and a constant 1) with the output
+        each term's source row of 2 f2 with c q (c = k hb gain c_r / 2 folded into q: np.vecdot; the terms
+        ordered by source row, so that where the sources are consecutive rows with the same number of terms
+        each, as in ROWS, it runs on a view of those rows, else on a gather of them), then one product of the pools (and a constant 1) with the output
         vectors e (p; balanced, p - balance sum(p), for CUE -> PFC), each placed at its target row within
         the span of target rows, and k hb (h + S_ext) over that span (row R), written into `drive`. With
         `sl` only the coefficients c of those elements changed (a learning refresh): their rows of the
@@ -408,6 +464,7 @@ class BatchModel:
                 sides.append((ry, rx, p, gyx, q, lambda name=name: self._lp[name]))
             for target, source, y, gain, e, y_of in sides:
                 groups.append((name, target, source, y, gain, e, y_of))
+        groups.sort(key=lambda g: g[2])                 # by source row (stable: a target's terms keep their order)
         for ch in self._chunks:
             ch.links = ()
         self._lk_fold = []
@@ -418,8 +475,8 @@ class BatchModel:
         lo, hi = min(g[1] for g in groups), max(g[1] for g in groups) + 1
         self._lk_span = slice(lo, hi)
         rank = sum(g[3].shape[1] for g in groups)
-        self._lk_y = np.empty((self.B, rank, n), self.dtype)
-        self._lk_e = np.zeros((self.B, rank + 1, (hi - lo) * n), self.dtype)
+        self._lk_y = _empty((self.B, rank, n), self.dtype)
+        self._lk_e = _zeros((self.B, rank + 1, (hi - lo) * n), self.dtype)
         self._lk_src = np.empty(rank, int)
         at = 0
         for name, target, source, y, gain, e, y_of in groups:
@@ -432,15 +489,26 @@ class BatchModel:
             at += r
         self._lk_fold = fold
         L = self.L
+        # the sources as consecutive rows a .. b - 1 with `each` terms per row: pool on a view, no gather
+        a, b = int(self._lk_src[0]), int(self._lk_src[-1]) + 1
+        each = rank // (b - a)
+        span = bool(np.array_equal(self._lk_src, np.repeat(np.arange(a, b), each)))
         for ch in self._chunks:
-            pools = np.ones((ch.size, rank + 1), self.dtype)         # the last pool is the constant 1
+            pools = _empty((ch.size, rank + 1), self.dtype)         # the last pool is the constant 1
+            pools[...] = 1.0
             out = ch.drive.reshape(ch.size, 1, L * n)[:, :, lo * n:hi * n]
-            ch.links = (self._lk_y[ch.sl], self._lk_src, pools[:, :rank], pools[:, None, :], self._lk_e[ch.sl], out)
+            y, pooled = self._lk_y[ch.sl], pools[:, :rank]
+            src = None
+            if span:
+                y, pooled = y.reshape(ch.size, b - a, each, n), pooled.reshape(ch.size, b - a, each)
+                src = ch.g[0][:, a:b, None, :]                    # (elements, rows, 1, n): 2 f2 of each source
+                assert np.shares_memory(pooled, pools)
+            ch.links = (y, self._lk_src, src, pooled, pools[:, None, :], self._lk_e[ch.sl], out)
         self._set_drive()
 
     def _set_hext(self) -> None:
         """What a step adds that does not depend on the state: k hb (h + S_ext) - k c2 (w = v - c2)."""
-        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext)
+        self._hext[...] = _flush(self._khb[:, None, None] * (self.h[:, None, None] + self.ext[:, self._perm])
                                  - (self._khb * self._c2 / self.hb)[:, None, None], self.dtype)
         self._set_drive()
 
@@ -468,30 +536,54 @@ class BatchModel:
                 win = np.clip(np.arange(c - w, c + w + 1), 0, min(n - 1, c + w))
                 idx.append(self._rows[cat] * n + win)
         self._idx = np.array(idx, int).reshape(-1, 2 * w + 1) if idx else np.zeros((0, 2 * w + 1), int)
+        self._watch_idx = self._inv[self._idx // n] * n + self._idx % n     # the same sites in state order
         for ch in self._chunks + [self._whole]:
             ch.watch_at = None                          # the readout watches are rebuilt for these sites
         self._slices, start = {}, 0
-        # (populations, categories): which category a population belongs to, and its index there + 1
-        self._member = np.zeros((len(idx), len(CATEGORIES)), bool)
-        self._rank = np.zeros((len(idx), len(CATEGORIES)), int)
+        # (populations, categories): the product of an (elements, populations) above-u_TH mask with it gives
+        # per category the code K x (populations above) + (the sum of their indices there), K = the most
+        # populations of a category + 1: the one above reads off as code - K where K <= code < 2 K, none is
+        # 0, two or more are >= 2 K (small integers: exact in float32); _code_label and _code_ambiguous
+        # map every code to the readout
+        C, K = len(CATEGORIES), max(len(p) for p in self._pops.values()) + 1
+        self._code_w = np.zeros((len(idx), C), self.dtype)
         for k, cat in enumerate(CATEGORIES):
-            self._slices[cat] = slice(start, start + len(self._pops[cat]))
-            self._member[self._slices[cat], k] = True
-            self._rank[self._slices[cat], k] = np.arange(1, len(self._pops[cat]) + 1)
+            self._slices[cat] = sl = slice(start, start + len(self._pops[cat]))
+            self._code_w[sl, k] = K + np.arange(len(self._pops[cat]))
             start += len(self._pops[cat])
+        codes = np.arange(int(self._code_w.sum(axis=0).max()) + 1)
+        self._code_label = np.where((codes >= K) & (codes < 2 * K), codes - K, -1)
+        self._code_ambiguous = codes >= 2 * K
 
     def reset_readout(self) -> None:
         B, C = self.B, len(CATEGORIES)
         self._lab, self._tim, self._amb = np.full((B, C), -1), np.full((B, C), np.nan), np.zeros((B, C), bool)
-        self._publish()
+        self._published = None
         self._read(force=True)
 
-    def _publish(self) -> None:
-        """labels, times and ambiguous per category: columns of the (B, categories) readout arrays (a read
-        that changes them writes new arrays, so what a caller took before stays as it was)."""
-        self.labels = {c: self._lab[:, k] for k, c in enumerate(CATEGORIES)}
-        self.times = {c: self._tim[:, k] for k, c in enumerate(CATEGORIES)}
-        self.ambiguous = {c: self._amb[:, k] for k, c in enumerate(CATEGORIES)}
+    def _publish(self) -> tuple[dict, dict, dict]:
+        """labels, times and ambiguous per category: columns of the (B, categories) readout arrays, built
+        when first asked for after a change (a read that changes them writes new arrays, so what a caller
+        took before stays as it was)."""
+        if self._published is None:
+            self._published = tuple({c: a[:, k] for k, c in enumerate(CATEGORIES)}
+                                    for a in (self._lab, self._tim, self._amb))
+        return self._published
+
+    @property
+    def labels(self) -> dict[str, np.ndarray]:
+        """The decided population per category, (B,) each: its index in the category, -1 where none."""
+        return self._publish()[0]
+
+    @property
+    def times(self) -> dict[str, np.ndarray]:
+        """When each category's label last changed to a population, (B,) each: model time, NaN where none."""
+        return self._publish()[1]
+
+    @property
+    def ambiguous(self) -> dict[str, np.ndarray]:
+        """Whether two or more populations of a category are above u_TH, (B,) each."""
+        return self._publish()[2]
 
     def above(self) -> np.ndarray:
         """(B, populations) whether each population's activation exceeds u_TH (readout order; v and u
@@ -499,37 +591,60 @@ class BatchModel:
         return self.u.reshape(self.B, -1)[:, self._idx].max(axis=2) > U_TH
 
     def _read(self, ch: _Chunk | None = None, t: float | None = None, force: bool = False) -> None:
-        """Re-read the categories of the chunk's elements (default: the whole batch) where some site changed
-        side of u_TH since the chunk's last step (the watch: one compare of the whole state into a
-        preallocated buffer, and its bytes against the last step's; cheaper than gathering the readout
-        windows first, and a crossing outside them only re-reads the same labels); `t` is the time of the
-        chunk's step (default: the batch's)."""
+        """Re-read the categories of the chunk's elements (default: the whole batch) where some population
+        changed side of u_TH since the chunk's last step; `t` is the time of the chunk's step (default: the
+        batch's). The watch has two stages. First one compare of the whole state with the threshold and its
+        bytes against the last step's (about 2 us of CPU time a chunk-step: most steps end here). Where some
+        site crossed, the readout windows: one gather of every window of the chunk (window site first, so
+        that the max over a window is one contiguous fmax reduction), one compare, and the bytes of that
+        (elements x populations) mask against the last one; the labels are re-read only where that changed.
+        A peak that widens, moves within its window or forms outside every window so costs one gather, not a
+        re-read (watching the whole state alone re-read at every such step: in the bench's window, grip
+        seen, 30-80 % of chunk-steps, some 50 us of CPU time each; watching the windows alone costs some
+        8 us a chunk-step)."""
         ch = self._whole if ch is None else ch
         if ch.watch_at is None:
-            ch.watch_above = np.empty(ch.v.shape, bool)
-            ch.watch_at = (np.arange(ch.size)[:, None] * (self.L * self.n) + self._idx.reshape(1, -1)).ravel()
-            ch.watch_bytes = b""
-        np.greater(ch.v, ch.wth, out=ch.watch_above)             # u > u_TH = 0 where w > -hb theta2
+            pops, w = self._watch_idx.shape
+            at = np.arange(ch.size)[:, None, None] * (self.L * self.n) + self._watch_idx[None]  # (elements, pops, w)
+            ch.watch_at = np.ascontiguousarray(at.transpose(2, 0, 1).reshape(w, -1))   # (w, elements x pops)
+            ch.watch_win = np.empty(ch.watch_at.shape, self.dtype)
+            ch.watch_peak = np.empty(ch.watch_at.shape[1], self.dtype)
+            ch.watch_above = np.empty(ch.watch_at.shape[1], self.dtype)    # 1.0 where above u_TH
+            ch.watch_sites = np.empty(ch.v.shape, bool)
+            # the threshold -hb theta2 is one number per element (the same at every site)
+            ch.watch_th = ch.wth if np.ndim(ch.wth) == 0 else np.ascontiguousarray(
+                ch.wth.reshape(-1)[ch.watch_at[0]])
+            ch.watch_bytes = ch.watch_site_bytes = b""
+        np.greater(ch.v, ch.wth, out=ch.watch_sites)              # u > u_TH = 0 where w > -hb theta2
+        sites = ch.watch_sites.tobytes()
+        if not force and sites == ch.watch_site_bytes:
+            return
+        ch.watch_site_bytes = sites
+        np.take(ch.v.reshape(-1), ch.watch_at, out=ch.watch_win, mode="clip")
+        np.fmax.reduce(ch.watch_win, axis=0, out=ch.watch_peak)   # fmax: a NaN site does not hide the others
+        np.greater(ch.watch_peak, ch.watch_th, out=ch.watch_above)
         now = ch.watch_above.tobytes()
         if not force and now == ch.watch_bytes:
             return
         for other in (self._chunks if ch is self._whole else (self._whole,)):
-            other.watch_bytes = b""                  # an overlapping watch re-reads at its next step
+            # an overlapping watch re-reads at its next step
+            other.watch_bytes = other.watch_site_bytes = other.watch_code = b""
         ch.watch_bytes = now
-        above = ch.watch_above.reshape(-1)[ch.watch_at].reshape(ch.size, -1, self._idx.shape[1]).any(axis=2)
+        code = np.matmul(ch.watch_above.reshape(ch.size, -1), self._code_w)      # (elements, categories)
+        key = code.tobytes()
+        if not force and key == ch.watch_code:
+            return                                   # e.g. a third population above: still ambiguous
+        ch.watch_code = key
         t, sl = (self.t if t is None else t), ch.sl
-        hit = above[:, :, None] & self._member                    # (elements, populations, categories)
-        count = hit.sum(axis=1)
-        # the one population above u_TH in a category (its index there), else -1 (none, or ambiguous)
-        label = np.where(count == 1, (hit * self._rank).max(axis=1, initial=0) - 1, -1)
-        amb = count > 1
+        code = code.astype(np.intp)
+        label, amb = self._code_label[code], self._code_ambiguous[code]
         changed = label != self._lab[sl]
-        if changed.any() or not np.array_equal(amb, self._amb[sl]):
+        if changed.any() or (amb != self._amb[sl]).any():
             self._lab, self._tim, self._amb = self._lab.copy(), self._tim.copy(), self._amb.copy()
             self._amb[sl] = amb
-            self._lab[sl] = np.where(changed, label, self._lab[sl])
-            self._tim[sl] = np.where(changed, np.where(label >= 0, t, np.nan), self._tim[sl])
-            self._publish()
+            self._lab[sl] = label
+            np.copyto(self._tim[sl], np.where(label >= 0, t, np.nan), where=changed)
+            self._published = None
 
     def label(self, cat: str) -> np.ndarray:
         """The decided population of category `cat` per element (object array, None where undecided)."""
