@@ -3,9 +3,32 @@
 Array wire format (msgpack ext type 1): u8 len + dtype string (numpy `dtype.str`, e.g. "<f8"), u8 ndim,
 ndim x u64 little-endian shape, then the raw C-order bytes. Allowed dtype kinds: bool, signed and
 unsigned integers, floats, complex ("biufc"); object, string, void and datetime dtypes are rejected.
-Decoded arrays are read-only views on the received payload (no copy); `.copy()` them to modify.
+Decoded arrays are read-only views (no copy of the array's bytes); `.copy()` them to modify.
 
-`pack(obj) -> bytes` and `unpack(payload) -> obj` raise BadMessage with what was wrong.
+`pack(obj) -> bytes` and `unpack(payload) -> obj` raise BadMessage with what was wrong: msgpack-python,
+for any data (tools, recordings, and message types with `Any` or nested message fields).
+
+The hot path of typed messages (bus.messages, issue 15) runs on msgspec instead, with the same bytes on
+the wire: `new_fast_packer()` and `unpack_fast` encode and decode plain data (maps, lists, scalars, bytes,
+str, arrays) in C, at about half the instructions of msgpack-python for a 93-byte Ping (callgrind: pack
+3.9k -> 1.9k, unpack 6.5k -> 3.0k). They are byte-for-byte msgpack-python's `use_bin_type=True` packing and
+`raw=False` unpacking for every value a validated message of such a type holds (tests/bus/test_codec.py
+pins each format boundary); where msgspec would differ they are not used:
+  - msgspec encodes a dataclass (a nested Message: without its "v"), a set, a datetime, a plain Enum as
+    values where msgpack-python calls `default` or refuses: a message type with an `Any` field (which
+    may hold anything) or a nested message keeps msgpack-python (bus.fastcheck.plain_wire);
+  - msgspec decodes map keys of any type (msgpack-python: str and bytes alone, strict_map_key) and the
+    timestamp extension (-1) as a datetime: `unpack_fast` only feeds a compiled decoder whose fields check
+    every key and value, and whatever it does not accept whole is decoded again by msgpack-python, which
+    gives the error (bus.fastcheck.compile_decoder);
+  - msgspec hands an extension's body to the hook as a memoryview on the payload (msgpack-python: a copied
+    bytes): an array from `unpack_fast` is a read-only view on the payload, which must be `bytes` (the
+    compiled decoders send any other buffer down the msgpack-python path, so a bytearray's later changes
+    never show in a message);
+  - limits: msgspec refuses a container whose length exceeds the bytes left before allocating it (as
+    msgpack-python's max_*_len of the payload's size) and a nesting deeper than the interpreter's
+    recursion limit (RecursionError; msgpack-python: StackError at 1024), both as errors the decoder falls
+    back on.
 """
 
 from __future__ import annotations
@@ -13,9 +36,11 @@ from __future__ import annotations
 import functools
 import struct
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import msgpack
+import msgspec
 import numpy as np
 
 from bus.errors import BadMessage
@@ -49,11 +74,11 @@ def pack_array(arr: np.ndarray) -> bytes:
     return b"".join((header, arr.reshape(-1).data.cast("B") if arr.size else b""))
 
 
-def unpack_array(data: bytes) -> np.ndarray:
+def unpack_array(data: bytes | memoryview) -> np.ndarray:
     """Parse one ext-type body; BadMessage if the header or the byte count is inconsistent."""
     try:
         n = data[0]
-        dtype = np.dtype(data[1:1 + n].decode("ascii"))
+        dtype = np.dtype(str(data[1:1 + n], "ascii"))  # bytes, or a memoryview (unpack_fast)
         ndim = data[1 + n]
         offset = 2 + n
         shape = tuple(_U64.unpack_from(data, offset + 8 * i)[0] for i in range(ndim))
@@ -129,3 +154,42 @@ def unpack(payload: bytes | bytearray | memoryview) -> Any:
         raise BadMessage(f"payload is not valid msgpack: {type(exc).__name__}: {exc}") from exc
     except Exception as exc:  # msgpack raises a few odd ones (e.g. OutOfData is a ValueError subclass)
         raise BadMessage(f"payload is not valid msgpack: {type(exc).__name__}: {exc}") from exc
+
+
+# ---------------------------------------------------------------------------------------------------
+# the hot path of typed messages: msgspec, the same bytes (module docstring)
+
+def _fast_default(obj: Any) -> Any:
+    """msgspec's enc_hook: what msgpack-python packs through `_default` or natively as its base type."""
+    if isinstance(obj, np.ndarray):
+        return msgspec.msgpack.Ext(ARRAY_EXT, pack_array(obj))
+    if isinstance(obj, np.generic):  # numpy scalars -> Python scalars
+        if obj.dtype.kind in ALLOWED_KINDS and obj.dtype.kind != "c":
+            return obj.item()
+    # subclasses msgpack-python packs as their base (msgspec calls this hook for them): bool cannot be
+    # subclassed, and str and int Enums msgspec encodes itself, by value, as msgpack-python does
+    for base in (str, int, float):
+        if isinstance(obj, base):
+            return base(obj)
+    raise BadMessage(f"cannot encode a value of type {type(obj).__name__}")
+
+
+FAST_PACK_ERRORS = (TypeError, ValueError, OverflowError, RecursionError)  # what msgspec's encode raises
+
+
+def new_fast_packer() -> Callable[[Any], bytes]:
+    """msgspec's encode with the bus's arrays: msgpack-python's bytes for plain data (module docstring).
+    Raises BadMessage (from the hook) or FAST_PACK_ERRORS (its user turns them into BadMessage); safe to
+    share between threads (msgspec keeps no state between calls)."""
+    return msgspec.msgpack.Encoder(enc_hook=_fast_default).encode
+
+
+def _fast_ext_hook(code: int, data: memoryview) -> Any:
+    if code == ARRAY_EXT:
+        return unpack_array(data)
+    raise BadMessage(f"unknown msgpack extension type {code}")
+
+
+# msgspec's decode to plain data, raising its own errors (DecodeError, ValidationError, RecursionError,
+# BadMessage from the extension hook): for compiled decoders only, which fall back on msgpack-python
+unpack_fast = msgspec.msgpack.Decoder(ext_hook=_fast_ext_hook).decode

@@ -22,7 +22,9 @@ subscription through bus.messages.decoder): unpacking, the version, the exact fi
 tests and the construction in one generated function; anything it does not accept whole is decoded again
 by the general path, which gives the result or the error. Measured with callgrind (93-byte Ping): decode
 18.6k -> 15.8k instructions, 14.4k with unpackb called with the codec's options written out (no partial), of
-which msgpack's unpackb is 6.8k and building the frozen instance about 3.5k.
+which msgpack's unpackb is 6.8k and building the frozen instance about 3.5k. A type whose fields are
+`plain_wire` unpacks with msgspec instead (bus.codec.unpack_fast, issue 15): unpack 6.5k -> 3.0k; the
+general path, and with it every error text, stays msgpack-python's.
 """
 
 from __future__ import annotations
@@ -103,6 +105,20 @@ def compile_fields(fields: list[tuple[str, str, Any, Check]]) -> FieldsCheck:
 PayloadDecoder = Callable[[Any], Any]  # wire bytes -> the message (or the slow path's BadMessage)
 
 
+def plain_wire(annotation: Any, is_message: Callable[[Any], bool]) -> bool:
+    """Whether a field of this annotation holds plain data only, in every value its checker returns: no
+    `Any` (which holds whatever it was given) and no nested message (a dataclass), at any depth. Such
+    fields are what msgspec encodes to msgpack-python's very bytes and what its decoding may feed a
+    compiled decoder (bus.codec's docstring)."""
+    if annotation is Any or is_message(annotation):
+        return False
+    if typing.get_origin(annotation) is Annotated:
+        return plain_wire(typing.get_args(annotation)[0], is_message)
+    if typing.get_origin(annotation) is Literal:
+        return True
+    return all(plain_wire(arg, is_message) for arg in typing.get_args(annotation) if arg is not Ellipsis)
+
+
 def compile_decoder(cls: type, fields: list[tuple[str, str, Any, Check]], validates: bool,
                     unpack: Callable[[Any], Any], slow: Callable[[Any], Any]) -> PayloadDecoder:
     """One function decoding a top-level `cls` message from its wire bytes, compiled from its fields.
@@ -115,11 +131,13 @@ def compile_decoder(cls: type, fields: list[tuple[str, str, Any, Check]], valida
     the BadMessage naming what was wrong: results and error texts are exactly the slow path's, and bad
     input costs a second decode. The fast path only skips the calls, the set operations and the map's
     mutation between them. `unpack(payload)` is msgpack.unpackb with the codec's options
-    (bus.codec.unpack_raw); `validates`: the type's validate() runs after the fields."""
+    (bus.codec.unpack_raw), or for a type of `plain_wire` fields msgspec's (bus.codec.unpack_fast, whose
+    arrays are views on the payload: only a `bytes` payload takes the fast path); `validates`: the type's
+    validate() runs after the fields."""
     name = cls.__name__
     consts: dict[str, Any] = {"_isfinite": math.isfinite, "_cls": cls, "_slow": slow, "_unpack": unpack,
                               "_version": cls.VERSION, "_max": cls.MAX_BYTES, "_new": object.__new__,
-                              "_dict": dict}
+                              "_dict": dict, "_bytes": bytes}
     call = "_unpack(payload)"
     if isinstance(unpack, functools.partial) and not unpack.args and all(k.isidentifier() for k in unpack.keywords):
         # the partial's function called with its keywords written out: a partial with keywords merges
@@ -129,7 +147,7 @@ def compile_decoder(cls: type, fields: list[tuple[str, str, Any, Check]], valida
             consts[f"_uo{i}"] = value
         call = "_unpack(payload, " + ", ".join(f"{name}=_uo{i}" for i, name in enumerate(unpack.keywords)) + ")"
     lines = ["def decode_payload(payload):",
-             "    if len(payload) > _max:",
+             "    if type(payload) is not _bytes or len(payload) > _max:",
              "        return _slow(payload)",
              "    try:",
              f"        data = {call}",

@@ -28,6 +28,11 @@ receiver must honour are ClassVars of the type (e.g. Trajectory.MAX_DURATION_S a
 
 Decoding never raises anything but BadMessage: the version is compared type-first, error texts come from
 bus.validate.describe (bounded), and any other exception while decoding is turned into a BadMessage.
+
+Codec (issue 15): a type whose fields are all plain data (bus.fastcheck.plain_wire: no `Any`, no nested
+message) is encoded and, on its compiled fast path, decoded with msgspec (bus.codec.new_fast_packer,
+unpack_fast), the others with msgpack-python; the bytes are the same either way, and the general decode
+(every error text) is msgpack-python's for every type.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ import numpy as np
 
 from bus import codec, semantic
 from bus.errors import BadMessage, ErrorKind
-from bus.fastcheck import FieldsCheck, PayloadDecoder, compile_decoder, compile_fields
+from bus.fastcheck import FieldsCheck, PayloadDecoder, compile_decoder, compile_fields, plain_wire
 from bus.validate import AllowNaN, Array, Check, KeyChunk, MaxLen, Range, bounded_repr, compile_check
 
 __all__ = ["Message", "encode", "encoder", "decode", "decoder", "AllowNaN", "Array", "Range", "KeyChunk", "MaxLen", "REGISTRY",
@@ -68,9 +73,11 @@ class _Schema:
     check_fields: FieldsCheck  # all of `fields` in one compiled function (bus.fastcheck)
     validates: bool  # the type defines validate() (checks across fields or of meaning)
     decode: PayloadDecoder  # wire bytes -> the message, compiled (bus.fastcheck.compile_decoder)
+    plain: bool  # every field is plain_wire: msgspec encodes it and unpacks its fast path
 
 
 _SCHEMAS: dict[type, _Schema] = {}
+_PLAIN: set[type] = set()  # the types of plain schemas: encoded with msgspec (a set: one lookup per publish)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -114,10 +121,13 @@ def _schema(cls: type) -> _Schema:
         required = frozenset(f.name for f in fields if f.default is missing and f.default_factory is missing)
         defaults = tuple((f.name, f.default, f.default_factory) for f in fields if f.name not in required)
         validates = cls.validate is not Message.validate
-        decode_payload = compile_decoder(cls, annotated, validates, codec.unpack_raw,
+        plain = all(plain_wire(hints[f.name], _is_message) for f in fields)
+        decode_payload = compile_decoder(cls, annotated, validates, codec.unpack_fast if plain else codec.unpack_raw,
                                          functools.partial(_decode_slow, cls))
         schema = _SCHEMAS[cls] = _Schema(checks, frozenset(f.name for f in fields), required, defaults,
-                                         check_fields, validates, decode_payload)
+                                         check_fields, validates, decode_payload, plain)
+        if plain:
+            _PLAIN.add(cls)
     return schema
 
 
@@ -174,35 +184,64 @@ def _default(obj: Any) -> Any:
     return codec._default(obj)
 
 
+_fast_pack = codec.new_fast_packer()  # msgspec's: shared by every thread (it keeps no state between calls)
+
+
 def encode(msg: Message) -> bytes:
-    """The wire bytes of `msg`; BadMessage if it is not a Message or exceeds its MAX_BYTES."""
-    if not isinstance(msg, Message):
-        raise BadMessage(f"can only encode Message instances, got {type(msg).__name__}")
-    data = {"v": msg.VERSION}  # _to_map, inlined (every publish)
-    data.update(msg.__dict__)
-    payload = codec.pack(data, default=_default)
+    """The wire bytes of `msg`; BadMessage if it is not a Message or exceeds its MAX_BYTES.
+
+    A plain type (every field plain_wire; its schema was compiled when `msg` was built) is packed by
+    msgspec, any other by msgpack-python: the same bytes (bus.codec)."""
+    if type(msg) in _PLAIN:
+        data = {"v": msg.VERSION}  # _to_map, inlined (every publish)
+        data.update(msg.__dict__)
+        try:
+            payload = _fast_pack(data)
+        except BadMessage:
+            raise
+        except codec.FAST_PACK_ERRORS as exc:
+            raise BadMessage(f"cannot encode: {exc}") from exc
+    else:
+        if not isinstance(msg, Message):
+            raise BadMessage(f"can only encode Message instances, got {type(msg).__name__}")
+        data = {"v": msg.VERSION}
+        data.update(msg.__dict__)
+        payload = codec.pack(data, default=_default)
     if len(payload) > msg.MAX_BYTES:
         raise _too_large(msg, payload)
     return payload
 
 
 def encoder() -> Callable[[Message], bytes]:
-    """`encode` with a msgpack Packer of its own, for ONE thread only: the same bytes and errors, without
-    the per-thread packer lookup and a call (a bus publishes from its event loop alone; measured with
-    callgrind, 93-byte Ping: 9.8k -> 8.4k instructions)."""
-    pack = codec.new_packer(_default).pack
+    """`encode` with packers of its own, for ONE thread only (msgpack-python's Packer keeps its buffer): the
+    same bytes and errors, without the per-thread packer lookup and a call (a bus publishes from its event
+    loop alone; measured with callgrind, 93-byte Ping: 9.8k -> 8.4k instructions with msgpack-python's
+    Packer, 6.x k with msgspec's for plain types)."""
+    slow = codec.new_packer(_default).pack
+    fast = codec.new_fast_packer()
+    plain, fast_errors = _PLAIN, codec.FAST_PACK_ERRORS
 
     def encode_in_this_thread(msg: Message) -> bytes:
-        if not isinstance(msg, Message):
-            raise BadMessage(f"can only encode Message instances, got {type(msg).__name__}")
-        data = {"v": msg.VERSION}
-        data.update(msg.__dict__)
-        try:
-            payload = pack(data)
-        except BadMessage:
-            raise
-        except (TypeError, ValueError, OverflowError) as exc:  # as codec.pack
-            raise BadMessage(f"cannot encode: {exc}") from exc
+        if type(msg) in plain:  # a Message of a plain schema (the publish hot path)
+            data = {"v": msg.VERSION}
+            data.update(msg.__dict__)
+            try:
+                payload = fast(data)
+            except BadMessage:
+                raise
+            except fast_errors as exc:
+                raise BadMessage(f"cannot encode: {exc}") from exc
+        else:
+            if not isinstance(msg, Message):
+                raise BadMessage(f"can only encode Message instances, got {type(msg).__name__}")
+            data = {"v": msg.VERSION}
+            data.update(msg.__dict__)
+            try:
+                payload = slow(data)
+            except BadMessage:
+                raise
+            except (TypeError, ValueError, OverflowError) as exc:  # as codec.pack
+                raise BadMessage(f"cannot encode: {exc}") from exc
         if len(payload) > msg.MAX_BYTES:
             raise _too_large(msg, payload)
         return payload

@@ -87,16 +87,23 @@ def _outcome(fn, payload):
 
 def _variants(msg: m.Message) -> list[bytes]:
     """The encoded message and what a peer may send instead: each field missing, of another type or out
-    of range, an unknown field, another version, not a map, truncated, not msgpack, over the size cap."""
+    of range, an unknown field, another version, not a map, truncated, not msgpack, over the size cap;
+    and what msgspec (the fast path of plain types) reads otherwise than msgpack-python: map keys that
+    are not str (top level and nested), the timestamp extension, trailing bytes, a length claimed beyond
+    the payload."""
+    import msgpack
+
     from bus import codec
 
     base = {"v": msg.VERSION, **msg.__dict__}
     out = [m.encode(msg), codec.pack([1, 2]), codec.pack(None), m.encode(msg)[:-1], b"\xc1", b"",
-           b"\x00" * (msg.MAX_BYTES + 1)]
-    maps = [{**base, "v": msg.VERSION + 1}, {**base, "v": "1"}, {**base, "extra": 1}, {k: v for k, v in base.items() if k != "v"}]
+           b"\x00" * (msg.MAX_BYTES + 1), m.encode(msg) + b"\xc0", m.encode(msg)[:1] + b"\xdd\xff\xff\xff\xff"]
+    maps = [{**base, "v": msg.VERSION + 1}, {**base, "v": "1"}, {**base, "extra": 1}, {k: v for k, v in base.items() if k != "v"},
+            {**{k: v for k, v in base.items() if k != "v"}, 1: msg.VERSION}]
     for name in msg.__dict__:
         maps.append({k: v for k, v in base.items() if k != name})
-        for probe in (None, -1, 2**70, math.nan, "x" * 70, b"ab", [1.0], {"a": 1}, 1, 0.5, True):
+        for probe in (None, -1, 2**70, math.nan, "x" * 70, b"ab", [1.0], {"a": 1}, 1, 0.5, True,
+                      msgpack.Timestamp(1, 0), {1: [1.0]}, {None: "a"}):
             maps.append({**base, name: probe})
     for data in maps:
         try:
