@@ -125,7 +125,8 @@ def compile_decoder(cls: type, fields: list[tuple[str, str, Any, Check]], valida
 
     Its fast path is what every encoder sends: at most cls.MAX_BYTES, a map of exactly "v" and every
     field, the version cls.VERSION and each value passing its inline test (or its checker, in field order,
-    as compile_fields does); the message is then built from the checked values. Anything else (a field
+    as compile_fields does); the unpacked map, less "v" and with the checkers' conversions, is then the
+    message's __dict__ (in the order sent, as the general path's). Anything else (a field
     missing or unknown, a default to fill in, another version, not a map, not msgpack, a checker that
     raises) is decoded again by `slow(payload)` (bus.messages' general decode), which accepts or raises
     the BadMessage naming what was wrong: results and error texts are exactly the slow path's, and bad
@@ -137,7 +138,7 @@ def compile_decoder(cls: type, fields: list[tuple[str, str, Any, Check]], valida
     name = cls.__name__
     consts: dict[str, Any] = {"_isfinite": math.isfinite, "_cls": cls, "_slow": slow, "_unpack": unpack,
                               "_version": cls.VERSION, "_max": cls.MAX_BYTES, "_new": object.__new__,
-                              "_dict": dict, "_bytes": bytes}
+                              "_dict": dict, "_bytes": bytes, "_setattr": object.__setattr__}
     call = "_unpack(payload)"
     if isinstance(unpack, functools.partial) and not unpack.args and all(k.isidentifier() for k in unpack.keywords):
         # the partial's function called with its keywords written out: a partial with keywords merges
@@ -153,25 +154,22 @@ def compile_decoder(cls: type, fields: list[tuple[str, str, Any, Check]], valida
              f"        data = {call}",
              f"        if type(data) is not _dict or len(data) != {len(fields) + 1}:",
              "            return _slow(payload)",
-             "        _ver = data['v']"]
-    for i, (field, _, _, _) in enumerate(fields):
+             "        _ver = data['v']",
+             "        if type(_ver) is not int or _ver != _version:",  # type first: an array's != is elementwise
+             "            return _slow(payload)"]
+    for i, (field, path, annotation, check) in enumerate(fields):
         if not field.isidentifier():
             raise TypeError(f"field name {field!r} is not an identifier")
-        lines.append(f"        f{i} = data[{field!r}]")
-    lines += ["        if type(_ver) is not int or _ver != _version:",  # type first: an array's != is elementwise
-              "            return _slow(payload)"]
-    for i, (_, path, annotation, check) in enumerate(fields):
         consts[f"_k{i}"], consts[f"_p{i}"] = check, path
         test = accept_test(annotation, consts, f"_c{i}")
         if test == "True":
-            continue
-        if test is None:
-            lines.append(f"        f{i} = _k{i}(f{i}, _p{i})")
+            lines.append(f"        data[{field!r}]")  # present (with the length: exactly "v" and the fields)
+        elif test is None:
+            lines.append(f"        data[{field!r}] = _k{i}(data[{field!r}], _p{i})")
         else:
-            lines += [f"        v = f{i}", f"        if not ({test}):", f"            f{i} = _k{i}(v, _p{i})"]
-    lines.append("        msg = _new(_cls)")
-    values = ", ".join(f"{field!r}: f{i}" for i, (field, _, _, _) in enumerate(fields))
-    lines.append(f"        msg.__dict__.update({{{values}}})")
+            lines += [f"        v = data[{field!r}]", f"        if not ({test}):", f"            data[{field!r}] = _k{i}(v, _p{i})"]
+    # the unpacked map, less "v", is the instance's __dict__ (as the general path's, in the order sent)
+    lines += ["        del data['v']", "        msg = _new(_cls)", "        _setattr(msg, '__dict__', data)"]
     if validates:
         lines.append("        msg.validate()")
     lines += ["        return msg",
