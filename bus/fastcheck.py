@@ -23,7 +23,8 @@ tests and the construction in one generated function; anything it does not accep
 by the general path, which gives the result or the error. Measured with callgrind (93-byte Ping): decode
 18.6k -> 15.8k instructions, 14.4k with unpackb called with the codec's options written out (no partial), of
 which msgpack's unpackb is 6.8k and building the frozen instance about 3.5k. A type whose fields are
-`plain_wire` unpacks with msgspec instead (bus.codec.unpack_fast, issue 15): unpack 6.5k -> 3.0k; the
+`plain_wire` unpacks with msgspec instead (bus.codec.unpack_fast, issue 15): unpack 6.5k -> 3.0k, and
+the unpacked map becomes the instance's __dict__ (no second dict): decode 14.0k -> 9.8k in all. The
 general path, and with it every error text, stays msgpack-python's.
 """
 

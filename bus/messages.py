@@ -216,7 +216,7 @@ def encoder() -> Callable[[Message], bytes]:
     """`encode` with packers of its own, for ONE thread only (msgpack-python's Packer keeps its buffer): the
     same bytes and errors, without the per-thread packer lookup and a call (a bus publishes from its event
     loop alone; measured with callgrind, 93-byte Ping: 9.8k -> 8.4k instructions with msgpack-python's
-    Packer, 6.x k with msgspec's for plain types)."""
+    Packer; 8.0k -> 6.0k with msgspec's, issue 15)."""
     slow = codec.new_packer(_default).pack
     fast = codec.new_fast_packer()
     plain, fast_errors = _PLAIN, codec.FAST_PACK_ERRORS
