@@ -126,6 +126,13 @@ def test_every_type_encodes_to_msgpack_pythons_bytes_and_decodes_them_to_an_equa
         plain += m._schema(cls).plain
         for msg in _edges_for(cls, example(cls)):
             today = codec.pack({"v": msg.VERSION, **msg.__dict__}, default=m._default)
+            if len(today) > cls.MAX_BYTES:  # an edge value beyond a small type's cap: the same refusal
+                with pytest.raises(BadMessage, match="exceeds the cap") as a:
+                    m.encode(msg)
+                with pytest.raises(BadMessage, match="exceeds the cap") as b:
+                    own(msg)
+                assert str(a.value) == str(b.value)
+                continue
             assert m.encode(msg) == today and own(msg) == today, cls.__name__
             for got in (m.decode(cls, today), m._decode_slow(cls, today)):
                 assert type(got) is cls and _same(got, msg) and m.encode(got) == today, cls.__name__
