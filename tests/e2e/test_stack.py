@@ -132,7 +132,8 @@ def test_the_campaigns_quick_form_runs_a_randomized_world_on_this_cell(rows, sta
                            "--experiments", "copy-means", "--out", str(out), "--no-stack", "--json"],
                           env=stack["env"], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "1 cell(s): cell0" in proc.stderr and "campaign:" in proc.stderr  # the progress bar
+    cell = stack["env"].get("MF_CELL") or "cell0"  # the stack's own cell (a developer may export MF_CELL)
+    assert f"1 cell(s): {cell}" in proc.stderr and "campaign:" in proc.stderr  # the progress bar
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     robot = summary["table"]["copy-means"]["goal-directed"]
     assert (robot["success"], robot["trials"]) == (1, 1) and 0.0 < robot["wilson_low"] < 1.0
