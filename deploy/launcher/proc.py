@@ -63,17 +63,22 @@ async def end_group(pgid: int, sig: int, grace: float) -> None:
 
 
 ZOMBIE_GRACE_S = 1.0  # a leader left a zombie this long has no waiter: asyncio's child watcher missed its exit
+STATUS_LOST = 255
+"""The exit code reported for a process that is gone (reaped) while its returncode never reached the loop."""
 
 
 async def wait_exit(proc: asyncio.subprocess.Process, timeout: float | None = None) -> int | None:
     """The exit status once the process itself has exited (None after `timeout` s). Not proc.wait():
     on Python 3.11 that also waits until every holder of the output pipe (a child) has closed it.
 
-    asyncio's child watcher (a thread blocked in waitpid) reaps the process and sets its returncode. A
-    process that stays a zombie for ZOMBIE_GRACE_S has nobody waiting for it (seen once in a loaded CI run:
-    a service's exit never noticed), so it is reaped here and its status taken from that."""
+    asyncio's child watcher (a thread blocked in waitpid) reaps the process and sets its returncode. Two
+    ways that was seen to fail in loaded CI runs, each handled after ZOMBIE_GRACE_S: the process stays a
+    zombie (nobody waiting for it): it is reaped here and its status taken from that; or the process is
+    gone (reaped) but its returncode never arrives (a killed camera's exit never noticed, the launcher
+    waiting for ever): STATUS_LOST is returned, so the restart policy still runs."""
     deadline = None if timeout is None else time.monotonic() + timeout
     zombie_since: float | None = None
+    gone_since: float | None = None
     next_look = time.monotonic() + 0.5
     while proc.returncode is None:
         now = time.monotonic()
@@ -81,20 +86,27 @@ async def wait_exit(proc: asyncio.subprocess.Process, timeout: float | None = No
             return None
         if now >= next_look:
             next_look = now + 0.5
-            zombie_since = (zombie_since or now) if _is_zombie(proc.pid) else None
+            status = _status(proc.pid)
+            zombie_since = (zombie_since or now) if status == "zombie" else None
+            gone_since = (gone_since or now) if status == "gone" else None
             if zombie_since is not None and now - zombie_since >= ZOMBIE_GRACE_S:
                 code = _reap(proc.pid)
                 if code is not None:
                     return code
+            if gone_since is not None and now - gone_since >= ZOMBIE_GRACE_S and proc.returncode is None:
+                return STATUS_LOST
         await asyncio.sleep(0.02)
     return proc.returncode
 
 
-def _is_zombie(pid: int) -> bool:
+def _status(pid: int) -> str:
+    """"zombie", "gone" (no such process: reaped) or "alive"."""
     try:
-        return psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
+        return "zombie" if psutil.Process(pid).status() == psutil.STATUS_ZOMBIE else "alive"
+    except psutil.NoSuchProcess:
+        return "gone"
     except psutil.Error:
-        return False
+        return "alive"
 
 
 def _reap(pid: int) -> int | None:

@@ -6,7 +6,7 @@ import sys
 import time
 from types import SimpleNamespace
 
-from deploy.launcher.proc import ZOMBIE_GRACE_S, wait_exit
+from deploy.launcher.proc import STATUS_LOST, ZOMBIE_GRACE_S, wait_exit
 
 
 def test_an_exit_nobody_reaps_is_noticed_from_the_zombie_and_its_code_kept():
@@ -26,3 +26,14 @@ def test_a_running_process_is_waited_for_until_the_timeout():
     finally:
         child.kill()
         child.wait()
+
+
+def test_a_process_reaped_without_its_returncode_reaching_the_loop_is_noticed_as_lost():
+    # reaped by someone else (here Popen.wait; in the failure, asyncio's watcher thread) while the asyncio
+    # Process never got its returncode: the launcher must not wait for ever
+    child = subprocess.Popen([sys.executable, "-c", "raise SystemExit(0)"])
+    child.wait()
+    began = time.monotonic()
+    code = asyncio.run(wait_exit(SimpleNamespace(pid=child.pid, returncode=None), timeout=30.0))
+    assert code == STATUS_LOST
+    assert time.monotonic() - began < ZOMBIE_GRACE_S + 10.0  # after the grace, not at the timeout
