@@ -192,21 +192,29 @@ def encode(msg: Message) -> bytes:
 
     A plain type (every field plain_wire; its schema was compiled when `msg` was built) is packed by
     msgspec, any other by msgpack-python: the same bytes (bus.codec)."""
-    if type(msg) in _PLAIN:
-        data = {"v": msg.VERSION}  # _to_map, inlined (every publish)
-        data.update(msg.__dict__)
-        try:
-            payload = _fast_pack(data)
-        except BadMessage:
-            raise
-        except codec.FAST_PACK_ERRORS as exc:
-            raise BadMessage(f"cannot encode: {exc}") from exc
+    return _encode_with(_fast_pack, _slow_pack, msg)
+
+
+def _slow_pack(data: dict) -> bytes:
+    return codec.pack(data, default=_default)  # the per-thread msgpack-python packer
+
+
+def _encode_with(fast: Callable[[dict], bytes], slow: Callable[[dict], bytes], msg: Message) -> bytes:
+    """`encode` with the given packers: `fast` (msgspec's) for plain types, `slow` (msgpack-python's) else."""
+    if type(msg) in _PLAIN:  # a Message of a plain schema (the publish hot path)
+        pack = fast
+    elif isinstance(msg, Message):
+        pack = slow
     else:
-        if not isinstance(msg, Message):
-            raise BadMessage(f"can only encode Message instances, got {type(msg).__name__}")
-        data = {"v": msg.VERSION}
-        data.update(msg.__dict__)
-        payload = codec.pack(data, default=_default)
+        raise BadMessage(f"can only encode Message instances, got {type(msg).__name__}")
+    data = {"v": msg.VERSION}  # _to_map, inlined (every publish)
+    data.update(msg.__dict__)
+    try:
+        payload = pack(data)
+    except BadMessage:
+        raise
+    except codec.FAST_PACK_ERRORS as exc:  # TypeError, ValueError, OverflowError, RecursionError: as codec.pack
+        raise BadMessage(f"cannot encode: {exc}") from exc
     if len(payload) > msg.MAX_BYTES:
         raise _too_large(msg, payload)
     return payload
@@ -214,39 +222,10 @@ def encode(msg: Message) -> bytes:
 
 def encoder() -> Callable[[Message], bytes]:
     """`encode` with packers of its own, for ONE thread only (msgpack-python's Packer keeps its buffer): the
-    same bytes and errors, without the per-thread packer lookup and a call (a bus publishes from its event
-    loop alone; measured with callgrind, 93-byte Ping: 9.8k -> 8.4k instructions with msgpack-python's
-    Packer; 8.0k -> 6.0k with msgspec's, issue 15)."""
-    slow = codec.new_packer(_default).pack
-    fast = codec.new_fast_packer()
-    plain, fast_errors = _PLAIN, codec.FAST_PACK_ERRORS
-
-    def encode_in_this_thread(msg: Message) -> bytes:
-        if type(msg) in plain:  # a Message of a plain schema (the publish hot path)
-            data = {"v": msg.VERSION}
-            data.update(msg.__dict__)
-            try:
-                payload = fast(data)
-            except BadMessage:
-                raise
-            except fast_errors as exc:
-                raise BadMessage(f"cannot encode: {exc}") from exc
-        else:
-            if not isinstance(msg, Message):
-                raise BadMessage(f"can only encode Message instances, got {type(msg).__name__}")
-            data = {"v": msg.VERSION}
-            data.update(msg.__dict__)
-            try:
-                payload = slow(data)
-            except BadMessage:
-                raise
-            except (TypeError, ValueError, OverflowError) as exc:  # as codec.pack
-                raise BadMessage(f"cannot encode: {exc}") from exc
-        if len(payload) > msg.MAX_BYTES:
-            raise _too_large(msg, payload)
-        return payload
-
-    return encode_in_this_thread
+    same bytes and errors, without the per-thread packer lookup (a bus publishes from its event loop alone;
+    measured with callgrind, 93-byte Ping: 9.8k -> 8.4k instructions with msgpack-python's Packer; 8.0k ->
+    6.0k with msgspec's, issue 15). One body with `encode` (`_encode_with`), bound by a positional partial."""
+    return functools.partial(_encode_with, codec.new_fast_packer(), codec.new_packer(_default).pack)
 
 
 def _too_large(msg: Message, payload: bytes) -> BadMessage:
